@@ -1,0 +1,20 @@
+"""Cultures: rulesets as argumentation frameworks, their dialogue-game explainer, and
+their compiled lookup-table form."""
+
+from xaer.cultures.compiled import CompiledCulture
+from xaer.cultures.culture import Argument, Condition, Culture, Move, PropertyDraw, Verdict
+from xaer.cultures.loader import BUILTIN, CultureError, load_culture, parse_culture
+
+__all__ = [
+    "BUILTIN",
+    "Argument",
+    "CompiledCulture",
+    "Condition",
+    "Culture",
+    "CultureError",
+    "Move",
+    "PropertyDraw",
+    "Verdict",
+    "load_culture",
+    "parse_culture",
+]

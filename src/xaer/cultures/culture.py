@@ -1,0 +1,267 @@
+"""Cultures: argumentation frameworks that judge a road move and explain the verdict."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from xaer.cultures.compiled import CompiledCulture
+
+PRO: Literal["PRO"] = "PRO"
+CON: Literal["CON"] = "CON"
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A conjunction of literals on road properties, vehicle properties and speed."""
+
+    road: frozenset[str] = frozenset()
+    not_road: frozenset[str] = frozenset()
+    vehicle: frozenset[str] = frozenset()
+    not_vehicle: frozenset[str] = frozenset()
+    speed_le: float | None = None
+    speed_gt: float | None = None
+
+    def holds(self, road: Mapping[str, bool], vehicle: Mapping[str, bool], speed: float) -> bool:
+        """Whether the condition is true for this road, vehicle and speed."""
+        return (
+            all(road.get(p, False) for p in self.road)
+            and not any(road.get(p, False) for p in self.not_road)
+            and all(vehicle.get(p, False) for p in self.vehicle)
+            and not any(vehicle.get(p, False) for p in self.not_vehicle)
+            and (self.speed_le is None or speed <= self.speed_le)
+            and (self.speed_gt is None or speed > self.speed_gt)
+        )
+
+
+@dataclass(frozen=True)
+class Argument:
+    """One argument of a culture; the motion (``no_ticket``) always holds."""
+
+    key: str
+    text: str
+    condition: Condition = field(default_factory=Condition)
+    motion: bool = False
+
+
+@dataclass(frozen=True)
+class Move:
+    """One move of the dialogue game: the player and the set of arguments it plays."""
+
+    player: Literal["PRO", "CON"]
+    arguments: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Outcome of the dialogue game for one road move."""
+
+    ok: bool
+    explanation: tuple[str, ...]
+    dialogue: tuple[Move, ...]
+    texts: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
+
+    def summary(self) -> str:
+        """One line: the verdict and the compact explanation in words."""
+        head = "legal" if self.ok else "ticket"
+        if not self.explanation:
+            return f"{head}: nothing speaks against it" if self.ok else head
+        reasons = "; ".join(self.texts.get(k, k) for k in self.explanation)
+        return f"{head}: {reasons}"
+
+    def transcript(self) -> str:
+        """The verbose explanation: every move of the dialogue, tagged PRO or CON."""
+        lines = []
+        for move in self.dialogue:
+            said = ", ".join(self.texts.get(k, k) for k in move.arguments)
+            lines.append(f"{move.player}: {said}")
+        return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class PropertyDraw:
+    """How one boolean property is drawn: probability ``p``, forced false when any of
+    ``unless`` is true."""
+
+    name: str
+    p: float
+    unless: tuple[str, ...] = ()
+
+
+class Culture:
+    """A ruleset: boolean road and vehicle properties, arguments over them, and attacks.
+
+    ``judge`` runs the dialogue game of CULTURES.md; ``compiled`` gives the same verdicts
+    for whole arrays at once from lookup tables.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        road_draws: Sequence[PropertyDraw],
+        vehicle_draws: Sequence[PropertyDraw],
+        arguments: Sequence[Argument],
+        attacks: Sequence[tuple[str, str]],
+        description: str = "",
+        source: str = "<memory>",
+    ) -> None:
+        self.name = name
+        self.description = description
+        self.source = source
+        self.road_draws = tuple(road_draws)
+        self.vehicle_draws = tuple(vehicle_draws)
+        self.road_properties: tuple[str, ...] = tuple(d.name for d in self.road_draws)
+        self.vehicle_properties: tuple[str, ...] = tuple(d.name for d in self.vehicle_draws)
+        self._arguments = tuple(arguments)
+        self.arguments: tuple[str, ...] = tuple(a.key for a in self._arguments)
+        self.attacks: tuple[tuple[str, str], ...] = tuple(attacks)
+        motions = [a.key for a in self._arguments if a.motion]
+        if len(motions) != 1:
+            raise ValueError(f"{source}: a culture needs exactly one motion, got {motions}")
+        self.motion: str = motions[0]
+        self.texts: dict[str, str] = {a.key: a.text for a in self._arguments}
+        self._index = {k: i for i, k in enumerate(self.arguments)}
+        self._attackers = [0] * len(self.arguments)
+        for attacker, target in self.attacks:
+            self._attackers[self._index[target]] |= 1 << self._index[attacker]
+        thresholds = set()
+        for a in self._arguments:
+            for t in (a.condition.speed_le, a.condition.speed_gt):
+                if t is not None:
+                    thresholds.add(float(t))
+        self.speed_thresholds: tuple[float, ...] = tuple(sorted(thresholds))
+
+    def __repr__(self) -> str:
+        return (
+            f"Culture({self.name!r}, {len(self.road_properties)} road + "
+            f"{len(self.vehicle_properties)} vehicle properties, {len(self.arguments)} arguments)"
+        )
+
+    def argument(self, key: str) -> Argument:
+        """The argument with this key."""
+        if key not in self._index:
+            raise KeyError(f"culture {self.name!r} has no argument {key!r}")
+        return self._arguments[self._index[key]]
+
+    # -- the dialogue game ---------------------------------------------------------------
+
+    def _check_properties(self, road: Mapping[str, bool], vehicle: Mapping[str, bool]) -> None:
+        unknown_road = set(road) - set(self.road_properties)
+        if unknown_road:
+            raise ValueError(
+                f"culture {self.name!r} has no road property {sorted(unknown_road)}; "
+                f"known: {list(self.road_properties)}"
+            )
+        unknown_vehicle = set(vehicle) - set(self.vehicle_properties)
+        if unknown_vehicle:
+            raise ValueError(
+                f"culture {self.name!r} has no vehicle property {sorted(unknown_vehicle)}; "
+                f"known: {list(self.vehicle_properties)}"
+            )
+
+    def holding(self, road: Mapping[str, bool], vehicle: Mapping[str, bool], speed: float) -> int:
+        """Bit mask (bit i = ``arguments[i]``) of the arguments that hold."""
+        mask = 0
+        for i, arg in enumerate(self._arguments):
+            if arg.motion or arg.condition.holds(road, vehicle, speed):
+                mask |= 1 << i
+        return mask
+
+    def dialogue_from_mask(self, holds: int) -> tuple[bool, tuple[Move, ...]]:
+        """Play the dialogue game given the mask of holding arguments."""
+        last = 1 << self._index[self.motion]
+        moves = [Move(PRO, (self.motion,))]
+        player = CON
+        while True:
+            attackers = 0
+            covered = True
+            rest = last
+            while rest:
+                low = rest & -rest
+                hit = self._attackers[low.bit_length() - 1] & holds
+                if not hit:
+                    covered = False
+                    break
+                attackers |= hit
+                rest ^= low
+            if not covered:
+                winner = PRO if player == CON else CON
+                return winner == PRO, tuple(moves)
+            moves.append(Move(player, self._keys(attackers)))
+            last = attackers
+            player = PRO if player == CON else CON
+
+    def _keys(self, mask: int) -> tuple[str, ...]:
+        return tuple(sorted(k for i, k in enumerate(self.arguments) if mask >> i & 1))
+
+    def verdict_from_mask(self, holds: int) -> Verdict:
+        """The verdict of the dialogue game given the mask of holding arguments."""
+        ok, moves = self.dialogue_from_mask(holds)
+        explanation = tuple(k for k in moves[-1].arguments if k != self.motion)
+        return Verdict(ok=ok, explanation=explanation, dialogue=moves, texts=self.texts)
+
+    def judge(self, road: Mapping[str, bool], vehicle: Mapping[str, bool], speed: float) -> Verdict:
+        """Decide whether moving onto ``road`` with ``vehicle`` at ``speed`` is legal, and why.
+
+        Properties missing from the mappings are false; unknown ones are an error.
+        """
+        self._check_properties(road, vehicle)
+        if not math.isfinite(speed):
+            raise ValueError(f"speed must be finite, got {speed}")
+        return self.verdict_from_mask(self.holding(road, vehicle, speed))
+
+    def speed_limits(
+        self, road: Mapping[str, bool], vehicle: Mapping[str, bool]
+    ) -> tuple[int | None, int | None]:
+        """(minimum, maximum) legal speed on the culture scale; (None, None) if impassable.
+
+        The minimum is the first of 0..40 (step 10) accepted, the maximum the largest
+        multiple of 10 up to 120 accepted (CULTURES.md, "Speed limits").
+        """
+        lowest = next((s for s in range(0, 50, 10) if self.judge(road, vehicle, s).ok), None)
+        if lowest is None:
+            return None, None
+        highest = max(s for s in range(0, 130, 10) if self.judge(road, vehicle, s).ok)
+        return lowest, highest
+
+    # -- drawing roads and vehicles ------------------------------------------------------
+
+    @staticmethod
+    def _draw(draws: Sequence[PropertyDraw], rng: np.random.Generator, n: int) -> np.ndarray:
+        names = [d.name for d in draws]
+        values = rng.random((n, len(draws))) < np.array([d.p for d in draws])
+        for j, d in enumerate(draws):
+            for blocker in d.unless:
+                values[:, j] &= ~values[:, names.index(blocker)]
+        return values
+
+    def draw_roads(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` random roads as a bool array of shape (n, len(road_properties))."""
+        return self._draw(self.road_draws, rng, n)
+
+    def draw_vehicles(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` random vehicles as a bool array of shape (n, len(vehicle_properties))."""
+        return self._draw(self.vehicle_draws, rng, n)
+
+    def road_dict(self, road: np.ndarray) -> dict[str, bool]:
+        """A road's bool vector as a {property: value} mapping."""
+        return {p: bool(v) for p, v in zip(self.road_properties, road, strict=True)}
+
+    def vehicle_dict(self, vehicle: np.ndarray) -> dict[str, bool]:
+        """A vehicle's bool vector as a {property: value} mapping."""
+        return {p: bool(v) for p, v in zip(self.vehicle_properties, vehicle, strict=True)}
+
+    # -- compiled form -------------------------------------------------------------------
+
+    @cached_property
+    def compiled(self) -> CompiledCulture:
+        """Lookup tables giving the same verdicts as ``judge`` for whole arrays at once."""
+        from xaer.cultures.compiled import CompiledCulture
+
+        return CompiledCulture(self)
