@@ -1,36 +1,63 @@
-"""The ``xaer`` command line: explain, bench, and (later) train/score/table/plot/grid."""
+"""The ``xaer`` command line. Each command lives in the module that owns its job; this file
+only routes, importing a command's module when it runs (so ``xaer --help`` stays fast)."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
 
+COMMANDS: dict[str, tuple[str, str]] = {
+    "explain": ("xaer.experiments.explain", "roll out random and rule-aware policies per task"),
+    "render": ("xaer.envs.recording", "save an episode of a task as a GIF or PNG frames"),
+    "train": ("xaer.experiments.train", "train one agent on one task (or resume a run)"),
+    "score": ("xaer.experiments.scoring", "score runs with the paper's protocol"),
+    "table": ("xaer.experiments.table", "print the Table I layout for a folder of runs"),
+    "plot": ("xaer.experiments.plot", "plot learning curves for a folder of runs"),
+    "grid": ("xaer.experiments.grid", "run a grid of (task, variant, seed) runs"),
+}
+BENCHMARKS: dict[str, tuple[str, str]] = {
+    "env": ("xaer.bench.env", "environment steps per second, single and vectorised"),
+    "replay": ("xaer.bench.replay", "replay buffers against cpprb and a NumPy floor"),
+    "train": ("xaer.bench.train", "end-to-end training throughput against Stable-Baselines3"),
+}
+
 
 def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser; each command's own options are parsed by its module."""
     parser = argparse.ArgumentParser(
-        prog="xaer", description="Explanation-aware experience replay in rule-dense environments."
+        prog="xaer",
+        description="Explanation-aware experience replay in rule-dense environments.",
     )
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    explain = sub.add_parser("explain", help="roll out random and rule-aware policies per task")
-    explain.add_argument("--episodes", type=int, default=200)
-    explain.add_argument("--seed", type=int, default=0)
-    explain.add_argument("--out", default="runs/explain", help="folder for the rendered frames")
-    explain.set_defaults(handler=_explain)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (_, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    bench = sub.add_parser("bench", help="benchmarks against the peers we replace")
+    bench_sub = bench.add_subparsers(dest="benchmark", required=True, metavar="BENCHMARK")
+    for name, (_, help_text) in BENCHMARKS.items():
+        bench_sub.add_parser(name, help=help_text, add_help=False)
     return parser
 
 
-def _explain(args: argparse.Namespace) -> int:
-    from xaer.experiments.explain import run_explain
-
-    return run_explain(episodes=args.episodes, seed=args.seed, out=args.out)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``xaer`` command."""
-    args = build_parser().parse_args(argv)
-    return int(args.handler(args) or 0)
+    """Entry point of the ``xaer`` command: ``xaer COMMAND [options]``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    if not argv or argv[0] in ("-h", "--help"):
+        parser.print_help()
+        return 0
+    if argv[0] == "bench":
+        if len(argv) < 2 or argv[1] not in BENCHMARKS:
+            parser.parse_args(argv[:2])  # prints the usage error for an unknown benchmark
+            return 2
+        module, rest, prog = BENCHMARKS[argv[1]][0], argv[2:], f"xaer bench {argv[1]}"
+    elif argv[0] in COMMANDS:
+        module, rest, prog = COMMANDS[argv[0]][0], argv[1:], f"xaer {argv[0]}"
+    else:
+        parser.parse_args(argv[:1])
+        return 2
+    return int(importlib.import_module(module).main(rest, prog=prog) or 0)
 
 
 if __name__ == "__main__":
