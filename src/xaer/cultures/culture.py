@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from xaer.rng import draw_property_codes
+
 if TYPE_CHECKING:
     from xaer.cultures.compiled import CompiledCulture
 
@@ -233,21 +235,41 @@ class Culture:
     # -- drawing roads and vehicles ------------------------------------------------------
 
     @staticmethod
-    def _draw(draws: Sequence[PropertyDraw], rng: np.random.Generator, n: int) -> np.ndarray:
+    def draw_tables(draws: Sequence[PropertyDraw]) -> tuple[np.ndarray, np.ndarray]:
+        """(probabilities, ``unless`` bit masks) of a property list, for ``xaer.rng``."""
         names = [d.name for d in draws]
-        values = rng.random((n, len(draws))) < np.array([d.p for d in draws])
-        for j, d in enumerate(draws):
-            for blocker in d.unless:
-                values[:, j] &= ~values[:, names.index(blocker)]
-        return values
+        probs = np.array([d.p for d in draws], dtype=np.float64)
+        unless = np.array(
+            [sum(1 << names.index(b) for b in d.unless) for d in draws], dtype=np.int64
+        )
+        return probs, unless
+
+    @cached_property
+    def road_draw_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """Draw tables of the road properties (see ``draw_tables``)."""
+        return self.draw_tables(self.road_draws)
+
+    @cached_property
+    def vehicle_draw_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """Draw tables of the vehicle properties (see ``draw_tables``)."""
+        return self.draw_tables(self.vehicle_draws)
+
+    @staticmethod
+    def _draw(
+        tables: tuple[np.ndarray, np.ndarray], rng: np.random.Generator, n: int
+    ) -> np.ndarray:
+        probs, unless = tables
+        key = np.uint64(rng.integers(0, 2**63))
+        codes = draw_property_codes(key, 0, 0, n, probs, unless)
+        return (codes[:, None] >> np.arange(len(probs))) & 1 == 1
 
     def draw_roads(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` random roads as a bool array of shape (n, len(road_properties))."""
-        return self._draw(self.road_draws, rng, n)
+        return self._draw(self.road_draw_tables, rng, n)
 
     def draw_vehicles(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` random vehicles as a bool array of shape (n, len(vehicle_properties))."""
-        return self._draw(self.vehicle_draws, rng, n)
+        return self._draw(self.vehicle_draw_tables, rng, n)
 
     def road_dict(self, road: np.ndarray) -> dict[str, bool]:
         """A road's bool vector as a {property: value} mapping."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from fractions import Fraction
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from pathlib import Path
 from typing import Any, NoReturn
@@ -37,7 +37,7 @@ def load_culture(name_or_path: str | Path) -> Culture:
     return parse_culture(path.read_text(encoding="utf-8"), source=str(path))
 
 
-@lru_cache(maxsize=None)
+@cache
 def _load_builtin(name: str) -> Culture:
     text = resources.files("xaer.cultures").joinpath("data", f"{name}.yaml").read_text("utf-8")
     return parse_culture(text, source=f"<builtin {name}>")

@@ -25,7 +25,8 @@ def encode(explanation: Iterable[str], labels: Sequence[str]) -> int:
         try:
             mask |= 1 << labels.index(label)
         except ValueError:
-            raise ValueError(f"unknown explanation label {label!r}; known: {list(labels)}") from None
+            known = list(labels)
+            raise ValueError(f"unknown explanation label {label!r}; known: {known}") from None
     return mask
 
 

@@ -1,5 +1,5 @@
-"""Counter-based randomness for environments: every random quantity of an episode is a hash
-of (episode key, stream, index).
+"""Counter-based randomness for cultures and environments: every random quantity of an
+episode is a hash of (episode key, stream, index).
 
 A map is then a pure function of its episode key, so single and vectorised environments
 draw identical maps under the same seeds, parts of a map can be evaluated lazily in
@@ -60,3 +60,34 @@ def seed_key(seed: int) -> np.uint64:
 def random_seed_key() -> np.uint64:
     """A fresh key from OS entropy, for environments reset without a seed."""
     return np.uint64(int(np.random.SeedSequence().generate_state(1, np.uint64)[0]))
+
+
+@nb.njit(cache=True)
+def draw_property_code(
+    key: np.uint64, stream: int, index: int, probs: np.ndarray, unless: np.ndarray
+) -> np.int64:
+    """Draw one set of boolean properties packed as bits (bit j = property j).
+
+    Property j is true with probability ``probs[j]``, then forced false if any property in
+    the bit mask ``unless[j]`` is true, in order j = 0, 1, ... (as ``Culture`` draws).
+    """
+    n = probs.shape[0]
+    code = np.int64(0)
+    for j in range(n):
+        if draw_uniform(key, stream, index * n + j) < probs[j]:
+            code |= np.int64(1) << j
+    for j in range(n):
+        if code & unless[j]:
+            code &= ~(np.int64(1) << j)
+    return code
+
+
+@nb.njit(cache=True)
+def draw_property_codes(
+    key: np.uint64, stream: int, first: int, count: int, probs: np.ndarray, unless: np.ndarray
+) -> np.ndarray:
+    """``count`` property codes for indices ``first .. first+count-1``."""
+    out = np.empty(count, dtype=np.int64)
+    for i in range(count):
+        out[i] = draw_property_code(key, stream, first + i, probs, unless)
+    return out
