@@ -1,0 +1,1 @@
+"""Experiments: training runs, the paper's scoring protocol, tables and plots."""

@@ -1,0 +1,1 @@
+"""Benchmarks that compare xaer with the peers it replaces, in the same run."""

@@ -1,0 +1,1 @@
+"""Experience replay: uniform, prioritised (PER) and explanation-aware (XAER) buffers."""
