@@ -57,7 +57,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         parser.parse_args(argv[:1])
         return 2
-    return int(importlib.import_module(module).main(rest, prog=prog) or 0)
+    try:
+        return int(importlib.import_module(module).main(rest, prog=prog) or 0)
+    except (ValueError, OSError) as exc:  # bad input: one clear line, not a traceback
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -1,0 +1,110 @@
+"""Scoring protocol, the results table and the plots, on synthetic run folders."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from xaer import cli
+from xaer.experiments import plot, scoring, table
+from xaer.experiments.results import find_runs, load_run
+from xaer.experiments.scoring import score_returns, score_runs
+
+
+def write_run(folder: Path, env_id, algo, variant, seed, steps, returns, total, complete=True):
+    folder.mkdir(parents=True)
+    config = {"env_id": env_id, "algo": algo, "variant": variant, "replay": variant,
+              "seed": seed, "total_steps": total}
+    (folder / "config.yaml").write_text(yaml.safe_dump(config))
+    lines = ["step,return,length,moving_forward"]
+    lines += [f"{s},{r},5,3" for s, r in zip(steps, returns, strict=True)]
+    (folder / "episodes.csv").write_text("\n".join(lines) + "\n")
+    status = {"steps_done": total if complete else int(steps[-1]), "total_steps": total,
+              "complete": complete}
+    (folder / "status.json").write_text(json.dumps(status))
+    return folder
+
+
+def test_best_region_by_median_with_iqr():
+    # 4 regions of 25 steps; region 2 (steps 50..74) has the highest median
+    steps = np.array([5, 10, 30, 40, 55, 60, 65, 70, 80, 99, 100])
+    returns = np.array([1, 2, 3, 3, 7, 9, 8, 10, 4, 4, 6.0])
+    score = score_returns(steps, returns, total_steps=100, regions=4)
+    assert score.region == 2
+    assert score.median == 8.5
+    assert (score.q25, score.q75) == (7.75, 9.25)
+    assert score.episodes == 4
+    assert str(score) == "8.50 (7.75–9.25)"
+
+
+def test_last_step_belongs_to_last_region_and_median_beats_mean():
+    steps = np.array([0, 1, 2, 99, 100])
+    returns = np.array([0, 0, 100.0, 1, 1])  # region 0 mean 33 but median 0
+    score = score_returns(steps, returns, total_steps=100, regions=20)
+    assert score.region == 19 and score.median == 1.0
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="no finished episodes"):
+        score_returns(np.array([]), np.array([]), 10)
+    with pytest.raises(ValueError, match="equal-length"):
+        score_returns(np.array([1, 2]), np.array([1.0]), 10)
+    with pytest.raises(ValueError, match="total_steps"):
+        score_returns(np.array([1]), np.array([1.0]), 0)
+
+
+def _grid(root: Path):
+    rng = np.random.default_rng(0)
+    for seed in range(2):
+        for variant, level in (("baseline", 2.0), ("how+why", 3.0)):
+            steps = np.sort(rng.integers(0, 1000, 200))
+            returns = level * steps / 1000 + rng.normal(0, 0.1, 200)
+            write_run(root / f"grid-medium-{variant}-{seed}", "xaer/GridDrive-Medium-v0", "dqn",
+                      variant, seed, steps, returns, 1000)
+    write_run(root / "sparse", "xaer/GraphDrive-Hard-Sparse-v0", "sac", "why", 0,
+              np.array([10, 900]), np.array([0.5, 1.5]), 1000, complete=False)
+
+
+def test_pooled_seeds_and_table(tmp_path: Path, capsys):
+    _grid(tmp_path)
+    runs = [load_run(p) for p in find_runs(tmp_path)]
+    assert len(runs) == 5
+    baseline = [r for r in runs if r.variant == "baseline"]
+    pooled = score_runs(baseline)
+    assert pooled.episodes == sum(int((r.steps >= 950).sum()) for r in baseline)
+    assert 1.8 < pooled.median < 2.1
+    md = table.results_table(runs)
+    lines = md.splitlines()
+    assert lines[0].startswith("| task | seeds | baseline (ours) | baseline (paper) |")
+    medium = next(line for line in lines if line.startswith("| DQN Grid Medium |"))
+    assert "| 2 |" in medium and "7.99" in medium and "11.62" in medium
+    assert medium.count("**") == 2  # the best variant is bold
+    assert any(line.startswith("| SAC Graph Hard (sparse) | 1 |") for line in lines)
+    assert table.main([str(tmp_path)]) == 0
+    assert "DQN Grid Medium" in capsys.readouterr().out
+
+
+def test_task_titles():
+    assert table.task_title("dqn", "xaer/GridDrive-Easy-v0") == "DQN Grid Easy"
+    title = table.task_title("td3", "xaer/GraphDrive-Medium-Sparse-v0")
+    assert title == "TD3 Graph Medium (sparse)"
+
+
+def test_score_command(tmp_path: Path, capsys):
+    _grid(tmp_path)
+    assert scoring.main([str(tmp_path / "sparse"), "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["median"] == 1.5 and record["complete"] is False
+    assert cli.main(["score", str(tmp_path / "empty-nothing")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+
+
+def test_plot_writes_png(tmp_path: Path):
+    _grid(tmp_path / "runs")
+    out = tmp_path / "curves.png"
+    assert plot.main([str(tmp_path / "runs"), "--out", str(out), "--bins", "10"]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    x, median, q25, q75 = plot.binned_curve([load_run(tmp_path / "runs" / "sparse")], 10)
+    assert np.isnan(median[1]) and median[0] == 0.5 and median[9] == 1.5
