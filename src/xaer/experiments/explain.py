@@ -1,0 +1,121 @@
+"""``xaer explain``: what the explainer says about a random and a rule-aware driver.
+
+For each GridDrive task it rolls out both policies, prints mean return, episode length and
+the most frequent explanation labels, shows one ticket's dialogue, and writes a rendered
+frame per task. It needs no training, so it doubles as a smoke test of the whole stack.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import xaer  # noqa: F401  (registers the xaer/ ids)
+from xaer.envs.registration import LEVELS
+from xaer.experiments.policies import POLICIES
+
+Policy = Callable[[gym.Env, Any, np.random.Generator], Any]
+GRID_TASKS = tuple(f"xaer/GridDrive-{level}-v0" for level in LEVELS)
+
+
+@dataclass
+class Rollouts:
+    """Returns, lengths and label counts of a batch of episodes."""
+
+    returns: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+    labels: Counter[str] = field(default_factory=Counter)
+    ticket: str | None = None
+
+    def top_labels(self, k: int = 3) -> str:
+        """The ``k`` most frequent labels with their share of steps."""
+        total = sum(self.labels.values())
+        return ", ".join(f"{lab} {n / total:.0%}" for lab, n in self.labels.most_common(k))
+
+
+def roll_out(env: gym.Env, policy: Policy, episodes: int, seed: int) -> Rollouts:
+    """Run ``episodes`` episodes (the first reset seeded) and collect their statistics."""
+    rng = np.random.default_rng(seed)
+    result = Rollouts()
+    obs, _ = env.reset(seed=seed)
+    for _ in range(episodes):
+        total, length, done = 0.0, 0, False
+        while not done:
+            action = policy(env, obs, rng)
+            if result.ticket is None:
+                grid = env.unwrapped
+                dx, dy = grid.neighbour(action // 12)
+                verdict = grid.judge(dx, dy, 10 * (action % 12))
+                if not verdict.ok:
+                    result.ticket = verdict.transcript()
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += float(reward)
+            length += 1
+            result.labels.update(info["explanation"])
+            done = terminated or truncated
+        result.returns.append(total)
+        result.lengths.append(length)
+        obs, _ = env.reset()
+    return result
+
+
+def save_frame(env_id: str, out: Path, seed: int, steps: int = 8) -> Path:
+    """Drive the rule-aware policy a few steps and save the rendered frame as PNG."""
+    from PIL import Image
+
+    env = gym.make(env_id, render_mode="rgb_array")
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        obs, _, terminated, truncated, _ = env.step(POLICIES["rule-aware"](env, obs, rng))
+        if terminated or truncated:
+            break
+    path = out / f"{env_id.split('/')[-1]}.png"
+    Image.fromarray(env.render()).save(path)
+    env.close()
+    return path
+
+
+def run_explain(episodes: int = 200, seed: int = 0, out: str | Path = "runs/explain") -> int:
+    """Print the table for every GridDrive task and write one frame per task."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"| task | policy | mean return | median return | mean length | most frequent labels "
+          f"({episodes} episodes) |")
+    print("|---|---|---|---|---|---|")
+    tickets = {}
+    for env_id in GRID_TASKS:
+        env = gym.make(env_id)
+        for name, policy in POLICIES.items():
+            r = roll_out(env, policy, episodes, seed)
+            print(f"| {env_id} | {name} | {np.mean(r.returns):.2f} | {np.median(r.returns):.2f} | "
+                  f"{np.mean(r.lengths):.1f} | {r.top_labels()} |")
+            if name == "random" and r.ticket:
+                tickets[env_id] = r.ticket
+        env.close()
+    for env_id, transcript in tickets.items():
+        print(f"\nA ticket in {env_id}, as the dialogue game explains it:")
+        print("  " + transcript.replace("\n", "\n  "))
+    print()
+    for env_id in GRID_TASKS:
+        print(f"frame: {save_frame(env_id, out, seed)}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "xaer explain") -> int:
+    """``xaer explain [--episodes N] [--seed S] [--out DIR]``."""
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=200, help="episodes per policy and task")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="runs/explain", help="folder for the rendered frames")
+    args = parser.parse_args(argv)
+    return run_explain(args.episodes, args.seed, args.out)
