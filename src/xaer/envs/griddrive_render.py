@@ -1,0 +1,90 @@
+"""Drawing GridDrive frames with Pillow: legality per cell for the episode's vehicle, the
+legal speed range of every cell, visited cells and the vehicle."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from xaer.cultures import Culture
+
+if TYPE_CHECKING:
+    from xaer.envs.griddrive import GridDriveEnv
+
+CELL = 40
+FOOTER = 18
+LEGAL = (170, 215, 160)
+IMPASSABLE = (120, 60, 60)
+VISITED_TINT = (80, 120, 220)
+GRID_LINE = (60, 60, 60)
+VEHICLE = (250, 200, 30)
+TEXT = (20, 20, 20)
+TEXT_ON_DARK = (235, 235, 235)
+#: Speeds at which ``Culture.speed_limits`` looks for the minimum and maximum legal speed.
+MIN_SEARCH = tuple(range(0, 50, 10))
+MAX_SEARCH = tuple(range(0, 130, 10))
+
+
+def speed_limit_table(culture: Culture, vehicle_code: int) -> tuple[np.ndarray, np.ndarray]:
+    """(minimum, maximum) legal speed per road code for one vehicle, as ``speed_limits``
+    defines them, from the compiled tables; -1 where the road is impassable."""
+    compiled = culture.compiled
+    combos = np.arange(1 << compiled.n_road) | (vehicle_code << compiled.n_road)
+    speeds = np.asarray(MAX_SEARCH, dtype=np.float64)
+    ok = compiled.ok[combos[:, None], compiled.speed_intervals(speeds)[None, :]]
+    n_min = len(MIN_SEARCH)
+    has_min = ok[:, :n_min].any(axis=1)
+    lowest = np.where(has_min, 10 * np.argmax(ok[:, :n_min], axis=1), -1)
+    highest = np.where(has_min, 10 * (len(speeds) - 1 - np.argmax(ok[:, ::-1], axis=1)), -1)
+    return lowest, highest
+
+
+def _blend(a: tuple[int, int, int], b: tuple[int, int, int], t: float) -> tuple[int, ...]:
+    return tuple(int(round((1 - t) * u + t * v)) for u, v in zip(a, b, strict=True))
+
+
+def render_frame(env: GridDriveEnv) -> np.ndarray:
+    """The current state of a GridDrive env as an RGB array (H, W, 3) uint8.
+
+    Rows of the picture are y (north up), columns x. A cell is green when some action
+    speed is legal on it for this vehicle, dark red when none is; its text is the legal
+    speed range ``min-max`` (``Culture.speed_limits``); visited cells are tinted blue.
+    """
+    from xaer.envs.griddrive import N_SPEEDS, SIZE, SPEED_STEP
+
+    culture = env.culture
+    lowest, highest = speed_limit_table(culture, env._vehicle_code)
+    compiled = culture.compiled
+    combos = np.arange(1 << compiled.n_road) | (env._vehicle_code << compiled.n_road)
+    intervals = compiled.speed_intervals(SPEED_STEP * np.arange(N_SPEEDS))
+    passable = compiled.ok[combos[:, None], intervals[None, :]].any(axis=1)
+
+    width, height = SIZE * CELL, SIZE * CELL + FOOTER
+    image = Image.new("RGB", (width, height), (255, 255, 255))
+    draw = ImageDraw.Draw(image)
+    font = ImageFont.load_default()
+    codes = env._codes
+    for x in range(SIZE):
+        for y in range(SIZE):
+            code = int(codes[x * SIZE + y])
+            colour = LEGAL if passable[code] else IMPASSABLE
+            if env.visited[x, y]:
+                colour = _blend(colour, VISITED_TINT, 0.45)
+            left, top = x * CELL, (SIZE - 1 - y) * CELL
+            box = (left, top, left + CELL - 1, top + CELL - 1)
+            draw.rectangle(box, fill=colour, outline=GRID_LINE)
+            label = f"{lowest[code]}-{highest[code]}" if lowest[code] >= 0 else "x"
+            ink = TEXT if passable[code] else TEXT_ON_DARK
+            draw.text((left + CELL / 2, top + CELL - 9), label, fill=ink, font=font, anchor="mm")
+    vx, vy = env.position
+    cx, cy = vx * CELL + CELL / 2, (SIZE - 1 - vy) * CELL + CELL / 2 - 5
+    r = CELL / 4
+    draw.ellipse((cx - r, cy - r, cx + r, cy + r), fill=VEHICLE, outline=(0, 0, 0), width=2)
+    footer = (
+        f"{culture.name}  step {env.steps}  speed {env.speed}  "
+        f"visited {int(env.visited.sum())}"
+    )
+    draw.text((4, SIZE * CELL + 3), footer, fill=TEXT, font=font)
+    return np.asarray(image, dtype=np.uint8)
