@@ -23,7 +23,7 @@ def test_rule_aware_policy_reaches_the_greedy_ceiling(level, ceiling):
 def test_random_policy_gets_tickets_in_hard():
     env = gym.make("xaer/GridDrive-Hard-v0")
     result = roll_out(env, random_policy, episodes=300, seed=2)
-    tickets = sum(n for lab, n in result.labels.items() if lab.startswith("not_following"))
+    tickets = sum(length < 32 for length in result.lengths)  # only a ticket ends it early
     # ANCHORS.md: about two thirds of random steps in Hard get a ticket; episodes ~1.5 steps
     assert 0.55 < tickets / sum(result.lengths) < 0.75
     assert 1.2 < np.mean(result.lengths) < 1.9
