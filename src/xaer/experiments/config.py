@@ -1,0 +1,315 @@
+"""The configuration of one training run: every field, its default, and its validation.
+
+A :class:`TrainConfig` is what a run folder's ``config.yaml`` holds once resolved: defaults
+that depend on the algorithm (ξ, the agent's hyperparameters) are filled in by
+:meth:`TrainConfig.resolved`, so a run can be reproduced from its folder alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ALGOS = ("dqn", "td3", "sac")
+REPLAYS = ("uniform", "per", "none", "how", "why", "how+why")
+CLUSTER_PRIORITIES = ("sum", "avg", "weighted_avg", None)
+CLUSTER_CHOICES = ("min", "max", "random")
+DROPS = ("oldest", "lowest_priority")
+# Table I's variants: name -> (replay scheme, cluster priority strategy).
+VARIANTS: dict[str, tuple[str, str | None]] = {
+    "baseline": ("none", "sum"),
+    "how": ("how", "sum"),
+    "why": ("why", "sum"),
+    "how+why": ("how+why", "sum"),
+    "how+why-sans-simplicity": ("how+why", None),
+}
+# Replay schemes that cluster by the environment's explanation labels.
+NEEDS_EXPLANATIONS = ("why", "how+why")
+# SPEC §5: ξ per algorithm (the cluster size proportion of the XAER buffer).
+XI_DEFAULTS = {"dqn": 1.0, "td3": 1.0, "sac": 3.0}
+
+
+class ConfigError(ValueError):
+    """A run configuration that names an unknown field or holds an invalid value."""
+
+
+@dataclass
+class TrainConfig:
+    """Every setting of one training run (SPEC §5 defaults; see docs/training.md).
+
+    ``algo=None`` picks DQN for discrete action spaces and SAC for continuous ones when the
+    environment is built; ``variant`` (a Table I name) sets ``replay`` and
+    ``cluster_priority`` together, and is otherwise derived from them.
+    """
+
+    env_id: str
+    algo: str | None = None
+    replay: str | None = None
+    variant: str | None = None
+    seed: int = 0
+    total_steps: int = 40_000_000
+    num_envs: int = 64
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    buffer_size: int = 2**14
+    learning_starts: int = 2**14
+    batch_size: int = 256
+    train_every: int = 64
+    gradient_steps: int = 1
+    xi: float | None = None
+    alpha: float = 0.6
+    beta: float = 0.4
+    eps: float = 1e-6
+    cluster_priority: str | None = "sum"
+    cluster_choice: str = "min"
+    how_window: int = 256
+    drop: str = "oldest"
+    agent: dict[str, Any] = field(default_factory=dict)
+    log_interval: int = 10_000
+    checkpoint_interval: int = 1_000_000
+    threads: int | None = None
+    device: str = "cpu"
+    tensorboard: bool = True
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    # -- validation -------------------------------------------------------------------------
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid field; change nothing."""
+        if not isinstance(self.env_id, str) or not self.env_id:
+            raise ConfigError(f"env_id must be a non-empty string, got {self.env_id!r}")
+        if self.algo is not None and self.algo not in ALGOS:
+            raise ConfigError(f"unknown algo {self.algo!r}; choose one of {list(ALGOS)}")
+        if self.replay is not None and self.replay not in REPLAYS:
+            raise ConfigError(f"unknown replay {self.replay!r}; choose one of {list(REPLAYS)}")
+        if self.variant is not None and self.variant not in (*VARIANTS, "uniform", "per"):
+            names = [*VARIANTS, "uniform", "per"]
+            raise ConfigError(f"unknown variant {self.variant!r}; choose one of {names}")
+        if self.cluster_priority not in CLUSTER_PRIORITIES:
+            raise ConfigError(
+                f"unknown cluster_priority {self.cluster_priority!r}; "
+                f"choose one of {list(CLUSTER_PRIORITIES)} (None = uniform cluster draws)"
+            )
+        _choice("cluster_choice", self.cluster_choice, CLUSTER_CHOICES)
+        _choice("drop", self.drop, DROPS)
+        _integer("seed", self.seed, minimum=0)
+        for name in ("total_steps", "num_envs", "buffer_size", "batch_size", "train_every",
+                     "gradient_steps", "how_window", "log_interval", "checkpoint_interval"):
+            _integer(name, getattr(self, name), minimum=1)
+        _integer("learning_starts", self.learning_starts, minimum=0)
+        if self.threads is not None:
+            _integer("threads", self.threads, minimum=1)
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(
+                f"batch_size ({self.batch_size}) exceeds buffer_size ({self.buffer_size})"
+            )
+        if self.learning_starts < self.batch_size:
+            raise ConfigError(
+                f"learning_starts ({self.learning_starts}) must be at least batch_size "
+                f"({self.batch_size}): the first batch needs that many stored transitions"
+            )
+        if self.xi is not None:
+            _number("xi", self.xi)
+            if self.xi < 1:
+                raise ConfigError(f"xi must be >= 1, got {self.xi}")
+        for name in ("alpha", "beta"):
+            _number(name, getattr(self, name))
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+        _number("eps", self.eps)
+        if self.eps <= 0:
+            raise ConfigError(f"eps must be > 0, got {self.eps}")
+        for name in ("env_kwargs", "agent"):
+            value = getattr(self, name)
+            if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+                raise ConfigError(f"{name} must be a mapping of names to values, got {value!r}")
+        for name in ("tensorboard", "progress"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        if not isinstance(self.device, str):
+            raise ConfigError(f"device must be a string, got {self.device!r}")
+        self._check_variant()
+
+    def _check_variant(self) -> None:
+        if self.variant is None or self.replay is None:
+            return
+        if self.variant in ("uniform", "per"):
+            expected = (self.variant, self.cluster_priority)
+        else:
+            expected = VARIANTS[self.variant]
+        if (self.replay, self.cluster_priority) != expected:
+            raise ConfigError(
+                f"variant {self.variant!r} means replay={expected[0]!r} with "
+                f"cluster_priority={expected[1]!r}, but the config has replay={self.replay!r} "
+                f"with cluster_priority={self.cluster_priority!r}"
+            )
+
+    # -- resolution -------------------------------------------------------------------------
+
+    def with_variant(self) -> TrainConfig:
+        """A copy whose ``replay``, ``cluster_priority`` and ``variant`` agree.
+
+        A given ``variant`` sets the other two; otherwise the variant is named from
+        ``replay`` (default ``"how+why"``) and ``cluster_priority``.
+        """
+        values = dataclasses.asdict(self)
+        if self.variant is not None and self.replay is None:
+            if self.variant in ("uniform", "per"):
+                values["replay"] = self.variant
+            else:
+                values["replay"], values["cluster_priority"] = VARIANTS[self.variant]
+        replay = values["replay"] or "how+why"
+        values["replay"] = replay
+        if values["variant"] is None:
+            values["variant"] = variant_name(replay, values["cluster_priority"])
+        return TrainConfig(**values)
+
+    def resolved(self, algo: str, agent_defaults: Mapping[str, Any]) -> TrainConfig:
+        """The full config of a run of ``algo``: variant, ξ and hyperparameters filled in.
+
+        ``agent_defaults`` are the agent's defaults (``xaer.agents.DEFAULTS[algo]``); keys of
+        ``self.agent`` that are not among them are an error.
+        """
+        if algo not in ALGOS:
+            raise ConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+        if self.algo is not None and self.algo != algo:
+            raise ConfigError(f"config says algo={self.algo!r}, asked to resolve {algo!r}")
+        unknown = sorted(set(self.agent) - set(agent_defaults))
+        if unknown:
+            raise ConfigError(
+                f"unknown {algo} hyperparameter(s) {unknown}; known: {sorted(agent_defaults)}"
+            )
+        for name in _SHARED_WITH_AGENT:
+            if name in self.agent and self.agent[name] != getattr(self, name):
+                raise ConfigError(
+                    f"agent hyperparameter {name}={self.agent[name]!r} differs from the "
+                    f"config's {name}={getattr(self, name)!r}; set it once, at the top level"
+                )
+        values = dataclasses.asdict(self.with_variant())
+        values["algo"] = algo
+        if values["xi"] is None:
+            values["xi"] = XI_DEFAULTS[algo]
+        values["agent"] = {
+            **dict(agent_defaults),
+            **{k: coerce_like(v, agent_defaults[k]) for k, v in self.agent.items()},
+        }
+        for name in _SHARED_WITH_AGENT:
+            if name in agent_defaults:
+                values["agent"][name] = values[name]
+        return TrainConfig(**values)
+
+    # -- (de)serialisation ------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (for YAML): field name -> value."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "config") -> TrainConfig:
+        """Build from a mapping; unknown keys and ill-typed values are a :class:`ConfigError`."""
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"{source}: expected a mapping of fields, got {type(data).__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"{source}: unknown field(s) {unknown}; known: {sorted(known)}")
+        if "env_id" not in data:
+            raise ConfigError(f"{source}: env_id is required")
+        values = {k: _coerce(k, v) for k, v in data.items()}
+        return cls(**values)
+
+    def to_yaml(self, path: str | Path) -> None:
+        """Write the config as YAML (the run folder's ``config.yaml``)."""
+        Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, **overrides: Any) -> TrainConfig:
+        """Read a YAML config file; ``overrides`` (field -> value) replace its values."""
+        path = Path(path)
+        try:
+            data = yaml.safe_load(path.read_text())
+        except OSError as exc:
+            raise ConfigError(f"cannot read config file {path}: {exc}") from None
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"config file {path} is not valid YAML: {exc}") from None
+        data = {} if data is None else data
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"{path}: expected a mapping of fields, got {type(data).__name__}")
+        return cls.from_dict({**data, **overrides}, source=str(path))
+
+
+def variant_name(replay: str, cluster_priority: str | None) -> str:
+    """The Table I variant name of a replay scheme (``"none"`` is the PER baseline)."""
+    if replay == "none":
+        return "baseline"
+    if replay == "how+why" and cluster_priority is None:
+        return "how+why-sans-simplicity"
+    return replay
+
+
+def _coerce(name: str, value: Any) -> Any:
+    # YAML and the command line write 2e6 and 1_000 for integers; accept integral floats.
+    if name in _INT_FIELDS and isinstance(value, float) and value.is_integer():
+        return int(value)
+    if name in _INT_FIELDS and isinstance(value, str):
+        try:
+            number = float(value.replace("_", ""))
+        except ValueError:
+            return value
+        return int(number) if number.is_integer() else value
+    if name in _FLOAT_FIELDS and isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    if name == "cluster_priority" and isinstance(value, str) and value.lower() in ("none", "null"):
+        return None
+    return value
+
+
+def coerce_like(value: Any, default: Any) -> Any:
+    """``value`` converted to the type of ``default`` when it is a number written as text."""
+    if isinstance(value, str) and isinstance(default, int | float) and not isinstance(
+        default, bool
+    ):
+        try:
+            number = float(value.replace("_", ""))
+        except ValueError:
+            return value
+        return int(number) if isinstance(default, int) and number.is_integer() else number
+    return value
+
+
+# Fields the agent also takes as a hyperparameter: the top-level value is passed on.
+_SHARED_WITH_AGENT = ("batch_size",)
+_FLOAT_FIELDS = {"xi", "alpha", "beta", "eps"}
+_INT_FIELDS = {
+    "seed", "total_steps", "num_envs", "buffer_size", "learning_starts", "batch_size",
+    "train_every", "gradient_steps", "how_window", "log_interval", "checkpoint_interval",
+    "threads",
+}
+
+
+def _integer(name: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name} must be an integer, got {value!r}")
+    if value < minimum:
+        raise ConfigError(f"{name} must be >= {minimum}, got {value}")
+
+
+def _number(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+
+
+def _choice(name: str, value: Any, choices: tuple) -> None:
+    if value not in choices:
+        raise ConfigError(f"unknown {name} {value!r}; choose one of {list(choices)}")

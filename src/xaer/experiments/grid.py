@@ -1,0 +1,211 @@
+"""A grid of independent runs (task × algo × variant × seed), spread over processes.
+
+``xaer grid --tasks xaer/GridDrive-Medium-v0 --variants baseline,how+why --seeds 3
+--steps 2e6 --workers 2 --root runs/grid``: one run folder per combination, named
+``<task>__<algo>__<variant>__seed<seed>`` under ``--root``; complete runs are skipped,
+interrupted ones resumed from their checkpoint, so the same command can be rerun until the
+whole grid is done.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as futures
+import multiprocessing
+import os
+import shutil
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from xaer.experiments import runs
+from xaer.experiments.config import ALGOS, VARIANTS, ConfigError, TrainConfig
+
+
+@dataclass(frozen=True)
+class GridRun:
+    """One cell of a grid: its config and its folder."""
+
+    config: TrainConfig
+    run_dir: Path
+
+
+def auto_algos(env_id: str) -> tuple[str, ...]:
+    """The paper's agents for a task: DQN on GridDrive, TD3 and SAC on GraphDrive."""
+    if "GridDrive" in env_id:
+        return ("dqn",)
+    if "GraphDrive" in env_id:
+        return ("td3", "sac")
+    raise ConfigError(f"--algos auto knows GridDrive and GraphDrive tasks, not {env_id!r}; "
+                      f"name the algorithms ({', '.join(ALGOS)})")
+
+
+def plan(tasks: Sequence[str], algos: Sequence[str] | str, variants: Sequence[str],
+         seeds: Sequence[int], total_steps: int, root: str | Path,
+         base: dict[str, Any] | None = None) -> list[GridRun]:
+    """Every run of the grid, in a stable order; ``base`` holds the other config fields."""
+    from xaer.experiments.train import run_name
+
+    base = dict(base or {})
+    for name in ("env_id", "algo", "variant", "seed", "total_steps", "replay",
+                 "cluster_priority"):
+        if name in base:
+            raise ConfigError(f"the grid sets {name} itself; drop it from the base config")
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        raise ConfigError(f"unknown variant(s) {unknown}; choose from {list(VARIANTS)}")
+    out = []
+    for task in tasks:
+        task_algos = auto_algos(task) if algos == "auto" else tuple(algos)
+        for algo in task_algos:
+            if algo not in ALGOS:
+                raise ConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+            for variant in variants:
+                for seed in seeds:
+                    config = TrainConfig(env_id=task, algo=algo, variant=variant, seed=seed,
+                                         total_steps=total_steps, **base).with_variant()
+                    out.append(GridRun(config, Path(root) / run_name(config)))
+    names = [r.run_dir for r in out]
+    if len(set(names)) != len(names):
+        raise ConfigError("the grid names the same run twice; remove duplicate tasks, "
+                          "algorithms, variants or seeds")
+    return out
+
+
+def run_one(config: TrainConfig, run_dir: Path) -> str:
+    """Bring one run to completion: skip it if complete, resume it, or start it afresh."""
+    from xaer.experiments.train import resume, train
+
+    if runs.is_complete(run_dir):
+        return "skipped (complete)"
+    if runs.has_checkpoint(run_dir):
+        resume(run_dir)
+        how = "resumed"
+    else:
+        if run_dir.exists():  # started but stopped before its first checkpoint
+            shutil.rmtree(run_dir)
+        train(config, run_dir)
+        how = "trained"
+    status = runs.read_status(run_dir)
+    if status["complete"]:
+        return f"{how}, complete"
+    return f"{how}, stopped at step {status['steps_done']}"
+
+
+def _worker(config_dict: dict[str, Any], run_dir: str) -> str:
+    return run_one(TrainConfig.from_dict(config_dict), Path(run_dir))
+
+
+def run_grid(grid: Sequence[GridRun], workers: int = 1) -> dict[Path, str]:
+    """Run every cell (``workers`` spawned processes; 1 = in this process); outcome per run.
+
+    A run that fails is reported as ``"failed: <error>"`` and the others go on.
+    """
+    outcomes: dict[Path, str] = {}
+    if workers == 1:
+        for cell in grid:
+            try:
+                outcomes[cell.run_dir] = run_one(cell.config, cell.run_dir)
+            except (ConfigError, RuntimeError, ValueError) as exc:
+                outcomes[cell.run_dir] = f"failed: {exc}"
+            print(f"{cell.run_dir}: {outcomes[cell.run_dir]}", flush=True)
+        return outcomes
+    context = multiprocessing.get_context("spawn")
+    with futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        pending = {pool.submit(_worker, c.config.to_dict(), str(c.run_dir)): c.run_dir
+                   for c in grid}
+        try:
+            for future in futures.as_completed(pending):
+                run_dir = pending[future]
+                try:
+                    outcomes[run_dir] = future.result()
+                except Exception as exc:  # a worker's error, re-raised here
+                    outcomes[run_dir] = f"failed: {exc}"
+                print(f"{run_dir}: {outcomes[run_dir]}", flush=True)
+        except KeyboardInterrupt:
+            # Ctrl-C reached the workers too: each checkpoints and stops; wait for them.
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+    return outcomes
+
+
+def _split(text: str) -> list[str]:
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"3"`` → seeds 0, 1, 2; ``"0,4,7"`` → exactly those."""
+    try:
+        seeds = [int(s) for s in _split(text)] if "," in text else list(range(int(text)))
+    except ValueError:
+        raise ConfigError(f"--seeds expects a count or a comma list of seeds, got {text!r}"
+                          ) from None
+    if not seeds or min(seeds) < 0:
+        raise ConfigError(f"--seeds must name at least one non-negative seed, got {text!r}")
+    return seeds
+
+
+def build_parser(prog: str = "xaer grid") -> argparse.ArgumentParser:
+    """``xaer grid``'s options."""
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tasks", required=True, help="comma list of env ids")
+    parser.add_argument("--algos", default="auto",
+                        help="comma list of dqn,td3,sac, or auto (DQN on GridDrive, TD3 and "
+                             "SAC on GraphDrive; the default)")
+    parser.add_argument("--variants", default=",".join(VARIANTS),
+                        help=f"comma list of {', '.join(VARIANTS)} (default: all)")
+    parser.add_argument("--seeds", default="1", help="a count N (seeds 0..N-1) or a comma list")
+    parser.add_argument("--steps", required=True, help="env steps per run, e.g. 2e6")
+    parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    parser.add_argument("--root", default="runs/grid", help="folder of the run folders")
+    parser.add_argument("--config", metavar="FILE.yaml",
+                        help="other config fields shared by every run (YAML)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="another config field shared by every run (repeatable)")
+    parser.add_argument("--dry-run", action="store_true", help="list the runs and exit")
+    return parser
+
+
+def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
+    """``xaer grid --tasks ... --steps S [--algos ...] [--variants ...] [--seeds N] ...``."""
+    import yaml
+
+    from xaer.experiments.train import _key_value
+
+    args = build_parser(prog).parse_args(argv)
+    try:
+        if args.workers < 1:
+            raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+        base: dict[str, Any] = {}
+        if args.config:
+            base.update(yaml.safe_load(Path(args.config).read_text()) or {})
+        base.update(dict(_key_value(item, "set") for item in args.set))
+        base.setdefault("progress", False)
+        base.setdefault("threads", max(1, (os.cpu_count() or 1) // args.workers))
+        algos = "auto" if args.algos == "auto" else _split(args.algos)
+        grid = plan(_split(args.tasks), algos, _split(args.variants), parse_seeds(args.seeds),
+                    int(float(args.steps)), args.root,
+                    {k: v for k, v in TrainConfig.from_dict(
+                        {"env_id": "-", **base}).to_dict().items()
+                     if k in base})
+    except (ConfigError, OSError, ValueError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{len(grid)} runs under {args.root}", flush=True)
+    if args.dry_run:
+        for cell in grid:
+            state = runs.read_status(cell.run_dir) if cell.run_dir.exists() else None
+            done = "complete" if state and state["complete"] else (
+                f"at step {state['steps_done']}" if state else "not started")
+            print(f"{cell.run_dir}: {done}")
+        return 0
+    try:
+        outcomes = run_grid(grid, args.workers)
+    except KeyboardInterrupt:
+        print("interrupted: rerun the same command to resume", file=sys.stderr)
+        return 130
+    failed = [p for p, o in outcomes.items() if o.startswith("failed")]
+    print(f"{len(grid) - len(failed)} of {len(grid)} runs ok", flush=True)
+    return 1 if failed else 0

@@ -1,0 +1,248 @@
+"""The run folder: its layout, its writers and readers, and checkpoints.
+
+A run folder holds (see docs/training.md, "Run folder")::
+
+    config.yaml         the full resolved TrainConfig
+    episodes.csv        step,return,length,<one column per explanation label>
+    clusters.csv        step,cluster,size,priority_mass,p_cluster,samples
+    status.json         {"steps_done": int, "total_steps": int, "complete": bool}
+    checkpoints/latest.pt
+    tb/                 TensorBoard scalars (when tensorboard is installed)
+
+The CSV files are appended to as training runs and flushed at every checkpoint; a checkpoint
+records their byte lengths so that a resumed run first cuts away rows written after it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from xaer.experiments.config import ConfigError, TrainConfig
+
+CONFIG = "config.yaml"
+EPISODES = "episodes.csv"
+CLUSTERS = "clusters.csv"
+STATUS = "status.json"
+CHECKPOINTS = "checkpoints"
+LATEST = "latest.pt"
+TENSORBOARD = "tb"
+EPISODE_COLUMNS = ("step", "return", "length")
+CLUSTER_COLUMNS = ("step", "cluster", "size", "priority_mass", "p_cluster", "samples")
+CHECKPOINT_FORMAT = "xaer-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that is missing, unreadable, corrupt or belongs to another run."""
+
+
+# -- config and status -----------------------------------------------------------------------
+
+
+def write_config(run_dir: str | Path, config: TrainConfig) -> None:
+    """Write the run's resolved config to ``config.yaml``."""
+    config.to_yaml(Path(run_dir) / CONFIG)
+
+
+def read_config(run_dir: str | Path) -> TrainConfig:
+    """The :class:`TrainConfig` stored in a run folder."""
+    path = Path(run_dir) / CONFIG
+    if not path.is_file():
+        raise ConfigError(f"{run_dir} is not a run folder: {CONFIG} is missing")
+    return TrainConfig.from_yaml(path)
+
+
+def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complete: bool) -> None:
+    """Write ``status.json`` atomically (a reader never sees half a file)."""
+    data = {"steps_done": int(steps_done), "total_steps": int(total_steps),
+            "complete": bool(complete)}
+    _atomic_write_bytes(Path(run_dir) / STATUS, json.dumps(data).encode())
+
+
+def read_status(run_dir: str | Path) -> dict[str, Any]:
+    """``status.json`` of a run folder; a folder without one has done nothing yet."""
+    path = Path(run_dir) / STATUS
+    if not path.is_file():
+        return {"steps_done": 0, "total_steps": None, "complete": False}
+    return json.loads(path.read_text())
+
+
+def is_complete(run_dir: str | Path) -> bool:
+    """Whether the run in ``run_dir`` has finished its step budget."""
+    return bool(read_status(run_dir)["complete"])
+
+
+# -- episodes.csv and clusters.csv -----------------------------------------------------------
+
+
+class CsvLog:
+    """An append-only CSV file with a fixed header, cut back to a byte length on resume."""
+
+    def __init__(self, path: str | Path, columns: Sequence[str], truncate_to: int | None = None):
+        self.path = Path(path)
+        self.columns = tuple(columns)
+        header = ",".join(self.columns) + "\n"
+        if truncate_to is None:
+            self._file = open(self.path, "w", newline="")  # noqa: SIM115 - kept open
+            self._file.write(header)
+        else:
+            if not self.path.is_file():
+                raise CheckpointError(f"{self.path} is missing; cannot resume the run")
+            with open(self.path, "rb") as f:
+                first = f.readline().decode()
+            if first != header:
+                raise CheckpointError(
+                    f"{self.path} has header {first.strip()!r}, expected {header.strip()!r}"
+                )
+            if self.path.stat().st_size < truncate_to:
+                raise CheckpointError(
+                    f"{self.path} is shorter ({self.path.stat().st_size} bytes) than the "
+                    f"checkpoint recorded ({truncate_to} bytes)"
+                )
+            os.truncate(self.path, truncate_to)
+            self._file = open(self.path, "a", newline="")  # noqa: SIM115 - kept open
+
+    def write_text(self, text: str) -> None:
+        """Append already formatted rows (each ending in a newline)."""
+        self._file.write(text)
+
+    def flush(self) -> int:
+        """Flush to disk; return the file's byte length (recorded by checkpoints)."""
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        return self._file.tell()
+
+    def close(self) -> None:
+        """Flush and close the file."""
+        if not self._file.closed:
+            self._file.flush()
+            self._file.close()
+
+
+def format_episode_rows(
+    step: int, returns: np.ndarray, lengths: np.ndarray, label_counts: np.ndarray
+) -> str:
+    """CSV rows of finished episodes that ended at global env step ``step``.
+
+    ``returns`` (E,), ``lengths`` (E,), ``label_counts`` (E, L) integer counts of steps that
+    carried each label. Returns are written with 7 significant digits.
+    """
+    if len(returns) == 0:
+        return ""
+    head = [f"{step},{r:.7g},{n}" for r, n in zip(returns.tolist(), lengths.tolist(), strict=True)]
+    if label_counts.shape[1] == 0:
+        return "\n".join(head) + "\n"
+    tails = label_counts.astype(str)
+    rows = [h + "," + ",".join(t) for h, t in zip(head, tails.tolist(), strict=True)]
+    return "\n".join(rows) + "\n"
+
+
+def format_cluster_rows(step: int, stats: Mapping[str, Mapping[str, Any]]) -> str:
+    """CSV rows of one snapshot of cluster statistics: cluster name -> its figures."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    for name, s in stats.items():
+        writer.writerow([step, name, int(s["size"]), f"{float(s['priority_mass']):.7g}",
+                         f"{float(s['p_cluster']):.7g}", int(s["samples"])])
+    return out.getvalue()
+
+
+def read_episodes(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """``episodes.csv`` as columns: ``step``, ``return``, ``length`` and each label's counts."""
+    return _read_csv(Path(run_dir) / EPISODES, floats=("return",))
+
+
+def read_clusters(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """``clusters.csv`` as columns (``cluster`` as strings)."""
+    return _read_csv(Path(run_dir) / CLUSTERS, floats=("priority_mass", "p_cluster"),
+                     strings=("cluster",))
+
+
+def _read_csv(path: Path, floats: Sequence[str] = (), strings: Sequence[str] = ()
+              ) -> dict[str, np.ndarray]:
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        rows = list(reader)
+    columns: dict[str, np.ndarray] = {}
+    for i, name in enumerate(header):
+        values = [row[i] for row in rows]
+        if name in strings:
+            columns[name] = np.array(values, dtype=str)
+        elif name in floats:
+            columns[name] = np.array(values, dtype=np.float64)
+        else:
+            columns[name] = np.array(values, dtype=np.int64)
+    return columns
+
+
+# -- checkpoints -----------------------------------------------------------------------------
+
+
+def checkpoint_path(run_dir: str | Path) -> Path:
+    """Where the latest checkpoint of a run lives."""
+    return Path(run_dir) / CHECKPOINTS / LATEST
+
+
+def has_checkpoint(run_dir: str | Path) -> bool:
+    """Whether ``run_dir`` holds a checkpoint to resume from."""
+    return checkpoint_path(run_dir).is_file()
+
+
+def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
+    """Write ``state`` as the run's latest checkpoint, atomically (old one kept until done)."""
+    import torch
+
+    path = checkpoint_path(run_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **state}
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    _atomic_write_bytes(path, buffer.getvalue())
+    return path
+
+
+def load_checkpoint(run_dir: str | Path, config: TrainConfig | None = None) -> dict[str, Any]:
+    """Read the run's latest checkpoint; raise :class:`CheckpointError` if it is unusable.
+
+    With ``config``, the checkpoint must have been written by a run of that same config.
+    """
+    import torch
+
+    path = checkpoint_path(run_dir)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}; nothing to resume")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # a truncated or overwritten file raises many kinds of errors
+        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {exc}") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path} is not an xaer checkpoint")
+    if payload.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(
+            f"{path} has checkpoint version {payload.get('version')!r}; this xaer reads "
+            f"version {CHECKPOINT_VERSION}"
+        )
+    if config is not None and payload.get("config") != config.to_dict():
+        raise CheckpointError(
+            f"checkpoint {path} was written by a run with another config than "
+            f"{Path(run_dir) / CONFIG}; refusing to mix them"
+        )
+    return payload
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)

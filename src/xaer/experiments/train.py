@@ -1,0 +1,522 @@
+"""The training loop: one agent, one task, one replay scheme, one seed (``xaer train``).
+
+CleanRL-style and linear: a vector env steps ``num_envs`` copies of the task with one batched
+forward pass of the agent per step; every transition goes into the replay buffer in one call
+(explanations as bit masks, the buffer's fast path); after ``learning_starts`` env steps the
+agent takes ``gradient_steps`` gradient steps of ``batch_size`` per ``train_every`` env steps
+(the paper's replay ratio: one batch of 256 per 64 env steps) and the sampled transitions'
+priorities are updated from their TD errors.
+
+Python API::
+
+    from xaer.experiments.config import TrainConfig
+    from xaer.experiments.train import train, resume
+    run_dir = train(TrainConfig(env_id="xaer/GridDrive-Medium-v0", algo="dqn",
+                                replay="how+why", total_steps=200_000))
+    resume(run_dir)  # continues an interrupted run exactly where its checkpoint left it
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import random
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+from gymnasium.vector import AutoresetMode
+
+from xaer.experiments import runs
+from xaer.experiments.config import NEEDS_EXPLANATIONS, ConfigError, TrainConfig
+
+RECENT_EPISODES = 100  # the progress bar's "recent mean return" window
+
+
+class TrainError(RuntimeError):
+    """A run that cannot start: algorithm and task do not fit, a folder already in use, ..."""
+
+
+# -- building the pieces ---------------------------------------------------------------------
+
+
+def make_envs(env_id: str, num_envs: int, env_kwargs: dict[str, Any] | None = None
+              ) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of ``env_id`` as one vector env that autoresets in the same step.
+
+    xaer tasks use their own NumPy vector env; other ids (CartPole, Pendulum, ...) fall back
+    to Gymnasium's ``SyncVectorEnv``.
+    """
+    import xaer  # noqa: F401 - registers the xaer/ ids
+
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.Error as exc:
+        raise ConfigError(f"unknown env_id {env_id!r}: {exc}") from None
+    kwargs = dict(env_kwargs or {})
+    if spec.vector_entry_point is not None:
+        return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                            autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+    return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs)
+
+
+def explanation_labels(envs: gym.vector.VectorEnv) -> tuple[str, ...]:
+    """The labels a vector env's ``infos["explanation"]`` masks refer to (empty if none)."""
+    labels = getattr(envs, "explanation_labels", None)
+    if labels is None:
+        labels = getattr(envs.unwrapped, "explanation_labels", None)
+    return tuple(labels or ())
+
+
+def pick_algo(algo: str | None, action_space: gym.Space, env_id: str) -> str:
+    """The algorithm of a run: ``algo`` checked against the action space, or chosen by it."""
+    discrete = isinstance(action_space, gym.spaces.Discrete)
+    continuous = isinstance(action_space, gym.spaces.Box)
+    if algo is None:
+        if discrete:
+            return "dqn"
+        if continuous:
+            return "sac"
+        raise TrainError(f"{env_id} has action space {action_space}; no algorithm fits it")
+    if algo == "dqn" and not discrete:
+        raise TrainError(
+            f"algo 'dqn' needs a Discrete action space, but {env_id} has {action_space}; "
+            "use td3 or sac"
+        )
+    if algo in ("td3", "sac") and not continuous:
+        raise TrainError(
+            f"algo {algo!r} needs a continuous (Box) action space, but {env_id} has "
+            f"{action_space}; use dqn"
+        )
+    return algo
+
+
+def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space: gym.Space,
+                labels: Sequence[str]) -> Any:
+    """The replay buffer a resolved config asks for (``replay`` = uniform, per, or XAER)."""
+    from xaer.replay import PrioritizedReplayBuffer, ReplayBuffer, XAReplayBuffer
+
+    common = {"capacity": config.buffer_size, "seed": config.seed}
+    if config.replay == "uniform":
+        return ReplayBuffer(observation_space, action_space, **common)
+    if config.replay == "per":
+        return PrioritizedReplayBuffer(observation_space, action_space, alpha=config.alpha,
+                                       beta=config.beta, eps=config.eps, **common)
+    return XAReplayBuffer(
+        observation_space, action_space, scheme=config.replay, xi=config.xi,
+        alpha=config.alpha, beta=config.beta, eps=config.eps,
+        cluster_priority=config.cluster_priority, cluster_choice=config.cluster_choice,
+        how_window=config.how_window, drop=config.drop,
+        labels=tuple(labels) if labels else None, **common,
+    )
+
+
+# -- the loop --------------------------------------------------------------------------------
+
+
+def train(config: TrainConfig, run_dir: str | Path | None = None,
+          stop_at: int | None = None) -> Path:
+    """Train one run from scratch into ``run_dir`` (default ``runs/<name>``); return it.
+
+    ``stop_at``: stop (with a checkpoint, the run left incomplete and resumable) once that
+    many env steps are done — for time-sliced jobs; :func:`resume` continues the run.
+    """
+    if run_dir is not None and (Path(run_dir) / runs.CONFIG).exists():
+        raise TrainError(f"{run_dir} already holds a run; resume it or pick another folder")
+    envs = make_envs(config.env_id, config.num_envs, config.env_kwargs)
+    try:
+        labels = explanation_labels(envs)
+        algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
+        from xaer.agents import DEFAULTS
+
+        resolved = config.resolved(algo, DEFAULTS[algo])
+        if resolved.replay in NEEDS_EXPLANATIONS and not labels:
+            raise TrainError(
+                f"replay {resolved.replay!r} clusters by explanation, but {config.env_id} "
+                "emits none (its vector env has no explanation_labels); use replay 'how', "
+                "'none', 'per' or 'uniform'"
+            )
+    except BaseException:
+        envs.close()
+        raise
+    run_dir = _new_run_dir(resolved) if run_dir is None else Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    runs.write_config(run_dir, resolved)
+    return _loop(resolved, run_dir, envs, labels, checkpoint=None, stop_at=stop_at)
+
+
+def resume(run_dir: str | Path, stop_at: int | None = None) -> Path:
+    """Continue the run in ``run_dir`` from its latest checkpoint, as if never stopped."""
+    run_dir = Path(run_dir)
+    config = runs.read_config(run_dir)
+    if runs.is_complete(run_dir):
+        return run_dir
+    checkpoint = runs.load_checkpoint(run_dir, config)
+    envs = checkpoint["envs"]
+    return _loop(config, run_dir, envs, explanation_labels(envs), checkpoint, stop_at)
+
+
+def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
+          labels: tuple[str, ...], checkpoint: dict[str, Any] | None,
+          stop_at: int | None) -> Path:
+    import torch
+
+    from xaer.agents import make_agent
+
+    if config.threads is not None:
+        torch.set_num_threads(config.threads)
+    n, n_labels = config.num_envs, len(labels)
+    obs_space, act_space = envs.single_observation_space, envs.single_action_space
+    agent = make_agent(config.algo, obs_space, act_space, seed=config.seed, **config.agent)
+    buffer = make_buffer(config, obs_space, act_space, labels)
+    masks_needed = config.replay in NEEDS_EXPLANATIONS
+    label_bits = np.arange(n_labels, dtype=np.uint64)
+
+    if checkpoint is None:
+        random.seed(config.seed)
+        np.random.seed(config.seed)  # noqa: NPY002 - for library code using the global RNG
+        torch.manual_seed(config.seed)
+        obs, _ = envs.reset(seed=config.seed)
+        steps_done = updates_done = episodes_done = 0
+        next_log, next_checkpoint = config.log_interval, config.checkpoint_interval
+        ep_return = np.zeros(n, dtype=np.float64)
+        ep_length = np.zeros(n, dtype=np.int64)
+        ep_labels = np.zeros((n, n_labels), dtype=np.int64)
+        recent = np.full(RECENT_EPISODES, np.nan)
+        episodes_log = runs.CsvLog(run_dir / runs.EPISODES, (*runs.EPISODE_COLUMNS, *labels))
+        clusters_log = runs.CsvLog(run_dir / runs.CLUSTERS, runs.CLUSTER_COLUMNS)
+    else:
+        try:
+            agent.load_state_dict(checkpoint["agent"])
+            buffer.load_state_dict(checkpoint["buffer"])
+            c = checkpoint["loop"]
+            obs = c["obs"]
+            steps_done, updates_done, episodes_done = (
+                c["steps_done"], c["updates_done"], c["episodes_done"])
+            next_log, next_checkpoint = c["next_log"], c["next_checkpoint"]
+            ep_return, ep_length, ep_labels, recent = (
+                c["ep_return"], c["ep_length"], c["ep_labels"], c["recent"])
+            random.setstate(checkpoint["rng"]["python"])
+            np.random.set_state(checkpoint["rng"]["numpy"])  # noqa: NPY002
+            torch.set_rng_state(checkpoint["rng"]["torch"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+            raise runs.CheckpointError(
+                f"checkpoint of {run_dir} does not fit this run: {type(exc).__name__}: {exc}"
+            ) from None
+        episodes_log = runs.CsvLog(run_dir / runs.EPISODES, (*runs.EPISODE_COLUMNS, *labels),
+                                   truncate_to=c["episodes_bytes"])
+        clusters_log = runs.CsvLog(run_dir / runs.CLUSTERS, runs.CLUSTER_COLUMNS,
+                                   truncate_to=c["clusters_bytes"])
+    runs.write_status(run_dir, steps_done, config.total_steps, complete=False)
+    tb = _tensorboard(run_dir, config, purge_step=steps_done if checkpoint else None)
+    bar = _progress(config, steps_done)
+    end = config.total_steps if stop_at is None else min(stop_at, config.total_steps)
+    since_log_returns: list[float] = []
+    since_log_lengths: list[int] = []
+    t_log, steps_at_log = time.perf_counter(), steps_done
+
+    def save() -> None:
+        loop_state = {
+            "obs": obs, "steps_done": steps_done, "updates_done": updates_done,
+            "episodes_done": episodes_done, "next_log": next_log,
+            "next_checkpoint": next_checkpoint, "ep_return": ep_return,
+            "ep_length": ep_length, "ep_labels": ep_labels, "recent": recent,
+            "episodes_bytes": episodes_log.flush(), "clusters_bytes": clusters_log.flush(),
+        }
+        rng = {"python": random.getstate(), "numpy": np.random.get_state(),  # noqa: NPY002
+               "torch": torch.get_rng_state()}
+        runs.save_checkpoint(run_dir, {
+            "config": config.to_dict(), "agent": agent.state_dict(),
+            "buffer": buffer.state_dict(), "envs": envs, "rng": rng, "loop": loop_state,
+        })
+        runs.write_status(run_dir, steps_done, config.total_steps,
+                          complete=steps_done >= config.total_steps)
+
+    with _stop_on_sigint() as interrupted:
+        try:
+            while steps_done < end and not interrupted():
+                actions = agent.act(obs, steps_done)
+                next_obs, rewards, terminated, truncated, infos = envs.step(actions)
+                done = np.logical_or(terminated, truncated)
+                real_next_obs = _with_final_obs(next_obs, infos, done)
+                masks = infos["explanation"] if n_labels else None
+                buffer.add(obs, actions, rewards, real_next_obs, terminated,
+                           explanations=masks if masks_needed else None)
+                obs = next_obs
+                steps_done += n
+
+                ep_return += rewards
+                ep_length += 1
+                if n_labels:
+                    ep_labels += (np.asarray(masks, dtype=np.uint64)[:, None] >> label_bits) & 1
+                if done.any():
+                    ended = np.flatnonzero(done)
+                    returns, lengths = ep_return[ended], ep_length[ended]
+                    episodes_log.write_text(runs.format_episode_rows(
+                        steps_done, returns, lengths, ep_labels[ended]))
+                    for r in returns.tolist():
+                        recent[episodes_done % RECENT_EPISODES] = r
+                        episodes_done += 1
+                    since_log_returns.extend(returns.tolist())
+                    since_log_lengths.extend(lengths.tolist())
+                    ep_return[ended] = 0.0
+                    ep_length[ended] = 0
+                    ep_labels[ended] = 0
+
+                if steps_done >= config.learning_starts:
+                    due = ((steps_done - config.learning_starts) // config.train_every + 1
+                           ) * config.gradient_steps
+                    while updates_done < due:
+                        batch = buffer.sample(config.batch_size)
+                        td_errors = agent.learn(batch, steps_done)
+                        if config.replay != "uniform":
+                            buffer.update_priorities(batch.indices, td_errors)
+                        updates_done += 1
+
+                if steps_done >= next_log:
+                    stats = _cluster_stats(buffer)
+                    clusters_log.write_text(runs.format_cluster_rows(steps_done, stats))
+                    now = time.perf_counter()
+                    rate = (steps_done - steps_at_log) / max(now - t_log, 1e-9)
+                    if tb is not None:
+                        _log_scalars(tb, steps_done, rate, since_log_returns,
+                                     since_log_lengths, stats, agent, updates_done)
+                    since_log_returns.clear()
+                    since_log_lengths.clear()
+                    t_log, steps_at_log = now, steps_done
+                    if bar is not None:
+                        bar.set_postfix(_postfix(recent, len(stats)), refresh=False)
+                    while next_log <= steps_done:
+                        next_log += config.log_interval
+                if steps_done >= next_checkpoint:
+                    save()
+                    while next_checkpoint <= steps_done:
+                        next_checkpoint += config.checkpoint_interval
+                if bar is not None:
+                    bar.update(n)
+            save()
+        finally:
+            episodes_log.close()
+            clusters_log.close()
+            if tb is not None:
+                tb.close()
+            if bar is not None:
+                bar.close()
+            envs.close()
+    return run_dir
+
+
+def _with_final_obs(next_obs: Any, infos: dict[str, Any], done: np.ndarray) -> Any:
+    """``next_obs`` with each finished episode's final observation in its row."""
+    if not done.any():
+        return next_obs
+    final, has = infos["final_obs"], np.asarray(infos.get("_final_obs", done))
+    rows = np.flatnonzero(has)
+    if isinstance(next_obs, dict):
+        out = {k: v.copy() for k, v in next_obs.items()}
+        for k in out:
+            if isinstance(final, dict):
+                out[k][rows] = final[k][rows]
+            else:
+                for i in rows:  # SyncVectorEnv: one observation object per finished episode
+                    out[k][i] = final[i][k]
+        return out
+    out = next_obs.copy()
+    if isinstance(final, np.ndarray) and final.dtype != object:
+        out[rows] = final[rows]
+    else:
+        for i in rows:
+            out[i] = final[i]
+    return out
+
+
+def _cluster_stats(buffer: Any) -> dict[str, dict[str, Any]]:
+    """Per-cluster figures from the buffer (uniform and PER buffers count as one cluster)."""
+    stats = buffer.cluster_stats() if hasattr(buffer, "cluster_stats") else None
+    if stats is None:
+        return {"all": {"size": len(buffer), "priority_mass": float(len(buffer)),
+                        "p_cluster": 1.0, "samples": 0}}
+    clusters = stats.get("clusters", stats) if isinstance(stats, dict) else stats
+    return {str(name): s for name, s in clusters.items()}
+
+
+def _postfix(recent: np.ndarray, n_clusters: int) -> dict[str, Any]:
+    mean = float(np.nanmean(recent)) if np.isfinite(recent).any() else float("nan")
+    return {"return": f"{mean:.3g}", "clusters": n_clusters}
+
+
+def _log_scalars(tb: Any, step: int, rate: float, returns: list[float], lengths: list[int],
+                 stats: dict[str, dict[str, Any]], agent: Any, updates: int) -> None:
+    tb.add_scalar("charts/steps_per_second", rate, step)
+    tb.add_scalar("charts/gradient_steps", updates, step)
+    if returns:
+        tb.add_scalar("charts/episode_return", float(np.mean(returns)), step)
+        tb.add_scalar("charts/episode_length", float(np.mean(lengths)), step)
+    tb.add_scalar("replay/clusters", len(stats), step)
+    for name, value in getattr(agent, "metrics", {}).items():
+        if isinstance(value, int | float | np.floating | np.integer):
+            tb.add_scalar(f"agent/{name}", float(value), step)
+
+
+def _tensorboard(run_dir: Path, config: TrainConfig, purge_step: int | None) -> Any:
+    if not config.tensorboard:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(run_dir / runs.TENSORBOARD), purge_step=purge_step)
+
+
+def _progress(config: TrainConfig, steps_done: int) -> Any:
+    if not config.progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=config.total_steps, initial=steps_done, unit="step", unit_scale=True,
+                dynamic_ncols=True, mininterval=0.5)
+
+
+@contextmanager
+def _stop_on_sigint():
+    """While active, Ctrl-C asks the loop to stop after its iteration (a second one aborts)."""
+    flag = {"stop": False}
+
+    def handler(signum: int, frame: Any) -> None:
+        if flag["stop"]:
+            raise KeyboardInterrupt
+        flag["stop"] = True
+
+    try:
+        previous = signal.signal(signal.SIGINT, handler)
+    except ValueError:  # not the main thread: no handler, the loop runs to its end
+        previous = None
+    try:
+        yield lambda: flag["stop"]
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
+def _new_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:
+    base = Path(root) / run_name(config)
+    path, k = base, 1
+    while path.exists():
+        k += 1
+        path = base.with_name(f"{base.name}-{k}")
+    return path
+
+
+def run_name(config: TrainConfig) -> str:
+    """A stable folder name for a run: ``<task>__<algo>__<variant>__seed<seed>``."""
+    resolved = config.with_variant()
+    task = resolved.env_id.split("/")[-1]
+    return f"{task}__{resolved.algo or 'auto'}__{resolved.variant}__seed{resolved.seed}"
+
+
+# -- command line ----------------------------------------------------------------------------
+
+_ALIASES = {"env_id": ("--env",), "total_steps": ("--steps",)}
+_DICT_FIELDS = ("env_kwargs", "agent")
+
+
+def build_parser(prog: str = "xaer train") -> argparse.ArgumentParser:
+    """``xaer train``'s options: one per config field, plus ``--config`` and ``--resume``."""
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="Train one agent on one task; every TrainConfig field is an option "
+                    "(values are YAML: 2e6, true, null). See docs/training.md.",
+    )
+    parser.add_argument("--config", metavar="FILE.yaml", help="read fields from a YAML file "
+                        "(options given here override it)")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
+    parser.add_argument("--run-dir", metavar="DIR", help="where to write the run "
+                        "(default runs/<task>__<algo>__<variant>__seed<seed>)")
+    parser.add_argument("--stop-at", metavar="STEPS", help="stop with a checkpoint once this "
+                        "many env steps are done; resume later with --resume")
+    fields = parser.add_argument_group("config fields")
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        names = (*_ALIASES.get(f.name, ()), flag)
+        if f.name in _DICT_FIELDS:
+            fields.add_argument(*names, dest=f.name, action="append", metavar="KEY=VALUE",
+                                help=f"{f.name} entry (repeatable)")
+        else:
+            default = f.default if f.default is not dataclasses.MISSING else None
+            fields.add_argument(*names, dest=f.name, metavar="VALUE",
+                                help=f"default: {default}")
+    return parser
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The TrainConfig an ``xaer train`` command line describes (YAML file, then options)."""
+    overrides: dict[str, Any] = {}
+    for f in dataclasses.fields(TrainConfig):
+        value = getattr(args, f.name)
+        if value is None:
+            continue
+        if f.name in _DICT_FIELDS:
+            overrides[f.name] = dict(_key_value(item, f.name) for item in value)
+        elif f.name in ("env_id", "algo", "replay", "variant", "cluster_priority",
+                        "cluster_choice", "drop", "device"):
+            overrides[f.name] = None if value.lower() in ("none", "null") else value
+        else:
+            overrides[f.name] = _yaml_value(value, f.name)
+    if args.config:
+        return TrainConfig.from_yaml(args.config, **overrides)
+    return TrainConfig.from_dict(overrides, source="command line")
+
+
+def _key_value(item: str, name: str) -> tuple[str, Any]:
+    key, sep, value = item.partition("=")
+    if not sep or not key:
+        raise ConfigError(f"--{name.replace('_', '-')} expects KEY=VALUE, got {item!r}")
+    return key, _yaml_value(value, key)
+
+
+def _yaml_value(text: str, name: str) -> Any:
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise ConfigError(f"cannot read the value {text!r} of {name}") from None
+    if isinstance(value, str):  # YAML 1.1 reads 1e-3 as text; a number is meant
+        try:
+            number = float(value.replace("_", ""))
+        except ValueError:
+            return value
+        return int(number) if number.is_integer() and "." not in value else number
+    return value
+
+
+def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
+    """``xaer train [--config FILE.yaml] [--FIELD VALUE ...] | --resume RUN_DIR``."""
+    parser = build_parser(prog)
+    args = parser.parse_args(argv)
+    try:
+        stop_at = None if args.stop_at is None else int(float(args.stop_at))
+        if args.resume:
+            given = [f.name for f in dataclasses.fields(TrainConfig)
+                     if getattr(args, f.name) is not None]
+            if given or args.config or args.run_dir:
+                parser.error("--resume takes the run's own config; drop "
+                             + ", ".join(["--config"] * bool(args.config)
+                                         + ["--run-dir"] * bool(args.run_dir)
+                                         + ["--" + g.replace("_", "-") for g in given]))
+            run_dir = resume(args.resume, stop_at=stop_at)
+        else:
+            run_dir = train(config_from_args(args), args.run_dir, stop_at=stop_at)
+    except (ConfigError, TrainError, runs.CheckpointError, ValueError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    status = runs.read_status(run_dir)
+    state = "complete" if status["complete"] else "stopped (resume with --resume)"
+    print(f"{run_dir}: {status['steps_done']} of {status['total_steps']} steps, {state}")
+    return 0
