@@ -1,0 +1,232 @@
+"""DQN with the paper's Rainbow parts, each switchable: dueling head, double Q, distributional
+(C51) values. With an XAER buffer this is XADQN; with ``PrioritizedReplayBuffer`` DQN-PER."""
+
+from __future__ import annotations
+
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from torch import nn
+from torch.nn import functional as F
+
+from xaer.agents.base import Agent, hard_update, require
+from xaer.agents.networks import QNetwork
+
+DQN_DEFAULTS = MappingProxyType(
+    {
+        "hidden_sizes": (256, 256),
+        "dueling": True,
+        "double_q": True,
+        "distributional": True,
+        "num_atoms": 21,
+        "v_min": -1.0,
+        "v_max": 32.0,
+        "gamma": 0.99,
+        "learning_rate": 5e-4,
+        "max_grad_norm": 40.0,
+        "target_update_interval": 500,
+        "epsilon_start": 1.0,
+        "epsilon_end": 0.02,
+        "epsilon_decay_steps": 10_000,
+        "batch_size": 256,
+    }
+)
+
+
+def project_distribution(
+    next_probs: torch.Tensor,
+    reward: torch.Tensor,
+    discount: torch.Tensor,
+    support: torch.Tensor,
+) -> torch.Tensor:
+    """Project the distribution of ``reward + discount · Z`` back onto the fixed ``support``.
+
+    ``next_probs`` (B, K) are the probabilities of Z on ``support`` (K,), evenly spaced;
+    ``reward`` and ``discount`` are (B,). Each shifted atom is clipped into the support range and
+    its mass split between the two nearest atoms in proportion to closeness (C51's projection):
+    atom i receives ``Σ_j p_j · max(0, 1 − |b_j − i|)`` with b_j the shifted atom j in units of
+    the atom spacing. A shifted atom that lands exactly on an atom gives it all its mass.
+    """
+    v_min, v_max = support[0], support[-1]
+    delta = (v_max - v_min) / (support.numel() - 1)
+    shifted = (reward[:, None] + discount[:, None] * support[None, :]).clamp(v_min, v_max)
+    position = (shifted - v_min) / delta  # (B, K) fractional atom index of each shifted atom
+    index = torch.arange(support.numel(), device=support.device, dtype=support.dtype)
+    share = (1.0 - (position[:, :, None] - index[None, None, :]).abs()).clamp_(min=0.0)
+    return (next_probs[:, :, None] * share).sum(dim=1)
+
+
+class DQNAgent(Agent):
+    """Deep Q-learning on a ``Discrete`` action space.
+
+    Options (see ``DQN_DEFAULTS``): ``dueling``, ``double_q`` (online network picks the next
+    action, target network values it), ``distributional`` (``num_atoms`` atoms on
+    [``v_min``, ``v_max``], per-sample cross-entropy loss; otherwise a Huber loss on Q), a hard
+    target copy every ``target_update_interval`` environment steps, ε-greedy exploration from
+    ``epsilon_start`` to ``epsilon_end`` linearly over ``epsilon_decay_steps`` steps, and
+    gradient-norm clipping at ``max_grad_norm`` (0 disables it; 40 is RLlib's DQN default).
+    """
+
+    algo = "dqn"
+    defaults = DQN_DEFAULTS
+
+    def _check_action_space(self, action_space: spaces.Space) -> None:
+        if not isinstance(action_space, spaces.Discrete):
+            raise TypeError(
+                f"dqn needs a Discrete action space, got {action_space}; use td3 or sac for Box"
+            )
+        if int(action_space.start) != 0:
+            raise ValueError(f"dqn needs a Discrete space starting at 0, got {action_space}")
+
+    def _check_config(self, config: dict[str, Any]) -> None:
+        super()._check_config(config)
+        require(config["num_atoms"] >= 2, "dqn num_atoms must be >= 2")
+        require(config["v_min"] < config["v_max"], "dqn v_min must be < v_max")
+        require(config["target_update_interval"] >= 1, "dqn target_update_interval must be >= 1")
+        require(config["epsilon_decay_steps"] >= 0, "dqn epsilon_decay_steps must be >= 0")
+        require(config["max_grad_norm"] >= 0, "dqn max_grad_norm must be >= 0")
+        for name in ("epsilon_start", "epsilon_end"):
+            require(0.0 <= config[name] <= 1.0, f"dqn {name} must be in [0, 1]")
+
+    def _build(self) -> None:
+        c = self.config
+        self.n_actions = int(self.action_space.n)
+        atoms = c["num_atoms"] if c["distributional"] else 1
+        self.q_net = QNetwork(
+            self.obs_dim, self.n_actions, c["hidden_sizes"], dueling=c["dueling"], num_atoms=atoms
+        )
+        self.target_net = QNetwork(
+            self.obs_dim, self.n_actions, c["hidden_sizes"], dueling=c["dueling"], num_atoms=atoms
+        )
+        self.target_net.load_state_dict(self.q_net.state_dict())
+        self.target_net.requires_grad_(False)
+        self._target_period = 0
+
+    def _optimizers_built(self) -> None:
+        c = self.config
+        self.support = torch.linspace(c["v_min"], c["v_max"], c["num_atoms"], device=self.device)
+        self.optimizer = torch.optim.Adam(
+            self.q_net.parameters(), lr=c["learning_rate"], fused=True
+        )
+
+    def _modules(self) -> dict[str, nn.Module]:
+        return {"q_net": self.q_net, "target_net": self.target_net}
+
+    def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {"optimizer": self.optimizer}
+
+    def _counters(self) -> dict[str, int]:
+        return {**super()._counters(), "target_period": self._target_period}
+
+    def _set_counters(self, counters: Any) -> None:
+        super()._set_counters(counters)
+        self._target_period = int(counters["target_period"])
+
+    def epsilon(self, step: int) -> float:
+        """Exploration rate at environment step ``step`` (linear decay, then constant)."""
+        c = self.config
+        if c["epsilon_decay_steps"] == 0:
+            return c["epsilon_end"]
+        fraction = min(1.0, max(0, step) / c["epsilon_decay_steps"])
+        return c["epsilon_start"] + fraction * (c["epsilon_end"] - c["epsilon_start"])
+
+    def _q_values(self, net: QNetwork, obs: torch.Tensor) -> torch.Tensor:
+        """Expected action values (B, n_actions)."""
+        out = net(obs)
+        if not self.config["distributional"]:
+            return out.squeeze(-1)
+        return torch.softmax(out, dim=-1) @ self.support
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        """Expected Q values (N, n_actions) of the online network, for inspection and logging."""
+        with torch.inference_mode():
+            return self._q_values(self.q_net, self._obs_tensor(obs)).cpu().numpy()
+
+    def act(self, obs: np.ndarray, step: int, deterministic: bool = False) -> np.ndarray:
+        """ε-greedy actions (N,) int64; ``deterministic`` is greedy and draws no random numbers.
+
+        Exploration draws the same random numbers every call (a coin and a random action per
+        environment), whatever ε is, so a resumed run continues the same random sequence.
+        """
+        obs_t = self._obs_tensor(obs)
+        n = obs_t.shape[0]
+        if deterministic:
+            explore, random_actions = np.zeros(n, dtype=bool), None
+        else:
+            explore = self.np_random.random(n) < self.epsilon(step)
+            random_actions = self.np_random.integers(self.n_actions, size=n)
+        if explore.all():
+            return random_actions
+        with torch.inference_mode():
+            greedy = self._q_values(self.q_net, obs_t).argmax(dim=1).cpu().numpy()
+        if random_actions is None:
+            return greedy
+        return np.where(explore, random_actions, greedy)
+
+    def learn(self, batch: Any, step: int) -> np.ndarray:
+        """One gradient step; returns |TD error| (or the cross-entropy if distributional)."""
+        c = self.config
+        obs, action, reward, next_obs, not_done, weights = self._common_tensors(batch)
+        size = obs.shape[0]
+        action = np.asarray(action)
+        if action.shape != (size,) or not np.issubdtype(action.dtype, np.integer):
+            raise ValueError(f"batch action must be integers of shape ({size},), got "
+                             f"{action.dtype} {action.shape}")
+        if size and (action.min() < 0 or action.max() >= self.n_actions):
+            raise ValueError(f"batch action outside Discrete({self.n_actions})")
+        action_t = torch.from_numpy(action).to(self.device, torch.int64)
+        rows = torch.arange(size, device=self.device)
+        discount = c["gamma"] * not_done
+
+        with torch.no_grad():
+            target_out = self.target_net(next_obs)
+            if c["distributional"]:
+                target_probs = torch.softmax(target_out, dim=-1)
+                if c["double_q"]:
+                    next_action = self._q_values(self.q_net, next_obs).argmax(dim=1)
+                else:
+                    next_action = (target_probs @ self.support).argmax(dim=1)
+                target = project_distribution(
+                    target_probs[rows, next_action], reward, discount, self.support
+                )
+            else:
+                target_q = target_out.squeeze(-1)
+                if c["double_q"]:
+                    next_action = self._q_values(self.q_net, next_obs).argmax(dim=1)
+                else:
+                    next_action = target_q.argmax(dim=1)
+                target = reward + discount * target_q[rows, next_action]
+
+        out = self.q_net(obs)[rows, action_t]  # (B, atoms)
+        if c["distributional"]:
+            per_sample = -(target * F.log_softmax(out, dim=-1)).sum(dim=-1)
+            loss = (weights * per_sample).mean()
+            td_error = per_sample.detach()
+            q_taken = torch.softmax(out.detach(), dim=-1) @ self.support
+        else:
+            q_taken = out.squeeze(-1)
+            loss = (weights * F.smooth_l1_loss(q_taken, target, reduction="none")).mean()
+            td_error = (q_taken.detach() - target).abs()
+
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if c["max_grad_norm"] > 0:
+            nn.utils.clip_grad_norm_(self.q_net.parameters(), c["max_grad_norm"], foreach=True)
+        self.optimizer.step()
+        self.gradient_steps += 1
+
+        period = int(step) // c["target_update_interval"]
+        if period > self._target_period:
+            hard_update(self.target_net, self.q_net)
+            self._target_period = period
+
+        self.metrics = {
+            "loss": loss.item(),
+            "q_mean": float(q_taken.mean()),
+            "td_error_mean": float(td_error.mean()),
+            "epsilon": self.epsilon(step),
+        }
+        return self._td_errors(td_error)

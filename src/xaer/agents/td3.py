@@ -1,0 +1,132 @@
+"""TD3 (twin delayed deep deterministic policy gradient). With an XAER buffer this is XATD3;
+with ``PrioritizedReplayBuffer`` TD3-PER."""
+
+from __future__ import annotations
+
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from xaer.agents.base import ContinuousAgent, require, soft_update
+from xaer.agents.networks import DeterministicActor, TwinCritic
+
+TD3_DEFAULTS = MappingProxyType(
+    {
+        "hidden_sizes": (400, 300),
+        "gamma": 0.999,
+        "actor_learning_rate": 1e-3,
+        "critic_learning_rate": 1e-3,
+        "tau": 1e-4,
+        "policy_delay": 2,
+        "exploration_noise": 0.1,
+        "target_noise": 0.2,
+        "target_noise_clip": 0.5,
+        "random_steps": 10_000,
+        "batch_size": 256,
+    }
+)
+
+
+class TD3Agent(ContinuousAgent):
+    """TD3 on a 1-d ``Box`` action space.
+
+    The actor and the twin critics are MLPs of ``hidden_sizes``. Actions are uniform random for
+    the first ``random_steps`` environment steps, then the actor's plus Gaussian noise of standard
+    deviation ``exploration_noise`` (in units of half the action range), clipped to the bounds.
+    Critics regress on ``r + γ·(1 − terminated)·min(Q1', Q2')(s', π'(s') + clipped noise)``,
+    weighted by the importance weights; the actor and the soft (τ) target updates run every
+    ``policy_delay`` gradient steps. The |TD error| returned is the mean over the two critics.
+    """
+
+    algo = "td3"
+    defaults = TD3_DEFAULTS
+
+    def _check_config(self, config: dict[str, Any]) -> None:
+        super()._check_config(config)
+        require(0.0 < config["tau"] <= 1.0, "td3 tau must be in (0, 1]")
+        require(config["policy_delay"] >= 1, "td3 policy_delay must be >= 1")
+        require(config["random_steps"] >= 0, "td3 random_steps must be >= 0")
+        for name in ("exploration_noise", "target_noise", "target_noise_clip"):
+            require(config[name] >= 0.0, f"td3 {name} must be >= 0")
+
+    def _build(self) -> None:
+        hidden = self.config["hidden_sizes"]
+        self.actor = DeterministicActor(self.obs_dim, self.act_dim, hidden)
+        self.critic = TwinCritic(self.obs_dim, self.act_dim, hidden)
+        self.actor_target = DeterministicActor(self.obs_dim, self.act_dim, hidden)
+        self.critic_target = TwinCritic(self.obs_dim, self.act_dim, hidden)
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor_target.requires_grad_(False)
+        self.critic_target.requires_grad_(False)
+
+    def _optimizers_built(self) -> None:
+        c = self.config
+        self.actor_optimizer = torch.optim.Adam(
+            self.actor.parameters(), lr=c["actor_learning_rate"], fused=True
+        )
+        self.critic_optimizer = torch.optim.Adam(
+            self.critic.parameters(), lr=c["critic_learning_rate"], fused=True
+        )
+
+    def _modules(self) -> dict[str, nn.Module]:
+        return {
+            "actor": self.actor,
+            "critic": self.critic,
+            "actor_target": self.actor_target,
+            "critic_target": self.critic_target,
+        }
+
+    def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {"actor": self.actor_optimizer, "critic": self.critic_optimizer}
+
+    def act(self, obs: np.ndarray, step: int, deterministic: bool = False) -> np.ndarray:
+        """Actions (N, act_dim) float32 within the bounds; ``deterministic`` gives the actor's
+        own action and draws no random numbers."""
+        obs_t = self._obs_tensor(obs)
+        n = obs_t.shape[0]
+        if not deterministic and step < self.config["random_steps"]:
+            return self._to_env_action(self._random_unit_actions(n))
+        with torch.inference_mode():
+            unit = self.actor(obs_t).cpu().numpy()
+        if not deterministic:
+            noise = self.np_random.normal(0.0, self.config["exploration_noise"], unit.shape)
+            unit = np.clip(unit + noise, -1.0, 1.0)
+        return self._to_env_action(unit)
+
+    def learn(self, batch: Any, step: int) -> np.ndarray:
+        """One critic step (and every ``policy_delay`` steps one actor step and target update)."""
+        c = self.config
+        obs, action, reward, next_obs, not_done, weights = self._common_tensors(batch)
+        action_t = self._unit_action_tensor(action, obs.shape[0])
+
+        with torch.no_grad():
+            noise = torch.randn(
+                action_t.shape, generator=self.torch_generator, device=self.device
+            ).mul_(c["target_noise"]).clamp_(-c["target_noise_clip"], c["target_noise_clip"])
+            next_action = (self.actor_target(next_obs) + noise).clamp_(-1.0, 1.0)
+            next_q = self.critic_target(next_obs, next_action).min(dim=0).values
+            target = reward + c["gamma"] * not_done * next_q
+
+        q = self.critic(obs, action_t)  # (2, B)
+        errors = q - target
+        critic_loss = (weights * errors.square()).mean(dim=1).sum()
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_optimizer.step()
+        self.gradient_steps += 1
+
+        self.metrics["critic_loss"] = critic_loss.item()
+        self.metrics["q_mean"] = float(q.detach().mean())
+        if self.gradient_steps % c["policy_delay"] == 0:
+            actor_loss = -self.critic(obs, self.actor(obs))[0].mean()
+            self.actor_optimizer.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_optimizer.step()
+            soft_update(self.actor_target, self.actor, c["tau"])
+            soft_update(self.critic_target, self.critic, c["tau"])
+            self.metrics["actor_loss"] = actor_loss.item()
+        return self._td_errors(errors.detach().abs().mean(dim=0))
