@@ -1,0 +1,128 @@
+"""Pillow rendering of a GraphDrive environment: roads coloured by their legality for this
+vehicle at its current speed, visited roads, junctions, the car and its heading."""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from xaer.cultures import Culture
+from xaer.envs.graphdrive_kernels import (
+    CLOSEST,
+    CULTURE_MAX_SPEED,
+    GOAL,
+    HEADING,
+    MIN_SPEED,
+    NJ,
+    NR,
+    ROAD,
+    SPEED,
+    SPEED_RANGE,
+    STEPS,
+    VEHICLE,
+    GraphDriveState,
+    GraphDriveTables,
+    X,
+    Y,
+)
+from xaer.envs.roadnet import MAP_SIZE
+
+LEGAL = (40, 160, 70)
+WRONG_SPEED = (240, 150, 20)
+IMPASSABLE = (200, 40, 40)
+VISITED = (150, 190, 255)
+JUNCTION = (225, 225, 225)
+JUNCTION_VISITED = (175, 175, 175)
+GOAL_OUTLINE = (40, 90, 220)
+CAR = (20, 20, 20)
+BACKGROUND = (255, 255, 255)
+MARGIN = 2.0  # metres shown around the map
+
+
+@cache
+def _limits(culture: Culture, combo: int) -> tuple[int | None, int | None]:
+    n_road = len(culture.road_properties)
+    road = culture.road_dict((combo >> np.arange(n_road)) & 1 == 1)
+    n_vehicle = len(culture.vehicle_properties)
+    vehicle = culture.vehicle_dict((combo >> (n_road + np.arange(n_vehicle))) & 1 == 1)
+    return culture.speed_limits(road, vehicle)
+
+
+def road_legality(tables: GraphDriveTables, state: GraphDriveState, i: int) -> list[str]:
+    """For each road of env ``i``: ``"legal"`` at the current speed, ``"impassable"`` for this
+    vehicle at any speed (CULTURES.md speed limits), or ``"wrong_speed"``."""
+    speed = CULTURE_MAX_SPEED * (state.car[i, SPEED] - MIN_SPEED) / SPEED_RANGE
+    interval = int(np.searchsorted(tables.thresholds, speed, side="left"))
+    vehicle_bits = int(state.stat[i, VEHICLE]) << tables.n_road
+    out = []
+    for r in range(int(state.stat[i, NR])):
+        combo = int(state.codes[i, r]) | vehicle_bits
+        if tables.ok[combo, interval]:
+            out.append("legal")
+        elif _limits(tables.culture, combo)[0] is None:
+            out.append("impassable")
+        else:
+            out.append("wrong_speed")
+    return out
+
+
+def render_frame(
+    tables: GraphDriveTables, state: GraphDriveState, i: int = 0, size: int = 512
+) -> np.ndarray:
+    """An RGB frame (size, size, 3) uint8 of env ``i``."""
+    scale = size / (MAP_SIZE + 2 * MARGIN)
+
+    def px(x: float, y: float) -> tuple[float, float]:
+        return (x + MARGIN) * scale, size - (y + MARGIN) * scale
+
+    image = Image.new("RGB", (size, size), BACKGROUND)
+    draw = ImageDraw.Draw(image)
+    nj, nr = int(state.stat[i, NJ]), int(state.stat[i, NR])
+    jxy = state.jxy[i]
+    ends = state.ends[i]
+    legality = road_legality(tables, state, i)
+    colours = {"legal": LEGAL, "wrong_speed": WRONG_SPEED, "impassable": IMPASSABLE}
+    width = max(2, int(0.25 * scale))
+    for r in range(nr):
+        if state.vroad[i, r]:
+            a, b = ends[r]
+            draw.line([px(*jxy[a]), px(*jxy[b])], fill=VISITED, width=3 * width)
+    current = int(state.stat[i, ROAD])
+    for r in range(nr):
+        a, b = ends[r]
+        w = 2 * width if r == current else width
+        draw.line([px(*jxy[a]), px(*jxy[b])], fill=colours[legality[r]], width=w)
+    radius = 1.0 * scale
+    goal = int(state.stat[i, GOAL])
+    for j in range(nj):
+        cx, cy = px(*jxy[j])
+        fill = JUNCTION_VISITED if state.vjunc[i, j] else JUNCTION
+        outline = GOAL_OUTLINE if j == goal else (120, 120, 120)
+        draw.ellipse(
+            [cx - radius, cy - radius, cx + radius, cy + radius],
+            fill=fill,
+            outline=outline,
+            width=3 if j == goal else 1,
+        )
+    # the car: a triangle pointing along its heading
+    x, y, theta = state.car[i, X], state.car[i, Y], state.car[i, HEADING]
+    length, half = 0.6, 0.3
+    tip = (x + length * math.cos(theta), y + length * math.sin(theta))
+    left = (x - 0.3 * math.cos(theta) - half * math.sin(theta),
+            y - 0.3 * math.sin(theta) + half * math.cos(theta))
+    right = (x - 0.3 * math.cos(theta) + half * math.sin(theta),
+             y - 0.3 * math.sin(theta) - half * math.cos(theta))
+    draw.polygon([px(*tip), px(*left), px(*right)], fill=CAR)
+    speed = CULTURE_MAX_SPEED * (state.car[i, SPEED] - MIN_SPEED) / SPEED_RANGE
+    combo = int(state.codes[i, current]) | (int(state.stat[i, VEHICLE]) << tables.n_road)
+    low, high = _limits(tables.culture, combo)
+    allowed = "impassable" if low is None else f"legal {low}-{high}"
+    text = (
+        f"step {int(state.stat[i, STEPS])}  speed {speed:.0f}  road {current}: {allowed}  "
+        f"junction {int(state.stat[i, CLOSEST])}"
+    )
+    draw.text((4, 4), text, fill=(0, 0, 0))
+    return np.asarray(image, dtype=np.uint8)
