@@ -145,8 +145,10 @@ def test_rewards_and_labels_follow_the_dialogue_game(culture: str) -> None:
         if not verdict.ok:
             counts["ticket"] += 1
             assert reward == -1.0 and terminated and not truncated
-            assert info["explanation"] == tuple(ticket_label(k) for k in verdict.explanation)
-            assert set(info["explanation"]) <= set(env.explanation_labels)
+            expected = {ticket_label(k) for k in verdict.explanation}
+            assert info["explanation"] == tuple(
+                label for label in env.explanation_labels if label in expected
+            )
         elif was_visited:
             counts["visited"] += 1
             assert reward == 0.0 and not terminated

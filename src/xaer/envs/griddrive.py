@@ -132,8 +132,11 @@ class GridDriveEnv(gym.Env):
         self._interval = compiled.speed_intervals(speeds).tolist()
         self._ok = compiled.ok
         self._explanation_id = compiled.explanation_id
+        # ticket labels in ``explanation_labels`` order, so a tuple equals its decoded mask
+        order = {label: i for i, label in enumerate(self.explanation_labels)}
         self._tickets = tuple(
-            tuple(ticket_label(k) for k in e) for e in compiled.explanations
+            tuple(sorted((ticket_label(k) for k in e), key=lambda x: order.get(x, len(order))))
+            for e in compiled.explanations
         )
         self._road_bits = (
             (np.arange(1 << self.n_road)[:, None] >> np.arange(self.n_road)) & 1

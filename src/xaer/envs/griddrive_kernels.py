@@ -1,0 +1,213 @@
+"""Compiled kernels of the vectorised GridDrive: step and reset every environment in one
+call, drawing road cells lazily and updating the observation rows incrementally.
+
+A map is a pure function of its episode key, so a kernel draws only the cells it needs:
+the 4 neighbours of the vehicle (what the observation shows and where the next step can
+go). A reset draws the vehicle, the start cell and 4 cells; a step reuses the cell it left
+and draws at most 3. The 450 map floats of an observation row are touched only where they
+change: the visited and position channels of the cells the episode went through.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from xaer.rng import draw_property_code, draw_uniform, mix64
+
+SIZE = 15
+N_CELLS = SIZE * SIZE
+N_SPEEDS = 12
+MAX_STEPS = 32
+SPEED_STEP = 10
+MAX_SPEED = 120.0
+STREAM_ROADS = 1
+STREAM_VEHICLE = 2
+STREAM_START = 3
+
+
+def neighbour_table() -> np.ndarray:
+    """(225, 4) cell index of the N, S, E, W neighbour of each cell (toroidal)."""
+    cells = np.arange(N_CELLS)
+    x, y = cells // SIZE, cells % SIZE
+    table = np.empty((N_CELLS, 4), dtype=np.int64)
+    table[:, 0] = x * SIZE + (y + 1) % SIZE
+    table[:, 1] = x * SIZE + (y - 1) % SIZE
+    table[:, 2] = ((x + 1) % SIZE) * SIZE + y
+    table[:, 3] = ((x - 1) % SIZE) * SIZE + y
+    return table
+
+
+@nb.njit(cache=True, inline="always")
+def episode_key_of(seed_key: np.uint64, episode: np.int64) -> np.uint64:
+    """The key of one (seed key, episode number) pair, as ``xaer.rng.episode_keys``."""
+    return mix64(seed_key ^ mix64(np.uint64(episode)))
+
+
+@nb.njit(cache=True, inline="always")
+def _cell_code(key, cell, start, road_probs, road_unless):
+    if cell == start:
+        return np.int64(0)
+    return draw_property_code(key, STREAM_ROADS, cell, road_probs, road_unless)
+
+
+@nb.njit(cache=True, inline="always")
+def _write_roads(obs, i, roads_off, n_road, codes_row, road_bits):
+    for d in range(4):
+        code = codes_row[d]
+        base = roads_off + d * n_road
+        for j in range(n_road):
+            obs[i, base + j] = road_bits[code, j]
+
+
+@nb.njit(cache=True)
+def reset_env(
+    i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
+    road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits, neighbours,
+    n_road, n_vehicle, roads_off, map_off, pos_off,
+):
+    """Start episode ``episodes[i]`` of env ``i``: clear the last episode's map floats, draw
+    vehicle, start cell and its 4 neighbours, and write the observation row.
+
+    ``state[i]`` = (position cell, speed level, steps, trail length, vehicle combo bits,
+    current cell code, start cell).
+    """
+    pos = state[i, 0]
+    for k in range(state[i, 3]):
+        c = trail[i, k]
+        visited[i, c] = False
+        obs[i, map_off + 2 * c] = 0.0
+    obs[i, map_off + 2 * pos + 1] = 0.0
+
+    key = episode_key_of(seed_keys[i], episodes[i])
+    vcode = draw_property_code(key, STREAM_VEHICLE, 0, vehicle_probs, vehicle_unless)
+    start = np.int64(draw_uniform(key, STREAM_START, 0) * N_CELLS)
+    if start >= N_CELLS:
+        start = N_CELLS - 1
+    state[i, 0] = start
+    state[i, 1] = 0
+    state[i, 2] = 0
+    state[i, 3] = 1
+    state[i, 4] = vcode << n_road
+    state[i, 5] = 0
+    state[i, 6] = start
+    trail[i, 0] = start
+    visited[i, start] = True
+    obs[i, map_off + 2 * start] = 1.0
+    obs[i, map_off + 2 * start + 1] = 1.0
+    for j in range(n_vehicle):
+        obs[i, j] = np.float32((vcode >> j) & 1)
+    obs[i, n_vehicle] = 0.0
+    for d in range(4):
+        nb_codes[i, d] = _cell_code(key, neighbours[start, d], start, road_probs, road_unless)
+    _write_roads(obs, i, roads_off, n_road, nb_codes[i], road_bits)
+    obs[i, pos_off] = np.float32((start // SIZE) / (SIZE - 1))
+    obs[i, pos_off + 1] = np.float32((start % SIZE) / (SIZE - 1))
+
+
+@nb.njit(cache=True)
+def reset_all(
+    seed_keys, episodes, state, visited, trail, nb_codes, obs,
+    road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits, neighbours,
+    n_road, n_vehicle, roads_off, map_off, pos_off,
+):
+    """Reset every env to its episode ``episodes[i]``."""
+    for i in range(seed_keys.shape[0]):
+        reset_env(
+            i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
+            road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits, neighbours,
+            n_road, n_vehicle, roads_off, map_off, pos_off,
+        )
+
+
+@nb.njit(cache=True)
+def step_all(
+    actions, same_step, seed_keys, episodes, state, visited, trail, nb_codes, obs,
+    needs_reset, rewards, terminated, truncated, masks, has_explanation, final_obs, has_final,
+    verdict_id, id_masks, road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits,
+    neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
+):
+    """Step every env once (actions already validated).
+
+    ``verdict_id[combo, speed level]`` is -1 when legal, else the compact explanation id
+    whose label mask is ``id_masks[id]``. With ``same_step`` a finished env's last
+    observation goes to ``final_obs`` and it resets at once; otherwise it is flagged in
+    ``needs_reset`` and resets at its next step (which then ignores its action).
+    """
+    n_obs = obs.shape[1]
+    for i in range(actions.shape[0]):
+        if needs_reset[i]:
+            needs_reset[i] = False
+            episodes[i] += 1
+            reset_env(
+                i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
+                road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits, neighbours,
+                n_road, n_vehicle, roads_off, map_off, pos_off,
+            )
+            rewards[i] = 0.0
+            terminated[i] = False
+            truncated[i] = False
+            masks[i] = 0
+            has_explanation[i] = False
+            continue
+        a = actions[i]
+        direction = a // N_SPEEDS
+        level = a % N_SPEEDS
+        prev = state[i, 0]
+        cell = neighbours[prev, direction]
+        code = nb_codes[i, direction]
+        v = verdict_id[code | state[i, 4], level]
+        obs[i, map_off + 2 * prev + 1] = 0.0
+        steps = state[i, 2] + 1
+        state[i, 0] = cell
+        state[i, 1] = level
+        state[i, 2] = steps
+        if v >= 0:
+            rewards[i] = -1.0
+            terminated[i] = True
+            masks[i] = id_masks[v]
+        elif visited[i, cell]:
+            rewards[i] = 0.0
+            terminated[i] = False
+            masks[i] = 2
+        else:
+            rewards[i] = (SPEED_STEP * level + 1) / MAX_SPEED
+            terminated[i] = False
+            masks[i] = 1
+        has_explanation[i] = True
+        if not visited[i, cell]:
+            visited[i, cell] = True
+            trail[i, state[i, 3]] = cell
+            state[i, 3] += 1
+            obs[i, map_off + 2 * cell] = 1.0
+        obs[i, map_off + 2 * cell + 1] = 1.0
+        truncated[i] = (not terminated[i]) and steps >= MAX_STEPS
+
+        prev_code = state[i, 5]
+        state[i, 5] = code
+        key = episode_key_of(seed_keys[i], episodes[i])
+        start = state[i, 6]
+        for d in range(4):
+            other = neighbours[cell, d]
+            if other == prev:
+                nb_codes[i, d] = prev_code
+            else:
+                nb_codes[i, d] = _cell_code(key, other, start, road_probs, road_unless)
+        _write_roads(obs, i, roads_off, n_road, nb_codes[i], road_bits)
+        obs[i, n_vehicle] = np.float32(SPEED_STEP * level / MAX_SPEED)
+        obs[i, pos_off] = np.float32((cell // SIZE) / (SIZE - 1))
+        obs[i, pos_off + 1] = np.float32((cell % SIZE) / (SIZE - 1))
+
+        if terminated[i] or truncated[i]:
+            if same_step:
+                for k in range(n_obs):
+                    final_obs[i, k] = obs[i, k]
+                has_final[i] = True
+                episodes[i] += 1
+                reset_env(
+                    i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
+                    road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits,
+                    neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
+                )
+            else:
+                needs_reset[i] = True

@@ -1,0 +1,256 @@
+"""GridDrive vectorised: N environments stepped at once by one compiled kernel.
+
+Sub-environment ``i`` of ``reset(seed=s)`` plays episodes 0, 1, 2, ... of seed ``s + i``,
+exactly as a ``GridDriveEnv`` reset with ``seed=s + i`` and then reset without a seed after
+each episode, so trajectories are identical step for step. Explanations come as uint64 bit
+masks over ``explanation_labels`` (decode with ``xaer.envs.labels.decode_masks``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from xaer.cultures import Culture
+from xaer.envs import griddrive_kernels as k
+from xaer.envs.griddrive import (
+    N_ACTIONS,
+    N_CELLS,
+    N_DIRECTIONS,
+    OBS_MODES,
+    SIZE,
+    GridDriveEnv,
+    explanation_labels,
+    resolve_culture,
+)
+from xaer.envs.labels import MAX_LABELS, ticket_label
+from xaer.rng import seed_key
+
+N_STATE = 7
+
+
+class GridDriveVectorEnv(VectorEnv):
+    """``num_envs`` GridDrive environments with Gymnasium's vector API.
+
+    Args:
+        num_envs: number of sub-environments.
+        culture: ``"easy"``, ``"medium"``, ``"hard"``, a culture file path, or a ``Culture``.
+        obs_mode: ``"flat"`` (float32 rows) or ``"dict"`` (a dict of batched arrays), as
+            ``GridDriveEnv``.
+        autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default: the step after an episode ends
+            resets that env, ignores its action and returns reward 0) or ``SAME_STEP`` (the
+            env resets in the step that ends it; its last observation is in
+            ``infos["final_obs"]``, valid where ``infos["_final_obs"]``).
+        copy: return a copy of the observation buffer (default); ``False`` returns the
+            internal buffer itself, which the next ``step`` overwrites.
+
+    ``infos["explanation"]`` is the uint64 label mask of each env's transition this step
+    (0 with ``infos["_explanation"]`` False for an env that was reset instead of stepped).
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        culture: str | Culture = "hard",
+        obs_mode: str = "flat",
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        copy: bool = True,
+        render_mode: str | None = None,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
+            raise TypeError(f"num_envs must be a positive int, got {num_envs!r}")
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        if obs_mode not in OBS_MODES:
+            raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
+        try:
+            autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            modes = [m.value for m in AutoresetMode]
+            raise ValueError(
+                f"autoreset_mode must be one of {modes}, got {autoreset_mode!r}"
+            ) from None
+        if autoreset_mode == AutoresetMode.DISABLED:
+            raise ValueError("GridDriveVectorEnv supports NEXT_STEP and SAME_STEP autoreset")
+        if render_mode is not None:
+            raise ValueError("GridDriveVectorEnv does not render; use GridDriveEnv")
+        self.num_envs = int(num_envs)
+        self.culture = resolve_culture(culture)
+        self.obs_mode = obs_mode
+        self.autoreset_mode = autoreset_mode
+        self.copy = bool(copy)
+        self.metadata = {"autoreset_mode": autoreset_mode}
+        single = GridDriveEnv(self.culture, obs_mode=obs_mode)
+        self.explanation_labels: tuple[str, ...] = explanation_labels(self.culture)
+        if len(self.explanation_labels) > MAX_LABELS:
+            raise ValueError(f"culture {self.culture.name!r} has more than {MAX_LABELS} labels")
+        self.layout = single.layout
+        self.n_road, self.n_vehicle = single.n_road, single.n_vehicle
+        self.single_observation_space = single.observation_space
+        self.single_action_space = single.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._build_tables()
+        self._allocate()
+
+    def _build_tables(self) -> None:
+        compiled = self.culture.compiled
+        levels = compiled.speed_intervals(k.SPEED_STEP * np.arange(k.N_SPEEDS))
+        ok = compiled.ok[:, levels]
+        self._verdict_id = np.where(ok, -1, compiled.explanation_id[:, levels]).astype(np.int32)
+        bit = {label: i for i, label in enumerate(self.explanation_labels)}
+        labels = [tuple(ticket_label(a) for a in e) for e in compiled.explanations]
+        self._id_masks = np.array(
+            [sum(1 << bit[x] for x in e) if set(e) <= bit.keys() else 0 for e in labels],
+            dtype=np.uint64,
+        )
+        self._road_probs, self._road_unless = self.culture.road_draw_tables
+        self._vehicle_probs, self._vehicle_unless = self.culture.vehicle_draw_tables
+        self._road_bits = (
+            (np.arange(1 << self.n_road)[:, None] >> np.arange(self.n_road)) & 1
+        ).astype(np.float32)
+        self._neighbours = k.neighbour_table()
+        lay = self.layout
+        self._offsets = (
+            self.n_road, self.n_vehicle, lay["roads"].start, lay["map"].start,
+            lay["position"].start,
+        )
+
+    def _allocate(self) -> None:
+        n = self.num_envs
+        size = self.layout["position"].stop
+        self._seed_keys = np.zeros(n, dtype=np.uint64)
+        self._episodes = np.zeros(n, dtype=np.int64)
+        self._state = np.zeros((n, N_STATE), dtype=np.int64)
+        self._visited = np.zeros((n, N_CELLS), dtype=np.bool_)
+        self._trail = np.zeros((n, k.MAX_STEPS + 1), dtype=np.int64)
+        self._nb_codes = np.zeros((n, N_DIRECTIONS), dtype=np.int64)
+        self._obs = np.zeros((n, size), dtype=np.float32)
+        self._needs_reset = np.zeros(n, dtype=np.bool_)
+        self._empty_final = np.zeros((0, size), dtype=np.float32)
+        self._no_final = np.zeros(0, dtype=np.bool_)
+        self._started = False
+
+    # -- API -----------------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Reset every env: ``seed=s`` gives env ``i`` episode 0 of seed ``s + i`` (a list
+        gives one seed per env); without a seed, every env starts its next episode (the
+        first seed keys then come from ``self.np_random``)."""
+        if seed is None:
+            super().reset(seed=None)
+            if not self._started:
+                self._seed_keys[:] = self.np_random.integers(
+                    0, 2**64, size=self.num_envs, dtype=np.uint64
+                )
+                self._episodes[:] = 0
+            else:
+                self._episodes += 1
+        else:
+            seeds = self._seeds(seed)
+            super().reset(seed=seeds[0])
+            self._seed_keys[:] = [seed_key(s) for s in seeds]
+            self._episodes[:] = 0
+        self._needs_reset[:] = False
+        k.reset_all(
+            self._seed_keys, self._episodes, self._state, self._visited, self._trail,
+            self._nb_codes, self._obs, self._road_probs, self._road_unless,
+            self._vehicle_probs, self._vehicle_unless, self._road_bits, self._neighbours,
+            *self._offsets,
+        )
+        self._started = True
+        return self._observations(self._obs), {}
+
+    def _seeds(self, seed: int | list[int]) -> list[int]:
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        elif isinstance(seed, list | tuple) and len(seed) == self.num_envs:
+            seeds = [int(s) for s in seed]
+        else:
+            raise ValueError(
+                f"seed must be None, an int, or a list of {self.num_envs} ints, got {seed!r}"
+            )
+        if min(seeds) < 0:
+            raise ValueError(f"seeds must be non-negative, got {seed!r}")
+        return seeds
+
+    def step(
+        self, actions: Any
+    ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every env with ``actions`` (shape (num_envs,), integers in 0..47)."""
+        actions = self._check_actions(actions)
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        n = self.num_envs
+        rewards = np.empty(n, dtype=np.float64)
+        terminated = np.empty(n, dtype=np.bool_)
+        truncated = np.empty(n, dtype=np.bool_)
+        masks = np.empty(n, dtype=np.uint64)
+        has_explanation = np.empty(n, dtype=np.bool_)
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        if same_step:
+            final_obs = np.zeros_like(self._obs)
+            has_final = np.zeros(n, dtype=np.bool_)
+        else:
+            final_obs, has_final = self._empty_final, self._no_final
+        k.step_all(
+            actions, same_step, self._seed_keys, self._episodes, self._state, self._visited,
+            self._trail, self._nb_codes, self._obs, self._needs_reset, rewards, terminated,
+            truncated, masks, has_explanation, final_obs, has_final, self._verdict_id,
+            self._id_masks, self._road_probs, self._road_unless, self._vehicle_probs,
+            self._vehicle_unless, self._road_bits, self._neighbours, *self._offsets,
+        )
+        infos: dict[str, Any] = {"explanation": masks, "_explanation": has_explanation}
+        if same_step:
+            infos["final_obs"] = self._observations(final_obs, copy=False)
+            infos["_final_obs"] = has_final
+        return self._observations(self._obs), rewards, terminated, truncated, infos
+
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        """The actions as an int64 array, or a clear error (nothing is stepped)."""
+        arr = np.asarray(actions)
+        if arr.shape != (self.num_envs,):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs},), got {arr.shape}"
+            )
+        if arr.dtype.kind not in "iu":
+            raise TypeError(f"actions must be integers in Discrete({N_ACTIONS}), got dtype "
+                            f"{arr.dtype}")
+        low, high = arr.min(), arr.max()
+        if low < 0 or high >= N_ACTIONS:
+            bad = int(np.flatnonzero((arr < 0) | (arr >= N_ACTIONS))[0])
+            raise ValueError(
+                f"action {arr[bad]} of env {bad} is outside Discrete({N_ACTIONS}) "
+                f"(0..{N_ACTIONS - 1})"
+            )
+        return arr.astype(np.int64, copy=False)
+
+    def _observations(self, flat: np.ndarray, copy: bool | None = None) -> Any:
+        copy = self.copy if copy is None else copy
+        if self.obs_mode == "flat":
+            return flat.copy() if copy else flat
+        n, lay = flat.shape[0], self.layout
+        return {
+            "vehicle": flat[:, lay["vehicle"]].copy(),
+            "roads": flat[:, lay["roads"]].reshape(n, N_DIRECTIONS, self.n_road).astype(np.int8),
+            "map": flat[:, lay["map"]].reshape(n, SIZE, SIZE, 2).astype(np.int8),
+            "position": flat[:, lay["position"]].copy(),
+        }
+
+    # -- state for tests and rule-aware policies -------------------------------------------
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(num_envs, 2) current (x, y) of every vehicle."""
+        cells = self._state[:, 0]
+        return np.stack([cells // SIZE, cells % SIZE], axis=1)
+
+    @property
+    def episodes(self) -> np.ndarray:
+        """(num_envs,) episode number each env is playing (counting from its seed)."""
+        return self._episodes.copy()
