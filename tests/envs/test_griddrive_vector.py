@@ -1,0 +1,230 @@
+"""GridDrive vector env: identical trajectories to single envs, autoreset modes, bad input."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import xaer  # noqa: F401  (registers the ids)
+from xaer.envs.griddrive import GridDriveEnv
+from xaer.envs.griddrive_kernels import episode_key_of
+from xaer.envs.griddrive_vector import GridDriveVectorEnv
+from xaer.envs.labels import decode_masks, encode
+from xaer.rng import episode_keys
+
+CULTURES = ("easy", "medium", "hard")
+MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+
+
+def _assert_obs_equal(a: object, b: object) -> None:
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    else:
+        np.testing.assert_array_equal(a, b)
+
+
+def _row(obs: object, i: int) -> object:
+    return {k: v[i] for k, v in obs.items()} if isinstance(obs, dict) else obs[i]
+
+
+def _run_against_singles(
+    culture: str, mode: AutoresetMode, obs_mode: str = "flat", n: int = 6, steps: int = 150
+) -> int:
+    """Step a vector env and n single envs side by side; return the number of episodes."""
+    seed = 40
+    vec = GridDriveVectorEnv(n, culture, obs_mode=obs_mode, autoreset_mode=mode)
+    singles = [GridDriveEnv(culture, obs_mode=obs_mode) for _ in range(n)]
+    obs, _ = vec.reset(seed=seed)
+    for i, env in enumerate(singles):
+        single_obs, _ = env.reset(seed=seed + i)
+        _assert_obs_equal(single_obs, _row(obs, i))
+    labels = vec.explanation_labels
+    assert labels == singles[0].explanation_labels
+    rng = np.random.default_rng(7)
+    pending = [False] * n
+    episodes = 0
+    for _ in range(steps):
+        actions = rng.integers(0, 48, size=n)
+        obs, rewards, terminated, truncated, infos = vec.step(actions)
+        explanations = decode_masks(infos["explanation"], labels)
+        for i, env in enumerate(singles):
+            if pending[i]:  # NEXT_STEP: this step resets env i and ignores its action
+                single_obs, _ = env.reset()
+                pending[i] = False
+                _assert_obs_equal(single_obs, _row(obs, i))
+                assert (rewards[i], terminated[i], truncated[i]) == (0.0, False, False)
+                assert explanations[i] == () and not infos["_explanation"][i]
+                continue
+            single_obs, reward, term, trunc, info = env.step(actions[i])
+            assert rewards[i] == reward
+            assert (terminated[i], truncated[i]) == (term, trunc)
+            assert explanations[i] == info["explanation"] and infos["_explanation"][i]
+            assert int(infos["explanation"][i]) == encode(info["explanation"], labels)
+            done = term or trunc
+            episodes += done
+            if mode == AutoresetMode.SAME_STEP:
+                assert infos["_final_obs"][i] == done
+                if done:
+                    _assert_obs_equal(single_obs, _row(infos["final_obs"], i))
+                    single_obs, _ = env.reset()
+                _assert_obs_equal(single_obs, _row(obs, i))
+            else:
+                assert "final_obs" not in infos
+                _assert_obs_equal(single_obs, _row(obs, i))
+                pending[i] = done
+    return episodes
+
+
+@pytest.mark.parametrize("culture", CULTURES)
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
+def test_same_trajectories_as_single_envs(culture: str, mode: AutoresetMode) -> None:
+    episodes = _run_against_singles(culture, mode)
+    assert episodes > 30  # many resets are exercised
+
+
+def test_same_trajectories_dict_observations() -> None:
+    _run_against_singles("medium", AutoresetMode.SAME_STEP, obs_mode="dict", n=3, steps=80)
+    _run_against_singles("hard", AutoresetMode.NEXT_STEP, obs_mode="dict", n=3, steps=80)
+
+
+def test_long_episodes_truncate_identically() -> None:
+    """A legal shuttling policy reaches the 32-step truncation in both implementations."""
+    n, seed = 8, 3
+    vec = GridDriveVectorEnv(n, "medium")
+    singles = [GridDriveEnv("medium") for _ in range(n)]
+    obs, _ = vec.reset(seed=seed)
+    for i, env in enumerate(singles):
+        env.reset(seed=seed + i)
+    truncations = 0
+    for t in range(70):
+        # speed 0 is legal on every Medium road; alternate N and S
+        actions = np.full(n, 0 if t % 2 == 0 else 12, dtype=np.int64)
+        obs, rewards, terminated, truncated, _ = vec.step(actions)
+        assert not terminated.any()
+        truncations += int(truncated.sum())
+        for i, env in enumerate(singles):
+            if env._done:
+                env.reset()
+            else:
+                single_obs, reward, *_ = env.step(actions[i])
+                np.testing.assert_array_equal(single_obs, obs[i])
+    assert truncations == 2 * n  # truncated at steps 32 and 65 (one reset step in between)
+
+
+def test_make_vec_and_metadata() -> None:
+    vec = gym.make_vec(
+        "xaer/GridDrive-Hard-v0", num_envs=3, vectorization_mode="vector_entry_point"
+    )
+    assert isinstance(vec.unwrapped, GridDriveVectorEnv)
+    assert vec.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    assert vec.action_space == gym.spaces.MultiDiscrete([48, 48, 48])
+    obs, _ = vec.reset(seed=0)
+    assert vec.observation_space.contains(obs)
+    same = gym.make_vec(
+        "xaer/GridDrive-Easy-v0", num_envs=2, vectorization_mode="vector_entry_point",
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+    assert same.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    assert same.unwrapped.culture.name == "easy"
+
+
+def test_kernel_episode_key_equals_rng() -> None:
+    seeds = np.array([1, 2**63 + 5, 77], dtype=np.uint64)
+    eps = np.array([0, 3, 1000], dtype=np.int64)
+    expected = episode_keys(seeds, eps)
+    for s, e, key in zip(seeds, eps, expected, strict=True):
+        assert episode_key_of(s, e) == key
+
+
+def test_reset_seed_list_and_unseeded_reset() -> None:
+    vec = GridDriveVectorEnv(3, "hard")
+    obs, _ = vec.reset(seed=[5, 9, 5])
+    np.testing.assert_array_equal(obs[0], obs[2])
+    single = GridDriveEnv("hard")
+    np.testing.assert_array_equal(single.reset(seed=9)[0], obs[1])
+    vec.reset()
+    np.testing.assert_array_equal(vec.episodes, [1, 1, 1])
+    np.testing.assert_array_equal(single.reset()[0], vec._obs[1])
+    fresh = GridDriveVectorEnv(2, "hard")
+    fresh.reset()
+    np.testing.assert_array_equal(fresh.episodes, [0, 0])
+    with pytest.raises(ValueError, match="seed"):
+        vec.reset(seed=[1, 2])
+    with pytest.raises(ValueError, match="non-negative"):
+        vec.reset(seed=-4)
+
+
+def test_copy_false_returns_the_live_buffer() -> None:
+    vec = GridDriveVectorEnv(2, "easy", copy=False)
+    obs, _ = vec.reset(seed=0)
+    again, *_ = vec.step(np.zeros(2, dtype=np.int64))
+    assert again is obs
+    copied = GridDriveVectorEnv(2, "easy")
+    first, _ = copied.reset(seed=0)
+    second, *_ = copied.step(np.zeros(2, dtype=np.int64))
+    assert second is not first
+
+
+@pytest.mark.parametrize(
+    ("actions", "error", "match"),
+    [
+        (np.zeros(3, dtype=np.int64), ValueError, "shape"),
+        (np.zeros((4, 1), dtype=np.int64), ValueError, "shape"),
+        (np.zeros(4, dtype=np.float32), TypeError, "dtype"),
+        (np.zeros(4, dtype=bool), TypeError, "dtype"),
+        (np.array([0, 48, 1, 2]), ValueError, "env 1 is outside"),
+        (np.array([0, 1, -1, 2]), ValueError, "env 2 is outside"),
+        ([0, 1, "x", 2], TypeError, "dtype"),
+        (3, ValueError, "shape"),
+    ],
+)
+def test_bad_action_batches_change_nothing(actions: object, error: type, match: str) -> None:
+    vec, twin = GridDriveVectorEnv(4, "hard"), GridDriveVectorEnv(4, "hard")
+    vec.reset(seed=1)
+    twin.reset(seed=1)
+    with pytest.raises(error, match=match):
+        vec.step(actions)
+    good = np.array([3, 15, 27, 40])
+    for _ in range(5):
+        a, b = vec.step(good), twin.step(good)
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+
+
+def test_bad_construction_and_step_before_reset() -> None:
+    with pytest.raises(ValueError, match="num_envs"):
+        GridDriveVectorEnv(0)
+    with pytest.raises(TypeError, match="num_envs"):
+        GridDriveVectorEnv(2.5)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        GridDriveVectorEnv(2, autoreset_mode="Sometimes")
+    with pytest.raises(ValueError, match="NEXT_STEP and SAME_STEP"):
+        GridDriveVectorEnv(2, autoreset_mode=AutoresetMode.DISABLED)
+    with pytest.raises(ValueError, match="obs_mode"):
+        GridDriveVectorEnv(2, obs_mode="pixels")
+    with pytest.raises(Exception, match="unknown culture"):
+        GridDriveVectorEnv(2, culture="nightmare")
+    with pytest.raises(RuntimeError, match="reset"):
+        GridDriveVectorEnv(2).step(np.zeros(2, dtype=np.int64))
+
+
+def test_hard_random_policy_statistics() -> None:
+    """Under random actions Hard tickets about two thirds of steps and episodes last ~1.5
+    steps (ANCHORS.md's figures for the reference implementation)."""
+    n = 256
+    vec = GridDriveVectorEnv(n, "hard")
+    vec.reset(seed=0)
+    rng = np.random.default_rng(0)
+    stepped = tickets = episodes = 0
+    for _ in range(200):
+        _, _, terminated, truncated, infos = vec.step(rng.integers(0, 48, size=n))
+        real = infos["_explanation"]
+        stepped += int(real.sum())
+        tickets += int(terminated[real].sum())
+        episodes += int((terminated | truncated).sum())
+    assert 0.63 < tickets / stepped < 0.70
+    assert 1.4 < stepped / episodes < 1.6
