@@ -4,9 +4,10 @@ batch conversion to tensors, soft/hard target updates and exact-resume state."""
 from __future__ import annotations
 
 import abc
+import contextlib
 import copy
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -81,6 +82,17 @@ def hard_update(target: nn.Module, source: nn.Module) -> None:
     """Copy every parameter of ``source`` into ``target``."""
     with torch.no_grad():
         torch._foreach_copy_(list(target.parameters()), list(source.parameters()))
+
+
+@contextlib.contextmanager
+def frozen(module: nn.Module) -> Iterator[None]:
+    """Within the block, gradients flow through ``module`` to its inputs but not into its
+    parameters (an actor loss through the critic must not touch the critic's gradients)."""
+    module.requires_grad_(False)
+    try:
+        yield
+    finally:
+        module.requires_grad_(True)
 
 
 class Agent(abc.ABC):

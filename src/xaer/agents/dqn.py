@@ -225,8 +225,8 @@ class DQNAgent(Agent):
 
         self.metrics = {
             "loss": loss.item(),
-            "q_mean": float(q_taken.mean()),
-            "td_error_mean": float(td_error.mean()),
+            "q_mean": q_taken.detach().mean().item(),
+            "td_error_mean": td_error.mean().item(),
             "epsilon": self.epsilon(step),
         }
         return self._td_errors(td_error)

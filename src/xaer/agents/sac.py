@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from xaer.agents.base import ContinuousAgent, require, soft_update
+from xaer.agents.base import ContinuousAgent, frozen, require, soft_update
 from xaer.agents.networks import GaussianActor, TwinCritic
 
 SAC_DEFAULTS = MappingProxyType(
@@ -143,10 +143,11 @@ class SACAgent(ContinuousAgent):
         critic_loss.backward()
         self.critic_optimizer.step()
 
-        q_new = self.critic(obs, new_action).min(dim=0).values
-        actor_loss = (alpha * log_prob - q_new).mean()
-        self.actor_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        with frozen(self.critic):
+            q_new = self.critic(obs, new_action).min(dim=0).values
+            actor_loss = (alpha * log_prob - q_new).mean()
+            self.actor_optimizer.zero_grad(set_to_none=True)
+            actor_loss.backward()
         self.actor_optimizer.step()
 
         soft_update(self.critic_target, self.critic, c["tau"])

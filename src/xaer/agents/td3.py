@@ -10,7 +10,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from xaer.agents.base import ContinuousAgent, require, soft_update
+from xaer.agents.base import ContinuousAgent, frozen, require, soft_update
 from xaer.agents.networks import DeterministicActor, TwinCritic
 
 TD3_DEFAULTS = MappingProxyType(
@@ -122,7 +122,8 @@ class TD3Agent(ContinuousAgent):
         self.metrics["critic_loss"] = critic_loss.item()
         self.metrics["q_mean"] = float(q.detach().mean())
         if self.gradient_steps % c["policy_delay"] == 0:
-            actor_loss = -self.critic(obs, self.actor(obs))[0].mean()
+            with frozen(self.critic):
+                actor_loss = -self.critic(obs, self.actor(obs))[0].mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_optimizer.step()

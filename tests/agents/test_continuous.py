@@ -1,0 +1,181 @@
+"""TD3 and SAC: action scaling and exploration, exact critic targets (terminated vs truncated),
+IS weights, policy delay, soft target updates and the entropy coefficient."""
+
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+from xaer.agents import SACAgent, TD3Agent, make_agent
+
+OBS = spaces.Box(-np.inf, np.inf, (3,), np.float32)
+ACT = spaces.Box(np.array([-2.0, 0.0], np.float32), np.array([2.0, 1.0], np.float32))
+
+
+def batch(n: int = 8, seed: int = 0, **fields):
+    rng = np.random.default_rng(seed)
+    out = {
+        "obs": rng.normal(size=(n, 3)).astype(np.float32),
+        "action": rng.uniform(ACT.low, ACT.high, (n, 2)).astype(np.float32),
+        "reward": rng.normal(size=n).astype(np.float32),
+        "next_obs": rng.normal(size=(n, 3)).astype(np.float32),
+        "terminated": rng.random(n) < 0.5,
+        "weights": rng.uniform(0.2, 1.0, n).astype(np.float32),
+    }
+    out.update(fields)
+    return out
+
+
+def small(algo: str, **kw):
+    kw.setdefault("hidden_sizes", (16, 16))
+    return make_agent(algo, OBS, ACT, seed=kw.pop("seed", 0), **kw)
+
+
+def unit(action: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy((action - ACT.low) / (ACT.high - ACT.low) * 2 - 1).float()
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_actions_in_bounds_and_float32(algo: str) -> None:
+    agent = small(algo, random_steps=100)
+    obs = np.random.default_rng(0).normal(size=(500, 3)).astype(np.float32) * 10
+    for step, det in ((0, False), (100, False), (0, True)):
+        a = agent.act(obs, step, deterministic=det)
+        assert a.shape == (500, 2) and a.dtype == np.float32
+        assert (a >= ACT.low).all() and (a <= ACT.high).all()
+
+
+def test_td3_random_steps_then_actor_plus_noise() -> None:
+    agent = small("td3", random_steps=1000, exploration_noise=0.1)
+    obs = np.zeros((20000, 3), np.float32)
+    random = agent.act(obs, step=999)
+    # Uniform over the box: mean at the centre, variance (high - low)^2 / 12.
+    np.testing.assert_allclose(random.mean(0), [0.0, 0.5], atol=0.02)
+    np.testing.assert_allclose(random.var(0), (ACT.high - ACT.low) ** 2 / 12, rtol=0.05)
+    greedy = agent.act(obs[:1], step=1000, deterministic=True)
+    noisy = agent.act(obs, step=1000)
+    # Noise σ = 0.1 in units of half the range (2 and 0.5): std 0.2 and 0.05 unless clipped.
+    with torch.no_grad():
+        centre = agent.actor(torch.zeros(1, 3)).numpy()[0]
+    assert (np.abs(centre) < 0.5).all()
+    np.testing.assert_allclose(noisy.mean(0), greedy[0], atol=0.01)
+    np.testing.assert_allclose(noisy.std(0), [0.2, 0.05], rtol=0.05)
+
+
+def test_sac_samples_its_policy_and_deterministic_is_the_mode() -> None:
+    agent = small("sac")
+    obs = np.zeros((5000, 3), np.float32)
+    a = agent.act(obs, step=0)
+    assert a.std(0).min() > 0.05  # α = 1, wide initial policy
+    det = agent.act(obs[:2], step=0, deterministic=True)
+    with torch.no_grad():
+        mode = torch.tanh(agent.actor(torch.zeros(1, 3))[0]).numpy()[0]
+    np.testing.assert_allclose(det[0], ACT.low + (mode + 1) * (ACT.high - ACT.low) / 2, rtol=1e-6)
+    state = agent.torch_generator.get_state()
+    agent.act(obs[:3], step=0, deterministic=True)
+    assert torch.equal(state, agent.torch_generator.get_state())
+
+
+def test_td3_critic_target_and_td_error() -> None:
+    agent = small("td3", gamma=0.9, target_noise=0.0)
+    b = batch(16)
+    obs, next_obs = torch.from_numpy(b["obs"]), torch.from_numpy(b["next_obs"])
+    with torch.no_grad():
+        next_q = agent.critic_target(next_obs, agent.actor_target(next_obs)).min(0).values
+        not_done = 1.0 - torch.from_numpy(b["terminated"]).float()
+        target = torch.from_numpy(b["reward"]) + 0.9 * not_done * next_q
+        q = agent.critic(obs, unit(b["action"]))
+    td = agent.learn(b, step=0)
+    assert td.dtype == np.float64 and td.shape == (16,)
+    np.testing.assert_allclose(td, (q - target).abs().mean(0).numpy(), rtol=1e-5)
+
+
+def test_sac_critic_target_and_td_error() -> None:
+    agent = small("sac", gamma=0.9)
+    b = batch(16)
+    obs, next_obs = torch.from_numpy(b["obs"]), torch.from_numpy(b["next_obs"])
+    gen = torch.Generator()
+    gen.set_state(agent.torch_generator.get_state())
+    with torch.no_grad():
+        agent.actor.sample(obs, gen)  # learn samples the current actions first
+        next_a, next_logp = agent.actor.sample(next_obs, gen)
+        next_q = agent.critic_target(next_obs, next_a).min(0).values - 1.0 * next_logp  # α = 1
+        not_done = 1.0 - torch.from_numpy(b["terminated"]).float()
+        target = torch.from_numpy(b["reward"]) + 0.9 * not_done * next_q
+        q = agent.critic(obs, unit(b["action"]))
+    td = agent.learn(b, step=0)
+    np.testing.assert_allclose(td, (q - target).abs().mean(0).numpy(), rtol=1e-5)
+    assert agent.target_entropy == -2.0
+    assert agent.metrics["alpha"] == 1.0 and agent.alpha != 1.0  # α is learned
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_terminated_cuts_bootstrap_truncated_does_not(algo: str) -> None:
+    """With γ = 1 and r = 0, a terminated transition's target is 0; the same transition marked
+    not terminated (a truncation, stored with its real final observation) bootstraps."""
+    kw = {"gamma": 1.0}
+    if algo == "td3":
+        kw["target_noise"] = 0.0
+    b = batch(8, reward=np.zeros(8, np.float32))
+    done = small(algo, **kw).learn({**b, "terminated": np.ones(8, bool)}, step=0)
+    truncated = small(algo, **kw).learn({**b, "terminated": np.zeros(8, bool)}, step=0)
+    agent = small(algo, **kw)
+    with torch.no_grad():
+        q = agent.critic(torch.from_numpy(b["obs"]), unit(b["action"]))
+    np.testing.assert_allclose(done, q.abs().mean(0).numpy(), rtol=1e-5)
+    assert not np.allclose(done, truncated)
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_critic_loss_weighted_by_importance_weights(algo: str) -> None:
+    b = batch(8)
+    a, c = small(algo), small(algo)
+    a.learn(b, step=0)
+    c.learn({**b, "weights": 2 * b["weights"]}, step=0)
+    for pa, pc in zip(a.critic.parameters(), c.critic.parameters(), strict=True):
+        torch.testing.assert_close(pc.grad, 2 * pa.grad, rtol=1e-5, atol=1e-8)
+    z = small(algo)
+    before = [p.clone() for p in z.critic.parameters()]
+    z.learn({**b, "weights": np.zeros(8, np.float32)}, step=0)
+    for p, q in zip(before, z.critic.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_td3_policy_delay_and_soft_update() -> None:
+    agent = small("td3", policy_delay=2, tau=0.25)
+    actor0 = [p.clone() for p in agent.actor.parameters()]
+    critic0 = [p.clone() for p in agent.critic.parameters()]
+    agent.learn(batch(8), step=0)  # gradient step 1: critic only
+    assert all(torch.equal(p, q) for p, q in zip(actor0, agent.actor.parameters(), strict=True))
+    assert all(torch.equal(p, q) for p, q in zip(actor0, agent.actor_target.parameters(),
+                                                   strict=True))
+    assert "actor_loss" not in agent.metrics
+    agent.learn(batch(8, seed=1), step=0)  # gradient step 2: actor and targets too
+    assert not all(torch.equal(p, q) for p, q in zip(actor0, agent.actor.parameters(),
+                                                       strict=True))
+    for old, new, target in zip(critic0, agent.critic.parameters(),
+                                agent.critic_target.parameters(), strict=True):
+        torch.testing.assert_close(target, 0.75 * old + 0.25 * new)
+    assert "actor_loss" in agent.metrics
+
+
+def test_sac_soft_update_every_step() -> None:
+    agent = small("sac", tau=0.5)
+    critic0 = [p.clone() for p in agent.critic.parameters()]
+    agent.learn(batch(8), step=0)
+    for old, new, target in zip(critic0, agent.critic.parameters(),
+                                agent.critic_target.parameters(), strict=True):
+        torch.testing.assert_close(target, 0.5 * old + 0.5 * new)
+
+
+def test_paper_defaults() -> None:
+    td3 = make_agent("td3", OBS, ACT)
+    sac = make_agent("sac", OBS, ACT)
+    assert isinstance(td3, TD3Agent) and isinstance(sac, SACAgent)
+    assert [m.out_features for m in td3.actor.torso if hasattr(m, "out_features")] == [400, 300]
+    assert td3.critic.layers[0].weight.shape == (2, 5, 400)
+    assert td3.config["gamma"] == 0.999 and td3.config["tau"] == 1e-4
+    assert td3.config["random_steps"] == 10_000 and td3.config["policy_delay"] == 2
+    assert sac.critic.layers[1].weight.shape == (2, 256, 256)
+    assert sac.alpha == pytest.approx(1.0) and sac.target_entropy == -2.0
+    assert sac.config["alpha_learning_rate"] == 3e-4

@@ -1,0 +1,228 @@
+"""DQN: the distributional projection by hand, each Rainbow switch, bootstrapping, IS weights,
+target copies and exploration."""
+
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+from torch.nn import functional as F
+
+from xaer.agents import DQNAgent, make_agent, project_distribution
+
+OBS = spaces.Box(-1.0, 1.0, (4,), np.float32)
+ACT = spaces.Discrete(3)
+
+
+def batch(n: int = 8, seed: int = 0, **fields):
+    rng = np.random.default_rng(seed)
+    out = {
+        "obs": rng.uniform(-1, 1, (n, 4)).astype(np.float32),
+        "action": rng.integers(0, 3, n),
+        "reward": rng.uniform(-1, 1, n).astype(np.float32),
+        "next_obs": rng.uniform(-1, 1, (n, 4)).astype(np.float32),
+        "terminated": np.zeros(n, dtype=bool),
+        "weights": np.ones(n, dtype=np.float32),
+    }
+    out.update(fields)
+    return out
+
+
+def small(**kw) -> DQNAgent:
+    kw.setdefault("hidden_sizes", (16, 16))
+    return make_agent("dqn", OBS, ACT, seed=kw.pop("seed", 0), **kw)
+
+
+def constant_q(agent: DQNAgent, online: list[float], target: list[float]) -> None:
+    """Make Q(s, a) independent of s: zero output weights, biases = the given action values."""
+    with torch.no_grad():
+        for net, values in ((agent.q_net, online), (agent.target_net, target)):
+            net.advantage.weight.zero_()
+            net.advantage.bias.copy_(torch.tensor(values))
+
+
+# ---- projection ---------------------------------------------------------------------------
+def test_projection_hand_computed() -> None:
+    support = torch.tensor([0.0, 1.0, 2.0])
+    probs = torch.tensor([[0.2, 0.3, 0.5]] * 4)
+    reward = torch.tensor([0.5, 0.5, 5.0, -3.0])
+    discount = torch.tensor([0.5, 0.0, 0.5, 0.5])
+    out = project_distribution(probs, reward, discount, support)
+    expected = torch.tensor(
+        [
+            # shifted atoms 0.5, 1.0, 1.5: 0.2 split 0.1/0.1; 0.3 onto atom 1; 0.5 split 0.25/0.25
+            [0.1, 0.65, 0.25],
+            # terminal: every atom at 0.5, split evenly between atoms 0 and 1
+            [0.5, 0.5, 0.0],
+            # clipped above and below the support
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 0.0],
+        ]
+    )
+    torch.testing.assert_close(out, expected)
+
+
+def test_projection_on_paper_support_preserves_mass_and_mean() -> None:
+    support = torch.linspace(-1.0, 32.0, 21)
+    gen = torch.Generator().manual_seed(0)
+    probs = torch.softmax(torch.randn(64, 21, generator=gen), dim=1)
+    reward = torch.rand(64, generator=gen) * 0.5
+    discount = torch.full((64,), 0.99)
+    out = project_distribution(probs, reward, discount, support)
+    torch.testing.assert_close(out.sum(1), torch.ones(64))
+    assert (out >= 0).all()
+    # Linear interpolation between neighbours keeps the mean when nothing is clipped.
+    shifted = reward[:, None] + 0.99 * support[None, :]
+    inside = ((shifted >= -1) & (shifted <= 32)).all(1)
+    torch.testing.assert_close(
+        (out @ support)[inside], (probs * shifted).sum(1)[inside], rtol=0, atol=1e-4
+    )
+
+
+# ---- switches -----------------------------------------------------------------------------
+@pytest.mark.parametrize("dueling", [False, True])
+@pytest.mark.parametrize("distributional", [False, True])
+def test_switches_build_the_right_network(dueling: bool, distributional: bool) -> None:
+    agent = small(dueling=dueling, distributional=distributional)
+    out = agent.q_net(torch.zeros(2, 4))
+    assert out.shape == (2, 3, 21 if distributional else 1)
+    assert (agent.q_net.value is not None) == dueling
+    assert agent.q_values(np.zeros((2, 4), np.float32)).shape == (2, 3)
+
+
+@pytest.mark.parametrize(
+    ("double_q", "terminated", "expected"),
+    [
+        # online argmax is action 0 (Q' = 0 there); target argmax action 1 (Q' = 5)
+        (True, False, 1.0 + 0.5 * 0.0),
+        (False, False, 1.0 + 0.5 * 5.0),
+        (True, True, 1.0),
+        (False, True, 1.0),
+    ],
+)
+def test_double_q_and_terminal_bootstrap(double_q: bool, terminated: bool, expected: float) -> None:
+    agent = small(dueling=False, distributional=False, double_q=double_q, gamma=0.5)
+    constant_q(agent, online=[1.0, 0.0, 0.0], target=[0.0, 5.0, 2.0])
+    b = batch(6, action=np.ones(6, np.int64), reward=np.ones(6, np.float32),
+              terminated=np.full(6, terminated))
+    td = agent.learn(b, step=0)
+    assert td.dtype == np.float64 and td.shape == (6,)
+    # Q_online(s, 1) = 0, so |δ| = the target itself.
+    np.testing.assert_allclose(td, expected, rtol=1e-6)
+
+
+def test_truncated_transitions_bootstrap_from_next_obs() -> None:
+    """A truncated step is stored with terminated=False and its real final observation, so it
+    bootstraps exactly like a mid-episode step; only terminated=True cuts the bootstrap."""
+    agent = small(dueling=False, distributional=False, gamma=0.5)
+    constant_q(agent, online=[1.0, 0.0, 0.0], target=[3.0, 5.0, 2.0])
+    term = np.array([False, True, False, True])
+    b = batch(4, action=np.ones(4, np.int64), reward=np.zeros(4, np.float32), terminated=term)
+    np.testing.assert_allclose(agent.learn(b, step=0), [1.5, 0.0, 1.5, 0.0], rtol=1e-6)
+
+
+@pytest.mark.parametrize("double_q", [False, True])
+def test_distributional_td_error_is_per_sample_cross_entropy(double_q: bool) -> None:
+    agent = small(double_q=double_q, gamma=0.9)
+    b = batch(16, terminated=np.arange(16) % 4 == 0)
+    obs, next_obs = torch.from_numpy(b["obs"]), torch.from_numpy(b["next_obs"])
+    rows = torch.arange(16)
+    with torch.no_grad():
+        target_probs = torch.softmax(agent.target_net(next_obs), -1)
+        chooser = agent.q_net(next_obs) if double_q else agent.target_net(next_obs)
+        next_action = (torch.softmax(chooser, -1) @ agent.support).argmax(1)
+        discount = 0.9 * (1.0 - torch.from_numpy(b["terminated"]).float())
+        target = project_distribution(
+            target_probs[rows, next_action], torch.from_numpy(b["reward"]), discount,
+            agent.support,
+        )
+        logits = agent.q_net(obs)[rows, torch.from_numpy(b["action"])]
+        expected = -(target * F.log_softmax(logits, -1)).sum(-1)
+    np.testing.assert_allclose(agent.learn(b, step=0), expected.numpy(), rtol=1e-5)
+    assert set(agent.metrics) == {"loss", "q_mean", "td_error_mean", "epsilon"}
+
+
+# ---- importance weights -------------------------------------------------------------------
+def grads(agent: DQNAgent) -> list[torch.Tensor]:
+    return [p.grad.clone() for p in agent.q_net.parameters()]
+
+
+@pytest.mark.parametrize("distributional", [False, True])
+def test_loss_is_weighted_by_importance_weights(distributional: bool) -> None:
+    kw = {"distributional": distributional, "max_grad_norm": 0.0}
+    w = np.random.default_rng(3).uniform(0.1, 1.0, 8).astype(np.float32)
+    a, b = small(**kw), small(**kw)
+    a.learn(batch(8, weights=w), step=0)
+    b.learn(batch(8, weights=2 * w), step=0)
+    for ga, gb in zip(grads(a), grads(b), strict=True):
+        torch.testing.assert_close(gb, 2 * ga, rtol=1e-6, atol=1e-9)
+
+    # A one-hot weight vector gives the gradient of that sample's loss alone (divided by B).
+    onehot = np.zeros(8, np.float32)
+    onehot[5] = 1.0
+    c, d = small(**kw), small(**kw)
+    c.learn(batch(8, weights=onehot), step=0)
+    only = {k: v[5:6] for k, v in batch(8).items()}
+    d.learn(only, step=0)
+    for gc, gd in zip(grads(c), grads(d), strict=True):
+        torch.testing.assert_close(gc, gd / 8, rtol=1e-5, atol=1e-8)
+
+    # Zero weights: no gradient at all, so Adam leaves the parameters unchanged.
+    e = small(**kw)
+    before = [p.clone() for p in e.q_net.parameters()]
+    e.learn(batch(8, weights=np.zeros(8, np.float32)), step=0)
+    for p, q in zip(before, e.q_net.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_missing_weights_mean_uniform() -> None:
+    a, b = small(), small()
+    np.testing.assert_array_equal(
+        a.learn({**batch(8), "weights": None}, step=0), b.learn(batch(8), step=0)
+    )
+
+
+# ---- target network and exploration -------------------------------------------------------
+def test_hard_target_copy_every_interval_env_steps() -> None:
+    agent = small(target_update_interval=500)
+    initial = [p.clone() for p in agent.target_net.parameters()]
+
+    def same(x, y) -> bool:
+        return all(torch.equal(p, q) for p, q in zip(x, y, strict=True))
+
+    for step in (64, 128, 499):
+        agent.learn(batch(8, seed=step), step=step)
+    assert same(initial, agent.target_net.parameters())
+    assert not same(agent.q_net.parameters(), agent.target_net.parameters())
+    agent.learn(batch(8), step=512)  # crossed 500: copied after this gradient step
+    assert same(agent.q_net.parameters(), agent.target_net.parameters())
+    agent.learn(batch(8), step=576)  # same period: no copy
+    assert not same(agent.q_net.parameters(), agent.target_net.parameters())
+    agent.learn(batch(8), step=1000)
+    assert same(agent.q_net.parameters(), agent.target_net.parameters())
+
+
+def test_epsilon_schedule_paper_defaults() -> None:
+    agent = make_agent("dqn", OBS, ACT)
+    assert agent.epsilon(0) == 1.0
+    assert agent.epsilon(5_000) == pytest.approx(0.51)
+    assert agent.epsilon(10_000) == pytest.approx(0.02)
+    assert agent.epsilon(10**7) == pytest.approx(0.02)
+
+
+def test_act_explores_at_epsilon_and_is_greedy_when_deterministic() -> None:
+    agent = small()
+    with torch.no_grad():  # distributional: make action 2 have the highest expected value
+        agent.q_net.advantage.weight.zero_()
+        agent.q_net.advantage.bias.zero_()
+        agent.q_net.advantage.bias.view(3, 21)[2, -1] = 10.0
+    obs = np.zeros((4000, 4), np.float32)
+    greedy = agent.act(obs, step=0, deterministic=True)
+    assert greedy.dtype == np.int64 and (greedy == 2).all()
+    state = agent.np_random.bit_generator.state
+    agent.act(obs[:3], step=0, deterministic=True)
+    assert agent.np_random.bit_generator.state == state  # greedy draws nothing
+    # At step 5000 ε = 0.51: a fraction 0.51 · 2/3 of actions differ from the greedy one.
+    acts = agent.act(obs, step=5_000)
+    assert acts.shape == (4000,) and acts.dtype == np.int64
+    assert np.mean(acts != 2) == pytest.approx(0.51 * 2 / 3, abs=0.03)
+    assert set(np.unique(agent.act(obs, step=0))) == {0, 1, 2}
