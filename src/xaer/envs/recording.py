@@ -1,0 +1,169 @@
+"""Recording episodes of any ``rgb_array`` environment as an animated GIF or PNG frames,
+and the ``xaer render`` command.
+
+A policy is a name (``"random"``, ``"rule-aware"``: ``xaer.experiments.policies``), an
+import path ``"module:attribute"``, or a callable ``policy(env, obs, rng) -> action``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from PIL import Image
+
+import xaer  # noqa: F401  (registers the xaer/ ids)
+
+Policy = Callable[[gym.Env, Any, np.random.Generator], Any]
+
+
+@dataclass
+class Recording:
+    """What ``save_episode`` wrote: the files, and each episode's return and length."""
+
+    paths: list[Path] = field(default_factory=list)
+    returns: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+    frames: int = 0
+
+
+def resolve_policy(policy: str | Policy) -> Policy:
+    """A policy callable from a name, a ``"module:attribute"`` path, or a callable."""
+    if callable(policy):
+        return policy
+    if not isinstance(policy, str):
+        raise TypeError(f"policy must be a name, 'module:attribute' or a callable, got {policy!r}")
+    if ":" in policy:
+        module_name, _, attribute = policy.partition(":")
+        try:
+            found = getattr(importlib.import_module(module_name), attribute)
+        except (ImportError, AttributeError) as exc:
+            raise ValueError(f"cannot load policy {policy!r}: {exc}") from exc
+        if not callable(found):
+            raise ValueError(f"policy {policy!r} is not callable")
+        return found
+    from xaer.experiments.policies import POLICIES
+
+    if policy not in POLICIES:
+        raise ValueError(
+            f"unknown policy {policy!r}; known: {sorted(POLICIES)} or 'module:attribute'"
+        )
+    return POLICIES[policy]
+
+
+def _output_kind(out: Path, raw: str) -> str:
+    if out.suffix.lower() == ".gif":
+        return "gif"
+    if raw.endswith(("/", "\\")) or out.suffix == "" or out.is_dir():
+        return "dir"
+    raise ValueError(f"out must be a .gif file or a directory, got {raw!r}")
+
+
+def save_episode(
+    env_id: str | gym.Env,
+    out: str | Path,
+    policy: str | Policy = "random",
+    seed: int = 0,
+    episodes: int = 1,
+    fps: int | None = None,
+    max_steps: int | None = None,
+    **env_kwargs: Any,
+) -> Recording:
+    """Roll out ``episodes`` episodes and save every frame.
+
+    ``env_id`` is a registered id (made with ``render_mode="rgb_array"`` and ``env_kwargs``)
+    or an env already built with that render mode. The first episode is ``reset(seed=seed)``,
+    later ones continue with ``reset()``. ``out`` ending in ``.gif`` gets one animated GIF
+    of all episodes (``fps`` defaults to the env's ``metadata["render_fps"]``); a directory
+    gets PNG frames ``episode<e>_step<t>.png``. ``max_steps`` caps each episode's length.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    if max_steps is not None and max_steps < 1:
+        raise ValueError(f"max_steps must be at least 1, got {max_steps}")
+    raw = str(out)
+    out = Path(out)
+    kind = _output_kind(out, raw)
+    act = resolve_policy(policy)
+    if isinstance(env_id, str):
+        env = gym.make(env_id, render_mode="rgb_array", **env_kwargs)
+        owned = True
+    else:
+        env, owned = env_id, False
+    if env.render_mode != "rgb_array":
+        raise ValueError(f"the env must use render_mode='rgb_array', got {env.render_mode!r}")
+    fps = fps or int(env.metadata.get("render_fps", 4))
+    if fps < 1:
+        raise ValueError(f"fps must be at least 1, got {fps}")
+
+    rng = np.random.default_rng(seed)
+    env.action_space.seed(seed)
+    record = Recording()
+    frames: list[tuple[int, int, np.ndarray]] = []
+    try:
+        for episode in range(episodes):
+            obs, _ = env.reset(seed=seed) if episode == 0 else env.reset()
+            frames.append((episode, 0, env.render()))
+            total, steps, done = 0.0, 0, False
+            while not done:
+                obs, reward, terminated, truncated, _ = env.step(act(env, obs, rng))
+                total += float(reward)
+                steps += 1
+                frames.append((episode, steps, env.render()))
+                done = terminated or truncated or (max_steps is not None and steps >= max_steps)
+            record.returns.append(total)
+            record.lengths.append(steps)
+    finally:
+        if owned:
+            env.close()
+    record.frames = len(frames)
+    if kind == "gif":
+        out.parent.mkdir(parents=True, exist_ok=True)
+        images = [Image.fromarray(frame) for _, _, frame in frames]
+        images[0].save(
+            out, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0
+        )
+        record.paths.append(out)
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        for episode, step, frame in frames:
+            path = out / f"episode{episode:03d}_step{step:04d}.png"
+            Image.fromarray(frame).save(path)
+            record.paths.append(path)
+    return record
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "xaer render") -> int:
+    """``xaer render --env ID --policy random --episodes 1 --seed 0 --out file.gif|dir/``."""
+    parser = argparse.ArgumentParser(
+        prog=prog, description="Save episodes of a task as an animated GIF or PNG frames."
+    )
+    parser.add_argument("--env", required=True, help="task id, e.g. xaer/GridDrive-Hard-v0")
+    parser.add_argument(
+        "--policy", default="random", help="random, rule-aware, or module:attribute"
+    )
+    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--fps", type=int, default=None, help="GIF frame rate (env default)")
+    parser.add_argument("--max-steps", type=int, default=None, help="cap on episode length")
+    parser.add_argument("--out", required=True, help="a .gif file or a directory for PNGs")
+    args = parser.parse_args(argv)
+    try:
+        record = save_episode(
+            args.env, args.out, policy=args.policy, seed=args.seed, episodes=args.episodes,
+            fps=args.fps, max_steps=args.max_steps,
+        )
+    except (ValueError, TypeError, gym.error.Error) as exc:
+        parser.exit(2, f"{prog}: error: {exc}\n")
+    for e, (ret, length) in enumerate(zip(record.returns, record.lengths, strict=True)):
+        print(f"episode {e}: return {ret:.3f}, length {length}")
+    many = f"{len(record.paths)} files in {args.out}"
+    where = record.paths[0] if len(record.paths) == 1 else many
+    print(f"wrote {record.frames} frames: {where}")
+    return 0
