@@ -79,6 +79,9 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         self.validate()
+        # YAML has no tuples: keep only plain lists so config.yaml reads back equal.
+        self.agent = _plain(self.agent)
+        self.env_kwargs = _plain(self.env_kwargs)
 
     # -- validation -------------------------------------------------------------------------
 
@@ -296,6 +299,14 @@ _INT_FIELDS = {
     "train_every", "gradient_steps", "how_window", "log_interval", "checkpoint_interval",
     "threads",
 }
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
 
 
 def _integer(name: str, value: Any, minimum: int) -> None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import pickle
 import random
 import signal
 import sys
@@ -51,8 +52,8 @@ def make_envs(env_id: str, num_envs: int, env_kwargs: dict[str, Any] | None = No
               ) -> gym.vector.VectorEnv:
     """``num_envs`` copies of ``env_id`` as one vector env that autoresets in the same step.
 
-    xaer tasks use their own NumPy vector env; other ids (CartPole, Pendulum, ...) fall back
-    to Gymnasium's ``SyncVectorEnv``.
+    xaer tasks use their own NumPy vector env; other ids (CartPole, Pendulum, ...) use
+    Gymnasium's ``SyncVectorEnv`` (their own vector envs lack the same-step autoreset).
     """
     import xaer  # noqa: F401 - registers the xaer/ ids
 
@@ -61,11 +62,41 @@ def make_envs(env_id: str, num_envs: int, env_kwargs: dict[str, Any] | None = No
     except gym.error.Error as exc:
         raise ConfigError(f"unknown env_id {env_id!r}: {exc}") from None
     kwargs = dict(env_kwargs or {})
-    if spec.vector_entry_point is not None:
+    if spec.namespace == "xaer" and spec.vector_entry_point is not None:
         return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
                             autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
     return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync",
                         vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs)
+
+
+def env_state(envs: gym.vector.VectorEnv) -> bytes:
+    """The whole vector env (every copy's episode state and RNG) as bytes, for checkpoints.
+
+    A ``SyncVectorEnv``'s constructor closures are left out: they are not needed once built.
+    """
+    fns = getattr(envs, "env_fns", None)
+    if fns is not None:
+        envs.env_fns = None
+    try:
+        return pickle.dumps(envs, protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, TypeError, AttributeError) as exc:
+        raise TrainError(f"cannot checkpoint the vector env {type(envs).__name__}: {exc}"
+                         ) from None
+    finally:
+        if fns is not None:
+            envs.env_fns = fns
+
+
+def restore_envs(state: Any, run_dir: Path) -> gym.vector.VectorEnv:
+    """The vector env saved by :func:`env_state`, exactly as it was."""
+    try:
+        envs = pickle.loads(state)
+    except Exception as exc:  # corrupt bytes raise many kinds of errors
+        raise runs.CheckpointError(
+            f"checkpoint of {run_dir} holds no readable vector env: {exc}") from None
+    if not isinstance(envs, gym.vector.VectorEnv):
+        raise runs.CheckpointError(f"checkpoint of {run_dir} holds no vector env")
+    return envs
 
 
 def explanation_labels(envs: gym.vector.VectorEnv) -> tuple[str, ...]:
@@ -102,15 +133,16 @@ def pick_algo(algo: str | None, action_space: gym.Space, env_id: str) -> str:
 def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space: gym.Space,
                 labels: Sequence[str]) -> Any:
     """The replay buffer a resolved config asks for (``replay`` = uniform, per, or XAER)."""
-    from xaer.replay import PrioritizedReplayBuffer, ReplayBuffer, XAReplayBuffer
+    import xaer.replay
 
     common = {"capacity": config.buffer_size, "seed": config.seed}
     if config.replay == "uniform":
-        return ReplayBuffer(observation_space, action_space, **common)
+        return xaer.replay.ReplayBuffer(observation_space, action_space, **common)
     if config.replay == "per":
-        return PrioritizedReplayBuffer(observation_space, action_space, alpha=config.alpha,
-                                       beta=config.beta, eps=config.eps, **common)
-    return XAReplayBuffer(
+        return xaer.replay.PrioritizedReplayBuffer(
+            observation_space, action_space, alpha=config.alpha, beta=config.beta,
+            eps=config.eps, **common)
+    return xaer.replay.XAReplayBuffer(
         observation_space, action_space, scheme=config.replay, xi=config.xi,
         alpha=config.alpha, beta=config.beta, eps=config.eps,
         cluster_priority=config.cluster_priority, cluster_choice=config.cluster_choice,
@@ -144,13 +176,14 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
                 "emits none (its vector env has no explanation_labels); use replay 'how', "
                 "'none', 'per' or 'uniform'"
             )
+        agent, buffer = _build(resolved, envs, labels)
     except BaseException:
         envs.close()
         raise
     run_dir = _new_run_dir(resolved) if run_dir is None else Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     runs.write_config(run_dir, resolved)
-    return _loop(resolved, run_dir, envs, labels, checkpoint=None, stop_at=stop_at)
+    return _loop(resolved, run_dir, envs, labels, agent, buffer, None, stop_at)
 
 
 def resume(run_dir: str | Path, stop_at: int | None = None) -> Path:
@@ -160,23 +193,33 @@ def resume(run_dir: str | Path, stop_at: int | None = None) -> Path:
     if runs.is_complete(run_dir):
         return run_dir
     checkpoint = runs.load_checkpoint(run_dir, config)
-    envs = checkpoint["envs"]
-    return _loop(config, run_dir, envs, explanation_labels(envs), checkpoint, stop_at)
+    envs = restore_envs(checkpoint.get("envs"), run_dir)
+    labels = explanation_labels(envs)
+    agent, buffer = _build(config, envs, labels)
+    return _loop(config, run_dir, envs, labels, agent, buffer, checkpoint, stop_at)
 
 
-def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
-          labels: tuple[str, ...], checkpoint: dict[str, Any] | None,
-          stop_at: int | None) -> Path:
+def _build(config: TrainConfig, envs: gym.vector.VectorEnv, labels: tuple[str, ...]
+           ) -> tuple[Any, Any]:
+    """The agent and the replay buffer of a resolved config (errors before any file)."""
     import torch
 
     from xaer.agents import make_agent
 
     if config.threads is not None:
         torch.set_num_threads(config.threads)
-    n, n_labels = config.num_envs, len(labels)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
-    agent = make_agent(config.algo, obs_space, act_space, seed=config.seed, **config.agent)
-    buffer = make_buffer(config, obs_space, act_space, labels)
+    agent = make_agent(config.algo, obs_space, act_space, seed=config.seed,
+                       device=config.device, **config.agent)
+    return agent, make_buffer(config, obs_space, act_space, labels)
+
+
+def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
+          labels: tuple[str, ...], agent: Any, buffer: Any,
+          checkpoint: dict[str, Any] | None, stop_at: int | None) -> Path:
+    import torch
+
+    n, n_labels = config.num_envs, len(labels)
     masks_needed = config.replay in NEEDS_EXPLANATIONS
     label_bits = np.arange(n_labels, dtype=np.uint64)
 
@@ -235,7 +278,7 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
                "torch": torch.get_rng_state()}
         runs.save_checkpoint(run_dir, {
             "config": config.to_dict(), "agent": agent.state_dict(),
-            "buffer": buffer.state_dict(), "envs": envs, "rng": rng, "loop": loop_state,
+            "buffer": buffer.state_dict(), "envs": env_state(envs), "rng": rng, "loop": loop_state,
         })
         runs.write_status(run_dir, steps_done, config.total_steps,
                           complete=steps_done >= config.total_steps)
@@ -256,7 +299,8 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
                 ep_return += rewards
                 ep_length += 1
                 if n_labels:
-                    ep_labels += (np.asarray(masks, dtype=np.uint64)[:, None] >> label_bits) & 1
+                    bits = (np.asarray(masks, dtype=np.uint64)[:, None] >> label_bits) & 1
+                    ep_labels += bits.view(np.int64)
                 if done.any():
                     ended = np.flatnonzero(done)
                     returns, lengths = ep_return[ended], ep_length[ended]
@@ -339,13 +383,13 @@ def _with_final_obs(next_obs: Any, infos: dict[str, Any], done: np.ndarray) -> A
 
 
 def _cluster_stats(buffer: Any) -> dict[str, dict[str, Any]]:
-    """Per-cluster figures from the buffer (uniform and PER buffers count as one cluster)."""
-    stats = buffer.cluster_stats() if hasattr(buffer, "cluster_stats") else None
-    if stats is None:
-        return {"all": {"size": len(buffer), "priority_mass": float(len(buffer)),
-                        "p_cluster": 1.0, "samples": 0}}
-    clusters = stats.get("clusters", stats) if isinstance(stats, dict) else stats
-    return {str(name): s for name, s in clusters.items()}
+    """Per-cluster figures of ``buffer.cluster_stats()`` under the clusters.csv names."""
+    clusters = buffer.cluster_stats()["clusters"]
+    return {
+        str(name): {"size": s["size"], "priority_mass": s["priority_mass"],
+                    "p_cluster": s["probability"], "samples": s["times_sampled"]}
+        for name, s in clusters.items()
+    }
 
 
 def _postfix(recent: np.ndarray, n_clusters: int) -> dict[str, Any]:

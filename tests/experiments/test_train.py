@@ -1,0 +1,186 @@
+"""The training loop: run folder contents, exact resume, Ctrl-C, and clear errors."""
+
+import signal
+
+import numpy as np
+import pytest
+
+from xaer.experiments import runs
+from xaer.experiments.config import ConfigError, TrainConfig
+from xaer.experiments.train import TrainError, main, resume, train
+
+SMALL = {"hidden_sizes": [32, 32]}
+
+
+def cartpole(**fields):
+    values = {"env_id": "CartPole-v1", "algo": "dqn", "replay": "per", "total_steps": 1200,
+              "num_envs": 4, "buffer_size": 1024, "learning_starts": 128, "batch_size": 32,
+              "train_every": 16, "log_interval": 200, "checkpoint_interval": 400,
+              "tensorboard": False, "progress": False, "threads": 1,
+              "agent": {**SMALL, "target_update_interval": 100, "epsilon_decay_steps": 500}}
+    values.update(fields)
+    return TrainConfig(**values)
+
+
+def griddrive(**fields):
+    values = {"env_id": "xaer/GridDrive-Hard-v0", "algo": "dqn", "replay": "how+why",
+              "total_steps": 1536, "num_envs": 32, "buffer_size": 1024, "learning_starts": 256,
+              "batch_size": 64, "train_every": 64, "log_interval": 256,
+              "checkpoint_interval": 512, "tensorboard": False, "progress": False, "threads": 1,
+              "agent": {**SMALL, "distributional": False}}
+    values.update(fields)
+    return TrainConfig(**values)
+
+
+def test_run_folder(tmp_path):
+    run_dir = train(cartpole(), tmp_path / "run")
+    config = runs.read_config(run_dir)
+    assert (config.algo, config.replay, config.variant, config.xi) == ("dqn", "per", "per", 1.0)
+    assert config.agent["hidden_sizes"] == [32, 32] and config.agent["gamma"] == 0.99
+    assert runs.read_status(run_dir) == {"steps_done": 1200, "total_steps": 1200,
+                                         "complete": True}
+    header = (run_dir / runs.EPISODES).read_text().splitlines()[0]
+    assert header == "step,return,length"
+    ep = runs.read_episodes(run_dir)
+    assert len(ep["step"]) > 10
+    assert np.all(ep["step"] % 4 == 0) and np.all(np.diff(ep["step"]) >= 0)
+    assert np.array_equal(ep["return"], ep["length"])  # CartPole pays 1 per step
+    # every finished episode's steps were counted once: 4 envs, each at most 1200/4 steps
+    assert ep["length"].sum() <= 1200
+    cl = runs.read_clusters(run_dir)
+    assert cl["step"].tolist() == [200, 400, 600, 800, 1000, 1200]
+    assert set(cl["cluster"].tolist()) == {"all"}
+    assert cl["size"].tolist() == [200, 400, 600, 800, 1000, 1024]
+    assert runs.has_checkpoint(run_dir)
+
+
+def test_resume_reproduces_the_uninterrupted_run(tmp_path):
+    full = train(cartpole(), tmp_path / "full")
+    part = train(cartpole(), tmp_path / "part", stop_at=600)
+    assert runs.read_status(part) == {"steps_done": 600, "total_steps": 1200, "complete": False}
+    resume(part)
+    for name in (runs.EPISODES, runs.CLUSTERS, runs.STATUS):
+        assert (part / name).read_text() == (full / name).read_text(), name
+    a, b = runs.load_checkpoint(full), runs.load_checkpoint(part)
+    for net, params in a["agent"]["networks"].items():
+        for key, value in params.items():
+            assert value.equal(b["agent"]["networks"][net][key]), (net, key)
+
+
+def test_resume_after_rows_written_past_the_checkpoint(tmp_path):
+    # The checkpoint at step 400 is the last; the run dies later (rows already written).
+    full = train(cartpole(checkpoint_interval=400), tmp_path / "full")
+    part = train(cartpole(checkpoint_interval=400), tmp_path / "part", stop_at=400)
+    with open(part / runs.EPISODES, "a") as f:
+        f.write("999,1,1\n")
+    resume(part)
+    assert (part / runs.EPISODES).read_text() == (full / runs.EPISODES).read_text()
+
+
+def test_sigint_checkpoints_and_stops(tmp_path, monkeypatch):
+    import xaer.agents
+
+    make_agent = xaer.agents.make_agent
+    calls = []
+
+    def interrupting_agent(*args, **kwargs):
+        agent = make_agent(*args, **kwargs)
+        learn = agent.learn
+
+        def learn_then_interrupt(batch, step):
+            if not calls:
+                calls.append(step)
+                signal.raise_signal(signal.SIGINT)  # as Ctrl-C would, mid-iteration
+            return learn(batch, step)
+
+        agent.learn = learn_then_interrupt
+        return agent
+
+    full = train(cartpole(), tmp_path / "full")
+    monkeypatch.setattr(xaer.agents, "make_agent", interrupting_agent)
+    part = train(cartpole(), tmp_path / "part")
+    monkeypatch.setattr(xaer.agents, "make_agent", make_agent)
+    status = runs.read_status(part)
+    assert calls == [128] and status["steps_done"] == 128 and not status["complete"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    resume(part)
+    assert (part / runs.EPISODES).read_text() == (full / runs.EPISODES).read_text()
+
+
+def test_griddrive_labels_and_exact_resume(tmp_path):
+    full = train(griddrive(), tmp_path / "full")
+    header = (full / runs.EPISODES).read_text().splitlines()[0].split(",")
+    assert header[:5] == ["step", "return", "length", "moving_forward",
+                          "not_visiting_new_roads"]
+    assert all(h.startswith("not_following_regulation:") for h in header[5:])
+    ep = runs.read_episodes(full)
+    moving, revisit = ep["moving_forward"], ep["not_visiting_new_roads"]
+    tickets = sum(ep[h] for h in header[5:])
+    assert np.all(moving + revisit <= ep["length"])
+    # an episode ends on its only ticket or after 32 steps without one
+    assert np.all((moving + revisit == ep["length"] - 1) | (ep["length"] == 32))
+    assert np.all((tickets > 0) == (moving + revisit < ep["length"]))
+    assert np.all(ep["length"] <= 32)
+    clusters = set(runs.read_clusters(full)["cluster"].tolist())
+    assert len(clusters) > 2
+    part = train(griddrive(), tmp_path / "part", stop_at=768)
+    resume(part)
+    for name in (runs.EPISODES, runs.CLUSTERS):
+        assert (part / name).read_text() == (full / name).read_text(), name
+
+
+def test_tensorboard_scalars(tmp_path):
+    pytest.importorskip("tensorboard")
+    run_dir = train(cartpole(tensorboard=True, total_steps=400), tmp_path / "run")
+    assert list((run_dir / runs.TENSORBOARD).glob("events.out.tfevents.*"))
+
+
+@pytest.mark.parametrize(
+    ("fields", "error", "message"),
+    [({"env_id": "Pendulum-v1", "algo": "dqn"}, TrainError, "needs a Discrete action space"),
+     ({"algo": "sac"}, TrainError, r"needs a continuous \(Box\) action space"),
+     ({"replay": "why"}, TrainError, "emits none"),
+     ({"replay": "how+why"}, TrainError, "emits none"),
+     ({"env_id": "NoSuchEnv-v0"}, ConfigError, "unknown env_id"),
+     ({"agent": {"lr": 1.0}}, ConfigError, "unknown dqn hyperparameter")],
+)
+def test_bad_runs_write_nothing(tmp_path, fields, error, message):
+    with pytest.raises(error, match=message):
+        train(cartpole(**fields), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+def test_run_folder_in_use(tmp_path):
+    run_dir = train(cartpole(total_steps=200), tmp_path / "run")
+    with pytest.raises(TrainError, match="already holds a run"):
+        train(cartpole(), run_dir)
+
+
+def test_corrupt_checkpoint(tmp_path):
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=400)
+    path = runs.checkpoint_path(run_dir)
+    path.write_bytes(path.read_bytes()[:1000])
+    before = (run_dir / runs.EPISODES).read_bytes()
+    with pytest.raises(runs.CheckpointError, match="corrupt or unreadable"):
+        resume(run_dir)
+    assert (run_dir / runs.EPISODES).read_bytes() == before
+
+
+def test_command_line(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    argv = ["--env", "CartPole-v1", "--algo", "dqn", "--replay", "how", "--steps", "600",
+            "--num-envs", "4", "--buffer-size", "512", "--learning-starts", "128",
+            "--batch-size", "32", "--agent", "hidden_sizes=[16]", "--tensorboard", "false",
+            "--progress", "false", "--run-dir", str(run_dir), "--stop-at", "300"]
+    assert main(argv) == 0
+    assert "300 of 600 steps, stopped" in capsys.readouterr().out
+    config = runs.read_config(run_dir)
+    assert (config.replay, config.variant, config.agent["hidden_sizes"]) == ("how", "how", [16])
+    with pytest.raises(SystemExit):
+        main(["--resume", str(run_dir), "--seed", "3"])
+    assert "drop --seed" in capsys.readouterr().err
+    assert main(["--resume", str(run_dir)]) == 0
+    assert "600 of 600 steps, complete" in capsys.readouterr().out
+    assert main(["--env", "CartPole-v1", "--algo", "td3", "--run-dir",
+                 str(tmp_path / "bad")]) == 2
+    assert "needs a continuous" in capsys.readouterr().err
