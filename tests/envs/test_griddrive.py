@@ -302,3 +302,19 @@ def test_render_colours_cells_and_draws_the_vehicle() -> None:
     assert seen == {LEGAL, IMPASSABLE}
     with pytest.warns(UserWarning, match="render_mode"):
         assert GridDriveEnv("hard").render() is None
+
+
+def test_cached_map_layer_gives_the_same_frame_as_a_fresh_draw() -> None:
+    a = GridDriveEnv("medium", render_mode="rgb_array")
+    b = GridDriveEnv("medium", render_mode="rgb_array")
+    a.reset(seed=8)
+    b.reset(seed=8)
+    a.render()
+    for action in (0, 0, 26, 26):
+        a.step(action)
+        a.render()
+        b.step(action)
+    np.testing.assert_array_equal(a.render(), b.render())
+    a.reset()
+    b.reset()
+    np.testing.assert_array_equal(a.render(), b.render())

@@ -45,45 +45,70 @@ def _blend(a: tuple[int, int, int], b: tuple[int, int, int], t: float) -> tuple[
     return tuple(int(round((1 - t) * u + t * v)) for u, v in zip(a, b, strict=True))
 
 
+class _Tables:
+    """What a frame needs about one vehicle: legality and speed range per road code."""
+
+    def __init__(self, culture: Culture, vehicle_code: int) -> None:
+        from xaer.envs.griddrive import N_SPEEDS, SPEED_STEP
+
+        self.lowest, self.highest = speed_limit_table(culture, vehicle_code)
+        compiled = culture.compiled
+        combos = np.arange(1 << compiled.n_road) | (vehicle_code << compiled.n_road)
+        intervals = compiled.speed_intervals(SPEED_STEP * np.arange(N_SPEEDS))
+        self.passable = compiled.ok[combos[:, None], intervals[None, :]].any(axis=1)
+
+
+def _draw_cell(
+    draw: ImageDraw.ImageDraw, font: ImageFont.ImageFont, x: int, y: int, code: int,
+    visited: bool, tables: _Tables, size: int,
+) -> None:
+    passable = bool(tables.passable[code])
+    colour = LEGAL if passable else IMPASSABLE
+    if visited:
+        colour = _blend(colour, VISITED_TINT, 0.45)
+    left, top = x * CELL, (size - 1 - y) * CELL
+    draw.rectangle((left, top, left + CELL - 1, top + CELL - 1), fill=colour, outline=GRID_LINE)
+    lo, hi = tables.lowest[code], tables.highest[code]
+    label = f"{lo}-{hi}" if lo >= 0 else "x"
+    ink = TEXT if passable else TEXT_ON_DARK
+    draw.text((left + CELL / 2, top + CELL - 9), label, fill=ink, font=font, anchor="mm")
+
+
 def render_frame(env: GridDriveEnv) -> np.ndarray:
     """The current state of a GridDrive env as an RGB array (H, W, 3) uint8.
 
     Rows of the picture are y (north up), columns x. A cell is green when some action
     speed is legal on it for this vehicle, dark red when none is; its text is the legal
-    speed range ``min-max`` (``Culture.speed_limits``); visited cells are tinted blue.
+    speed range ``min-max`` (``Culture.speed_limits``, ``x`` when impassable); visited
+    cells are tinted blue; the vehicle is a yellow disc. The map layer is drawn once per
+    episode and reused, so a frame redraws only the visited cells.
     """
-    from xaer.envs.griddrive import N_SPEEDS, SIZE, SPEED_STEP
+    from xaer.envs.griddrive import SIZE
 
-    culture = env.culture
-    lowest, highest = speed_limit_table(culture, env._vehicle_code)
-    compiled = culture.compiled
-    combos = np.arange(1 << compiled.n_road) | (env._vehicle_code << compiled.n_road)
-    intervals = compiled.speed_intervals(SPEED_STEP * np.arange(N_SPEEDS))
-    passable = compiled.ok[combos[:, None], intervals[None, :]].any(axis=1)
-
-    width, height = SIZE * CELL, SIZE * CELL + FOOTER
-    image = Image.new("RGB", (width, height), (255, 255, 255))
-    draw = ImageDraw.Draw(image)
     font = ImageFont.load_default()
     codes = env._codes
-    for x in range(SIZE):
-        for y in range(SIZE):
-            code = int(codes[x * SIZE + y])
-            colour = LEGAL if passable[code] else IMPASSABLE
-            if env.visited[x, y]:
-                colour = _blend(colour, VISITED_TINT, 0.45)
-            left, top = x * CELL, (SIZE - 1 - y) * CELL
-            box = (left, top, left + CELL - 1, top + CELL - 1)
-            draw.rectangle(box, fill=colour, outline=GRID_LINE)
-            label = f"{lowest[code]}-{highest[code]}" if lowest[code] >= 0 else "x"
-            ink = TEXT if passable[code] else TEXT_ON_DARK
-            draw.text((left + CELL / 2, top + CELL - 9), label, fill=ink, font=font, anchor="mm")
+    token = (env._seed_key, env.episode, id(codes), env._vehicle_code)
+    cache = env.__dict__.get("_render_cache")
+    if cache is None or cache[0] != token:
+        tables = _Tables(env.culture, env._vehicle_code)
+        base = Image.new("RGB", (SIZE * CELL, SIZE * CELL + FOOTER), (255, 255, 255))
+        draw = ImageDraw.Draw(base)
+        for x in range(SIZE):
+            for y in range(SIZE):
+                _draw_cell(draw, font, x, y, int(codes[x * SIZE + y]), False, tables, SIZE)
+        cache = (token, base, tables)
+        env.__dict__["_render_cache"] = cache
+    _, base, tables = cache
+    image = base.copy()
+    draw = ImageDraw.Draw(image)
+    for x, y in np.argwhere(env.visited).tolist():
+        _draw_cell(draw, font, x, y, int(codes[x * SIZE + y]), True, tables, SIZE)
     vx, vy = env.position
     cx, cy = vx * CELL + CELL / 2, (SIZE - 1 - vy) * CELL + CELL / 2 - 5
     r = CELL / 4
     draw.ellipse((cx - r, cy - r, cx + r, cy + r), fill=VEHICLE, outline=(0, 0, 0), width=2)
     footer = (
-        f"{culture.name}  step {env.steps}  speed {env.speed}  "
+        f"{env.culture.name}  step {env.steps}  speed {env.speed}  "
         f"visited {int(env.visited.sum())}"
     )
     draw.text((4, SIZE * CELL + 3), footer, fill=TEXT, font=font)

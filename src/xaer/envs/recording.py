@@ -21,6 +21,7 @@ from PIL import Image
 import xaer  # noqa: F401  (registers the xaer/ ids)
 
 Policy = Callable[[gym.Env, Any, np.random.Generator], Any]
+NO_DITHER = Image.Dither.NONE
 
 
 @dataclass
@@ -125,7 +126,11 @@ def save_episode(
     record.frames = len(frames)
     if kind == "gif":
         out.parent.mkdir(parents=True, exist_ok=True)
-        images = [Image.fromarray(frame) for _, _, frame in frames]
+        # a fast per-frame palette: Pillow's default adaptive quantiser is ~20x slower
+        images = [
+            Image.fromarray(frame).quantize(256, Image.Quantize.FASTOCTREE, dither=NO_DITHER)
+            for _, _, frame in frames
+        ]
         images[0].save(
             out, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0
         )
