@@ -8,11 +8,12 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import xaer  # noqa: F401  (registers the ids)
-from xaer.envs.griddrive import GridDriveEnv
-from xaer.envs.griddrive_kernels import episode_key_of
+from xaer.cultures import load_culture
+from xaer.envs.griddrive import STREAM_ROADS, STREAM_VEHICLE, GridDriveEnv
+from xaer.envs.griddrive_kernels import DrawTables, _draw_code, episode_key_of, thresholds
 from xaer.envs.griddrive_vector import GridDriveVectorEnv
 from xaer.envs.labels import decode_masks, encode
-from xaer.rng import episode_keys
+from xaer.rng import draw_property_code, episode_keys
 
 CULTURES = ("easy", "medium", "hard")
 MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
@@ -138,6 +139,29 @@ def test_kernel_episode_key_equals_rng() -> None:
     expected = episode_keys(seeds, eps)
     for s, e, key in zip(seeds, eps, expected, strict=True):
         assert episode_key_of(s, e) == key
+
+
+@pytest.mark.parametrize("culture", CULTURES)
+def test_tabulated_draws_equal_rng_draws(culture: str) -> None:
+    c = load_culture(culture)
+    tables = DrawTables(*c.road_draw_tables, *c.vehicle_draw_tables)
+    keys = np.random.default_rng(0).integers(0, 2**64, size=50, dtype=np.uint64)
+    for key in keys:
+        for cell in (0, 1, 112, 224):
+            assert _draw_code(
+                key, tables.road_inner, cell, tables.road_thresholds, tables.road_unless
+            ) == draw_property_code(key, STREAM_ROADS, cell, *c.road_draw_tables)
+        assert _draw_code(
+            key, tables.vehicle_inner, 0, tables.vehicle_thresholds, tables.vehicle_unless
+        ) == draw_property_code(key, STREAM_VEHICLE, 0, *c.vehicle_draw_tables)
+
+
+def test_integer_thresholds_are_exact() -> None:
+    limits = thresholds(np.array([0.0, 1.0, 0.5, 1 / 3]))
+    assert limits.tolist() == [0, 2**53, 2**52, int(np.ceil(2**53 / 3))]
+    # m * 2**-53 < p  <=>  m < ceil(p * 2**53), checked around the 1/3 boundary
+    m = np.arange(limits[3] - 3, limits[3] + 3, dtype=np.uint64)
+    np.testing.assert_array_equal(m < limits[3], m.astype(np.float64) * 2.0**-53 < 1 / 3)
 
 
 def test_reset_seed_list_and_unseeded_reset() -> None:

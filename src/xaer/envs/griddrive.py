@@ -17,7 +17,14 @@ from gymnasium import spaces
 
 from xaer.cultures import Culture, Verdict, load_culture
 from xaer.envs.labels import MOVING_FORWARD, NOT_VISITING_NEW_ROADS, ticket_label
-from xaer.rng import draw_property_code, draw_property_codes, draw_uniform, episode_keys, seed_key
+from xaer.rng import (
+    draw_property_code,
+    draw_property_codes,
+    draw_uniform,
+    episode_keys,
+    mix64,
+    seed_key,
+)
 
 SIZE = 15
 N_CELLS = SIZE * SIZE
@@ -95,9 +102,14 @@ class GridDriveEnv(gym.Env):
             with ``vehicle``, ``roads``, ``map`` and ``position``).
         render_mode: ``None`` or ``"rgb_array"``.
 
-    Public state for rule-aware policies and tests (valid after ``reset``): ``vehicle``
-    (bool vector over ``culture.vehicle_properties``), ``position`` ((x, y)), ``speed``,
+    ``info["explanation"]`` is a tuple of labels in ``explanation_labels`` order. Public
+    state for rule-aware policies and tests (valid after ``reset``): ``vehicle`` (bool
+    vector over ``culture.vehicle_properties``), ``position`` ((x, y)), ``speed``,
     ``visited`` (15x15 bool, ``[x, y]``), ``roads`` (15x15xn_road bool), ``steps``.
+
+    Cells are drawn when first needed (the map is a pure function of the episode key), and
+    the flat observation is updated in place where it changes, so a reset costs a few cells
+    rather than 225.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -128,10 +140,11 @@ class GridDriveEnv(gym.Env):
 
         self._road_tables = self.culture.road_draw_tables
         self._vehicle_tables = self.culture.vehicle_draw_tables
-        speeds = SPEED_STEP * np.arange(N_SPEEDS)
-        self._interval = compiled.speed_intervals(speeds).tolist()
-        self._ok = compiled.ok
-        self._explanation_id = compiled.explanation_id
+        levels = compiled.speed_intervals(SPEED_STEP * np.arange(N_SPEEDS))
+        # verdict[combo, speed level]: -1 when legal, else the compact explanation id
+        self._verdict = np.where(
+            compiled.ok[:, levels], -1, compiled.explanation_id[:, levels]
+        ).astype(np.int64)
         # ticket labels in ``explanation_labels`` order, so a tuple equals its decoded mask
         order = {label: i for i, label in enumerate(self.explanation_labels)}
         self._tickets = tuple(
@@ -141,10 +154,14 @@ class GridDriveEnv(gym.Env):
         self._road_bits = (
             (np.arange(1 << self.n_road)[:, None] >> np.arange(self.n_road)) & 1
         ).astype(np.float32)
+        self._obs = np.zeros(self.layout["position"].stop, dtype=np.float32)
+        self._roads_at = self.layout["roads"].start
+        self._map_at = self.layout["map"].start
+        self._pos_at = self.layout["position"].start
 
         self._seed_key: np.uint64 | None = None
         self.episode = -1
-        self._codes: np.ndarray | None = None
+        self._key: np.uint64 | None = None
         self._done = True
 
     def _make_observation_space(self) -> spaces.Space:
@@ -177,53 +194,78 @@ class GridDriveEnv(gym.Env):
             self.episode = 0
         else:
             self.episode += 1
-        key = episode_key(self._seed_key, self.episode)
-        codes = draw_property_codes(key, STREAM_ROADS, 0, N_CELLS, *self._road_tables)
-        start = start_cell(key)
-        codes[start] = 0
-        self._codes = codes
+        key = np.uint64(mix64(self._seed_key ^ np.uint64(mix64(np.uint64(self.episode)))))
+        self._key = key
+        self._start = start_cell(key)
+        self._codes: list[int] = [-1] * N_CELLS
+        self._codes[self._start] = 0
         self._vehicle_code = int(draw_property_code(key, STREAM_VEHICLE, 0, *self._vehicle_tables))
         self.vehicle = ((self._vehicle_code >> np.arange(self.n_vehicle)) & 1).astype(bool)
         self._combo_base = self._vehicle_code << self.n_road
-        self.position: tuple[int, int] = divmod(start, SIZE)
+        self.position: tuple[int, int] = divmod(self._start, SIZE)
         self.visited = np.zeros((SIZE, SIZE), dtype=bool)
         self.visited[self.position] = True
         self.speed = 0
         self.steps = 0
         self._done = False
         self.__dict__.pop("roads", None)
+
+        obs = self._obs
+        obs[:] = 0.0
+        obs[: self.n_vehicle] = self.vehicle
+        self._write_cell(self._start, visited=True, here=True)
+        self._write_surroundings()
         return self._observation(), {}
+
+    def _code(self, cell: int) -> int:
+        code = self._codes[cell]
+        if code < 0:
+            code = int(draw_property_code(self._key, STREAM_ROADS, cell, *self._road_tables))
+            self._codes[cell] = code
+        return code
+
+    def road_codes(self) -> np.ndarray:
+        """Packed road properties (bit j = ``culture.road_properties[j]``) of every cell,
+        indexed ``x * 15 + y``; draws the cells not drawn yet."""
+        if self._key is None:
+            raise RuntimeError("call reset() before reading the map")
+        codes = np.asarray(self._codes, dtype=np.int64)
+        missing = codes < 0
+        if missing.any():
+            drawn = draw_property_codes(self._key, STREAM_ROADS, 0, N_CELLS, *self._road_tables)
+            codes[missing] = drawn[missing]
+            self._codes = codes.tolist()
+        return codes
 
     @cached_property
     def roads(self) -> np.ndarray:
         """The whole map: road properties of every cell, bool array ``[x, y, property]``."""
-        if self._codes is None:
-            raise RuntimeError("call reset() before reading the map")
-        bits = (self._codes[:, None] >> np.arange(self.n_road)) & 1
+        bits = (self.road_codes()[:, None] >> np.arange(self.n_road)) & 1
         return bits.astype(bool).reshape(SIZE, SIZE, self.n_road)
 
     def road_code(self, x: int, y: int) -> int:
         """The packed road properties (bit j = ``culture.road_properties[j]``) of cell (x, y)."""
-        return int(self._codes[cell_index(x % SIZE, y % SIZE)])
+        if self._key is None:
+            raise RuntimeError("call reset() before reading the map")
+        return self._code(cell_index(x % SIZE, y % SIZE))
 
     def neighbour(self, direction: int) -> tuple[int, int]:
         """The cell one step away from the vehicle in ``direction`` (0 N, 1 S, 2 E, 3 W)."""
-        dx, dy = MOVES[direction]
-        return int((self.position[0] + dx) % SIZE), int((self.position[1] + dy) % SIZE)
+        dx, dy = _MOVES[direction]
+        x, y = self.position
+        return (x + dx) % SIZE, (y + dy) % SIZE
 
     # -- the culture on this map ---------------------------------------------------------
 
     def is_legal(self, x: int, y: int, speed: int) -> bool:
         """Whether entering cell (x, y) at ``speed`` (0, 10, ..., 110) gets no ticket."""
         level = _speed_level(speed)
-        combo = self.road_code(x, y) | self._combo_base
-        return bool(self._ok[combo, self._interval[level]])
+        return self._verdict.item(self.road_code(x, y) | self._combo_base, level) < 0
 
     def legal_speeds(self, x: int, y: int) -> tuple[int, ...]:
         """The action speeds (0, 10, ..., 110) at which entering cell (x, y) is legal."""
-        combo = self.road_code(x, y) | self._combo_base
-        row = self._ok[combo]
-        return tuple(SPEED_STEP * s for s in range(N_SPEEDS) if row[self._interval[s]])
+        row = self._verdict[self.road_code(x, y) | self._combo_base]
+        return tuple(SPEED_STEP * s for s in range(N_SPEEDS) if row[s] < 0)
 
     def judge(self, x: int, y: int, speed: float) -> Verdict:
         """The culture's full verdict (with dialogue) on entering cell (x, y) at ``speed``."""
@@ -235,49 +277,62 @@ class GridDriveEnv(gym.Env):
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Move one cell; reward and ``info["explanation"]`` as SPEC section 4."""
         a = _check_action(action)
-        if self._codes is None:
+        if self._key is None:
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode is over (terminated or truncated); call reset()")
-        direction, speed = action_to_move(a)
+        direction, level = divmod(a, N_SPEEDS)
+        speed = SPEED_STEP * level
+        self._write_cell(cell_index(*self.position), here=False)
         x, y = self.neighbour(direction)
+        cell = cell_index(x, y)
         self.position = (x, y)
         self.speed = speed
         self.steps += 1
-        combo = int(self._codes[cell_index(x, y)]) | self._combo_base
-        interval = self._interval[a % N_SPEEDS]
+        verdict = self._verdict.item(self._code(cell) | self._combo_base, level)
         terminated = False
-        if not self._ok[combo, interval]:
+        if verdict >= 0:
             reward, terminated = -1.0, True
-            explanation = self._tickets[self._explanation_id[combo, interval]]
+            explanation = self._tickets[verdict]
         elif self.visited[x, y]:
             reward, explanation = 0.0, (NOT_VISITING_NEW_ROADS,)
         else:
             reward, explanation = (speed + 1) / MAX_SPEED, (MOVING_FORWARD,)
         self.visited[x, y] = True
+        self._write_cell(cell, visited=True, here=True)
+        self._write_surroundings()
         truncated = not terminated and self.steps >= MAX_STEPS
         self._done = terminated or truncated
         return self._observation(), reward, terminated, truncated, {"explanation": explanation}
 
-    def _observation(self) -> Any:
+    def _write_cell(self, cell: int, here: bool, visited: bool | None = None) -> None:
+        at = self._map_at + 2 * cell
+        if visited is not None:
+            self._obs[at] = visited
+        self._obs[at + 1] = here
+
+    def _write_surroundings(self) -> None:
+        obs, n = self._obs, self.n_road
         x, y = self.position
-        vehicle = np.empty(self.n_vehicle + 1, dtype=np.float32)
-        vehicle[:-1] = self.vehicle
-        vehicle[-1] = self.speed / MAX_SPEED
-        cells = [cell_index(*self.neighbour(d)) for d in range(N_DIRECTIONS)]
-        roads = self._road_bits[self._codes[cells]]
-        grid = np.zeros((SIZE, SIZE, 2), dtype=np.float32)
-        grid[..., 0] = self.visited
-        grid[x, y, 1] = 1.0
-        position = np.array([x, y], dtype=np.float32) / (SIZE - 1)
-        if self.obs_mode == "dict":
-            return {
-                "vehicle": vehicle,
-                "roads": roads.astype(np.int8),
-                "map": grid.astype(np.int8),
-                "position": position,
-            }
-        return np.concatenate([vehicle, roads.ravel(), grid.ravel(), position])
+        for d, (dx, dy) in enumerate(_MOVES):
+            at = self._roads_at + d * n
+            cell = ((x + dx) % SIZE) * SIZE + (y + dy) % SIZE
+            obs[at : at + n] = self._road_bits[self._code(cell)]
+        obs[self.n_vehicle] = self.speed / MAX_SPEED
+        obs[self._pos_at] = x / (SIZE - 1)
+        obs[self._pos_at + 1] = y / (SIZE - 1)
+
+    def _observation(self) -> Any:
+        obs = self._obs
+        if self.obs_mode == "flat":
+            return obs.copy()
+        lay = self.layout
+        return {
+            "vehicle": obs[lay["vehicle"]].copy(),
+            "roads": obs[lay["roads"]].reshape(N_DIRECTIONS, self.n_road).astype(np.int8),
+            "map": obs[lay["map"]].reshape(SIZE, SIZE, 2).astype(np.int8),
+            "position": obs[lay["position"]].copy(),
+        }
 
     # -- rendering -----------------------------------------------------------------------
 
@@ -287,11 +342,14 @@ class GridDriveEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; returning None")
             return None
-        if self._codes is None:
+        if self._key is None:
             raise RuntimeError("call reset() before render()")
         from xaer.envs.griddrive_render import render_frame
 
         return render_frame(self)
+
+
+_MOVES = tuple((int(dx), int(dy)) for dx, dy in MOVES)
 
 
 def _speed_level(speed: int) -> int:

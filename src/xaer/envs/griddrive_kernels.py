@@ -6,6 +6,11 @@ the 4 neighbours of the vehicle (what the observation shows and where the next s
 go). A reset draws the vehicle, the start cell and 4 cells; a step reuses the cell it left
 and draws at most 3. The 450 map floats of an observation row are touched only where they
 change: the visited and position channels of the cells the episode went through.
+
+Draws give exactly ``xaer.rng.draw_property_code``'s bits with half its hashing:
+``draw_bits(key, stream, i) = mix64(key ^ mix64(stream * C + i))`` and the inner hash does
+not depend on the key, so it is tabulated once per index (``DrawTables``), and
+``uniform < p`` is tested as the integer comparison ``bits >> 11 < ceil(p * 2**53)``.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from xaer.rng import draw_property_code, draw_uniform, mix64
+from xaer.rng import _STREAM, mix64
 
 SIZE = 15
 N_CELLS = SIZE * SIZE
@@ -24,6 +29,8 @@ MAX_SPEED = 120.0
 STREAM_ROADS = 1
 STREAM_VEHICLE = 2
 STREAM_START = 3
+_S11 = np.uint64(11)
+_TO_UNIT = 2.0**-53
 
 
 def neighbour_table() -> np.ndarray:
@@ -44,11 +51,65 @@ def episode_key_of(seed_key: np.uint64, episode: np.int64) -> np.uint64:
     return mix64(seed_key ^ mix64(np.uint64(episode)))
 
 
+def inner_hashes(stream: int, count: int) -> np.ndarray:
+    """``mix64(stream * C + i)`` for i < count: the key-independent half of ``draw_bits``."""
+    return _inner_hashes(np.uint64(stream), count)
+
+
+@nb.njit(cache=True)
+def _inner_hashes(stream, count):
+    out = np.empty(count, dtype=np.uint64)
+    for i in range(count):
+        out[i] = mix64(stream * _STREAM + np.uint64(i))
+    return out
+
+
+def thresholds(probs: np.ndarray) -> np.ndarray:
+    """``ceil(p * 2**53)``: ``draw_uniform < p`` exactly when ``bits >> 11`` is below it."""
+    return np.ceil(np.asarray(probs, dtype=np.float64) * 2.0**53).astype(np.uint64)
+
+
+class DrawTables:
+    """Tabulated inner hashes and integer thresholds of one culture's GridDrive draws."""
+
+    def __init__(self, road_probs: np.ndarray, road_unless: np.ndarray,
+                 vehicle_probs: np.ndarray, vehicle_unless: np.ndarray) -> None:
+        self.road_inner = inner_hashes(STREAM_ROADS, N_CELLS * len(road_probs))
+        self.road_thresholds = thresholds(road_probs)
+        self.road_unless = np.asarray(road_unless, dtype=np.int64)
+        self.vehicle_inner = inner_hashes(STREAM_VEHICLE, len(vehicle_probs))
+        self.vehicle_thresholds = thresholds(vehicle_probs)
+        self.vehicle_unless = np.asarray(vehicle_unless, dtype=np.int64)
+        self.start_inner = inner_hashes(STREAM_START, 1)
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """The tables in the order the kernels take them."""
+        return (
+            self.road_inner, self.road_thresholds, self.road_unless, self.vehicle_inner,
+            self.vehicle_thresholds, self.vehicle_unless, self.start_inner,
+        )
+
+
 @nb.njit(cache=True, inline="always")
-def _cell_code(key, cell, start, road_probs, road_unless):
+def _draw_code(key, inner, index, limits, unless):
+    """``draw_property_code(key, stream, index, probs, unless)`` from tabulated hashes."""
+    n = limits.shape[0]
+    base = index * n
+    code = np.int64(0)
+    for j in range(n):
+        if (mix64(key ^ inner[base + j]) >> _S11) < limits[j]:
+            code |= np.int64(1) << j
+    for j in range(n):
+        if code & unless[j]:
+            code &= ~(np.int64(1) << j)
+    return code
+
+
+@nb.njit(cache=True, inline="always")
+def _cell_code(key, cell, start, inner, limits, unless):
     if cell == start:
         return np.int64(0)
-    return draw_property_code(key, STREAM_ROADS, cell, road_probs, road_unless)
+    return _draw_code(key, inner, cell, limits, unless)
 
 
 @nb.njit(cache=True, inline="always")
@@ -63,7 +124,8 @@ def _write_roads(obs, i, roads_off, n_road, codes_row, road_bits):
 @nb.njit(cache=True)
 def reset_env(
     i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-    road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits, neighbours,
+    road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
+    start_inner, road_bits, neighbours,
     n_road, n_vehicle, roads_off, map_off, pos_off,
 ):
     """Start episode ``episodes[i]`` of env ``i``: clear the last episode's map floats, draw
@@ -80,8 +142,9 @@ def reset_env(
     obs[i, map_off + 2 * pos + 1] = 0.0
 
     key = episode_key_of(seed_keys[i], episodes[i])
-    vcode = draw_property_code(key, STREAM_VEHICLE, 0, vehicle_probs, vehicle_unless)
-    start = np.int64(draw_uniform(key, STREAM_START, 0) * N_CELLS)
+    vcode = _draw_code(key, vehicle_inner, 0, vehicle_limits, vehicle_unless)
+    uniform = float(mix64(key ^ start_inner[0]) >> _S11) * _TO_UNIT
+    start = np.int64(uniform * N_CELLS)
     if start >= N_CELLS:
         start = N_CELLS - 1
     state[i, 0] = start
@@ -99,7 +162,9 @@ def reset_env(
         obs[i, j] = np.float32((vcode >> j) & 1)
     obs[i, n_vehicle] = 0.0
     for d in range(4):
-        nb_codes[i, d] = _cell_code(key, neighbours[start, d], start, road_probs, road_unless)
+        nb_codes[i, d] = _cell_code(
+            key, neighbours[start, d], start, road_inner, road_limits, road_unless
+        )
     _write_roads(obs, i, roads_off, n_road, nb_codes[i], road_bits)
     obs[i, pos_off] = np.float32((start // SIZE) / (SIZE - 1))
     obs[i, pos_off + 1] = np.float32((start % SIZE) / (SIZE - 1))
@@ -108,15 +173,16 @@ def reset_env(
 @nb.njit(cache=True)
 def reset_all(
     seed_keys, episodes, state, visited, trail, nb_codes, obs,
-    road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits, neighbours,
+    road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
+    start_inner, road_bits, neighbours,
     n_road, n_vehicle, roads_off, map_off, pos_off,
 ):
     """Reset every env to its episode ``episodes[i]``."""
     for i in range(seed_keys.shape[0]):
         reset_env(
             i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-            road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits, neighbours,
-            n_road, n_vehicle, roads_off, map_off, pos_off,
+            road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
+            start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
         )
 
 
@@ -124,8 +190,9 @@ def reset_all(
 def step_all(
     actions, same_step, seed_keys, episodes, state, visited, trail, nb_codes, obs,
     needs_reset, rewards, terminated, truncated, masks, has_explanation, final_obs, has_final,
-    verdict_id, id_masks, road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits,
-    neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
+    verdict_id, id_masks, road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits,
+    vehicle_unless, start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off,
+    pos_off,
 ):
     """Step every env once (actions already validated).
 
@@ -141,7 +208,8 @@ def step_all(
             episodes[i] += 1
             reset_env(
                 i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-                road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits, neighbours,
+                road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
+    start_inner, road_bits, neighbours,
                 n_road, n_vehicle, roads_off, map_off, pos_off,
             )
             rewards[i] = 0.0
@@ -192,7 +260,7 @@ def step_all(
             if other == prev:
                 nb_codes[i, d] = prev_code
             else:
-                nb_codes[i, d] = _cell_code(key, other, start, road_probs, road_unless)
+                nb_codes[i, d] = _cell_code(key, other, start, road_inner, road_limits, road_unless)
         _write_roads(obs, i, roads_off, n_road, nb_codes[i], road_bits)
         obs[i, n_vehicle] = np.float32(SPEED_STEP * level / MAX_SPEED)
         obs[i, pos_off] = np.float32((cell // SIZE) / (SIZE - 1))
@@ -206,8 +274,9 @@ def step_all(
                 episodes[i] += 1
                 reset_env(
                     i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-                    road_probs, road_unless, vehicle_probs, vehicle_unless, road_bits,
-                    neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
+                    road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits,
+                    vehicle_unless, start_inner, road_bits, neighbours, n_road, n_vehicle,
+                    roads_off, map_off, pos_off,
                 )
             else:
                 needs_reset[i] = True

@@ -86,8 +86,8 @@ def render_frame(env: GridDriveEnv) -> np.ndarray:
     from xaer.envs.griddrive import SIZE
 
     font = ImageFont.load_default()
-    codes = env._codes
-    token = (env._seed_key, env.episode, id(codes), env._vehicle_code)
+    codes = env.road_codes()
+    token = (env._seed_key, env.episode, env._vehicle_code)
     cache = env.__dict__.get("_render_cache")
     if cache is None or cache[0] != token:
         tables = _Tables(env.culture, env._vehicle_code)

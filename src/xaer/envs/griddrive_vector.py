@@ -107,8 +107,9 @@ class GridDriveVectorEnv(VectorEnv):
             [sum(1 << bit[x] for x in e) if set(e) <= bit.keys() else 0 for e in labels],
             dtype=np.uint64,
         )
-        self._road_probs, self._road_unless = self.culture.road_draw_tables
-        self._vehicle_probs, self._vehicle_unless = self.culture.vehicle_draw_tables
+        self._draw = k.DrawTables(
+            *self.culture.road_draw_tables, *self.culture.vehicle_draw_tables
+        ).arrays()
         self._road_bits = (
             (np.arange(1 << self.n_road)[:, None] >> np.arange(self.n_road)) & 1
         ).astype(np.float32)
@@ -159,8 +160,7 @@ class GridDriveVectorEnv(VectorEnv):
         self._needs_reset[:] = False
         k.reset_all(
             self._seed_keys, self._episodes, self._state, self._visited, self._trail,
-            self._nb_codes, self._obs, self._road_probs, self._road_unless,
-            self._vehicle_probs, self._vehicle_unless, self._road_bits, self._neighbours,
+            self._nb_codes, self._obs, *self._draw, self._road_bits, self._neighbours,
             *self._offsets,
         )
         self._started = True
@@ -202,8 +202,7 @@ class GridDriveVectorEnv(VectorEnv):
             actions, same_step, self._seed_keys, self._episodes, self._state, self._visited,
             self._trail, self._nb_codes, self._obs, self._needs_reset, rewards, terminated,
             truncated, masks, has_explanation, final_obs, has_final, self._verdict_id,
-            self._id_masks, self._road_probs, self._road_unless, self._vehicle_probs,
-            self._vehicle_unless, self._road_bits, self._neighbours, *self._offsets,
+            self._id_masks, *self._draw, self._road_bits, self._neighbours, *self._offsets,
         )
         infos: dict[str, Any] = {"explanation": masks, "_explanation": has_explanation}
         if same_step:
