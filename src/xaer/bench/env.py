@@ -1,0 +1,209 @@
+"""``xaer bench env``: environment steps per second under random actions, resets included,
+for the single env (``gymnasium.make``) and the vector env (``gymnasium.make_vec``) at
+several ``num_envs``, compared with the reference figures of ANCHORS.md."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import xaer  # noqa: F401  (registers the xaer/ ids)
+from xaer.envs.registration import task_ids
+
+#: Steps/s of the paper's public code with resets (ANCHORS.md; not measured by this command).
+REFERENCE = {
+    "xaer/GridDrive-Easy-v0": 1_978,
+    "xaer/GridDrive-Medium-v0": 2_333,
+    "xaer/GridDrive-Hard-v0": 254,
+    "xaer/GraphDrive-Easy-v0": 2_290,
+    "xaer/GraphDrive-Medium-v0": 1_867,
+    "xaer/GraphDrive-Hard-v0": 1_868,
+}
+SINGLE_TARGET = 10.0
+VECTOR_TARGET = ("xaer/GridDrive-Hard-v0", 1024, 1_000_000)
+ACTION_BLOCK = 4096
+
+
+def _random_actions(space: gym.Space, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` uniform random actions of a (single or batched) action space, stacked."""
+    if isinstance(space, gym.spaces.Discrete):
+        return space.start + rng.integers(space.n, size=count)
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        return space.start + rng.integers(space.nvec, size=(count, *space.shape))
+    if isinstance(space, gym.spaces.Box):
+        low, high = np.broadcast_arrays(space.low, space.high)
+        return rng.uniform(low, high, size=(count, *space.shape)).astype(space.dtype)
+    raise TypeError(f"bench env draws Discrete, MultiDiscrete and Box actions, not {space}")
+
+
+def measure_single(env_id: str, seconds: float = 0.5, seed: int = 0) -> float:
+    """Steps/s of ``gymnasium.make(env_id)`` under random actions, resets included."""
+    env = gym.make(env_id)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    actions = _random_actions(env.action_space, ACTION_BLOCK, rng)
+    for a in actions[:64]:  # warm-up (compilation, first-call checks)
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    steps, start = 0, time.perf_counter()
+    while True:
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset()
+        steps += len(actions)
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds:
+            break
+    env.close()
+    return steps / elapsed
+
+
+def measure_vector(env_id: str, num_envs: int, seconds: float = 0.5, seed: int = 0) -> float:
+    """Env steps/s (``num_envs`` per call) of the vector env, autoreset included."""
+    env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    block = max(8, ACTION_BLOCK // num_envs)
+    actions = _random_actions(env.single_action_space, block * num_envs, rng)
+    actions = actions.reshape(block, num_envs, *actions.shape[1:])
+    for a in actions[:4]:
+        env.step(a)
+    calls, start = 0, time.perf_counter()
+    while True:
+        for a in actions:
+            env.step(a)
+        calls += len(actions)
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds:
+            break
+    env.close()
+    return calls * num_envs / elapsed
+
+
+def _median(fn: Any, repeats: int, *args: Any) -> float | str:
+    try:
+        return statistics.median(fn(*args) for _ in range(repeats))
+    except Exception as exc:  # an env that cannot be built or stepped is reported, not fatal
+        return f"unavailable: {type(exc).__name__}: {exc}"
+
+
+def run_bench(
+    env_ids: Sequence[str], num_envs: Sequence[int], seconds: float = 0.5, repeats: int = 3
+) -> list[dict[str, Any]]:
+    """Median steps/s over ``repeats`` runs of ``seconds`` each, per env id: ``single`` and
+    ``vector`` ({num_envs: steps/s}); a failure is a string ``"unavailable: ..."``."""
+    rows = []
+    for env_id in env_ids:
+        row: dict[str, Any] = {"env": env_id, "reference": REFERENCE.get(env_id)}
+        row["single"] = _median(measure_single, repeats, env_id, seconds)
+        row["vector"] = {n: _median(measure_vector, repeats, env_id, n, seconds) for n in num_envs}
+        rows.append(row)
+    return rows
+
+
+def _cell(value: float | str) -> str:
+    return f"{value:,.0f}" if isinstance(value, float) else "n/a"
+
+
+def _ratio(value: float | str, reference: int | None) -> str:
+    if not isinstance(value, float) or reference is None:
+        return "-"
+    return f"{value / reference:,.1f}x"
+
+
+def format_table(rows: list[dict[str, Any]], num_envs: Sequence[int]) -> str:
+    """A markdown table of the results, with ratios to the ANCHORS.md reference."""
+    head = ["env", "single steps/s", "vs ref"]
+    head += [f"vector n={n}" for n in num_envs]
+    head += [f"n={num_envs[-1]} vs ref", "reference (ANCHORS)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in rows:
+        ref = row["reference"]
+        cells = [row["env"], _cell(row["single"]), _ratio(row["single"], ref)]
+        cells += [_cell(row["vector"][n]) for n in num_envs]
+        cells += [_ratio(row["vector"][num_envs[-1]], ref), f"{ref:,}" if ref else "-"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def check_targets(rows: list[dict[str, Any]]) -> list[str]:
+    """Lines saying whether each acceptance target was met in this run."""
+    lines = []
+    for row in rows:
+        ref, single = row["reference"], row["single"]
+        if row["env"].startswith("xaer/GridDrive") and ref and isinstance(single, float):
+            met = single >= SINGLE_TARGET * ref
+            lines.append(
+                f"{'met ' if met else 'MISS'} {row['env']} single >= {SINGLE_TARGET:.0f}x "
+                f"reference ({SINGLE_TARGET * ref:,.0f}): {single:,.0f}"
+            )
+        env_id, n, target = VECTOR_TARGET
+        value = row["vector"].get(n)
+        if row["env"] == env_id and isinstance(value, float):
+            met = value >= target
+            lines.append(
+                f"{'met ' if met else 'MISS'} {env_id} vector n={n} >= {target:,}: {value:,.0f}"
+            )
+    return lines
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "xaer bench env") -> int:
+    """``xaer bench env [--envs ID ...] [--num-envs 1 64 1024] [--seconds S] [--repeats R]``."""
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="Environment steps/s under random actions, resets included, single and "
+        "vectorised, with ratios to the reference figures of ANCHORS.md.",
+    )
+    parser.add_argument("--envs", nargs="+", default=None, help="task ids (default: all nine)")
+    parser.add_argument("--num-envs", nargs="+", type=int, default=[1, 64, 1024])
+    parser.add_argument("--seconds", type=float, default=0.5, help="time per measurement")
+    parser.add_argument("--repeats", type=int, default=3, help="measurements per median")
+    parser.add_argument("--json", type=Path, default=None, help="also write results here")
+    args = parser.parse_args(argv)
+    known = task_ids()
+    env_ids = args.envs or known
+    unknown = [e for e in env_ids if e not in known]
+    if unknown:
+        parser.error(f"unknown task ids {unknown}; known: {known}")
+    if min(args.num_envs) < 1 or args.seconds <= 0 or args.repeats < 1:
+        parser.error("--num-envs must be >= 1, --seconds > 0 and --repeats >= 1")
+
+    machine = f"{platform.machine()}, {platform.python_implementation()} "
+    machine += f"{platform.python_version()}, {len(_cpus())} CPUs usable"
+    print(f"{prog}: random actions, resets included; median of {args.repeats} x "
+          f"{args.seconds:g} s; {machine}")
+    rows = run_bench(env_ids, args.num_envs, args.seconds, args.repeats)
+    print(format_table(rows, args.num_envs))
+    print("reference = the paper's public code, steps/s with resets, taken from ANCHORS.md "
+          "(measured earlier on a 2-core x86-64 machine, NOT in this run); ratios are ours / "
+          "reference.")
+    for row in rows:
+        for where, value in [("single", row["single"]), *row["vector"].items()]:
+            if isinstance(value, str):
+                print(f"{row['env']} {where}: {value}")
+    for line in check_targets(rows):
+        print(line)
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"machine": machine, "rows": rows}, indent=2))
+    return 0
+
+
+def _cpus() -> set[int]:
+    import os
+
+    try:
+        return os.sched_getaffinity(0)
+    except AttributeError:  # not Linux
+        return set(range(os.cpu_count() or 1))
