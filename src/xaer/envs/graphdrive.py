@@ -21,10 +21,10 @@ from xaer.cultures import Culture, load_culture
 from xaer.envs import graphdrive_kernels as K
 from xaer.envs.graphdrive_render import render_frame
 from xaer.envs.labels import decode
-from xaer.envs.roadnet import RoadNetwork, fill_junction_roads
+from xaer.envs.roadnet import N_JUNCTIONS, RoadNetwork, fill_junction_roads
 from xaer.rng import seed_key
 
-OPTION_KEYS = ("network", "vehicle", "start", "heading", "road")
+OPTION_KEYS = ("network", "vehicle", "start", "heading", "road", "visited_roads")
 
 
 def resolve_culture(culture: str | Culture) -> Culture:
@@ -59,8 +59,9 @@ class GraphDriveEnv(gym.Env):
 
     ``reset(options=...)`` builds a chosen situation (tests, demos): ``network`` (a
     ``RoadNetwork``), ``vehicle`` (bools over ``culture.vehicle_properties`` or a mapping),
-    ``start`` (junction), ``heading`` (radians), ``road`` (a road of the start junction);
-    whatever is not given is drawn from the episode key.
+    ``start`` (junction), ``heading`` (radians), ``road`` (a road of the start junction),
+    ``visited_roads`` (road indices already visited); whatever is not given is drawn from
+    the episode key.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -250,14 +251,12 @@ class GraphDriveEnv(gym.Env):
             out["network"] = network
         if options.get("vehicle") is not None:
             out["vehicle"] = self._vehicle_code(options["vehicle"])
-        n_j = network.n_junctions if network is not None else None
+        n_j = network.n_junctions if network is not None else N_JUNCTIONS
         if options.get("start") is not None:
             start = int(options["start"])
-            if n_j is None:
-                raise ValueError("options['start'] needs options['network'] (a known map)")
             if not 0 <= start < n_j:
                 raise ValueError(f"options['start'] must be a junction in [0, {n_j}), got {start}")
-            if network.degrees()[start] == 0:
+            if network is not None and network.degrees()[start] == 0:
                 raise ValueError(f"start junction {start} has no road")
             out["start"] = start
         if options.get("heading") is not None:
@@ -266,13 +265,21 @@ class GraphDriveEnv(gym.Env):
                 raise ValueError(f"options['heading'] must be finite, got {heading}")
             out["heading"] = heading
         if options.get("road") is not None:
-            if "start" not in out:
-                raise ValueError("options['road'] needs options['start']")
+            if "start" not in out or network is None:
+                raise ValueError("options['road'] needs options['network'] and options['start']")
             road = int(options["road"])
             if not (0 <= road < network.n_roads and out["start"] in network.roads[road]):
                 raise ValueError(f"options['road'] must be a road of junction {out['start']}, "
                                  f"got {road}")
             out["road"] = road
+        if options.get("visited_roads") is not None:
+            if network is None:
+                raise ValueError("options['visited_roads'] needs options['network']")
+            visited = np.asarray(options["visited_roads"], dtype=np.int64).reshape(-1)
+            if visited.size and (visited.min() < 0 or visited.max() >= network.n_roads):
+                raise ValueError(f"options['visited_roads'] must be road indices in "
+                                 f"[0, {network.n_roads}), got {visited.tolist()}")
+            out["visited_roads"] = visited
         if network is not None and "start" not in out:
             isolated = np.flatnonzero(network.degrees() == 0)
             if isolated.size:
@@ -315,5 +322,7 @@ class GraphDriveEnv(gym.Env):
             s.stat[0, K.VEHICLE] = overrides["vehicle"]
         K.place_car(0, self.episode_key, overrides.get("start", -1),
                     overrides.get("heading", np.nan), overrides.get("road", -1), *self._arrays)
+        if "visited_roads" in overrides:
+            s.vroad[0, overrides["visited_roads"]] = True
         K.observe_env(0, self._obs[0], *self._arrays, self.tables.n_road, self.tables.n_vehicle)
 

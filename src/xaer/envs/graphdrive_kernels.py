@@ -480,7 +480,6 @@ def step_batch(actions, same_step, pending, seed_keys, episodes, obs, rewards, t
     """Step every env with auto-reset (NEXT_STEP, or SAME_STEP when ``same_step``)."""
     n = actions.shape[0]
     for i in range(n):
-        has_final[i] = False
         if pending[i]:
             episodes[i] += 1
             key = episode_key(seed_keys[i], episodes[i])

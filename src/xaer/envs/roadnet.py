@@ -9,9 +9,8 @@ drawn by the culture.
 
 The whole map is drawn by one numba kernel (``draw_network_into``) shared by the single and
 the vectorised environment, so both see identical maps under the same seeds. The Delaunay
-triangulation is computed by the empty-circumcircle test over all triples of junctions,
-which for 16 points is faster than calling Qhull and is checked against
-``scipy.spatial.Delaunay`` in the tests.
+triangulation is built by an advancing front in a few microseconds (calling Qhull costs
+about 100 µs), and is checked against ``scipy.spatial.Delaunay`` in the tests.
 """
 
 from __future__ import annotations
@@ -46,45 +45,70 @@ _MAX_CANDIDATES = 4096
 def delaunay_adjacency(xy: np.ndarray, n: int, adj: np.ndarray) -> None:
     """Mark in ``adj`` (bool, n×n, cleared here) the Delaunay edges of points ``xy[:n]``.
 
-    A triangle belongs to the triangulation iff no other point lies strictly inside its
-    circumcircle; the test lifts points onto the paraboloid z = x² + y² relative to the
-    triangle's first vertex, so one cross product per triangle serves all other points.
-    Points are assumed in general position (no four on a circle), which random real
-    coordinates satisfy with probability one.
+    Advancing front: the nearest neighbour of point 0 is a Delaunay edge; the Delaunay
+    triangle on the left of a directed Delaunay edge a→b has as third vertex the point on
+    its left whose circle through a, b has its centre furthest to the right along the
+    edge's left normal (every other left point lies outside that circle, every right point
+    too because a-b is Delaunay). Each triangle found puts its two new edges, reversed, on
+    the front. O(triangles × n) work, about 3 times faster than testing every triple.
+    Points are assumed in general position (no four on a circle, no three collinear on a
+    Delaunay edge), which random real coordinates satisfy with probability one.
     """
     for i in range(n):
         for j in range(n):
             adj[i, j] = False
-    for i in range(n):
-        ax = xy[i, 0]
-        ay = xy[i, 1]
-        for j in range(i + 1, n):
-            bx = xy[j, 0] - ax
-            by = xy[j, 1] - ay
-            bb = bx * bx + by * by
-            for k in range(j + 1, n):
-                cx = xy[k, 0] - ax
-                cy = xy[k, 1] - ay
-                orient = bx * cy - by * cx
-                if orient == 0.0:
-                    continue
-                cc = cx * cx + cy * cy
-                n0 = by * cc - bb * cy
-                n1 = bb * cx - bx * cc
-                empty = True
-                for m in range(n):
-                    if m in (i, j, k):
-                        continue
-                    dx = xy[m, 0] - ax
-                    dy = xy[m, 1] - ay
-                    side = dx * n0 + dy * n1 + (dx * dx + dy * dy) * orient
-                    if side * orient < 0.0:
-                        empty = False
-                        break
-                if empty:
-                    adj[i, j] = True
-                    adj[i, k] = True
-                    adj[j, k] = True
+    done = np.zeros((n, n), dtype=np.bool_)  # done[a, b]: the triangle left of a→b is known
+    stack = np.empty((6 * n, 2), dtype=np.int64)
+    first = 1
+    first_d = np.inf
+    for k in range(1, n):
+        dx = xy[k, 0] - xy[0, 0]
+        dy = xy[k, 1] - xy[0, 1]
+        if dx * dx + dy * dy < first_d:
+            first_d = dx * dx + dy * dy
+            first = k
+    adj[0, first] = True
+    adj[first, 0] = True
+    stack[0, 0], stack[0, 1] = 0, first
+    stack[1, 0], stack[1, 1] = first, 0
+    top = 2
+    while top > 0:
+        top -= 1
+        a, b = stack[top, 0], stack[top, 1]
+        if done[a, b]:
+            continue
+        done[a, b] = True
+        ax = xy[a, 0]
+        ay = xy[a, 1]
+        bx = xy[b, 0] - ax
+        by = xy[b, 1] - ay
+        third = -1
+        best = np.inf
+        for k in range(n):  # a and b themselves have cross == 0
+            px = xy[k, 0] - ax
+            py = xy[k, 1] - ay
+            cross = bx * py - by * px
+            if cross <= 0.0:
+                continue
+            # twice the circumcentre's offset along the left normal, times |a-b|
+            t = (px * px + py * py - bx * px - by * py) / cross
+            if t < best:
+                best = t
+                third = k
+        if third < 0:
+            continue  # a→b is on the convex hull
+        done[b, third] = True
+        done[third, a] = True
+        adj[a, third] = True
+        adj[third, a] = True
+        adj[b, third] = True
+        adj[third, b] = True
+        if not done[third, b]:
+            stack[top, 0], stack[top, 1] = third, b
+            top += 1
+        if not done[a, third]:
+            stack[top, 0], stack[top, 1] = a, third
+            top += 1
 
 
 @nb.njit(cache=True)

@@ -1,0 +1,217 @@
+"""GraphDrive vectorised: N environments stepped at once by one compiled kernel.
+
+Sub-environment ``i`` of ``reset(seed=s)`` plays episodes 0, 1, 2, ... of seed ``s + i``,
+exactly as a ``GraphDriveEnv`` reset with ``seed=s + i`` and then reset without a seed after
+each episode: both run the same kernels (``xaer.envs.graphdrive_kernels``) on the same
+episode keys, so trajectories are identical step for step. Explanations come as uint64 bit
+masks over ``explanation_labels`` (decode with ``xaer.envs.labels.decode_masks``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from xaer.cultures import Culture
+from xaer.envs import graphdrive_kernels as K
+from xaer.envs.graphdrive import observation_layout, resolve_culture
+from xaer.envs.graphdrive_render import render_frame
+from xaer.rng import seed_key
+
+
+class GraphDriveVectorEnv(VectorEnv):
+    """``num_envs`` GraphDrive environments with Gymnasium's vector API.
+
+    Args:
+        num_envs: number of sub-environments.
+        culture: ``"easy"``, ``"medium"``, ``"hard"``, a culture file path, or a ``Culture``.
+        sparse: the sparse reward table instead of the dense one.
+        autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default: the step after an episode ends
+            resets that env, ignores its action and returns reward 0) or ``SAME_STEP`` (the
+            env resets in the step that ends it; its last observation is in
+            ``infos["final_obs"]``, valid where ``infos["_final_obs"]``).
+        copy: return a copy of the observation buffer (default); ``False`` returns the
+            internal buffer itself, which the next ``step`` overwrites.
+        render_mode: ``None`` or ``"rgb_array"`` (``render()`` gives one frame per env).
+
+    ``infos["explanation"]`` is the uint64 label mask of each env's transition this step
+    (also for the step that ends an episode under SAME_STEP; 0 with
+    ``infos["_explanation"]`` False for an env that was reset instead of stepped).
+    """
+
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        culture: str | Culture = "hard",
+        sparse: bool = False,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        copy: bool = True,
+        render_mode: str | None = None,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
+            raise TypeError(f"num_envs must be a positive int, got {num_envs!r}")
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        try:
+            autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            modes = [m.value for m in AutoresetMode]
+            raise ValueError(
+                f"autoreset_mode must be one of {modes}, got {autoreset_mode!r}"
+            ) from None
+        if autoreset_mode == AutoresetMode.DISABLED:
+            raise ValueError("GraphDriveVectorEnv supports NEXT_STEP and SAME_STEP autoreset")
+        if render_mode is not None and render_mode != "rgb_array":
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.num_envs = int(num_envs)
+        self.culture = resolve_culture(culture)
+        self.sparse = bool(sparse)
+        self.autoreset_mode = autoreset_mode
+        self.copy = bool(copy)
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": autoreset_mode}
+        self.tables = K.GraphDriveTables.build(self.culture, self.sparse)
+        self.explanation_labels: tuple[str, ...] = self.tables.labels
+        self.layout = observation_layout(self.tables.n_road, self.tables.n_vehicle)
+        self.single_observation_space = spaces.Box(
+            -1.0, 1.0, shape=(self.tables.obs_size,), dtype=np.float32
+        )
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+        n = self.num_envs
+        self.state = K.GraphDriveState(n)
+        self._arrays = self.state.arrays()
+        t = self.tables
+        self._draw_args = (t.road_probs, t.road_unless, t.vehicle_probs, t.vehicle_unless)
+        self._seed_keys = np.zeros(n, dtype=np.uint64)
+        self._episodes = np.zeros(n, dtype=np.int64)
+        self._obs = np.zeros((n, t.obs_size), dtype=np.float32)
+        self._pending = np.zeros(n, dtype=np.bool_)
+        self._all = np.arange(n, dtype=np.int64)
+        self._empty_final = np.zeros((0, t.obs_size), dtype=np.float32)
+        self._no_final = np.zeros(0, dtype=np.bool_)
+        self._started = False
+
+    # -- API -----------------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every env: ``seed=s`` gives env ``i`` episode 0 of seed ``s + i`` (a list
+        gives one seed per env); without a seed, every env starts its next episode (the
+        first seed keys then come from ``self.np_random``)."""
+        if options:
+            raise ValueError(f"GraphDriveVectorEnv.reset takes no options, got {sorted(options)}")
+        if seed is None:
+            super().reset(seed=None)
+            if not self._started:
+                self._seed_keys[:] = self.np_random.integers(
+                    0, 2**64, size=self.num_envs, dtype=np.uint64
+                )
+                self._episodes[:] = 0
+            else:
+                self._episodes += 1
+        else:
+            seeds = self._seeds(seed)
+            super().reset(seed=seeds[0])
+            self._seed_keys[:] = [seed_key(s) for s in seeds]
+            self._episodes[:] = 0
+        self._pending[:] = False
+        t = self.tables
+        K.reset_batch(self._all, self._seed_keys, self._episodes, self._obs, *self._arrays,
+                      *self._draw_args, t.n_road, t.n_vehicle)
+        self._started = True
+        return self._observations(self._obs), {}
+
+    def _seeds(self, seed: int | list[int]) -> list[int]:
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        elif isinstance(seed, list | tuple) and len(seed) == self.num_envs:
+            seeds = [int(s) for s in seed]
+        else:
+            raise ValueError(
+                f"seed must be None, an int, or a list of {self.num_envs} ints, got {seed!r}"
+            )
+        if min(seeds) < 0:
+            raise ValueError(f"seeds must be non-negative, got {seed!r}")
+        return seeds
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every env with ``actions`` of shape (num_envs, 2) in [-1, 1]:
+        (steering, acceleration) per env."""
+        actions = self._check_actions(actions)
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        n = self.num_envs
+        rewards = np.empty(n, dtype=np.float64)
+        terminated = np.empty(n, dtype=np.bool_)
+        truncated = np.empty(n, dtype=np.bool_)
+        masks = np.empty(n, dtype=np.uint64)
+        has_explanation = ~self._pending
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        if same_step:
+            final_obs = np.zeros_like(self._obs)
+            has_final = np.zeros(n, dtype=np.bool_)
+        else:
+            final_obs, has_final = self._empty_final, self._no_final
+        t = self.tables
+        K.step_batch(
+            actions, same_step, self._pending, self._seed_keys, self._episodes, self._obs,
+            rewards, terminated, truncated, masks, final_obs, has_final, *self._arrays, t.ok,
+            t.ticket_masks, t.thresholds, t.bits, *self._draw_args, t.n_road, t.n_vehicle,
+            t.sparse,
+        )
+        infos: dict[str, Any] = {"explanation": masks, "_explanation": has_explanation}
+        if same_step:
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = has_final
+        return self._observations(self._obs), rewards, terminated, truncated, infos
+
+    def _check_actions(self, actions: Any) -> np.ndarray:
+        """The actions as a float64 (num_envs, 2) array, or a clear error (nothing moves)."""
+        arr = np.asarray(actions, dtype=np.float64)
+        if arr.shape != (self.num_envs, 2):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 2) (steering, acceleration), "
+                f"got {arr.shape}"
+            )
+        bad = ~(np.abs(arr) <= 1.0)
+        if bad.any():
+            i = int(np.flatnonzero(bad.any(axis=1))[0])
+            raise ValueError(
+                f"actions must be finite and within [-1, 1]; env {i} got {arr[i].tolist()}"
+            )
+        return np.ascontiguousarray(arr)
+
+    def _observations(self, flat: np.ndarray) -> np.ndarray:
+        return flat.copy() if self.copy else flat
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One RGB frame per env (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            return None
+        if not self._started:
+            raise RuntimeError("call reset() before render()")
+        return tuple(render_frame(self.tables, self.state, i) for i in range(self.num_envs))
+
+    # -- state for tests and analysis ----------------------------------------------------
+
+    @property
+    def episodes(self) -> np.ndarray:
+        """(num_envs,) episode number each env is playing (counting from its seed)."""
+        return self._episodes.copy()
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(num_envs, 3) x, y, heading of every car."""
+        return self.state.car[:, [K.X, K.Y, K.HEADING]].copy()
