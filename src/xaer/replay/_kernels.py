@@ -1,0 +1,316 @@
+"""Compiled kernels of the prioritised buffers: per-cluster sum and min trees in one arena,
+batched cluster-aware insertion with the S_min/S_max bounds, batched sampling with importance
+weights, and batched priority updates.
+
+Layout. Every cluster ``c`` owns ``cap[c]`` *positions* in a shared arena starting at
+``off[c]``: ``pos_slot[off[c] + k]`` is the storage slot held at position ``k``, and the
+cluster's sum and min trees live in ``sum_t``/``min_t`` at ``2 * off[c] + j`` for node
+``j`` in ``[1, 2 * cap[c])``, leaves at ``j = cap[c] + k``. The tree needs no power-of-two
+size: node ``j < cap`` has children ``2j`` and ``2j + 1``, so every leaf descends from the root
+and a root-to-leaf descent picks a leaf in proportion to its value. Positions form a FIFO ring
+(``head[c]``, ``size[c]``) so the oldest transition of a cluster sits at ``head[c]``; with the
+lowest-priority drop the ring stays packed at ``head = 0`` and removals fill the hole with the
+last position. Empty leaves hold 0 in the sum tree and +inf in the min tree.
+
+Counters (``ctr``): free-stack top, stored transitions, non-empty clusters, next stamp.
+Every stored slot carries the stamp (insertion number) of its transition, -1 when free; a
+sampled index is ``stamp * capacity + slot``, so an update whose stamp no longer matches
+refers to an evicted transition and is ignored.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+FREE_TOP, TOTAL, NONEMPTY, NEXT_STAMP = 0, 1, 2, 3
+CHOICE_MIN, CHOICE_MAX, CHOICE_RANDOM = 0, 1, 2
+DROP_OLDEST, DROP_LOWEST = 0, 1
+PRIO_SUM, PRIO_AVG, PRIO_WEIGHTED_AVG, PRIO_UNIFORM = 0, 1, 2, 3
+INF = np.inf
+
+
+@nb.njit(cache=True, inline="always")
+def _set_leaf(sum_t, min_t, base, cap, k, value, minval):
+    """Set leaf ``k`` of the tree at ``base`` and refresh its ancestors."""
+    j = cap + k
+    sum_t[base + j] = value
+    min_t[base + j] = minval
+    j >>= 1
+    while j >= 1:
+        left = base + 2 * j
+        sum_t[base + j] = sum_t[left] + sum_t[left + 1]
+        a = min_t[left]
+        b = min_t[left + 1]
+        min_t[base + j] = a if a < b else b
+        j >>= 1
+
+
+@nb.njit(cache=True, inline="always")
+def _descend(sum_t, base, cap, u):
+    """The position whose cumulative-sum interval holds ``u`` (0 <= u < root), never an
+    empty leaf even when rounding pushes ``u`` past the root's sum."""
+    j = 1
+    while j < cap:
+        left = 2 * j
+        lv = sum_t[base + left]
+        if u < lv:
+            j = left
+        elif sum_t[base + left + 1] > 0.0:
+            u -= lv
+            j = left + 1
+        else:
+            j = left
+    return j - cap
+
+
+@nb.njit(cache=True, inline="always")
+def _argmin(min_t, base, cap):
+    """The position of the smallest priority (leftmost among ties)."""
+    j = 1
+    while j < cap:
+        left = 2 * j
+        j = left if min_t[base + left] <= min_t[base + left + 1] else left + 1
+    return j - cap
+
+
+@nb.njit(cache=True)
+def bounds(n_clusters, capacity, xi, bounded):
+    """(S_min, S_max) for ``n_clusters`` non-empty clusters (SPEC §3); unbounded: (N, N)."""
+    if not bounded:
+        return capacity, capacity
+    c = max(n_clusters, 1)
+    s_min = math.floor(max(1.0, capacity / (c * xi)))
+    s_max = math.ceil(min(float(capacity), s_min + (xi - 1.0) * c * s_min))
+    return s_min, s_max
+
+
+@nb.njit(cache=True)
+def _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
+           slot_pos, free_stack, ctr):
+    """Remove one transition of cluster ``c`` (its oldest, or its lowest-priority one)."""
+    base = 2 * off[c]
+    cp = cap[c]
+    o = off[c]
+    if drop == DROP_OLDEST:
+        k = head[c]
+        slot = pos_slot[o + k]
+        _set_leaf(sum_t, min_t, base, cp, k, 0.0, INF)
+        head[c] = (k + 1) % cp
+    else:
+        k = _argmin(min_t, base, cp)
+        last = size[c] - 1
+        slot = pos_slot[o + k]
+        if k != last:
+            moved = pos_slot[o + last]
+            pos_slot[o + k] = moved
+            slot_pos[moved] = k
+            v = sum_t[base + cp + last]
+            _set_leaf(sum_t, min_t, base, cp, k, v, v)
+        _set_leaf(sum_t, min_t, base, cp, last, 0.0, INF)
+    size[c] -= 1
+    stamp[slot] = -1
+    slot_cluster[slot] = -1
+    free_stack[ctr[FREE_TOP]] = slot
+    ctr[FREE_TOP] += 1
+    ctr[TOTAL] -= 1
+
+
+@nb.njit(cache=True)
+def _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
+          slot_pos, free_stack, ctr):
+    """Evict from every cluster above ``s_max`` until it holds ``s_max``."""
+    for d in range(size.shape[0]):
+        while size[d] > s_max:
+            _evict(d, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+                   slot_cluster, slot_pos, free_stack, ctr)
+
+
+@nb.njit(cache=True)
+def _choose(cands, u, choice, size):
+    """The cluster of one transition among its candidate clusters."""
+    n = cands.shape[0]
+    if n == 1:
+        return cands[0]
+    if choice == CHOICE_RANDOM:
+        return cands[min(int(u * n), n - 1)]
+    best = size[cands[0]]
+    for t in range(1, n):
+        s = size[cands[t]]
+        if (choice == CHOICE_MIN and s < best) or (choice == CHOICE_MAX and s > best):
+            best = s
+    ties = 0
+    for t in range(n):
+        if size[cands[t]] == best:
+            ties += 1
+    pick = min(int(u * ties), ties - 1)
+    for t in range(n):
+        if size[cands[t]] == best:
+            if pick == 0:
+                return cands[t]
+            pick -= 1
+    return cands[0]
+
+
+@nb.njit(cache=True)
+def add_kernel(cand_ptr, cand_ids, choice_u, prio, choice, drop, bounded, xi, capacity,
+               sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster, slot_pos,
+               free_stack, ctr, out_slot, out_stamp, out_cluster):
+    """Insert a batch, one transition after another, keeping the cluster-size bounds.
+
+    Before each insertion: a cluster that becomes non-empty changes C, and clusters above
+    the new S_max are trimmed; a target cluster at S_max loses its oldest (or lowest)
+    transition; otherwise a full buffer loses the oldest (or lowest) transition among the
+    clusters holding at least S_min. Requires ``cap[c] > size[c]`` room for every insertion
+    (the caller grows clusters beforehand)."""
+    n_clusters = size.shape[0]
+    s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
+    for i in range(prio.shape[0]):
+        c = _choose(cand_ids[cand_ptr[i]:cand_ptr[i + 1]], choice_u[i], choice, size)
+        if size[c] == 0:
+            ctr[NONEMPTY] += 1
+            s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
+            _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+                  slot_cluster, slot_pos, free_stack, ctr)
+        while True:
+            if size[c] >= s_max:
+                _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+                       slot_cluster, slot_pos, free_stack, ctr)
+                break
+            if ctr[TOTAL] < capacity:
+                break
+            victim = -1
+            best = INF
+            for d in range(n_clusters):
+                if size[d] >= s_min and size[d] > 0:
+                    if drop == DROP_OLDEST:
+                        key = float(stamp[pos_slot[off[d] + head[d]]])
+                    else:
+                        key = min_t[2 * off[d] + 1]
+                    if key < best:
+                        best = key
+                        victim = d
+            _evict(victim, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+                   slot_cluster, slot_pos, free_stack, ctr)
+            if size[victim] == 0 and victim != c:
+                ctr[NONEMPTY] -= 1
+                s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
+                _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+                      slot_cluster, slot_pos, free_stack, ctr)
+        ctr[FREE_TOP] -= 1
+        slot = free_stack[ctr[FREE_TOP]]
+        cp = cap[c]
+        k = (head[c] + size[c]) % cp
+        pos_slot[off[c] + k] = slot
+        slot_pos[slot] = k
+        slot_cluster[slot] = c
+        stamp[slot] = ctr[NEXT_STAMP]
+        out_stamp[i] = ctr[NEXT_STAMP]
+        ctr[NEXT_STAMP] += 1
+        _set_leaf(sum_t, min_t, 2 * off[c], cp, k, prio[i], prio[i])
+        size[c] += 1
+        ctr[TOTAL] += 1
+        out_slot[i] = slot
+        out_cluster[i] = c
+
+
+@nb.njit(cache=True)
+def cluster_weights(sum_t, min_t, off, size, mode, s_min, w):
+    """Unnormalised cluster weights ``w_c`` into ``w``; returns (their sum, P_min), P_min
+    being the smallest joint probability P(c)·P(τ|c) over all stored transitions."""
+    total = 0.0
+    for c in range(size.shape[0]):
+        n = size[c]
+        if n == 0:
+            w[c] = 0.0
+            continue
+        mass = sum_t[2 * off[c] + 1]
+        if mode == PRIO_SUM:
+            v = mass
+        elif mode == PRIO_AVG:
+            v = mass / n
+        elif mode == PRIO_WEIGHTED_AVG:
+            v = mass / n * min(1.0, n / s_min)
+        else:
+            v = 1.0
+        w[c] = v
+        total += v
+    p_min = INF
+    for c in range(size.shape[0]):
+        if size[c] > 0:
+            base = 2 * off[c]
+            q = (w[c] / total) * (min_t[base + 1] / sum_t[base + 1])
+            if q < p_min:
+                p_min = q
+    return total, p_min
+
+
+@nb.njit(cache=True)
+def sample_kernel(u, mode, s_min, beta, sum_t, min_t, pos_slot, off, cap, size, times_sampled,
+                  out_slot, out_cluster, out_weight):
+    """Draw a batch: each element picks its cluster (P(c)), then a transition inside it
+    (P(τ|c)), and gets the weight (P_min / (P(c)·P(τ|c)))^β."""
+    n_clusters = size.shape[0]
+    w = np.empty(n_clusters)
+    total, p_min = cluster_weights(sum_t, min_t, off, size, mode, s_min, w)
+    cum = np.cumsum(w)
+    last = n_clusters - 1
+    while size[last] == 0:
+        last -= 1
+    for i in range(out_slot.shape[0]):
+        if n_clusters == 1:
+            c = 0
+            x = u[i]
+        else:
+            c = min(np.searchsorted(cum, u[2 * i] * total, side="right"), last)
+            x = u[2 * i + 1]
+        base = 2 * off[c]
+        mass = sum_t[base + 1]
+        k = _descend(sum_t, base, cap[c], x * mass)
+        joint = (w[c] / total) * (sum_t[base + cap[c] + k] / mass)
+        out_weight[i] = (p_min / joint) ** beta
+        out_slot[i] = pos_slot[off[c] + k]
+        out_cluster[i] = c
+        times_sampled[c] += 1
+
+
+@nb.njit(cache=True)
+def update_kernel(slots, stamps, prio, sum_t, min_t, off, cap, stamp, slot_cluster, slot_pos):
+    """Set the priority of each still-stored transition; returns how many were updated."""
+    done = 0
+    for i in range(slots.shape[0]):
+        s = slots[i]
+        if stamp[s] != stamps[i]:
+            continue
+        c = slot_cluster[s]
+        _set_leaf(sum_t, min_t, 2 * off[c], cap[c], slot_pos[s], prio[i], prio[i])
+        done += 1
+    return done
+
+
+@nb.njit(cache=True)
+def relocate(src_sum, src_min, src_pos, dst_sum, dst_min, dst_pos, slot_pos, o_off, o_cap,
+             head, n, n_off, n_cap):
+    """Copy one cluster's ring (``n`` positions from ``head``) to a fresh region of
+    ``n_cap`` positions at ``n_off`` (packed from position 0) and rebuild its trees."""
+    dbase = 2 * n_off
+    for k in range(n_cap):
+        dst_sum[dbase + n_cap + k] = 0.0
+        dst_min[dbase + n_cap + k] = INF
+    sbase = 2 * o_off
+    for k in range(n):
+        src = (head + k) % o_cap
+        v = src_sum[sbase + o_cap + src]
+        dst_sum[dbase + n_cap + k] = v
+        dst_min[dbase + n_cap + k] = v
+        s = src_pos[o_off + src]
+        dst_pos[n_off + k] = s
+        slot_pos[s] = k
+    for j in range(n_cap - 1, 0, -1):
+        left = dbase + 2 * j
+        dst_sum[dbase + j] = dst_sum[left] + dst_sum[left + 1]
+        a = dst_min[left]
+        b = dst_min[left + 1]
+        dst_min[dbase + j] = a if a < b else b

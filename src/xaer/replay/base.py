@@ -1,0 +1,231 @@
+"""Storage shared by every buffer: preallocated contiguous arrays built from Gymnasium spaces,
+input validation that rejects a bad batch before anything changes, and the batch type."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ReplayBatch:
+    """A sampled batch (leading dimension = batch size).
+
+    ``weights`` are the importance-sampling weights (ones for uniform replay); ``indices``
+    identify the sampled transitions for ``update_priorities``; ``clusters`` (XAER only) are
+    cluster ids, named by ``buffer.cluster_names``."""
+
+    obs: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+    weights: np.ndarray
+    indices: np.ndarray
+    clusters: np.ndarray | None = None
+
+
+def _space_layout(space: gym.Space, what: str) -> tuple[tuple[int, ...], np.dtype]:
+    """Per-transition shape and dtype of a space's values."""
+    if isinstance(space, gym.spaces.Discrete):
+        return (), np.dtype(np.int64)
+    if isinstance(space, gym.spaces.Box | gym.spaces.MultiBinary | gym.spaces.MultiDiscrete):
+        return tuple(int(n) for n in space.shape), np.dtype(space.dtype)
+    raise TypeError(
+        f"{what} must be a Box, Discrete, MultiBinary or MultiDiscrete space, got "
+        f"{type(space).__name__}; flatten Dict/Tuple spaces first "
+        "(gymnasium.wrappers.FlattenObservation)"
+    )
+
+
+def check_positive_int(value: Any, name: str) -> int:
+    """``value`` as an int >= 1, or a clear error."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+class BaseBuffer:
+    """Preallocated transition storage of ``capacity`` slots and the common ``add`` checks.
+
+    Subclasses decide which slot each transition goes to (``_place``) and how to sample."""
+
+    _STORED = ("obs", "action", "reward", "next_obs", "terminated")
+
+    def __init__(
+        self,
+        observation_space: gym.Space,
+        action_space: gym.Space,
+        capacity: int,
+        seed: int | None = None,
+    ) -> None:
+        self.capacity = check_positive_int(capacity, "capacity")
+        if self.capacity >= 2**31:
+            raise ValueError(f"capacity must be below 2**31, got {capacity}")
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self._obs_shape, self._obs_dtype = _space_layout(observation_space, "observation_space")
+        self._act_shape, self._act_dtype = _space_layout(action_space, "action_space")
+        n = self.capacity
+        self.obs = np.zeros((n, *self._obs_shape), dtype=self._obs_dtype)
+        self.next_obs = np.zeros((n, *self._obs_shape), dtype=self._obs_dtype)
+        self.action = np.zeros((n, *self._act_shape), dtype=self._act_dtype)
+        self.reward = np.zeros(n, dtype=np.float32)
+        self.terminated = np.zeros(n, dtype=np.bool_)
+        # insertion number of the transition in each slot (-1: free); indices embed it
+        self._stamp = np.full(n, -1, dtype=np.int64)
+        self.rng = np.random.default_rng(seed)
+
+    # ------------------------------------------------------------------ storage helpers
+    def stored_nbytes(self) -> int:
+        """Bytes of the transition arrays themselves (obs, action, reward, next_obs,
+        terminated)."""
+        return sum(getattr(self, k).nbytes for k in self._STORED)
+
+    def nbytes(self) -> int:
+        """Bytes of every array the buffer holds (storage plus bookkeeping)."""
+        return sum(v.nbytes for v in vars(self).values() if isinstance(v, np.ndarray))
+
+    def _check_array(self, value: Any, name: str, shape: tuple[int, ...], dtype: np.dtype,
+                     batch: int | None) -> np.ndarray:
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "biuf" or not np.can_cast(arr.dtype, dtype, "same_kind"):
+            raise TypeError(f"{name} has dtype {arr.dtype}, which cannot be stored as {dtype}")
+        if arr.ndim != len(shape) + 1 or tuple(arr.shape[1:]) != shape:
+            want = ("B", *shape)
+            raise ValueError(f"{name} must have shape {want} (a batch), got {arr.shape}")
+        if batch is not None and arr.shape[0] != batch:
+            raise ValueError(f"{name} has {arr.shape[0]} rows, expected {batch} (as obs)")
+        return arr
+
+    def _check_transitions(self, obs, action, reward, next_obs, terminated):
+        """Validated arrays of one batch, or a clear error (nothing is stored yet)."""
+        obs = self._check_array(obs, "obs", self._obs_shape, self._obs_dtype, None)
+        b = obs.shape[0]
+        next_obs = self._check_array(next_obs, "next_obs", self._obs_shape, self._obs_dtype, b)
+        action = self._check_array(action, "action", self._act_shape, self._act_dtype, b)
+        reward = self._check_array(reward, "reward", (), np.dtype(np.float64), b)
+        if not np.all(np.isfinite(reward)):
+            raise ValueError("reward contains NaN or infinite values")
+        term = np.asarray(terminated)
+        if term.shape != (b,) or term.dtype.kind not in "biuf":
+            raise ValueError(f"terminated must be a boolean array of shape ({b},), got "
+                             f"{term.dtype} {term.shape}")
+        if term.dtype.kind != "b" and not np.all((term == 0) | (term == 1)):
+            raise ValueError("terminated must hold only 0/1 or booleans")
+        return obs, action, reward.astype(np.float32), next_obs, term.astype(np.bool_)
+
+    def _write(self, slots: np.ndarray, keep: np.ndarray, obs, action, reward, next_obs, term):
+        """Copy the surviving transitions of a batch into their slots."""
+        if not keep.all():
+            slots, obs, action, reward, next_obs, term = (
+                a[keep] for a in (slots, obs, action, reward, next_obs, term)
+            )
+        self.obs[slots] = obs
+        self.next_obs[slots] = next_obs
+        self.action[slots] = action
+        self.reward[slots] = reward
+        self.terminated[slots] = term
+
+    def _encode(self, slots: np.ndarray) -> np.ndarray:
+        return self._stamp[slots] * self.capacity + slots
+
+    def _decode(self, indices: Any, n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(slots, stamps) of sampled indices, or a clear error for malformed ones."""
+        idx = np.asarray(indices)
+        if idx.ndim != 1 or idx.dtype.kind not in "iu":
+            raise ValueError(f"indices must be a 1-D integer array, got {idx.dtype} {idx.shape}")
+        if n is not None and idx.shape[0] != n:
+            raise ValueError(f"indices has {idx.shape[0]} entries but td_errors has {n}")
+        idx = idx.astype(np.int64)
+        if idx.size and idx.min() < 0:
+            raise ValueError("indices must be non-negative (as returned by sample)")
+        return (idx % self.capacity).astype(np.int64), idx // self.capacity
+
+    def _check_batch_size(self, batch_size: Any) -> int:
+        b = check_positive_int(batch_size, "batch_size")
+        if b > len(self):
+            raise ValueError(f"batch_size {b} is larger than the {len(self)} transitions stored")
+        return b
+
+    def _gather(self, slots: np.ndarray) -> tuple[np.ndarray, ...]:
+        return (np.take(self.obs, slots, axis=0), np.take(self.action, slots, axis=0),
+                np.take(self.reward, slots), np.take(self.next_obs, slots, axis=0),
+                np.take(self.terminated, slots))
+
+    def __len__(self) -> int:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ persistence
+    def _config(self) -> dict[str, Any]:
+        return {
+            "type": type(self).__name__,
+            "capacity": self.capacity,
+            "obs": [list(self._obs_shape), self._obs_dtype.str],
+            "action": [list(self._act_shape), self._act_dtype.str],
+        }
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        """Every array of the buffer's state, by attribute name."""
+        return {k: v for k, v in vars(self).items() if isinstance(v, np.ndarray)}
+
+    def _scalars(self) -> dict[str, Any]:
+        return {}
+
+    def state_dict(self) -> dict[str, Any]:
+        """A deep copy of the buffer's whole state (arrays, counters, RNG): feeding it to
+        ``load_state_dict`` of a buffer built alike reproduces all later samples."""
+        return {
+            "config": self._config(),
+            "arrays": {k: v.copy() for k, v in self._arrays().items()},
+            "scalars": json.loads(json.dumps(self._scalars())),
+            "rng": json.loads(json.dumps(self.rng.bit_generator.state)),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a state from ``state_dict`` into this buffer (same configuration)."""
+        try:
+            config, arrays, scalars, rng = (state[k] for k in ("config", "arrays", "scalars",
+                                                                "rng"))
+        except (KeyError, TypeError):
+            raise ValueError("not a replay-buffer state: expected keys config, arrays, "
+                             "scalars, rng") from None
+        mine = self._config()
+        if json.loads(json.dumps(config)) != json.loads(json.dumps(mine)):
+            raise ValueError(f"state was saved by a buffer configured as {config}, "
+                             f"this buffer is {mine}")
+        current = self._arrays()
+        if set(arrays) != set(current):
+            raise ValueError(f"state arrays {sorted(arrays)} do not match {sorted(current)}")
+        for k, v in arrays.items():
+            if np.asarray(v).dtype != current[k].dtype:
+                raise ValueError(f"state array {k} has dtype {np.asarray(v).dtype}, "
+                                 f"expected {current[k].dtype}")
+        bit_gen = type(self.rng.bit_generator)()
+        bit_gen.state = rng
+        for k, v in arrays.items():
+            setattr(self, k, np.array(v, copy=True))
+        self._set_scalars(scalars)
+        self.rng = np.random.Generator(bit_gen)
+
+    def _set_scalars(self, scalars: dict[str, Any]) -> None:
+        del scalars
+
+    def save(self, path: str | Path) -> None:
+        """Write ``state_dict()`` to an uncompressed ``.npz`` file at ``path``."""
+        state = self.state_dict()
+        meta = json.dumps({k: state[k] for k in ("config", "scalars", "rng")})
+        with open(path, "wb") as f:
+            np.savez(f, __meta__=np.array(meta), **state["arrays"])
+
+    def load(self, path: str | Path) -> None:
+        """Restore this buffer from a file written by ``save`` (same configuration)."""
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["__meta__"]))
+            arrays = {k: data[k] for k in data.files if k != "__meta__"}
+        self.load_state_dict({**meta, "arrays": arrays})

@@ -1,0 +1,63 @@
+"""Explanation-aware experience replay (XAER, SPEC §2-§3): one cluster per explanation,
+cluster sizes kept within the ξ bounds, cluster-then-transition sampling, joint IS weights."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+
+from xaer.replay.prioritized import PrioritizedReplayBuffer
+
+
+class XAReplayBuffer(PrioritizedReplayBuffer):
+    """The XAER buffer: prioritised replay over clusters of explanations.
+
+    ``scheme``: ``"how"`` (clusters ``better``/``worse``: reward above / not above the mean of
+    the last ``how_window`` rewards, its own included), ``"why"`` (one cluster per label),
+    ``"how+why"`` (clusters ``"<label>|better"`` / ``"<label>|worse"``) or ``"none"`` (one
+    cluster: exactly ``PrioritizedReplayBuffer``). A transition with several candidate labels
+    joins the smallest candidate cluster (``cluster_choice="min"``, ties at random), the
+    largest (``"max"``) or a random one. ``xi`` (ξ >= 1) sets the size bounds
+    ``S_min = floor(max(1, N/(C·ξ)))``, ``S_max = ceil(min(N, S_min + (ξ-1)·C·S_min))`` over
+    C non-empty clusters; ``drop`` says which transition leaves first (``"oldest"`` or
+    ``"lowest_priority"``). Clusters are drawn by ``cluster_priority``: ``"sum"`` (Σp),
+    ``"avg"`` (Σp/size), ``"weighted_avg"`` (avg × min(1, size/S_min)) or ``None``
+    (uniform, the "sans simplicity" ablation); transitions inside by priority. Weights are
+    ``(P_min / (P(c)·P(τ|c))) ** beta`` with P_min the smallest joint probability stored.
+
+    With ``labels=`` (the task's label tuple) ``explanations`` may be a uint64 array of bit
+    masks (bit i = ``labels[i]``), as vector environments emit: the fast path, with no Python
+    loop per transition; strings must then be among ``labels``. Without ``labels`` clusters
+    are created as new labels appear.
+
+    Example::
+
+        buf = XAReplayBuffer(obs_space, act_space, 2**14, scheme="how+why", xi=3, seed=0)
+        buf.add(obs, action, reward, next_obs, terminated,
+                explanations=[("moving_forward",), ("not_visiting_new_roads",)])
+        batch = buf.sample(256)              # batch.clusters: ids into buf.cluster_names
+        buf.update_priorities(batch.indices, td_errors)
+    """
+
+    def __init__(
+        self,
+        observation_space: gym.Space,
+        action_space: gym.Space,
+        capacity: int,
+        scheme: str = "how+why",
+        xi: float = 1.0,
+        alpha: float = 0.6,
+        beta: float = 0.4,
+        eps: float = 1e-6,
+        cluster_priority: str | None = "sum",
+        cluster_choice: str = "min",
+        how_window: int = 256,
+        drop: str = "oldest",
+        labels: Sequence[str] | None = None,
+        seed: int | None = None,
+    ) -> None:
+        self._setup(observation_space, action_space, capacity, seed, scheme=scheme, xi=xi,
+                    alpha=alpha, beta=beta, eps=eps, cluster_priority=cluster_priority,
+                    cluster_choice=cluster_choice, how_window=how_window, drop=drop,
+                    labels=labels)
