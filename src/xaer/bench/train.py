@@ -18,20 +18,27 @@ from dataclasses import dataclass
 from pathlib import Path
 
 PAPER_STEPS = 40_000_000
-CASES = {
-    "dqn": ("xaer/GridDrive-Hard-v0", "XADQN HOW+WHY", "SB3 DQN"),
-    "sac": ("xaer/GraphDrive-Hard-v0", "XASAC HOW+WHY", "SB3 SAC"),
+TASKS = {"dqn": "xaer/GridDrive-Hard-v0", "sac": "xaer/GraphDrive-Hard-v0"}
+# (name, algo, agent hyperparameters over the paper's defaults)
+XAER_CASES = {
+    "dqn": [("XADQN HOW+WHY", {}),
+            ("XADQN HOW+WHY, expected-value head", {"distributional": False})],
+    "sac": [("XASAC HOW+WHY", {})],
 }
+SB3_NAMES = {"dqn": "SB3 DQN", "sac": "SB3 SAC"}
 
 
 @dataclass(frozen=True)
 class Measurement:
-    """One timed stretch of training: ``steps`` env steps in ``seconds``."""
+    """One timed stretch of training: ``steps`` env steps in ``seconds``; ``learner_cap`` is
+    the env steps/s the gradient steps alone would allow (None for the peer)."""
 
     name: str
+    algo: str
     env_id: str
     steps: int
     seconds: float
+    learner_cap: float | None = None
 
     @property
     def rate(self) -> float:
@@ -39,41 +46,65 @@ class Measurement:
         return self.steps / self.seconds
 
 
-def time_xaer(algo: str, env_id: str, steps: int, learning_starts: int, num_envs: int,
-              threads: int | None, seed: int = 0) -> Measurement:
-    """Time ``steps`` env steps of xaer's loop (HOW+WHY) after ``learning_starts``.
+def time_xaer(name: str, algo: str, env_id: str, steps: int, learning_starts: int,
+              num_envs: int, threads: int | None, agent: dict | None = None,
+              seed: int = 0) -> Measurement:
+    """Time ``steps`` env steps of ``xaer train`` (HOW+WHY) once learning has started.
 
-    The run is trained up to ``learning_starts`` and stopped with a checkpoint; the timed
-    part is :func:`xaer.experiments.train.resume` of it to the end (checkpoint load and
-    final save included).
+    The clock starts after the first vector step at or past ``learning_starts`` and stops
+    after the last one, so start-up and the final checkpoint are not timed.
     """
     from xaer.experiments.config import TrainConfig
-    from xaer.experiments.train import resume, train
+    from xaer.experiments.train import train
 
     config = TrainConfig(
         env_id=env_id, algo=algo, variant="how+why", seed=seed, num_envs=num_envs,
-        total_steps=learning_starts + steps, learning_starts=learning_starts,
-        threads=threads, tensorboard=False, progress=False,
-        checkpoint_interval=10 * (learning_starts + steps),
+        total_steps=learning_starts + num_envs + steps, learning_starts=learning_starts,
+        threads=threads, tensorboard=False, progress=False, agent=dict(agent or {}),
+        checkpoint_interval=10 * (learning_starts + num_envs + steps),
     )
+    marks: list[tuple[int, float]] = []
+
+    def clock(steps_done: int) -> None:
+        if steps_done >= learning_starts:
+            marks.append((steps_done, time.perf_counter()))
+
     with tempfile.TemporaryDirectory() as tmp:
-        run_dir = Path(tmp) / "run"
-        train(config, run_dir, stop_at=learning_starts)
-        start = time.perf_counter()
-        resume(run_dir)
-        seconds = time.perf_counter() - start
-        done = _steps_done(run_dir) - _steps_at_stop(learning_starts, num_envs)
-    return Measurement(CASES[algo][1], env_id, done, seconds)
+        train(config, Path(tmp) / "run", callback=clock)
+    (s0, t0), (s1, t1) = marks[0], marks[-1]
+    return Measurement(name, algo, env_id, s1 - s0, t1 - t0,
+                       learner_cap(algo, env_id, threads, agent))
 
 
-def _steps_done(run_dir: Path) -> int:
-    from xaer.experiments.runs import read_status
+def learner_cap(algo: str, env_id: str, threads: int | None, agent: dict | None = None,
+                repeats: int = 30, train_every: int = 64, batch_size: int = 256) -> float:
+    """Env steps/s allowed by the gradient steps alone at one step per ``train_every``."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
 
-    return int(read_status(run_dir)["steps_done"])
+    import xaer  # noqa: F401 - registers the xaer/ ids
+    from xaer.agents import make_agent
 
-
-def _steps_at_stop(learning_starts: int, num_envs: int) -> int:
-    return -(-learning_starts // num_envs) * num_envs
+    if threads is not None:
+        torch.set_num_threads(threads)
+    env = gym.make(env_id)
+    model = make_agent(algo, env.observation_space, env.action_space, seed=0, **(agent or {}))
+    rng = np.random.default_rng(0)
+    obs = np.stack([env.observation_space.sample() for _ in range(2 * batch_size)])
+    actions = np.stack([env.action_space.sample() for _ in range(batch_size)])
+    batch = {"obs": obs[:batch_size], "next_obs": obs[batch_size:], "action": actions,
+             "reward": rng.random(batch_size).astype(np.float32),
+             "terminated": np.zeros(batch_size, np.float32),
+             "weights": np.ones(batch_size, np.float32)}
+    step = 20_000  # past every exploration warm-up
+    for _ in range(3):
+        model.learn(batch, step)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        model.learn(batch, step)
+    env.close()
+    return train_every * repeats / (time.perf_counter() - start)
 
 
 def time_sb3(algo: str, env_id: str, steps: int, learning_starts: int,
@@ -105,31 +136,33 @@ def time_sb3(algo: str, env_id: str, steps: int, learning_starts: int,
     model.learn(total_timesteps=steps, reset_num_timesteps=False)
     seconds = time.perf_counter() - start
     env.close()
-    return Measurement(CASES[algo][2], env_id, steps, seconds)
+    return Measurement(SB3_NAMES[algo], algo, env_id, steps, seconds)
 
 
 def run(algos: Sequence[str], xaer_steps: int, sb3_steps: int, learning_starts: int,
-        num_envs: int, threads: int | None) -> list[tuple[Measurement, Measurement]]:
-    """Measure each algorithm's (xaer, SB3) pair in this process, one after the other."""
-    pairs = []
+        num_envs: int, threads: int | None) -> list[Measurement]:
+    """Measure every xaer case and its Stable-Baselines3 peer, in this process."""
+    out = []
     for algo in algos:
-        env_id = CASES[algo][0]
-        ours = time_xaer(algo, env_id, xaer_steps, learning_starts, num_envs, threads)
-        peer = time_sb3(algo, env_id, sb3_steps, learning_starts, threads)
-        pairs.append((ours, peer))
-    return pairs
+        env_id = TASKS[algo]
+        for name, agent in XAER_CASES[algo]:
+            out.append(time_xaer(name, algo, env_id, xaer_steps, learning_starts, num_envs,
+                                 threads, agent))
+        out.append(time_sb3(algo, env_id, sb3_steps, learning_starts, threads))
+    return out
 
 
-def report(pairs: Sequence[tuple[Measurement, Measurement]]) -> str:
-    """A markdown table: steps/s of each, the ratio, and a paper-budget run's wall time."""
-    lines = ["| task | implementation | env steps/s | ratio | 4e7-step run |",
-             "|---|---|---|---|---|"]
-    for ours, peer in pairs:
-        task = ours.env_id.split("/")[-1]
-        for m in (ours, peer):
-            ratio = f"{ours.rate / peer.rate:.1f}x" if m is ours else "1.0x"
-            lines.append(f"| {task} | {m.name} | {m.rate:,.0f} | {ratio} | "
-                         f"{_duration(PAPER_STEPS / m.rate)} |")
+def report(measurements: Sequence[Measurement]) -> str:
+    """A markdown table: steps/s, ratio to the SB3 peer, learner cap, paper-budget time."""
+    peers = {m.algo: m for m in measurements if m.learner_cap is None}
+    lines = ["| task | implementation | env steps/s | vs SB3 | learner cap | 4e7-step run |",
+             "|---|---|---|---|---|---|"]
+    for m in measurements:
+        peer = peers.get(m.algo)
+        ratio = f"{m.rate / peer.rate:.1f}x" if peer is not None else "-"
+        cap = "-" if m.learner_cap is None else f"{m.learner_cap:,.0f}"
+        lines.append(f"| {m.env_id.split('/')[-1]} | {m.name} | {m.rate:,.0f} | {ratio} | "
+                     f"{cap} | {_duration(PAPER_STEPS / m.rate)} |")
     return "\n".join(lines)
 
 
@@ -153,10 +186,10 @@ def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
     parser.add_argument("--threads", type=int, default=None, help="torch threads for both")
     args = parser.parse_args(argv)
     algos = [a.strip() for a in args.algos.split(",") if a.strip()]
-    unknown = [a for a in algos if a not in CASES]
+    unknown = [a for a in algos if a not in TASKS]
     if unknown or not algos:
-        parser.error(f"--algos takes {', '.join(CASES)}; got {args.algos!r}")
-    pairs = run(algos, int(args.xaer_steps), int(args.sb3_steps), int(args.learning_starts),
-                args.num_envs, args.threads)
-    print(report(pairs))
+        parser.error(f"--algos takes {', '.join(TASKS)}; got {args.algos!r}")
+    measurements = run(algos, int(args.xaer_steps), int(args.sb3_steps),
+                       int(args.learning_starts), args.num_envs, args.threads)
+    print(report(measurements))
     return 0

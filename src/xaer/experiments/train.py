@@ -25,7 +25,7 @@ import random
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,7 @@ from gymnasium.vector import AutoresetMode
 from xaer.experiments import runs
 from xaer.experiments.config import NEEDS_EXPLANATIONS, ConfigError, TrainConfig
 
+Callback = Callable[[int], "bool | None"]
 RECENT_EPISODES = 100  # the progress bar's "recent mean return" window
 
 
@@ -155,11 +156,13 @@ def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
 
 
 def train(config: TrainConfig, run_dir: str | Path | None = None,
-          stop_at: int | None = None) -> Path:
+          stop_at: int | None = None, callback: Callback | None = None) -> Path:
     """Train one run from scratch into ``run_dir`` (default ``runs/<name>``); return it.
 
     ``stop_at``: stop (with a checkpoint, the run left incomplete and resumable) once that
     many env steps are done — for time-sliced jobs; :func:`resume` continues the run.
+    ``callback(steps_done)`` is called after every vector step; returning True stops the run
+    the same way (early stopping, custom logging, timing).
     """
     if run_dir is not None and (Path(run_dir) / runs.CONFIG).exists():
         raise TrainError(f"{run_dir} already holds a run; resume it or pick another folder")
@@ -183,11 +186,15 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
     run_dir = _new_run_dir(resolved) if run_dir is None else Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     runs.write_config(run_dir, resolved)
-    return _loop(resolved, run_dir, envs, labels, agent, buffer, None, stop_at)
+    return _loop(resolved, run_dir, envs, labels, agent, buffer, None, stop_at, callback)
 
 
-def resume(run_dir: str | Path, stop_at: int | None = None) -> Path:
-    """Continue the run in ``run_dir`` from its latest checkpoint, as if never stopped."""
+def resume(run_dir: str | Path, stop_at: int | None = None,
+           callback: Callback | None = None) -> Path:
+    """Continue the run in ``run_dir`` from its latest checkpoint, as if never stopped.
+
+    ``stop_at`` and ``callback`` as for :func:`train`.
+    """
     run_dir = Path(run_dir)
     config = runs.read_config(run_dir)
     if runs.is_complete(run_dir):
@@ -196,7 +203,7 @@ def resume(run_dir: str | Path, stop_at: int | None = None) -> Path:
     envs = restore_envs(checkpoint.get("envs"), run_dir)
     labels = explanation_labels(envs)
     agent, buffer = _build(config, envs, labels)
-    return _loop(config, run_dir, envs, labels, agent, buffer, checkpoint, stop_at)
+    return _loop(config, run_dir, envs, labels, agent, buffer, checkpoint, stop_at, callback)
 
 
 def _build(config: TrainConfig, envs: gym.vector.VectorEnv, labels: tuple[str, ...]
@@ -216,7 +223,8 @@ def _build(config: TrainConfig, envs: gym.vector.VectorEnv, labels: tuple[str, .
 
 def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
           labels: tuple[str, ...], agent: Any, buffer: Any,
-          checkpoint: dict[str, Any] | None, stop_at: int | None) -> Path:
+          checkpoint: dict[str, Any] | None, stop_at: int | None,
+          callback: Callback | None) -> Path:
     import torch
 
     n, n_labels = config.num_envs, len(labels)
@@ -346,6 +354,8 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
                         next_checkpoint += config.checkpoint_interval
                 if bar is not None:
                     bar.update(n)
+                if callback is not None and callback(steps_done):
+                    break
             save()
         finally:
             episodes_log.close()
