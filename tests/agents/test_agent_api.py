@@ -199,8 +199,8 @@ def test_num_threads_option_is_explicit() -> None:
     small("dqn")
     assert torch.get_num_threads() == threads
     try:
-        make_agent("dqn", *SPACES["dqn"], num_threads=1, hidden_sizes=(8,))
-        assert torch.get_num_threads() == 1
+        make_agent("dqn", *SPACES["dqn"], num_threads=threads + 1, hidden_sizes=(8,))
+        assert torch.get_num_threads() == threads + 1
     finally:
         torch.set_num_threads(threads)
     with pytest.raises(ValueError, match="num_threads"):

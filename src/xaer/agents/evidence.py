@@ -1,0 +1,210 @@
+"""Evidence that the agents learn: DQN on CartPole-v1, SAC and TD3 on Pendulum-v1, each beside
+Stable-Baselines3 with its tuned (rl-baselines3-zoo) settings on the same budget and seeds.
+
+Our runs go through the real training loop (``xaer.experiments.train``) with a uniform
+buffer, the same replay ratio, batch size, learning start and hyperparameters as the zoo
+entry; both agents are then scored by the same deterministic evaluation (mean return of 10
+episodes on fixed evaluation seeds). Needs the dev extras (stable-baselines3).
+
+    python -m xaer.agents.evidence --tasks dqn-cartpole,sac-pendulum,td3-pendulum --seeds 0
+
+prints a markdown table, one row per task and seed, and exits non-zero if one of our runs
+misses its target (CartPole ≥ 475, Pendulum ≥ −200).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+EVAL_EPISODES = 10
+EVAL_SEED = 10_000  # evaluation episodes use seeds EVAL_SEED + i, never a training seed
+
+
+@dataclass(frozen=True)
+class Task:
+    """One evidence check: an environment, a budget, our settings and the zoo's."""
+
+    env_id: str
+    algo: str
+    steps: int
+    target: float
+    loop: dict[str, Any]  # TrainConfig fields (replay ratio, learning start, batch, buffer)
+    agent: dict[str, Any]  # our agent's hyperparameters (overriding the paper's defaults)
+    sb3: dict[str, Any] = field(default_factory=dict)  # the zoo's keyword arguments
+
+
+TASKS: dict[str, Task] = {
+    # rl-baselines3-zoo dqn.yml, CartPole-v1 (5e4 steps; 128 gradient steps every 256 steps).
+    "dqn-cartpole": Task(
+        "CartPole-v1", "dqn", 50_000, 475.0,
+        loop={"buffer_size": 100_000, "learning_starts": 1_000, "batch_size": 64,
+              "train_every": 256, "gradient_steps": 128},
+        agent={"learning_rate": 2.3e-3, "gamma": 0.99, "target_update_interval": 10,
+               "epsilon_decay_steps": 8_000, "epsilon_end": 0.04, "max_grad_norm": 10.0,
+               "v_min": 0.0, "v_max": 100.0},
+        sb3={"learning_rate": 2.3e-3, "batch_size": 64, "buffer_size": 100_000,
+             "learning_starts": 1_000, "gamma": 0.99, "target_update_interval": 10,
+             "train_freq": 256, "gradient_steps": 128, "exploration_fraction": 0.16,
+             "exploration_final_eps": 0.04, "policy_kwargs": {"net_arch": [256, 256]}},
+    ),
+    # rl-baselines3-zoo sac.yml, Pendulum-v1 (2e4 steps, lr 1e-3, SB3 defaults otherwise).
+    "sac-pendulum": Task(
+        "Pendulum-v1", "sac", 20_000, -200.0,
+        loop={"buffer_size": 20_000, "learning_starts": 256, "batch_size": 256,
+              "train_every": 1, "gradient_steps": 1},
+        agent={"gamma": 0.99, "actor_learning_rate": 1e-3, "critic_learning_rate": 1e-3,
+               "alpha_learning_rate": 1e-3, "tau": 0.005, "random_steps": 100},
+        sb3={"learning_rate": 1e-3, "learning_starts": 100},
+    ),
+    # rl-baselines3-zoo td3.yml, Pendulum-v1 (2e4 steps, 1e4 random steps, net 400-300).
+    "td3-pendulum": Task(
+        "Pendulum-v1", "td3", 20_000, -200.0,
+        loop={"buffer_size": 20_000, "learning_starts": 10_000, "batch_size": 256,
+              "train_every": 1, "gradient_steps": 1},
+        agent={"gamma": 0.98, "actor_learning_rate": 1e-3, "critic_learning_rate": 1e-3,
+               "tau": 0.005, "random_steps": 10_000, "exploration_noise": 0.1,
+               "hidden_sizes": (400, 300)},
+        sb3={"gamma": 0.98, "buffer_size": 200_000, "learning_starts": 10_000,
+             "learning_rate": 1e-3, "train_freq": 1, "gradient_steps": 1,
+             "policy_kwargs": {"net_arch": [400, 300]}, "action_noise_std": 0.1},
+    ),
+}
+
+
+def evaluate(policy: Callable[[np.ndarray], np.ndarray], env_id: str,
+             episodes: int = EVAL_EPISODES) -> np.ndarray:
+    """Returns of ``episodes`` episodes of a deterministic ``policy`` (batch of 1 obs → action)."""
+    env = gym.make(env_id)
+    returns = np.zeros(episodes)
+    for i in range(episodes):
+        obs, _ = env.reset(seed=EVAL_SEED + i)
+        done = False
+        while not done:
+            action = policy(obs[None])[0]
+            obs, reward, terminated, truncated, _ = env.step(action)
+            returns[i] += float(reward)
+            done = terminated or truncated
+    env.close()
+    return returns
+
+
+def run_ours(name: str, seed: int, run_root: Path, threads: int | None = 1) -> dict[str, float]:
+    """Train our agent on task ``name`` through ``xaer.experiments.train``; evaluate it."""
+    from xaer.agents import make_agent
+    from xaer.experiments import runs
+    from xaer.experiments.config import TrainConfig
+    from xaer.experiments.train import train
+
+    task = TASKS[name]
+    config = TrainConfig(
+        env_id=task.env_id, algo=task.algo, replay="uniform", seed=seed,
+        total_steps=task.steps, num_envs=1, threads=threads, tensorboard=False, progress=False,
+        log_interval=task.steps, checkpoint_interval=10 * task.steps,
+        agent=dict(task.agent), **task.loop,
+    )
+    start = time.perf_counter()
+    run_dir = train(config, run_root / f"{name}-seed{seed}")
+    seconds = time.perf_counter() - start
+    checkpoint = runs.load_checkpoint(run_dir)
+    resolved = TrainConfig.from_dict(checkpoint["config"])
+    env = gym.make(task.env_id)
+    agent = make_agent(resolved.algo, env.observation_space, env.action_space, seed=seed,
+                       **resolved.agent)
+    agent.load_state_dict(checkpoint["agent"])
+    returns = evaluate(lambda obs: agent.act(obs, task.steps, deterministic=True), task.env_id)
+    episodes = runs.read_episodes(run_dir)["return"]
+    return {"eval_mean": float(returns.mean()), "eval_std": float(returns.std()),
+            "train_last10": float(np.mean(episodes[-10:])), "seconds": seconds}
+
+
+def run_sb3(name: str, seed: int, threads: int | None = 1) -> dict[str, float]:
+    """Train Stable-Baselines3's agent with the zoo's settings for the same budget and seed."""
+    import stable_baselines3 as sb3
+    import torch
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    task = TASKS[name]
+    kwargs = dict(task.sb3)
+    env = gym.make(task.env_id)
+    noise_std = kwargs.pop("action_noise_std", None)
+    if noise_std is not None:
+        dim = env.action_space.shape[0]
+        kwargs["action_noise"] = sb3.common.noise.NormalActionNoise(
+            np.zeros(dim), noise_std * np.ones(dim))
+    model_class = {"dqn": sb3.DQN, "sac": sb3.SAC, "td3": sb3.TD3}[task.algo]
+    model = model_class("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
+    start = time.perf_counter()
+    model.learn(task.steps)
+    seconds = time.perf_counter() - start
+    episodes = [info["r"] for info in model.ep_info_buffer]
+    returns = evaluate(lambda obs: model.predict(obs, deterministic=True)[0], task.env_id)
+    return {"eval_mean": float(returns.mean()), "eval_std": float(returns.std()),
+            "train_last10": float(np.mean(episodes[-10:])), "seconds": seconds}
+
+
+def compare(name: str, seed: int, run_root: Path, threads: int | None = 1) -> dict[str, Any]:
+    """Ours and Stable-Baselines3 on one task and seed, in the same process."""
+    return {"task": name, "seed": seed, "steps": TASKS[name].steps,
+            "target": TASKS[name].target, "xaer": run_ours(name, seed, run_root, threads),
+            "sb3": run_sb3(name, seed, threads)}
+
+
+def table(rows: Sequence[dict[str, Any]]) -> str:
+    """Markdown: evaluation return (mean ± std over 10 episodes), last 10 training episodes,
+    wall time, for xaer and Stable-Baselines3."""
+    lines = [
+        "| task | seed | steps | target | xaer eval | SB3 eval | xaer last 10 train | "
+        "SB3 last 10 train | xaer s | SB3 s |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        x, s = r["xaer"], r["sb3"]
+        lines.append(
+            f"| {r['task']} | {r['seed']} | {r['steps']:,} | {r['target']:g} | "
+            f"{x['eval_mean']:.1f} ± {x['eval_std']:.1f} | {s['eval_mean']:.1f} ± "
+            f"{s['eval_std']:.1f} | {x['train_last10']:.1f} | {s['train_last10']:.1f} | "
+            f"{x['seconds']:.0f} | {s['seconds']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "python -m xaer.agents.evidence") -> int:
+    """Run the checks, print the table; exit status 1 if one of our runs misses its target."""
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tasks", default=",".join(TASKS),
+                        help=f"comma-separated, from {', '.join(TASKS)} (default: all)")
+    parser.add_argument("--seeds", default="0", help="comma-separated seeds (default: 0)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    parser.add_argument("--runs", default=None, help="folder for our run folders (default: temp)")
+    args = parser.parse_args(argv)
+    names = [t for t in args.tasks.split(",") if t]
+    unknown = [t for t in names if t not in TASKS]
+    if unknown:
+        parser.error(f"unknown task(s) {unknown}; choose from {list(TASKS)}")
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s]
+    except ValueError:
+        parser.error(f"--seeds must be comma-separated integers, got {args.seeds!r}")
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.runs or tmp)
+        rows = []
+        for name in names:
+            for seed in seeds:
+                rows.append(compare(name, seed, root, args.threads))
+                print(table(rows[-1:]).splitlines()[-1], flush=True)
+    print(table(rows))
+    return int(any(r["xaer"]["eval_mean"] < r["target"] for r in rows))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
