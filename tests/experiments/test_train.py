@@ -184,3 +184,18 @@ def test_command_line(tmp_path, capsys):
     assert main(["--env", "CartPole-v1", "--algo", "td3", "--run-dir",
                  str(tmp_path / "bad")]) == 2
     assert "needs a continuous" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_continuous_agents_resume_exactly(tmp_path, algo):
+    config = cartpole(env_id="Pendulum-v1", algo=algo, replay="how", total_steps=800,
+                      agent={"hidden_sizes": [16, 16]})
+    full = train(config, tmp_path / "full")
+    assert runs.read_config(full).xi == (3.0 if algo == "sac" else 1.0)
+    episodes = runs.read_episodes(full)  # 4 envs x 200 steps: each truncated once at the end
+    assert episodes["step"].tolist() == [800] * 4 and episodes["length"].tolist() == [200] * 4
+    part = train(config, tmp_path / "part", stop_at=400)
+    resume(part)
+    for name in (runs.EPISODES, runs.CLUSTERS):
+        assert (part / name).read_text() == (full / name).read_text(), name
+    assert set(runs.read_clusters(full)["cluster"].tolist()) <= {"better", "worse"}
