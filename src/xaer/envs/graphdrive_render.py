@@ -95,6 +95,12 @@ def render_frame(
         a, b = ends[r]
         w = 2 * width if r == current else width
         draw.line([px(*jxy[a]), px(*jxy[b])], fill=colours[legality[r]], width=w)
+    vehicle_bits = int(state.stat[i, VEHICLE]) << tables.n_road
+    for r in range(nr):  # the legal speed range of each road for this vehicle
+        a, b = ends[r]
+        low, high = _limits(tables.culture, int(state.codes[i, r]) | vehicle_bits)
+        mx, my = px(*(0.5 * (jxy[a] + jxy[b])))
+        draw.text((mx + 2, my + 2), "x" if low is None else f"{low}-{high}", fill=(90, 90, 90))
     radius = 1.0 * scale
     goal = int(state.stat[i, GOAL])
     for j in range(nj):
@@ -117,7 +123,7 @@ def render_frame(
              y - 0.3 * math.sin(theta) - half * math.cos(theta))
     draw.polygon([px(*tip), px(*left), px(*right)], fill=CAR)
     speed = CULTURE_MAX_SPEED * (state.car[i, SPEED] - MIN_SPEED) / SPEED_RANGE
-    combo = int(state.codes[i, current]) | (int(state.stat[i, VEHICLE]) << tables.n_road)
+    combo = int(state.codes[i, current]) | vehicle_bits
     low, high = _limits(tables.culture, combo)
     allowed = "impassable" if low is None else f"legal {low}-{high}"
     text = (
@@ -125,4 +131,11 @@ def render_frame(
         f"junction {int(state.stat[i, CLOSEST])}"
     )
     draw.text((4, 4), text, fill=(0, 0, 0))
+    legend = [("legal now", LEGAL), ("wrong speed", WRONG_SPEED), ("impassable", IMPASSABLE),
+              ("visited", VISITED)]
+    x0 = 4
+    for label, colour in legend:
+        draw.rectangle([x0, size - 14, x0 + 10, size - 4], fill=colour)
+        draw.text((x0 + 14, size - 15), label, fill=(0, 0, 0))
+        x0 += 20 + 7 * len(label)
     return np.asarray(image, dtype=np.uint8)
