@@ -89,15 +89,18 @@ def bounds(n_clusters, capacity, xi, bounded):
 
 @nb.njit(cache=True)
 def _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
-           slot_pos, free_stack, ctr):
-    """Remove one transition of cluster ``c`` (its oldest, or its lowest-priority one)."""
+           slot_pos, free_stack, ctr, clear=True):
+    """Remove one transition of cluster ``c`` (its oldest, or its lowest-priority one).
+    ``clear=False`` leaves the vacated leaf's value for the insertion that is about to
+    overwrite that very position (the ring's next position, or the packed last one)."""
     base = 2 * off[c]
     cp = cap[c]
     o = off[c]
     if drop == DROP_OLDEST:
         k = head[c]
         slot = pos_slot[o + k]
-        _set_leaf(sum_t, min_t, base, cp, k, 0.0, INF)
+        if clear:
+            _set_leaf(sum_t, min_t, base, cp, k, 0.0, INF)
         head[c] = (k + 1) % cp
     else:
         k = _argmin(min_t, base, cp)
@@ -109,7 +112,8 @@ def _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cl
             slot_pos[moved] = k
             v = sum_t[base + cp + last]
             _set_leaf(sum_t, min_t, base, cp, k, v, v)
-        _set_leaf(sum_t, min_t, base, cp, last, 0.0, INF)
+        if clear:
+            _set_leaf(sum_t, min_t, base, cp, last, 0.0, INF)
     size[c] -= 1
     stamp[slot] = -1
     slot_cluster[slot] = -1
@@ -176,8 +180,11 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, choice, drop, bounded, xi, ca
                   slot_cluster, slot_pos, free_stack, ctr)
         while True:
             if size[c] >= s_max:
+                # the insertion reuses the vacated position when the ring is full (oldest)
+                # or always (lowest: the hole is filled from the last position)
+                clear = drop == DROP_OLDEST and size[c] != cap[c]
                 _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                       slot_cluster, slot_pos, free_stack, ctr)
+                       slot_cluster, slot_pos, free_stack, ctr, clear)
                 break
             if ctr[TOTAL] < capacity:
                 break
@@ -277,17 +284,31 @@ def sample_kernel(u, mode, s_min, beta, sum_t, min_t, pos_slot, off, cap, size, 
 
 
 @nb.njit(cache=True)
-def update_kernel(slots, stamps, prio, sum_t, min_t, off, cap, stamp, slot_cluster, slot_pos):
-    """Set the priority of each still-stored transition; returns how many were updated."""
-    done = 0
-    for i in range(slots.shape[0]):
-        s = slots[i]
-        if stamp[s] != stamps[i]:
+def update_kernel(indices, td, alpha, eps, capacity, sum_t, min_t, off, cap, stamp,
+                  slot_cluster, slot_pos, ctr):
+    """Set ``p = (|δ| + eps) ** alpha`` for each index still stored. Checks everything
+    first: returns (error code, its position, largest applied priority) with code 1 for a
+    non-finite TD error, 2 for a malformed index, 3 for a never-stored one, and then changes
+    nothing."""
+    n = indices.shape[0]
+    for i in range(n):
+        if not math.isfinite(td[i]):
+            return 1, i, 0.0
+        if indices[i] < 0:
+            return 2, i, 0.0
+        if indices[i] // capacity >= ctr[NEXT_STAMP]:
+            return 3, i, 0.0
+    top = 0.0
+    for i in range(n):
+        s = indices[i] % capacity
+        if stamp[s] != indices[i] // capacity:
             continue
+        p = (abs(td[i]) + eps) ** alpha
+        if p > top:
+            top = p
         c = slot_cluster[s]
-        _set_leaf(sum_t, min_t, 2 * off[c], cap[c], slot_pos[s], prio[i], prio[i])
-        done += 1
-    return done
+        _set_leaf(sum_t, min_t, 2 * off[c], cap[c], slot_pos[s], p, p)
+    return 0, -1, top
 
 
 @nb.njit(cache=True)

@@ -154,9 +154,9 @@ class BaseBuffer:
         return b
 
     def _gather(self, slots: np.ndarray) -> tuple[np.ndarray, ...]:
-        return (np.take(self.obs, slots, axis=0), np.take(self.action, slots, axis=0),
-                np.take(self.reward, slots), np.take(self.next_obs, slots, axis=0),
-                np.take(self.terminated, slots))
+        return (self.obs.take(slots, axis=0), self.action.take(slots, axis=0),
+                self.reward.take(slots), self.next_obs.take(slots, axis=0),
+                self.terminated.take(slots))
 
     def __len__(self) -> int:
         raise NotImplementedError

@@ -375,20 +375,27 @@ class PrioritizedReplayBuffer(BaseBuffer):
         """Set ``p = (|δ| + eps) ** alpha`` for sampled transitions still stored; updates
         for transitions evicted since they were sampled are ignored."""
         td = np.asarray(td_errors)
+        idx = np.asarray(indices)
         if td.ndim != 1 or td.dtype.kind not in "biuf":
             raise ValueError(f"td_errors must be a 1-D real array, got {td.dtype} {td.shape}")
-        if not np.all(np.isfinite(td)):
-            bad = int(np.nonzero(~np.isfinite(td))[0][0])
-            raise ValueError(f"td_errors contains NaN or infinite values (first at {bad})")
-        slots, stamps = self._decode(indices, td.shape[0])
-        if stamps.size and int(stamps.max()) >= int(self._ctr[K.NEXT_STAMP]):
-            raise ValueError("indices refer to transitions that were never stored")
-        prio = (np.abs(td.astype(np.float64)) + self.eps) ** self.alpha
-        live = self._stamp[slots] == stamps
-        if live.any():
-            self._max_priority = max(self._max_priority, float(prio[live].max()))
-        K.update_kernel(slots, stamps, prio, self._sum_t, self._min_t, self._off, self._cap,
-                        self._stamp, self._slot_cluster, self._slot_pos)
+        if idx.ndim != 1 or idx.dtype.kind not in "iu":
+            raise ValueError(f"indices must be a 1-D integer array, got {idx.dtype} {idx.shape}")
+        if idx.shape != td.shape:
+            raise ValueError(f"indices has {idx.shape[0]} entries but td_errors has "
+                             f"{td.shape[0]}")
+        code, at, top = K.update_kernel(
+            idx.astype(np.int64, copy=False), td.astype(np.float64, copy=False), self.alpha,
+            self.eps, self.capacity, self._sum_t, self._min_t, self._off, self._cap,
+            self._stamp, self._slot_cluster, self._slot_pos, self._ctr)
+        if code == 1:
+            raise ValueError(f"td_errors contains NaN or infinite values (first at {at})")
+        if code == 2:
+            raise ValueError(f"indices must be non-negative (as returned by sample); "
+                             f"got {idx[at]} at {at}")
+        if code == 3:
+            raise ValueError(f"index {idx[at]} at {at} refers to a transition never stored")
+        if top > self._max_priority:
+            self._max_priority = top
 
     def priorities(self, indices) -> np.ndarray:
         """Current priority of each given (still stored) transition; NaN for evicted ones."""

@@ -1,0 +1,207 @@
+"""``xaer bench replay``: add throughput and sample+update cycles of our buffers against
+cpprb's PrioritizedReplayBuffer and a plain NumPy uniform ring buffer, in the same run.
+
+Every implementation is measured in interleaved rounds (the order rotates each round) and
+the median of the rounds is reported, so machine load hits all of them alike; ratios are
+to cpprb PER measured in the same run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from collections.abc import Callable
+
+import gymnasium as gym
+import numpy as np
+
+from xaer.replay import PrioritizedReplayBuffer, ReplayBuffer, XAReplayBuffer
+
+CHUNK = 64
+BATCH = 256
+
+
+class NumpyRing:
+    """The floor: a uniform ring buffer of preallocated NumPy arrays, nothing else."""
+
+    def __init__(self, capacity: int, obs_dim: int) -> None:
+        self.n, self.pos, self.size = capacity, 0, 0
+        self.obs = np.zeros((capacity, obs_dim), np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
+        self.action = np.zeros(capacity, np.int64)
+        self.reward = np.zeros(capacity, np.float32)
+        self.done = np.zeros(capacity, np.bool_)
+        self.rng = np.random.default_rng(0)
+
+    def add(self, obs, action, reward, next_obs, done) -> None:
+        idx = (self.pos + np.arange(obs.shape[0])) % self.n
+        self.obs[idx], self.next_obs[idx], self.action[idx] = obs, next_obs, action
+        self.reward[idx], self.done[idx] = reward, done
+        self.pos = (self.pos + obs.shape[0]) % self.n
+        self.size = min(self.n, self.size + obs.shape[0])
+
+    def sample(self, b: int) -> tuple:
+        i = self.rng.integers(0, self.size, b)
+        return (self.obs.take(i, 0), self.action.take(i), self.reward.take(i),
+                self.next_obs.take(i, 0), self.done.take(i))
+
+
+def skewed_masks(rng: np.random.Generator, n: int, n_labels: int) -> np.ndarray:
+    """Bit masks with Zipf-like label frequencies (label i ∝ 1/(i+1)^1.2); a quarter of
+    the transitions carry a second label, as tickets with several arguments do."""
+    p = 1.0 / np.arange(1, n_labels + 1) ** 1.2
+    p /= p.sum()
+    first = rng.choice(n_labels, n, p=p)
+    second = rng.choice(n_labels, n, p=p)
+    masks = np.uint64(1) << first.astype(np.uint64)
+    extra = rng.random(n) < 0.25
+    masks[extra] |= np.uint64(1) << second[extra].astype(np.uint64)
+    return masks
+
+
+def _timed(fn: Callable[[], int], seconds: float) -> float:
+    """Units of work per second of ``fn`` (returns units per call) over ``seconds``."""
+    done, start = 0, time.perf_counter()
+    while True:
+        done += fn()
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds:
+            return done / elapsed
+
+
+def _implementations(capacity: int, obs_dim: int, n_labels: int, chunks: list) -> dict:
+    """name -> (add one chunk, one sample(+update) cycle), all filled to steady state."""
+    import cpprb
+
+    obs_space = gym.spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
+    act_space = gym.spaces.Discrete(48)
+    labels = tuple(f"label_{i}" for i in range(n_labels))
+    rng = np.random.default_rng(1)
+    td = rng.normal(size=BATCH)
+    impls: dict[str, tuple[Callable[[int], None], Callable[[], None]]] = {}
+
+    floor = NumpyRing(capacity, obs_dim)
+    impls["NumPy uniform ring (floor)"] = (
+        lambda i: floor.add(*chunks[i][:5]), lambda: floor.sample(BATCH))
+
+    peer = cpprb.PrioritizedReplayBuffer(
+        capacity, {"obs": {"shape": obs_dim}, "act": {"dtype": np.int64}, "rew": {},
+                   "next_obs": {"shape": obs_dim}, "done": {}}, alpha=0.6)
+
+    def peer_add(i: int) -> None:
+        o, a, r, no, d, _ = chunks[i]
+        peer.add(obs=o, act=a, rew=r, next_obs=no, done=d)
+
+    def peer_cycle() -> None:
+        s = peer.sample(BATCH, beta=0.4)
+        peer.update_priorities(s["indexes"], np.abs(td) + 1e-6)
+
+    impls["cpprb PrioritizedReplayBuffer"] = (peer_add, peer_cycle)
+
+    ours = {
+        "xaer ReplayBuffer (uniform)": ReplayBuffer(obs_space, act_space, capacity, seed=0),
+        "xaer PrioritizedReplayBuffer": PrioritizedReplayBuffer(obs_space, act_space, capacity,
+                                                                seed=0),
+        f"xaer XAReplayBuffer why, {n_labels} clusters": XAReplayBuffer(
+            obs_space, act_space, capacity, scheme="why", labels=labels, seed=0),
+        f"xaer XAReplayBuffer how+why, {2 * n_labels} clusters": XAReplayBuffer(
+            obs_space, act_space, capacity, scheme="how+why", labels=labels, seed=0),
+    }
+    for name, buf in ours.items():
+        def add(i: int, buf=buf) -> None:
+            buf.add(*chunks[i][:5], explanations=chunks[i][5])
+
+        def cycle(buf=buf) -> None:
+            batch = buf.sample(BATCH)
+            buf.update_priorities(batch.indices, td)
+
+        impls[name] = (add, cycle)
+    fill = capacity + capacity // 4
+    for add, _ in impls.values():
+        for j in range(fill // CHUNK):
+            add(j % len(chunks))
+    impls["_buffers"] = ours
+    return impls
+
+
+def run(capacity: int, obs_dim: int, n_labels: int, rounds: int, seconds: float) -> dict:
+    """Median add rate (transitions/s) and cycle rate (cycles/s) of each implementation."""
+    rng = np.random.default_rng(0)
+    masks = skewed_masks(rng, 16 * CHUNK, n_labels)
+    chunks = []
+    for j in range(16):
+        o = rng.random((CHUNK, obs_dim), dtype=np.float32)
+        chunks.append((o, rng.integers(0, 48, CHUNK), rng.random(CHUNK).astype(np.float32),
+                       np.roll(o, 1, axis=0), rng.random(CHUNK) < 0.05,
+                       masks[j * CHUNK:(j + 1) * CHUNK]))
+    impls = _implementations(capacity, obs_dim, n_labels, chunks)
+    buffers = impls.pop("_buffers")
+    names = list(impls)
+    adds: dict[str, list[float]] = {n: [] for n in names}
+    cycles: dict[str, list[float]] = {n: [] for n in names}
+    counter = [0]
+
+    def add_one(add: Callable[[int], None]) -> int:
+        counter[0] += 1
+        add(counter[0] % len(chunks))
+        return CHUNK
+
+    for r in range(rounds):
+        order = names[r % len(names):] + names[: r % len(names)]
+        for name in order:
+            add, cycle = impls[name]
+            adds[name].append(_timed(lambda add=add: add_one(add), seconds))
+            cycles[name].append(_timed(lambda cycle=cycle: (cycle(), 1)[1], seconds))
+    result = {"capacity": capacity, "rows": {}}
+    peer = "cpprb PrioritizedReplayBuffer"
+    add_ref, cyc_ref = statistics.median(adds[peer]), statistics.median(cycles[peer])
+    for name in names:
+        a, c = statistics.median(adds[name]), statistics.median(cycles[name])
+        row = {"add_per_s": a, "cycles_per_s": c, "add_ratio": a / add_ref,
+               "cycle_ratio": c / cyc_ref}
+        if name in buffers:
+            buf = buffers[name]
+            row["memory_ratio"] = buf.nbytes() / buf.stored_nbytes()
+        result["rows"][name] = row
+    return result
+
+
+def format_table(result: dict) -> str:
+    """A markdown table of one capacity's results."""
+    lines = [f"capacity 2^{int(np.log2(result['capacity']))} = {result['capacity']}", "",
+             "| buffer | add, transitions/s | × cpprb | sample+update cycles/s | × cpprb "
+             "| memory / stored |",
+             "|---|---|---|---|---|---|"]
+    for name, row in result["rows"].items():
+        mem = f"{row['memory_ratio']:.3f}" if "memory_ratio" in row else ""
+        lines.append(f"| {name} | {row['add_per_s']:,.0f} | {row['add_ratio']:.2f} | "
+                     f"{row['cycles_per_s']:,.0f} | {row['cycle_ratio']:.2f} | {mem} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None, prog: str = "xaer bench replay") -> int:
+    """Run the replay benchmark and print one table per capacity."""
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser.add_argument("--capacities", type=int, nargs="+", default=[14, 20],
+                        metavar="LOG2", help="capacities as powers of two (default: 14 20)")
+    parser.add_argument("--obs-dim", type=int, default=64, help="observation floats (64)")
+    parser.add_argument("--labels", type=int, default=40, help="explanation labels (40)")
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds (5)")
+    parser.add_argument("--seconds", type=float, default=0.4,
+                        help="seconds per measurement (0.4)")
+    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    args = parser.parse_args(argv)
+    if args.labels < 1 or args.labels > 64:
+        parser.error("--labels must be between 1 and 64")
+    if args.rounds < 1 or args.seconds <= 0 or any(c < 8 or c > 24 for c in args.capacities):
+        parser.error("need --rounds >= 1, --seconds > 0 and capacities in 8..24")
+    results = []
+    for log2 in args.capacities:
+        result = run(2**log2, args.obs_dim, args.labels, args.rounds, args.seconds)
+        results.append(result)
+        print(format_table(result), end="\n\n", flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2)
+    return 0
