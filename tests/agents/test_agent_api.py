@@ -105,6 +105,17 @@ def test_bad_observations_and_batches(algo: str) -> None:
         agent.learn({**good, "next_obs": np.zeros((4, 6))}, step=0)
     with pytest.raises(ValueError, match="action"):
         agent.learn({**good, "action": good["action"][:3]}, step=0)
+    before = agent.state_dict()
+    bad_obs = obs.copy()
+    bad_obs[1, 0, 2] = np.nan
+    with pytest.raises(ValueError, match="batch obs contains NaN"):
+        agent.learn({**good, "obs": bad_obs}, step=0)
+    with pytest.raises(ValueError, match="batch reward contains NaN"):
+        agent.learn({**good, "reward": np.array([0.0, np.inf, 0.0, 0.0])}, step=0)
+    after = agent.state_dict()
+    for name, net in before["networks"].items():
+        for key, value in net.items():
+            assert torch.equal(value, after["networks"][name][key])
 
 
 def test_dqn_action_out_of_range() -> None:

@@ -229,6 +229,11 @@ class Agent(abc.ABC):
     ) -> tuple[torch.Tensor, Any, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """obs, raw action, reward, next_obs, not_done = 1 − terminated, weights as tensors."""
         obs, action, reward, next_obs, terminated, weights = self._batch_fields(batch)
+        for name, value in (("obs", obs), ("reward", reward), ("next_obs", next_obs),
+                            ("weights", weights), ("action", action)):
+            array = np.asarray(value) if value is not None else None
+            if array is not None and array.dtype.kind == "f" and not np.isfinite(array).all():
+                raise ValueError(f"batch {name} contains NaN or infinite values")
         obs_t = self._obs_tensor(obs, "batch obs")
         size = obs_t.shape[0]
         next_obs_t = self._obs_tensor(next_obs, "batch next_obs")
