@@ -335,3 +335,63 @@ def relocate(src_sum, src_min, src_pos, dst_sum, dst_min, dst_pos, slot_pos, o_o
         a = dst_min[left]
         b = dst_min[left + 1]
         dst_min[dbase + j] = a if a < b else b
+
+
+@nb.njit(cache=True)
+def mask_candidates(masks, n_labels, how, with_how):
+    """Candidate clusters of bit-mask explanations as (ptr, ids) and an error (code, row):
+    code 1 for bits beyond ``n_labels``, 2 for an empty mask. With ``with_how`` the cluster
+    of label ``l`` is ``2 * l + how[i]`` (HOW+WHY), else ``l``."""
+    b = masks.shape[0]
+    ptr = np.zeros(b + 1, dtype=np.int64)
+    ids = np.empty(b * n_labels, dtype=np.int64)
+    n = 0
+    one = np.uint64(1)
+    for i in range(b):
+        m = masks[i]
+        if n_labels < 64 and (m >> np.uint64(n_labels)) != 0:
+            return ptr, ids[:0], 1, i
+        if m == 0:
+            return ptr, ids[:0], 2, i
+        for label in range(n_labels):
+            if (m >> np.uint64(label)) & one:
+                ids[n] = 2 * label + how[i] if with_how else label
+                n += 1
+        ptr[i + 1] = n
+    return ptr, ids[:n], 0, -1
+
+
+@nb.njit(cache=True)
+def needs_room(ids, size, cap, capacity):
+    """Whether some cluster could receive more insertions than it has free positions."""
+    count = np.zeros(size.shape[0], dtype=np.int64)
+    for i in range(ids.shape[0]):
+        count[ids[i]] += 1
+    for c in range(size.shape[0]):
+        if count[c] > 0 and min(size[c] + count[c], capacity) > cap[c]:
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def has_slack(size, cap, slack):
+    """Whether some cluster holds far fewer transitions than its positions."""
+    found = False
+    for c in range(size.shape[0]):
+        found |= cap[c] > 2 * size[c] + slack
+    return found
+
+
+@nb.njit(cache=True)
+def write_rows(slots, keep, obs_dst, obs, next_dst, next_obs, act_dst, action, rew_dst, reward,
+               term_dst, term):
+    """Copy the rows of a batch that survived it into their slots (2-D row views)."""
+    for i in range(slots.shape[0]):
+        if not keep[i]:
+            continue
+        s = slots[i]
+        obs_dst[s] = obs[i]
+        next_dst[s] = next_obs[i]
+        act_dst[s] = action[i]
+        rew_dst[s] = reward[i]
+        term_dst[s] = term[i]

@@ -11,6 +11,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from xaer.replay._kernels import write_rows
+
 
 @dataclass(frozen=True)
 class ReplayBatch:
@@ -93,15 +95,17 @@ class BaseBuffer:
 
     def _check_array(self, value: Any, name: str, shape: tuple[int, ...], dtype: np.dtype,
                      batch: int | None) -> np.ndarray:
+        """``value`` as a C-contiguous array of ``dtype`` with shape (B, *shape)."""
         arr = np.asarray(value)
-        if arr.dtype.kind not in "biuf" or not np.can_cast(arr.dtype, dtype, "same_kind"):
+        if arr.dtype != dtype and (arr.dtype.kind not in "biuf"
+                                   or not np.can_cast(arr.dtype, dtype, "same_kind")):
             raise TypeError(f"{name} has dtype {arr.dtype}, which cannot be stored as {dtype}")
-        if arr.ndim != len(shape) + 1 or tuple(arr.shape[1:]) != shape:
+        if arr.shape[1:] != shape or arr.ndim != len(shape) + 1:
             want = ("B", *shape)
             raise ValueError(f"{name} must have shape {want} (a batch), got {arr.shape}")
         if batch is not None and arr.shape[0] != batch:
             raise ValueError(f"{name} has {arr.shape[0]} rows, expected {batch} (as obs)")
-        return arr
+        return np.ascontiguousarray(arr, dtype=dtype)
 
     def _check_transitions(self, obs, action, reward, next_obs, terminated):
         """Validated arrays of one batch, or a clear error (nothing is stored yet)."""
@@ -109,28 +113,26 @@ class BaseBuffer:
         b = obs.shape[0]
         next_obs = self._check_array(next_obs, "next_obs", self._obs_shape, self._obs_dtype, b)
         action = self._check_array(action, "action", self._act_shape, self._act_dtype, b)
-        reward = self._check_array(reward, "reward", (), np.dtype(np.float64), b)
-        if not np.all(np.isfinite(reward)):
+        reward = self._check_array(reward, "reward", (), np.dtype(np.float32), b)
+        if not np.isfinite(reward).all():
             raise ValueError("reward contains NaN or infinite values")
         term = np.asarray(terminated)
         if term.shape != (b,) or term.dtype.kind not in "biuf":
             raise ValueError(f"terminated must be a boolean array of shape ({b},), got "
                              f"{term.dtype} {term.shape}")
-        if term.dtype.kind != "b" and not np.all((term == 0) | (term == 1)):
-            raise ValueError("terminated must hold only 0/1 or booleans")
-        return obs, action, reward.astype(np.float32), next_obs, term.astype(np.bool_)
+        if term.dtype.kind != "b":
+            if not ((term == 0) | (term == 1)).all():
+                raise ValueError("terminated must hold only 0/1 or booleans")
+            term = term.astype(np.bool_)
+        return obs, action, reward, next_obs, term
 
     def _write(self, slots: np.ndarray, keep: np.ndarray, obs, action, reward, next_obs, term):
         """Copy the surviving transitions of a batch into their slots."""
-        if not keep.all():
-            slots, obs, action, reward, next_obs, term = (
-                a[keep] for a in (slots, obs, action, reward, next_obs, term)
-            )
-        self.obs[slots] = obs
-        self.next_obs[slots] = next_obs
-        self.action[slots] = action
-        self.reward[slots] = reward
-        self.terminated[slots] = term
+        n, b = self.capacity, obs.shape[0]
+        write_rows(slots, keep, self.obs.reshape(n, -1), obs.reshape(b, -1),
+                   self.next_obs.reshape(n, -1), next_obs.reshape(b, -1),
+                   self.action.reshape(n, -1), action.reshape(b, -1), self.reward, reward,
+                   self.terminated, term)
 
     def _encode(self, slots: np.ndarray) -> np.ndarray:
         return self._stamp[slots] * self.capacity + slots

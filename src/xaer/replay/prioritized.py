@@ -21,6 +21,7 @@ CLUSTER_CHOICES = {"min": K.CHOICE_MIN, "max": K.CHOICE_MAX, "random": K.CHOICE_
 DROPS = {"oldest": K.DROP_OLDEST, "lowest_priority": K.DROP_LOWEST}
 HOW_NAMES = ("better", "worse")
 _MIN_CAP = 16
+_NO_HOW = np.zeros(0, dtype=np.int64)
 
 
 def _check_real(value: Any, name: str, low: float, strict: bool = False) -> float:
@@ -164,9 +165,10 @@ class PrioritizedReplayBuffer(BaseBuffer):
         """Name of each cluster id (``batch.clusters`` holds ids)."""
         return tuple(self._cluster_names)
 
-    def _label_candidates(self, explanations: Any, b: int) -> tuple[np.ndarray, np.ndarray,
-                                                                    list[str]]:
-        """(ptr, label ids, labels to register) of a batch's explanations, validated."""
+    def _label_candidates(self, explanations: Any, b: int, how: np.ndarray | None
+                          ) -> tuple[np.ndarray, np.ndarray, list[str], bool]:
+        """(ptr, ids, labels to register, whether ids are cluster ids already) of a batch's
+        explanations, validated; bit masks give cluster ids directly (HOW folded in)."""
         if explanations is None:
             raise ValueError(f"scheme {self.scheme!r} needs explanations: a sequence of {b} "
                              "tuples of label strings (or uint64 masks with labels=)")
@@ -178,21 +180,17 @@ class PrioritizedReplayBuffer(BaseBuffer):
                 raise ValueError(f"explanations masks must have shape ({b},), got {masks.shape}")
             if masks.dtype.kind == "i" and masks.size and masks.min() < 0:
                 raise ValueError("explanation masks must be non-negative")
-            masks = masks.astype(np.uint64)
             n_labels = len(self.labels)
-            if n_labels < 64 and np.any(masks >> np.uint64(n_labels)):
-                bad = int(masks[np.nonzero(masks >> np.uint64(n_labels))[0][0]])
-                raise ValueError(f"explanation mask {bad:#x} has bits beyond the {n_labels} "
-                                 "labels given to the buffer")
-            bits = (masks[:, None] >> np.arange(n_labels, dtype=np.uint64)) & np.uint64(1)
-            counts = bits.sum(axis=1)
-            if np.any(counts == 0):
-                row = int(np.nonzero(counts == 0)[0][0])
+            with_how = how is not None
+            ptr, ids, code, row = K.mask_candidates(masks.astype(np.uint64, copy=False),
+                                                    n_labels, how if with_how else _NO_HOW,
+                                                    with_how)
+            if code == 1:
+                raise ValueError(f"explanation mask {int(masks[row]):#x} (transition {row}) "
+                                 f"has bits beyond the {n_labels} labels given to the buffer")
+            if code == 2:
                 raise ValueError(f"transition {row} has an empty explanation (mask 0)")
-            _, ids = np.nonzero(bits)
-            ptr = np.zeros(b + 1, dtype=np.int64)
-            np.cumsum(counts, out=ptr[1:])
-            return ptr, ids.astype(np.int64), []
+            return ptr, ids, [], True
         if isinstance(explanations, str | bytes) or not isinstance(explanations, Sequence):
             raise ValueError("explanations must be a sequence of tuples of label strings")
         if len(explanations) != b:
@@ -225,7 +223,7 @@ class PrioritizedReplayBuffer(BaseBuffer):
                 cache[key] = row
             ids.extend(row)
             ptr[i + 1] = len(ids)
-        return ptr, np.asarray(ids, dtype=np.int64), fresh
+        return ptr, np.asarray(ids, dtype=np.int64), fresh, False
 
     def _how(self, reward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """HOW cluster (0 better, 1 worse) of each reward and the next reward window.
@@ -274,8 +272,6 @@ class PrioritizedReplayBuffer(BaseBuffer):
 
     def _make_room(self, cluster_ids: np.ndarray) -> None:
         """Grow clusters so that every insertion of the batch finds a free position."""
-        if self.scheme == "none":
-            return
         need = np.minimum(self._size + np.bincount(cluster_ids, minlength=self._size.shape[0]),
                           self.capacity)
         grow = need > self._cap
@@ -317,19 +313,23 @@ class PrioritizedReplayBuffer(BaseBuffer):
             if not np.all(np.isfinite(prio)) or np.any(prio <= 0):
                 raise ValueError("priorities must be finite and positive")
         fresh: list[str] = []
-        if self.scheme in ("why", "how+why"):
-            ptr, ids, fresh = self._label_candidates(explanations, b)
-        else:
-            ptr, ids = np.arange(b + 1, dtype=np.int64), np.zeros(b, dtype=np.int64)
+        how = window = None
         if self.scheme in ("how", "how+why"):
             how, window = self._how(arrays[2])
-            ids = how if self.scheme == "how" else 2 * ids + np.repeat(how, np.diff(ptr))
+        if self.scheme in ("why", "how+why"):
+            ptr, ids, fresh, done = self._label_candidates(explanations, b, how)
+            if how is not None and not done:
+                ids = 2 * ids + np.repeat(how, np.diff(ptr))
+        else:
+            ptr = np.arange(b + 1, dtype=np.int64)
+            ids = how if how is not None else np.zeros(b, dtype=np.int64)
         # everything validated: from here on the buffer changes
         if fresh:
             self._register(fresh)
         if b == 0:
             return np.zeros(0, dtype=np.int64)
-        self._make_room(ids)
+        if self.scheme != "none" and K.needs_room(ids, self._size, self._cap, self.capacity):
+            self._make_room(ids)
         choice_u = (self.rng.random(b) if self.scheme in ("why", "how+why")
                     else np.zeros(b))
         slots = np.empty(b, dtype=np.int64)
@@ -346,7 +346,7 @@ class PrioritizedReplayBuffer(BaseBuffer):
             self._how_rewards[: self._how_len] = window
         if priorities is not None:
             self._max_priority = max(self._max_priority, float(prio.max()))
-        if self.scheme != "none":
+        if self.scheme != "none" and K.has_slack(self._size, self._cap, 4 * _MIN_CAP):
             self._release_room()
         return stamps * self.capacity + slots
 
