@@ -175,10 +175,10 @@ def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
     """``xaer bench train [--algos dqn,sac] [--xaer-steps N] [--sb3-steps N] ...``."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     parser.add_argument("--algos", default="dqn,sac", help="dqn and/or sac (default both)")
-    parser.add_argument("--xaer-steps", type=float, default=3e5,
-                        help="env steps timed for xaer (default 3e5)")
-    parser.add_argument("--sb3-steps", type=float, default=2e4,
-                        help="env steps timed for Stable-Baselines3 (default 2e4)")
+    parser.add_argument("--xaer-steps", type=float, default=1e5,
+                        help="env steps timed for xaer (default 1e5)")
+    parser.add_argument("--sb3-steps", type=float, default=1e4,
+                        help="env steps timed for Stable-Baselines3 (default 1e4)")
     parser.add_argument("--learning-starts", type=float, default=4096,
                         help="env steps before learning, for both (default 4096)")
     parser.add_argument("--num-envs", type=int, default=256,

@@ -353,7 +353,7 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
                     while next_checkpoint <= steps_done:
                         next_checkpoint += config.checkpoint_interval
                 if bar is not None:
-                    bar.update(n)
+                    bar.update(min(n, config.total_steps - bar.n))
                 if callback is not None and callback(steps_done):
                     break
             save()
