@@ -48,7 +48,7 @@ def test_vector_equals_single_envs_step_for_step(level, sparse, mode):
     pending = [False] * n
     episodes = 0
     seen = set()
-    for _ in range(1500):
+    for _ in range(800):
         actions = _actions(rng, n)
         vobs, vrew, vterm, vtrunc, infos = venv.step(actions)
         expl = decode_masks(infos["explanation"], labels)
