@@ -405,6 +405,12 @@ class PrioritizedReplayBuffer(BaseBuffer):
         live = (self._stamp[slots] == stamps) & (c >= 0)
         return np.where(live, self._sum_t[np.where(live, leaf, 0)], np.nan)
 
+    def cluster_of(self, indices) -> np.ndarray:
+        """Cluster id of each given transition (-1 for evicted ones); names in
+        ``cluster_names``."""
+        slots, stamps = self._decode(indices)
+        return np.where(self._stamp[slots] == stamps, self._slot_cluster[slots], -1)
+
     # ------------------------------------------------------------------ statistics
     def cluster_stats(self) -> dict[str, Any]:
         """Per cluster: ``size``, ``priority_mass`` (Σp), ``probability`` (P(c)) and
