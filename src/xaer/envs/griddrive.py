@@ -12,6 +12,7 @@ from functools import cached_property
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
+import numba as nb
 import numpy as np
 from gymnasium import spaces
 
@@ -53,11 +54,6 @@ def episode_key(seed_key_: np.uint64, episode: int) -> np.uint64:
     """The key of episode number ``episode`` of a seed key."""
     keys = episode_keys(np.array([seed_key_], dtype=np.uint64), np.array([episode], np.int64))
     return np.uint64(keys[0])
-
-
-def start_cell(key: np.uint64) -> int:
-    """The start cell index of the episode with this key (uniform over the grid)."""
-    return min(int(draw_uniform(key, STREAM_START, 0) * N_CELLS), N_CELLS - 1)
 
 
 def observation_layout(n_road: int, n_vehicle: int) -> dict[str, slice]:
@@ -154,6 +150,9 @@ class GridDriveEnv(gym.Env):
         self._road_bits = (
             (np.arange(1 << self.n_road)[:, None] >> np.arange(self.n_road)) & 1
         ).astype(np.float32)
+        vehicle_codes = np.arange(1 << self.n_vehicle)[:, None]
+        self._vehicle_bits = (vehicle_codes >> np.arange(self.n_vehicle)) & 1 == 1
+        self._vehicle_floats = self._vehicle_bits.astype(np.float32)
         self._obs = np.zeros(self.layout["position"].stop, dtype=np.float32)
         self._roads_at = self.layout["roads"].start
         self._map_at = self.layout["map"].start
@@ -194,26 +193,31 @@ class GridDriveEnv(gym.Env):
             self.episode = 0
         else:
             self.episode += 1
-        key = np.uint64(mix64(self._seed_key ^ np.uint64(mix64(np.uint64(self.episode)))))
-        self._key = key
-        self._start = start_cell(key)
+        key, start, vcode, *around = _episode_start(
+            self._seed_key, self.episode, *self._road_tables, *self._vehicle_tables
+        )
+        self._key = np.uint64(key)
+        self._start = start
         self._codes: list[int] = [-1] * N_CELLS
-        self._codes[self._start] = 0
-        self._vehicle_code = int(draw_property_code(key, STREAM_VEHICLE, 0, *self._vehicle_tables))
-        self.vehicle = ((self._vehicle_code >> np.arange(self.n_vehicle)) & 1).astype(bool)
-        self._combo_base = self._vehicle_code << self.n_road
-        self.position: tuple[int, int] = divmod(self._start, SIZE)
+        self._codes[start] = 0
+        x, y = divmod(start, SIZE)
+        for (dx, dy), code in zip(_MOVES, around, strict=True):
+            self._codes[((x + dx) % SIZE) * SIZE + (y + dy) % SIZE] = code
+        self._vehicle_code = vcode
+        self.vehicle = self._vehicle_bits[vcode].copy()
+        self._combo_base = vcode << self.n_road
+        self.position: tuple[int, int] = (x, y)
         self.visited = np.zeros((SIZE, SIZE), dtype=bool)
-        self.visited[self.position] = True
+        self.visited[x, y] = True
         self.speed = 0
         self.steps = 0
         self._done = False
         self.__dict__.pop("roads", None)
 
         obs = self._obs
-        obs[:] = 0.0
-        obs[: self.n_vehicle] = self.vehicle
-        self._write_cell(self._start, visited=True, here=True)
+        obs.fill(0.0)
+        obs[: self.n_vehicle] = self._vehicle_floats[vcode]
+        self._write_cell(start, visited=True, here=True)
         self._write_surroundings()
         return self._observation(), {}
 
@@ -281,8 +285,8 @@ class GridDriveEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode is over (terminated or truncated); call reset()")
-        direction, level = divmod(a, N_SPEEDS)
-        speed = SPEED_STEP * level
+        direction, speed = action_to_move(a)
+        level = a % N_SPEEDS
         self._write_cell(cell_index(*self.position), here=False)
         x, y = self.neighbour(direction)
         cell = cell_index(x, y)
@@ -312,12 +316,10 @@ class GridDriveEnv(gym.Env):
         self._obs[at + 1] = here
 
     def _write_surroundings(self) -> None:
-        obs, n = self._obs, self.n_road
         x, y = self.position
-        for d, (dx, dy) in enumerate(_MOVES):
-            at = self._roads_at + d * n
-            cell = ((x + dx) % SIZE) * SIZE + (y + dy) % SIZE
-            obs[at : at + n] = self._road_bits[self._code(cell)]
+        cells = [((x + dx) % SIZE) * SIZE + (y + dy) % SIZE for dx, dy in _MOVES]
+        _write_roads(self._obs, self._roads_at, self._road_bits, *[self._code(c) for c in cells])
+        obs = self._obs
         obs[self.n_vehicle] = self.speed / MAX_SPEED
         obs[self._pos_at] = x / (SIZE - 1)
         obs[self._pos_at + 1] = y / (SIZE - 1)
@@ -350,6 +352,7 @@ class GridDriveEnv(gym.Env):
 
 
 _MOVES = tuple((int(dx), int(dy)) for dx, dy in MOVES)
+_FAST_INTS = (int, np.int64, np.int32)
 
 
 def _speed_level(speed: int) -> int:
@@ -359,8 +362,39 @@ def _speed_level(speed: int) -> int:
     return level
 
 
+@nb.njit(cache=True)
+def _episode_start(
+    seed_key_: np.uint64, episode: int, road_probs: np.ndarray, road_unless: np.ndarray,
+    vehicle_probs: np.ndarray, vehicle_unless: np.ndarray,
+) -> tuple[np.uint64, int, int, int, int, int, int]:
+    """(key, start cell, vehicle code, codes of the start's N, S, E, W neighbours) of an
+    episode, drawn with ``xaer.rng`` in one compiled call."""
+    key = mix64(seed_key_ ^ mix64(np.uint64(episode)))  # as xaer.rng.episode_keys
+    start = min(int(draw_uniform(key, STREAM_START, 0) * N_CELLS), N_CELLS - 1)
+    vcode = draw_property_code(key, STREAM_VEHICLE, 0, vehicle_probs, vehicle_unless)
+    x, y = start // SIZE, start % SIZE
+    n = draw_property_code(key, STREAM_ROADS, x * SIZE + (y + 1) % SIZE, road_probs, road_unless)
+    s = draw_property_code(key, STREAM_ROADS, x * SIZE + (y - 1) % SIZE, road_probs, road_unless)
+    e = draw_property_code(key, STREAM_ROADS, ((x + 1) % SIZE) * SIZE + y, road_probs, road_unless)
+    w = draw_property_code(key, STREAM_ROADS, ((x - 1) % SIZE) * SIZE + y, road_probs, road_unless)
+    return key, start, vcode, n, s, e, w
+
+
+@nb.njit(cache=True)
+def _write_roads(obs: np.ndarray, at: int, bits: np.ndarray, n: int, s: int, e: int, w: int):
+    """Write the road properties of the N, S, E, W neighbours (codes) at ``obs[at:]``."""
+    size = bits.shape[1]
+    for j in range(size):
+        obs[at + j] = bits[n, j]
+        obs[at + size + j] = bits[s, j]
+        obs[at + 2 * size + j] = bits[e, j]
+        obs[at + 3 * size + j] = bits[w, j]
+
+
 def _check_action(action: Any) -> int:
     """The action as an int, or a clear error for anything outside ``Discrete(48)``."""
+    if type(action) in _FAST_INTS and 0 <= action < N_ACTIONS:
+        return int(action)
     if isinstance(action, np.ndarray):
         if action.shape != ():
             raise ValueError(f"action must be a scalar in Discrete({N_ACTIONS}), got shape "
