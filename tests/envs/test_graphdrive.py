@@ -73,8 +73,8 @@ def _kinematics(x, y, theta, v, actions):
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_check_env_passes(env_id):
-    env = gym.make(env_id)
-    check_env(env.unwrapped, skip_render_check=True)
+    env = gym.make(env_id, render_mode="rgb_array")
+    check_env(env.unwrapped)
     assert env.unwrapped.sparse == env_id.endswith("Sparse-v0")
 
 

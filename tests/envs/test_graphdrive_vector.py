@@ -147,3 +147,55 @@ def test_render_gives_one_frame_per_env():
     venv.reset(seed=0)
     frames = venv.render()
     assert len(frames) == 2 and frames[0].shape == (512, 512, 3)
+
+
+def test_reset_mask_resets_only_the_chosen_envs():
+    venv = _make("Easy", n=3)
+    first, _ = venv.reset(seed=5)
+    venv.step(np.full((3, 2), 0.3, np.float32))
+    moved = venv.unwrapped.poses
+    obs, _ = venv.reset(options={"reset_mask": np.array([False, True, False])})
+    assert venv.unwrapped.episodes.tolist() == [0, 1, 0]
+    np.testing.assert_array_equal(venv.unwrapped.poses[[0, 2]], moved[[0, 2]])
+    single = GraphDriveEnv("easy")
+    single.reset(seed=6)
+    np.testing.assert_array_equal(obs[1], single.reset()[0])
+    obs, _ = venv.reset(seed=5, options={"reset_mask": np.array([False, True, False])})
+    np.testing.assert_array_equal(obs[1], first[1])
+    with pytest.raises(ValueError, match="reset_mask"):
+        venv.reset(options={"reset_mask": np.array([1, 0, 1])})
+    with pytest.raises(ValueError, match="unknown reset options"):
+        venv.reset(options={"network": None})
+
+
+#: Mean random-policy episode lengths of the paper's code (ANCHORS.md).
+REFERENCE_LENGTHS = {"Easy": 18.5, "Medium": 18.3, "Hard": 14.6}
+
+
+@pytest.mark.parametrize("level", ["Easy", "Medium", "Hard"])
+def test_random_policy_statistics_match_the_reference(level):
+    n, per_env = 256, 10
+    venv = _make(level, n=n, mode=AutoresetMode.SAME_STEP)
+    labels = venv.unwrapped.explanation_labels
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    junction = np.uint64(1 << labels.index("is_in_junction"))
+    off_road = np.uint64(1 << labels.index("not_staying_on_the_road"))
+    count, length, in_junction = np.zeros(n, int), np.zeros(n, int), np.zeros(n, int)
+    lengths, junction_steps, off = [], 0, 0
+    while (count < per_env).any():
+        _, _, term, trunc, infos = venv.step(rng.uniform(-1, 1, (n, 2)).astype(np.float32))
+        length += 1
+        in_junction += (infos["explanation"] & junction) != 0
+        ended = term | trunc
+        keep = ended & (count < per_env)
+        lengths += length[keep].tolist()
+        junction_steps += int(in_junction[keep].sum())
+        off += int((keep & ((infos["explanation"] & off_road) != 0)).sum())
+        length[ended], in_junction[ended] = 0, 0
+        count += ended
+    mean = np.mean(lengths)
+    assert abs(mean - REFERENCE_LENGTHS[level]) < 4 * np.std(lengths) / np.sqrt(len(lengths)) + 1
+    share = junction_steps / np.sum(lengths)
+    assert 0.6 < share < 0.75 if level != "Hard" else 0.8 < share < 0.9
+    assert off / len(lengths) > 0.4  # leaving the road is the most frequent end

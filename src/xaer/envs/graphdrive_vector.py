@@ -95,7 +95,6 @@ class GraphDriveVectorEnv(VectorEnv):
         self._episodes = np.zeros(n, dtype=np.int64)
         self._obs = np.zeros((n, t.obs_size), dtype=np.float32)
         self._pending = np.zeros(n, dtype=np.bool_)
-        self._all = np.arange(n, dtype=np.int64)
         self._empty_final = np.zeros((0, t.obs_size), dtype=np.float32)
         self._no_final = np.zeros(0, dtype=np.bool_)
         self._started = False
@@ -107,10 +106,23 @@ class GraphDriveVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every env: ``seed=s`` gives env ``i`` episode 0 of seed ``s + i`` (a list
         gives one seed per env); without a seed, every env starts its next episode (the
-        first seed keys then come from ``self.np_random``)."""
+        first seed keys then come from ``self.np_random``). ``options={"reset_mask": m}``
+        (bool, num_envs) resets only the envs where ``m`` is True, as Gymnasium's
+        ``SyncVectorEnv`` does; the others keep their state."""
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
         if options:
-            raise ValueError(f"GraphDriveVectorEnv.reset takes no options, got {sorted(options)}")
-        if seed is None:
+            raise ValueError(f"unknown reset options {sorted(options)}; known: ['reset_mask']")
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
+                raise ValueError(f"reset_mask must be a bool array of shape ({self.num_envs},), "
+                                 f"got {mask.dtype} {mask.shape}")
+            if not self._started:
+                raise RuntimeError("the first reset() must reset every env (no reset_mask)")
+        seeds = None if seed is None else self._seeds(seed)
+        which = np.ones(self.num_envs, dtype=bool) if mask is None else mask
+        if seeds is None:
             super().reset(seed=None)
             if not self._started:
                 self._seed_keys[:] = self.np_random.integers(
@@ -118,16 +130,16 @@ class GraphDriveVectorEnv(VectorEnv):
                 )
                 self._episodes[:] = 0
             else:
-                self._episodes += 1
+                self._episodes[which] += 1
         else:
-            seeds = self._seeds(seed)
             super().reset(seed=seeds[0])
-            self._seed_keys[:] = [seed_key(s) for s in seeds]
-            self._episodes[:] = 0
-        self._pending[:] = False
+            keys = np.array([seed_key(s) for s in seeds], dtype=np.uint64)
+            self._seed_keys[which] = keys[which]
+            self._episodes[which] = 0
+        self._pending[which] = False
         t = self.tables
-        K.reset_batch(self._all, self._seed_keys, self._episodes, self._obs, *self._arrays,
-                      *self._draw_args, t.n_road, t.n_vehicle)
+        K.reset_batch(np.flatnonzero(which).astype(np.int64), self._seed_keys, self._episodes,
+                      self._obs, *self._arrays, *self._draw_args, t.n_road, t.n_vehicle)
         self._started = True
         return self._observations(self._obs), {}
 
