@@ -168,15 +168,20 @@ def segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by: 
 
 
 @nb.njit(cache=True)
-def _road_distance(i, r, x, y, jxy, ends):
+def _road_distance(
+    i: int, r: int, x: float, y: float, jxy: np.ndarray, ends: np.ndarray,
+) -> float:
     a = ends[i, r, 0]
     b = ends[i, r, 1]
     return segment_distance(x, y, jxy[i, a, 0], jxy[i, a, 1], jxy[i, b, 0], jxy[i, b, 1])
 
 
 @nb.njit(cache=True)
-def place_car(i, key, start, heading, road, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car,
-              stat):
+def place_car(
+    i: int, key: np.uint64, start: int, heading: float, road: int, jxy: np.ndarray,
+    ends: np.ndarray, codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray,
+    vjunc: np.ndarray, car: np.ndarray, stat: np.ndarray,
+) -> None:
     """Put the car of env ``i`` on its start junction; negative ``start``/``road`` and a NaN
     ``heading`` are drawn from the episode ``key``."""
     nj = stat[i, NJ]
@@ -210,8 +215,12 @@ def place_car(i, key, start, heading, road, jxy, ends, codes, jroads, jdeg, vroa
 
 
 @nb.njit(cache=True)
-def reset_env(i, key, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, road_probs,
-              road_unless, vehicle_probs, vehicle_unless):
+def reset_env(
+    i: int, key: np.uint64, jxy: np.ndarray, ends: np.ndarray, codes: np.ndarray,
+    jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray,
+    stat: np.ndarray, road_probs: np.ndarray, road_unless: np.ndarray, vehicle_probs: np.ndarray,
+    vehicle_unless: np.ndarray,
+) -> None:
     """Draw episode ``key`` (map, vehicle, start) into env ``i``."""
     n_roads, _ = draw_network_into(key, road_probs, road_unless, jxy[i], ends[i], codes[i],
                                    jroads[i], jdeg[i])
@@ -226,8 +235,12 @@ def reset_env(i, key, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, r
 
 
 @nb.njit(cache=True)
-def step_env(i, steer_action, acc_action, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car,
-             stat, ok, ticket_masks, thresholds, bits, n_road, sparse):
+def step_env(
+    i: int, steer_action: float, acc_action: float, jxy: np.ndarray, ends: np.ndarray,
+    codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray, vjunc: np.ndarray,
+    car: np.ndarray, stat: np.ndarray, ok: np.ndarray, ticket_masks: np.ndarray,
+    thresholds: np.ndarray, bits: np.ndarray, n_road: int, sparse: bool,
+) -> tuple[float, bool, bool, np.uint64]:
     """Advance env ``i`` by one step; returns (reward, terminated, truncated, label mask)."""
     # kinematics: speed first (clipped), then heading, then position
     acc = acc_action * MAX_ACCELERATION if acc_action >= 0.0 else acc_action * MAX_DECELERATION
@@ -353,7 +366,9 @@ def step_env(i, steer_action, acc_action, jxy, ends, codes, jroads, jdeg, vroad,
 
 
 @nb.njit(cache=True, inline="always")
-def _to_car_frame(px, py, x, y, cos_t, sin_t):
+def _to_car_frame(
+    px: float, py: float, x: float, y: float, cos_t: float, sin_t: float,
+) -> tuple[float, float]:
     dx = px - x
     dy = py - y
     lx = (dx * cos_t + dy * sin_t) / MAP_SIZE
@@ -362,8 +377,11 @@ def _to_car_frame(px, py, x, y, cos_t, sin_t):
 
 
 @nb.njit(cache=True)
-def _write_road(out, base, i, r, first, jxy, ends, codes, vroad, n_road, x, y, cos_t,
-                sin_t):
+def _write_road(
+    out: np.ndarray, base: int, i: int, r: int, first: int, jxy: np.ndarray, ends: np.ndarray,
+    codes: np.ndarray, vroad: np.ndarray, n_road: int, x: float, y: float, cos_t: float,
+    sin_t: float,
+) -> None:
     second = ends[i, r, 1] if ends[i, r, 0] == first else ends[i, r, 0]
     ax, ay = _to_car_frame(jxy[i, first, 0], jxy[i, first, 1], x, y, cos_t, sin_t)
     bx, by = _to_car_frame(jxy[i, second, 0], jxy[i, second, 1], x, y, cos_t, sin_t)
@@ -378,8 +396,11 @@ def _write_road(out, base, i, r, first, jxy, ends, codes, vroad, n_road, x, y, c
 
 
 @nb.njit(cache=True)
-def observe_env(i, out, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, n_road,
-                n_vehicle):
+def observe_env(
+    i: int, out: np.ndarray, jxy: np.ndarray, ends: np.ndarray, codes: np.ndarray,
+    jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray,
+    stat: np.ndarray, n_road: int, n_vehicle: int,
+) -> None:
     """Write the flat observation of env ``i`` into ``out`` (float32, obs_size)."""
     x = car[i, X]
     y = car[i, Y]
@@ -436,8 +457,12 @@ def observe_env(i, out, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat,
 
 
 @nb.njit(cache=True)
-def reset_one(key, obs, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, road_probs,
-              road_unless, vehicle_probs, vehicle_unless, n_road, n_vehicle):
+def reset_one(
+    key: np.uint64, obs: np.ndarray, jxy: np.ndarray, ends: np.ndarray, codes: np.ndarray,
+    jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray,
+    stat: np.ndarray, road_probs: np.ndarray, road_unless: np.ndarray, vehicle_probs: np.ndarray,
+    vehicle_unless: np.ndarray, n_road: int, n_vehicle: int,
+) -> None:
     """Reset env 0 to episode ``key`` and write its observation."""
     reset_env(0, key, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, road_probs,
               road_unless, vehicle_probs, vehicle_unless)
@@ -446,9 +471,12 @@ def reset_one(key, obs, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat,
 
 
 @nb.njit(cache=True)
-def step_one(steer_action, acc_action, obs, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car,
-             stat, ok, ticket_masks, thresholds, bits, n_road, n_vehicle,
-             sparse):
+def step_one(
+    steer_action: float, acc_action: float, obs: np.ndarray, jxy: np.ndarray, ends: np.ndarray,
+    codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray, vjunc: np.ndarray,
+    car: np.ndarray, stat: np.ndarray, ok: np.ndarray, ticket_masks: np.ndarray,
+    thresholds: np.ndarray, bits: np.ndarray, n_road: int, n_vehicle: int, sparse: bool,
+) -> tuple[float, bool, bool, np.uint64]:
     """Step env 0 and write its observation; returns (reward, terminated, truncated, mask)."""
     result = step_env(0, steer_action, acc_action, jxy, ends, codes, jroads, jdeg, vroad, vjunc,
                       car, stat, ok, ticket_masks, thresholds, bits, n_road, sparse)
@@ -458,9 +486,13 @@ def step_one(steer_action, acc_action, obs, jxy, ends, codes, jroads, jdeg, vroa
 
 
 @nb.njit(cache=True)
-def reset_batch(indices, seed_keys, episodes, obs, jxy, ends, codes, jroads, jdeg, vroad, vjunc,
-                car, stat, road_probs, road_unless, vehicle_probs, vehicle_unless, n_road,
-                n_vehicle):
+def reset_batch(
+    indices: np.ndarray, seed_keys: np.ndarray, episodes: np.ndarray, obs: np.ndarray,
+    jxy: np.ndarray, ends: np.ndarray, codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray,
+    vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray, stat: np.ndarray,
+    road_probs: np.ndarray, road_unless: np.ndarray, vehicle_probs: np.ndarray,
+    vehicle_unless: np.ndarray, n_road: int, n_vehicle: int,
+) -> None:
     """Reset the envs ``indices`` to episode ``episodes[i]`` of ``seed_keys[i]``."""
     for q in range(indices.shape[0]):
         i = indices[q]
@@ -472,11 +504,16 @@ def reset_batch(indices, seed_keys, episodes, obs, jxy, ends, codes, jroads, jde
 
 
 @nb.njit(cache=True)
-def step_batch(actions, same_step, pending, seed_keys, episodes, obs, rewards, terminated,
-               truncated, masks, final_obs, has_final, jxy, ends, codes, jroads, jdeg, vroad,
-               vjunc, car, stat, ok, ticket_masks, thresholds, bits, road_probs, road_unless,
-               vehicle_probs, vehicle_unless, n_road, n_vehicle,
-               sparse):
+def step_batch(
+    actions: np.ndarray, same_step: bool, pending: np.ndarray, seed_keys: np.ndarray,
+    episodes: np.ndarray, obs: np.ndarray, rewards: np.ndarray, terminated: np.ndarray,
+    truncated: np.ndarray, masks: np.ndarray, final_obs: np.ndarray, has_final: np.ndarray,
+    jxy: np.ndarray, ends: np.ndarray, codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray,
+    vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray, stat: np.ndarray, ok: np.ndarray,
+    ticket_masks: np.ndarray, thresholds: np.ndarray, bits: np.ndarray, road_probs: np.ndarray,
+    road_unless: np.ndarray, vehicle_probs: np.ndarray, vehicle_unless: np.ndarray, n_road: int,
+    n_vehicle: int, sparse: bool,
+) -> None:
     """Step every env with auto-reset (NEXT_STEP, or SAME_STEP when ``same_step``)."""
     n = actions.shape[0]
     for i in range(n):
