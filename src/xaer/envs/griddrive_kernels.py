@@ -121,7 +121,7 @@ def _write_roads(obs, i, roads_off, n_road, codes_row, road_bits):
             obs[i, base + j] = road_bits[code, j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # inlined: a call would refcount its 16 arrays
 def reset_env(
     i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
     road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
