@@ -252,3 +252,29 @@ def test_hard_random_policy_statistics() -> None:
         episodes += int((terminated | truncated).sum())
     assert 0.63 < tickets / stepped < 0.70
     assert 1.4 < stepped / episodes < 1.6
+
+
+def test_dict_observations_fit_the_batched_space() -> None:
+    vec = GridDriveVectorEnv(5, "hard", obs_mode="dict")
+    obs, _ = vec.reset(seed=2)
+    assert vec.observation_space.contains(obs)
+    obs, *_ = vec.step(np.arange(5) * 9)
+    assert vec.observation_space.contains(obs)
+    assert obs["map"].shape == (5, 15, 15, 2) and obs["roads"].shape == (5, 4, 9)
+
+
+def test_start_cells_are_uniform() -> None:
+    n = 4500
+    vec = GridDriveVectorEnv(n, "easy")
+    vec.reset(seed=0)
+    cells = vec.positions[:, 0] * 15 + vec.positions[:, 1]
+    counts = np.bincount(cells, minlength=225)
+    chi2 = ((counts - n / 225) ** 2 / (n / 225)).sum()
+    assert chi2 < 224 + 5 * np.sqrt(2 * 224)  # 224 degrees of freedom, ~5 sigma
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("culture", CULTURES)
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
+def test_same_trajectories_long_run(culture: str, mode: AutoresetMode) -> None:
+    assert _run_against_singles(culture, mode, n=16, steps=2000) > 1000
