@@ -171,3 +171,23 @@ def test_crossing_detection():
     net = RoadNetwork([[0, 0], [10, 10], [0, 10], [10, 0]], [[0, 1], [2, 3]], [0, 0])
     assert net.crossing_pairs() == [(0, 1)]
     assert not net.is_connected()
+
+
+def test_a_map_without_degree_bounded_tree_is_redrawn():
+    # episode 28844 of seed 102: its first junction layout admits no tree found under the
+    # bound (about 1 map in 285,000), so the map comes from the next sub-stream of the key
+    key = episode_keys(np.array([seed_key(102)], dtype=np.uint64), np.array([28844]))
+    probs, unless = HARD.road_draw_tables
+    xy, roads, codes, n_roads, redraws = roadnet.draw_many(key, probs, unless)
+    assert redraws[0] == 1
+    n = int(n_roads[0])
+    net = RoadNetwork(xy[0], roads[0, :n], codes[0, :n])
+    assert net.is_connected() and net.degrees().max() <= MAX_DEGREE
+    assert net.crossing_pairs() == []
+    first = np.empty((N_JUNCTIONS, 2))
+    assert roadnet._draw_junctions(key[0], 0, N_JUNCTIONS, first)
+    adj = np.empty((N_JUNCTIONS, N_JUNCTIONS), dtype=bool)
+    roadnet.delaunay_adjacency(first, N_JUNCTIONS, adj)
+    scratch = np.zeros((MAX_ROADS, 2), dtype=np.int64)
+    degree = np.zeros(N_JUNCTIONS, dtype=np.int64)
+    assert roadnet._connect(key[0], 0, N_JUNCTIONS, adj, scratch, degree) == -1
