@@ -16,7 +16,7 @@ def test_report_ratios_and_projection():
 def test_smoke(capsys):
     pytest.importorskip("stable_baselines3")
     argv = ["--algos", "dqn", "--xaer-steps", "256", "--sb3-steps", "128",
-            "--learning-starts", "256", "--num-envs", "64", "--threads", "1"]
+            "--learning-starts", "256", "--num-envs", "64", "--threads", "1", "--repeats", "2"]
     assert main(argv) == 0
     out = capsys.readouterr().out
     for name in ("XADQN HOW+WHY", "XADQN HOW+WHY, expected-value head", "SB3 DQN"):

@@ -72,3 +72,11 @@ def test_command_line_with_worker_processes(tmp_path, capsys):
     assert capsys.readouterr().out.count(": complete") == 2
     assert main(["--tasks", "CartPole-v1", "--steps", "10", "--root", str(root)]) == 2
     assert "--algos auto knows" in capsys.readouterr().err
+
+
+def test_a_failing_run_is_reported_and_the_others_go_on(tmp_path):
+    bad = plan(["xaer/GridDrive-Easy-v0"], ["td3"], ["how"], [0], 256, tmp_path, TINY)
+    good = plan(["xaer/GridDrive-Easy-v0"], ["dqn"], ["how"], [0], 256, tmp_path, TINY)
+    outcomes = run_grid(bad + good)
+    assert outcomes[bad[0].run_dir].startswith("failed: TrainError: algo 'td3' needs")
+    assert outcomes[good[0].run_dir] == "trained, complete"

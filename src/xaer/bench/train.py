@@ -11,6 +11,7 @@ gradient_steps=1, batch_size=256``), in the same run. Both start learning early
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 import time
 from collections.abc import Sequence
@@ -140,15 +141,30 @@ def time_sb3(algo: str, env_id: str, steps: int, learning_starts: int,
 
 
 def run(algos: Sequence[str], xaer_steps: int, sb3_steps: int, learning_starts: int,
-        num_envs: int, threads: int | None) -> list[Measurement]:
-    """Measure every xaer case and its Stable-Baselines3 peer, in this process."""
-    out = []
+        num_envs: int, threads: int | None, repeats: int = 1) -> list[Measurement]:
+    """Measure every xaer case and its Stable-Baselines3 peer, in this process.
+
+    With ``repeats`` > 1 the cases are measured in turn that many times (so a burst of load
+    from other processes hits all of them alike) and each keeps its fastest repeat.
+    """
+    cases = []
     for algo in algos:
-        env_id = TASKS[algo]
-        for name, agent in XAER_CASES[algo]:
-            out.append(time_xaer(name, algo, env_id, xaer_steps, learning_starts, num_envs,
-                                 threads, agent))
-        out.append(time_sb3(algo, env_id, sb3_steps, learning_starts, threads))
+        cases += [("xaer", algo, name, agent) for name, agent in XAER_CASES[algo]]
+        cases.append(("sb3", algo, SB3_NAMES[algo], None))
+    seen: dict[str, list[Measurement]] = {name: [] for _, _, name, _ in cases}
+    for _ in range(repeats):
+        for kind, algo, name, agent in cases:
+            if kind == "xaer":
+                m = time_xaer(name, algo, TASKS[algo], xaer_steps, learning_starts, num_envs,
+                              threads, agent)
+            else:
+                m = time_sb3(algo, TASKS[algo], sb3_steps, learning_starts, threads)
+            seen[name].append(m)
+    out = []
+    for ms in seen.values():
+        fastest = max(ms, key=lambda m: m.rate)
+        caps = [m.learner_cap for m in ms if m.learner_cap is not None]
+        out.append(dataclasses.replace(fastest, learner_cap=max(caps) if caps else None))
     return out
 
 
@@ -184,12 +200,16 @@ def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
     parser.add_argument("--num-envs", type=int, default=256,
                         help="envs in xaer's vector env (default 256)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads for both")
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="measure every case this many times in turn, keep the fastest")
     args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, got {args.repeats}")
     algos = [a.strip() for a in args.algos.split(",") if a.strip()]
     unknown = [a for a in algos if a not in TASKS]
     if unknown or not algos:
         parser.error(f"--algos takes {', '.join(TASKS)}; got {args.algos!r}")
     measurements = run(algos, int(args.xaer_steps), int(args.sb3_steps),
-                       int(args.learning_starts), args.num_envs, args.threads)
+                       int(args.learning_starts), args.num_envs, args.threads, args.repeats)
     print(report(measurements))
     return 0

@@ -108,8 +108,8 @@ def run_grid(grid: Sequence[GridRun], workers: int = 1) -> dict[Path, str]:
         for cell in grid:
             try:
                 outcomes[cell.run_dir] = run_one(cell.config, cell.run_dir)
-            except (ConfigError, RuntimeError, ValueError) as exc:
-                outcomes[cell.run_dir] = f"failed: {exc}"
+            except Exception as exc:  # reported, and the other runs go on
+                outcomes[cell.run_dir] = f"failed: {type(exc).__name__}: {exc}"
             print(f"{cell.run_dir}: {outcomes[cell.run_dir]}", flush=True)
         return outcomes
     context = multiprocessing.get_context("spawn")
@@ -122,7 +122,7 @@ def run_grid(grid: Sequence[GridRun], workers: int = 1) -> dict[Path, str]:
                 try:
                     outcomes[run_dir] = future.result()
                 except Exception as exc:  # a worker's error, re-raised here
-                    outcomes[run_dir] = f"failed: {exc}"
+                    outcomes[run_dir] = f"failed: {type(exc).__name__}: {exc}"
                 print(f"{run_dir}: {outcomes[run_dir]}", flush=True)
         except KeyboardInterrupt:
             # Ctrl-C reached the workers too: each checkpoints and stops; wait for them.
