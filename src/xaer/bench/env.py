@@ -182,7 +182,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer bench env") -> int
     machine = f"{platform.machine()}, {platform.python_implementation()} "
     machine += f"{platform.python_version()}, {len(_cpus())} CPUs usable"
     print(f"{prog}: random actions, resets included; median of {args.repeats} x "
-          f"{args.seconds:g} s; {machine}")
+          f"{args.seconds:g} s; {machine}; load average {_load()}")
     rows = run_bench(env_ids, args.num_envs, args.seconds, args.repeats)
     print(format_table(rows, args.num_envs))
     print("reference = the paper's public code, steps/s with resets, taken from ANCHORS.md "
@@ -194,10 +194,20 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer bench env") -> int
                 print(f"{row['env']} {where}: {value}")
     for line in check_targets(rows):
         print(line)
+    print(f"load average at the end: {_load()} (other processes on these CPUs slow every figure)")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"machine": machine, "rows": rows}, indent=2))
     return 0
+
+
+def _load() -> str:
+    import os
+
+    try:
+        return ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    except OSError:
+        return "unknown"
 
 
 def _cpus() -> set[int]:
