@@ -18,17 +18,19 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from xaer.envs.griddrive import (
+    MAX_SPEED,
+    MAX_STEPS,
+    N_CELLS,
+    N_SPEEDS,
+    SIZE,
+    SPEED_STEP,
+    STREAM_ROADS,
+    STREAM_START,
+    STREAM_VEHICLE,
+)
 from xaer.rng import _STREAM, mix64
 
-SIZE = 15
-N_CELLS = SIZE * SIZE
-N_SPEEDS = 12
-MAX_STEPS = 32
-SPEED_STEP = 10
-MAX_SPEED = 120.0
-STREAM_ROADS = 1
-STREAM_VEHICLE = 2
-STREAM_START = 3
 _S11 = np.uint64(11)
 _TO_UNIT = 2.0**-53
 
