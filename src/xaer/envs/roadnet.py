@@ -31,7 +31,6 @@ N_JUNCTIONS = 16
 MIN_JUNCTION_DISTANCE = 2.5
 MAX_ROADS = 32
 MAX_DEGREE = 4
-MAX_EDGES = 3 * N_JUNCTIONS - 6
 
 # Streams of ``xaer.rng`` used by a map; the geometry streams move by STRIDE per redraw.
 STREAM_JUNCTIONS = 1
@@ -58,7 +57,8 @@ def delaunay_adjacency(xy: np.ndarray, n: int, adj: np.ndarray) -> None:
         for j in range(n):
             adj[i, j] = False
     done = np.zeros((n, n), dtype=np.bool_)  # done[a, b]: the triangle left of a→b is known
-    stack = np.empty((6 * n, 2), dtype=np.int64)
+    # each pop that is not skipped marks one of the n² directed pairs and pushes at most 2
+    stack = np.empty((2 * n * n + 2, 2), dtype=np.int64)
     first = 1
     first_d = np.inf
     for k in range(1, n):
@@ -150,7 +150,7 @@ def _connect(
 ) -> int:
     """Spanning tree, then extra edges, from the triangulation ``adj``; returns the number of
     roads written to ``roads``, or -1 if no degree-bounded spanning tree was found."""
-    edges = np.empty((MAX_EDGES + 8, 2), dtype=np.int64)
+    edges = np.empty((n * (n - 1) // 2, 2), dtype=np.int64)  # room for any adjacency
     n_edges = 0
     for i in range(n):
         for j in range(i + 1, n):
