@@ -30,17 +30,6 @@ class Condition:
     speed_le: float | None = None
     speed_gt: float | None = None
 
-    def holds(self, road: Mapping[str, bool], vehicle: Mapping[str, bool], speed: float) -> bool:
-        """Whether the condition is true for this road, vehicle and speed."""
-        return (
-            all(road.get(p, False) for p in self.road)
-            and not any(road.get(p, False) for p in self.not_road)
-            and all(vehicle.get(p, False) for p in self.vehicle)
-            and not any(vehicle.get(p, False) for p in self.not_vehicle)
-            and (self.speed_le is None or speed <= self.speed_le)
-            and (self.speed_gt is None or speed > self.speed_gt)
-        )
-
 
 @dataclass(frozen=True)
 class Argument:
@@ -138,6 +127,21 @@ class Culture:
                 if t is not None:
                     thresholds.add(float(t))
         self.speed_thresholds: tuple[float, ...] = tuple(sorted(thresholds))
+        self._road_index = {p: i for i, p in enumerate(self.road_properties)}
+        self._vehicle_index = {p: i for i, p in enumerate(self.vehicle_properties)}
+        self._conditions = [
+            (
+                1 << i,
+                sum(1 << self._road_index[p] for p in a.condition.road),
+                sum(1 << self._road_index[p] for p in a.condition.not_road),
+                sum(1 << self._vehicle_index[p] for p in a.condition.vehicle),
+                sum(1 << self._vehicle_index[p] for p in a.condition.not_vehicle),
+                a.condition.speed_le,
+                a.condition.speed_gt,
+            )
+            for i, a in enumerate(self._arguments)
+        ]
+        self._verdicts: dict[int, Verdict] = {}  # verdicts by mask of holding arguments
 
     def __repr__(self) -> str:
         return (
@@ -153,26 +157,37 @@ class Culture:
 
     # -- the dialogue game ---------------------------------------------------------------
 
-    def _check_properties(self, road: Mapping[str, bool], vehicle: Mapping[str, bool]) -> None:
-        unknown_road = set(road) - set(self.road_properties)
-        if unknown_road:
-            raise ValueError(
-                f"culture {self.name!r} has no road property {sorted(unknown_road)}; "
-                f"known: {list(self.road_properties)}"
-            )
-        unknown_vehicle = set(vehicle) - set(self.vehicle_properties)
-        if unknown_vehicle:
-            raise ValueError(
-                f"culture {self.name!r} has no vehicle property {sorted(unknown_vehicle)}; "
-                f"known: {list(self.vehicle_properties)}"
-            )
+    @staticmethod
+    def _bits(values: Mapping[str, bool], index: Mapping[str, int], kind: str, name: str) -> int:
+        bits = 0
+        for prop, value in values.items():
+            i = index.get(prop)
+            if i is None:
+                raise ValueError(
+                    f"culture {name!r} has no {kind} property {prop!r}; known: {list(index)}"
+                )
+            if value:
+                bits |= 1 << i
+        return bits
 
     def holding(self, road: Mapping[str, bool], vehicle: Mapping[str, bool], speed: float) -> int:
-        """Bit mask (bit i = ``arguments[i]``) of the arguments that hold."""
+        """Bit mask (bit i = ``arguments[i]``) of the arguments that hold.
+
+        Properties missing from the mappings are false; unknown ones are an error.
+        """
+        road_bits = self._bits(road, self._road_index, "road", self.name)
+        vehicle_bits = self._bits(vehicle, self._vehicle_index, "vehicle", self.name)
         mask = 0
-        for i, arg in enumerate(self._arguments):
-            if arg.motion or arg.condition.holds(road, vehicle, speed):
-                mask |= 1 << i
+        for bit, road_on, road_off, vehicle_on, vehicle_off, le, gt in self._conditions:
+            if (
+                road_bits & road_on == road_on
+                and not road_bits & road_off
+                and vehicle_bits & vehicle_on == vehicle_on
+                and not vehicle_bits & vehicle_off
+                and (le is None or speed <= le)
+                and (gt is None or speed > gt)
+            ):
+                mask |= bit
         return mask
 
     def dialogue_from_mask(self, holds: int) -> tuple[bool, tuple[Move, ...]]:
@@ -213,10 +228,13 @@ class Culture:
 
         Properties missing from the mappings are false; unknown ones are an error.
         """
-        self._check_properties(road, vehicle)
         if not math.isfinite(speed):
             raise ValueError(f"speed must be finite, got {speed}")
-        return self.verdict_from_mask(self.holding(road, vehicle, speed))
+        holds = self.holding(road, vehicle, speed)
+        verdict = self._verdicts.get(holds)
+        if verdict is None:
+            verdict = self._verdicts[holds] = self.verdict_from_mask(holds)
+        return verdict
 
     def speed_limits(
         self, road: Mapping[str, bool], vehicle: Mapping[str, bool]
