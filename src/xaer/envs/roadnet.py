@@ -40,7 +40,7 @@ STREAM_STRIDE = 16
 _MAX_CANDIDATES = 4096
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def delaunay_adjacency(xy: np.ndarray, n: int, adj: np.ndarray) -> None:
     """Mark in ``adj`` (bool, n×n, cleared here) the Delaunay edges of points ``xy[:n]``.
 
@@ -84,15 +84,14 @@ def delaunay_adjacency(xy: np.ndarray, n: int, adj: np.ndarray) -> None:
         by = xy[b, 1] - ay
         third = -1
         best = np.inf
-        for k in range(n):  # a and b themselves have cross == 0
+        for k in range(n):
             px = xy[k, 0] - ax
             py = xy[k, 1] - ay
             cross = bx * py - by * px
-            if cross <= 0.0:
-                continue
-            # twice the circumcentre's offset along the left normal, times |a-b|
+            # the circumcentre's offset along the left normal, scaled by 2·|a-b|; for a and b
+            # themselves cross == 0 (nan or inf), and right-hand points are masked out below
             t = (px * px + py * py - bx * px - by * py) / cross
-            if t < best:
+            if (cross > 0.0) & (t < best):  # one well-predicted branch
                 best = t
                 third = k
         if third < 0:
