@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "grid": ("xaer.experiments.grid", "run a grid of (task, variant, seed) runs"),
 }
 BENCHMARKS: dict[str, tuple[str, str]] = {
+    "culture": ("xaer.bench.culture", "culture verdicts per second, dialogue and compiled"),
     "env": ("xaer.bench.env", "environment steps per second, single and vectorised"),
     "replay": ("xaer.bench.replay", "replay buffers against cpprb and a NumPy floor"),
     "train": ("xaer.bench.train", "end-to-end training throughput against Stable-Baselines3"),

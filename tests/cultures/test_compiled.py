@@ -25,11 +25,15 @@ def test_compiled_equals_dialogue_on_every_combination(culture):
     vehicles = (combos[:, None] >> (n_road + np.arange(n_vehicle))) & 1 == 1
     for speed in _interval_speeds(culture):
         ok, expl = compiled.judge_batch(roads, vehicles, np.full(len(combos), speed))
+        interval = int(compiled.speed_intervals(np.array([speed]))[0])
         for c in combos:
-            verdict = culture.judge(culture.road_dict(roads[c]), culture.vehicle_dict(vehicles[c]),
+            # the dialogue game itself, not judge() (which reads the tables)
+            holds = culture.holding(culture.road_dict(roads[c]), culture.vehicle_dict(vehicles[c]),
                                     speed)
+            verdict = culture.verdict_from_mask(holds)
             assert ok[c] == verdict.ok
             assert compiled.explanations[expl[c]] == verdict.explanation
+            assert compiled.verdict(int(c), interval) == verdict
 
 
 def test_every_speed_interval_is_covered():
@@ -54,6 +58,19 @@ def test_ticket_arguments_are_exactly_those_in_ticket_explanations():
     assert "motorway_below_30" in hard.ticket_arguments
 
 
+def test_too_large_cultures_are_judged_without_tables():
+    from xaer.cultures import parse_culture
+
+    props = "\n".join(f"  P{i}: {{p: 0.5}}" for i in range(25))
+    text = (f"name: big\nroad_properties:\n{props}\nvehicle_properties: {{}}\narguments:\n"
+            "  no_ticket: {motion: true}\n  p0: {road: [P0]}\nattacks:\n  - [p0, no_ticket]\n")
+    big = parse_culture(text)
+    assert not big.compilable
+    assert not big.judge({"P0": True}, {}, 5).ok
+    with pytest.raises(ValueError, match="too large to compile"):
+        big.compiled  # noqa: B018
+
+
 def test_bad_shapes_are_errors():
     medium = CULTURES[1].compiled
     with pytest.raises(ValueError, match="last dimension 5"):
@@ -71,5 +88,7 @@ def test_random_speeds_agree():
     speeds = rng.uniform(0, 120, 2000)
     ok, expl = hard.compiled.judge_batch(roads, vehicles, speeds)
     for i in range(2000):
-        v = hard.judge(hard.road_dict(roads[i]), hard.vehicle_dict(vehicles[i]), speeds[i])
+        road, vehicle = hard.road_dict(roads[i]), hard.vehicle_dict(vehicles[i])
+        v = hard.verdict_from_mask(hard.holding(road, vehicle, speeds[i]))
+        assert hard.judge(road, vehicle, speeds[i]) == v
         assert (ok[i], hard.compiled.explanations[expl[i]]) == (v.ok, v.explanation)

@@ -11,10 +11,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from xaer.cultures.culture import Culture
+from xaer.cultures.culture import MAX_ARGUMENTS, MAX_TABLE_BITS
 
-MAX_TABLE_BITS = 24
+if TYPE_CHECKING:
+    from xaer.cultures.culture import Culture, Verdict
 
 
 class CompiledCulture:
@@ -31,13 +31,12 @@ class CompiledCulture:
         self.n_road = len(culture.road_properties)
         self.n_vehicle = len(culture.vehicle_properties)
         bits = self.n_road + self.n_vehicle
-        if bits > MAX_TABLE_BITS:
+        if not culture.compilable:
             raise ValueError(
-                f"culture {culture.name!r} has {bits} boolean properties; compiling supports "
-                f"at most {MAX_TABLE_BITS}"
+                f"culture {culture.name!r} ({bits} boolean properties, "
+                f"{len(culture.arguments)} arguments) is too large to compile: at most "
+                f"{MAX_TABLE_BITS} properties and {MAX_ARGUMENTS} arguments"
             )
-        if len(culture.arguments) > 63:
-            raise ValueError(f"culture {culture.name!r} has more than 63 arguments")
         self.speed_thresholds = np.asarray(culture.speed_thresholds, dtype=np.float64)
         self.n_intervals = len(self.speed_thresholds) + 1
         self.interval_speeds = self._interval_representatives()
@@ -52,14 +51,21 @@ class CompiledCulture:
         explanation_ids: dict[tuple[str, ...], int] = {(): 0}
         unique_ok = np.empty(len(unique_masks), dtype=bool)
         unique_expl = np.empty(len(unique_masks), dtype=np.int32)
+        verdicts = []
         for u, mask in enumerate(unique_masks.tolist()):
             verdict = culture.verdict_from_mask(mask)
+            verdicts.append(verdict)
             unique_ok[u] = verdict.ok
             if verdict.explanation not in explanation_ids:
                 explanation_ids[verdict.explanation] = len(explanations)
                 explanations.append(verdict.explanation)
             unique_expl[u] = explanation_ids[verdict.explanation]
         inverse = inverse.reshape(holds.shape)
+        #: the full verdicts (with dialogues), one per distinct set of holding arguments, and
+        #: the index of each table entry's verdict
+        self.verdicts: tuple[Verdict, ...] = tuple(verdicts)
+        self.verdict_index: np.ndarray = inverse.astype(np.int32)
+        self._verdict_rows = self.verdict_index.tolist()  # plain lists: fast scalar lookups
         self.ok: np.ndarray = unique_ok[inverse]
         self.explanation_id: np.ndarray = unique_expl[inverse]
         self.explanations: tuple[tuple[str, ...], ...] = tuple(explanations)
@@ -104,6 +110,10 @@ class CompiledCulture:
             masks |= true.astype(np.int64) << i
         return masks
 
+    def verdict(self, combo: int, interval: int) -> Verdict:
+        """The full verdict of one table entry."""
+        return self.verdicts[self._verdict_rows[combo][interval]]
+
     # -- indexing ------------------------------------------------------------------------
 
     def road_codes(self, roads: np.ndarray) -> np.ndarray:
@@ -114,7 +124,7 @@ class CompiledCulture:
                 f"roads must have last dimension {self.n_road} (culture "
                 f"{self.culture.name!r}), got shape {roads.shape}"
             )
-        return (roads.astype(np.int64) << np.arange(self.n_road)).sum(-1)
+        return _pack(roads)
 
     def vehicle_codes(self, vehicles: np.ndarray) -> np.ndarray:
         """Pack bool vehicles of shape (..., n_vehicle) into the high bits of a combo."""
@@ -124,8 +134,7 @@ class CompiledCulture:
                 f"vehicles must have last dimension {self.n_vehicle} (culture "
                 f"{self.culture.name!r}), got shape {vehicles.shape}"
             )
-        shift = self.n_road + np.arange(self.n_vehicle)
-        return (vehicles.astype(np.int64) << shift).sum(-1)
+        return _pack(vehicles) << self.n_road
 
     def speed_intervals(self, speeds: np.ndarray) -> np.ndarray:
         """The speed interval index of each speed (culture 0-120 scale)."""
@@ -146,3 +155,12 @@ class CompiledCulture:
         speeds (N,) -> (ok (N,), explanation_id (N,))."""
         combos = self.road_codes(roads) | self.vehicle_codes(vehicles)
         return self.lookup(combos, speeds)
+
+
+def _pack(bits: np.ndarray) -> np.ndarray:
+    """Bool rows (..., k) as int64 codes with bit j = column j."""
+    packed = np.packbits(bits.astype(bool, copy=False), axis=-1, bitorder="little")
+    codes = np.zeros(packed.shape[:-1], dtype=np.int64)
+    for byte in range(packed.shape[-1]):
+        codes |= packed[..., byte].astype(np.int64) << (8 * byte)
+    return codes

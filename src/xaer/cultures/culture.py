@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -11,6 +12,9 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from xaer.rng import draw_property_codes
+
+MAX_TABLE_BITS = 24  # compiled tables hold 2**bits x intervals entries
+MAX_ARGUMENTS = 63  # holding sets are int64 bit masks
 
 if TYPE_CHECKING:
     from xaer.cultures.compiled import CompiledCulture
@@ -141,7 +145,10 @@ class Culture:
             )
             for i, a in enumerate(self._arguments)
         ]
-        self._verdicts: dict[int, Verdict] = {}  # verdicts by mask of holding arguments
+        self.compilable: bool = (
+            len(self.road_properties) + len(self.vehicle_properties) <= MAX_TABLE_BITS
+            and len(self.arguments) <= MAX_ARGUMENTS
+        )
 
     def __repr__(self) -> str:
         return (
@@ -177,6 +184,9 @@ class Culture:
         """
         road_bits = self._bits(road, self._road_index, "road", self.name)
         vehicle_bits = self._bits(vehicle, self._vehicle_index, "vehicle", self.name)
+        return self._holding_bits(road_bits, vehicle_bits, speed)
+
+    def _holding_bits(self, road_bits: int, vehicle_bits: int, speed: float) -> int:
         mask = 0
         for bit, road_on, road_off, vehicle_on, vehicle_off, le, gt in self._conditions:
             if (
@@ -230,11 +240,13 @@ class Culture:
         """
         if not math.isfinite(speed):
             raise ValueError(f"speed must be finite, got {speed}")
-        holds = self.holding(road, vehicle, speed)
-        verdict = self._verdicts.get(holds)
-        if verdict is None:
-            verdict = self._verdicts[holds] = self.verdict_from_mask(holds)
-        return verdict
+        road_bits = self._bits(road, self._road_index, "road", self.name)
+        vehicle_bits = self._bits(vehicle, self._vehicle_index, "vehicle", self.name)
+        if self.compilable:  # O(1): the tables hold every verdict, dialogue included
+            interval = bisect_left(self.speed_thresholds, speed)
+            return self.compiled.verdict(road_bits | vehicle_bits << len(self._road_index),
+                                         interval)
+        return self.verdict_from_mask(self._holding_bits(road_bits, vehicle_bits, speed))
 
     def speed_limits(
         self, road: Mapping[str, bool], vehicle: Mapping[str, bool]
