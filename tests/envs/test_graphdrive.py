@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 import xaer  # noqa: F401  (registers the ids)
 from xaer.cultures import load_culture
 from xaer.envs.graphdrive import GraphDriveEnv, observation_layout
-from xaer.envs.graphdrive_render import IMPASSABLE, LEGAL, road_legality
+from xaer.envs.graphdrive_render import IMPASSABLE, LEGAL, _limits, road_legality
 from xaer.envs.roadnet import RoadNetwork, draw_network
 from xaer.rng import episode_keys, seed_key
 
@@ -441,3 +441,13 @@ def test_render_without_mode_warns_and_returns_none():
     env.reset(seed=0)
     with pytest.warns(UserWarning):
         assert env.render() is None
+
+
+def test_rendered_speed_limits_equal_the_dialogue_game():
+    for name in ("easy", "medium", "hard"):
+        culture = load_culture(name)
+        n_road, n_vehicle = len(culture.road_properties), len(culture.vehicle_properties)
+        for combo in range(0, 1 << (n_road + n_vehicle), 37 if name == "hard" else 1):
+            road = culture.road_dict((combo >> np.arange(n_road)) & 1 == 1)
+            vehicle = culture.vehicle_dict((combo >> (n_road + np.arange(n_vehicle))) & 1 == 1)
+            assert _limits(culture, combo) == culture.speed_limits(road, vehicle)

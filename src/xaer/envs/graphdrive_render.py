@@ -42,13 +42,20 @@ BACKGROUND = (255, 255, 255)
 MARGIN = 2.0  # metres shown around the map
 
 
+_SPEEDS = np.arange(0, 130, 10)
+
+
 @cache
+def _speed_intervals(culture: Culture) -> np.ndarray:
+    return culture.compiled.speed_intervals(_SPEEDS)
+
+
 def _limits(culture: Culture, combo: int) -> tuple[int | None, int | None]:
-    n_road = len(culture.road_properties)
-    road = culture.road_dict((combo >> np.arange(n_road)) & 1 == 1)
-    n_vehicle = len(culture.vehicle_properties)
-    vehicle = culture.vehicle_dict((combo >> (n_road + np.arange(n_vehicle))) & 1 == 1)
-    return culture.speed_limits(road, vehicle)
+    """``culture.speed_limits`` of a packed (road, vehicle) combo, from the compiled tables."""
+    ok = culture.compiled.ok[combo, _speed_intervals(culture)]
+    if not ok[:5].any():
+        return None, None
+    return int(_SPEEDS[np.argmax(ok[:5])]), int(_SPEEDS[np.flatnonzero(ok)[-1]])
 
 
 def road_legality(tables: GraphDriveTables, state: GraphDriveState, i: int) -> list[str]:
