@@ -23,8 +23,11 @@ from xaer.envs.registration import task_ids
 
 
 def test_measurements_are_positive() -> None:
-    assert measure_single("xaer/GridDrive-Hard-v0", seconds=0.01) > 0
-    assert measure_vector("xaer/GridDrive-Hard-v0", 8, seconds=0.01) > 0
+    for rate in (
+        measure_single("xaer/GridDrive-Hard-v0", seconds=0.01),
+        measure_vector("xaer/GridDrive-Hard-v0", 8, seconds=0.01),
+    ):
+        assert rate.wall > 0 and rate.cpu > 0
 
 
 def test_random_actions_fit_their_spaces() -> None:
@@ -40,13 +43,18 @@ def test_random_actions_fit_their_spaces() -> None:
 def test_table_ratios_and_targets() -> None:
     rows = [
         {"env": "xaer/GridDrive-Hard-v0", "reference": 254, "single": 2540.0,
-         "vector": {1: 100.0, 1024: 999_999.0}},
+         "single_cpu": 3000.0, "vector": {1: 100.0, 1024: 999_999.0},
+         "vector_cpu": {1: 110.0, 1024: 1_500_000.0}},
         {"env": "xaer/GraphDrive-Easy-Sparse-v0", "reference": None, "single": "unavailable: x",
-         "vector": {1: 5.0, 1024: 7.0}},
+         "single_cpu": "unavailable: x", "vector": {1: 5.0, 1024: 7.0},
+         "vector_cpu": {1: 6.0, 1024: 8.0}},
     ]
     table = format_table(rows, [1, 1024])
-    assert "| xaer/GridDrive-Hard-v0 | 2,540 | 10.0x | 100 | 999,999 | 3,937.0x | 254 |" in table
-    assert "| xaer/GraphDrive-Easy-Sparse-v0 | n/a | - | 5 | 7 | - | - |" in table
+    assert (
+        "| xaer/GridDrive-Hard-v0 | 2,540 | 10.0x | 100 | 999,999 | 3,937.0x | 254 | 3,000 | "
+        "1,500,000 |" in table
+    )
+    assert "| xaer/GraphDrive-Easy-Sparse-v0 | n/a | - | 5 | 7 | - | - | n/a | 8 |" in table
     targets = check_targets(rows)
     assert targets[0].startswith("met ") and "2,540" in targets[0]
     assert targets[1].startswith("MISS") and "1,000,000" in targets[1]
@@ -64,6 +72,7 @@ def test_run_bench_reports_unavailable_envs_without_failing(monkeypatch) -> None
     rows = run_bench(["xaer/GridDrive-Easy-v0"], [2], seconds=0.01, repeats=1)
     assert isinstance(rows[0]["single"], float)
     assert rows[0]["vector"][2].startswith("unavailable: ImportError")
+    assert rows[0]["vector_cpu"][2].startswith("unavailable: ImportError")
 
 
 def test_cli_prints_the_table_and_writes_json(tmp_path: Path, capsys) -> None:

@@ -11,7 +11,7 @@ import statistics
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -45,7 +45,22 @@ def _random_actions(space: gym.Space, count: int, rng: np.random.Generator) -> n
     raise TypeError(f"bench env draws Discrete, MultiDiscrete and Box actions, not {space}")
 
 
-def measure_single(env_id: str, seconds: float = 0.5, seed: int = 0) -> float:
+class Rate(NamedTuple):
+    """A throughput measured two ways."""
+
+    wall: float  #: steps per wall-clock second (the metric of ANCHORS.md)
+    cpu: float  #: steps per CPU-second of this process (less sensitive to other load)
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def elapsed(self) -> tuple[float, float]:
+        return time.perf_counter() - self.wall, max(time.process_time() - self.cpu, 1e-9)
+
+
+def measure_single(env_id: str, seconds: float = 0.5, seed: int = 0) -> Rate:
     """Steps/s of ``gymnasium.make(env_id)`` under random actions, resets included."""
     env = gym.make(env_id)
     rng = np.random.default_rng(seed)
@@ -55,21 +70,21 @@ def measure_single(env_id: str, seconds: float = 0.5, seed: int = 0) -> float:
         _, _, terminated, truncated, _ = env.step(a)
         if terminated or truncated:
             env.reset()
-    steps, start = 0, time.perf_counter()
+    steps, clock = 0, _Clock()
     while True:
         for a in actions:
             _, _, terminated, truncated, _ = env.step(a)
             if terminated or truncated:
                 env.reset()
         steps += len(actions)
-        elapsed = time.perf_counter() - start
-        if elapsed >= seconds:
+        wall, cpu = clock.elapsed()
+        if wall >= seconds:
             break
     env.close()
-    return steps / elapsed
+    return Rate(steps / wall, steps / cpu)
 
 
-def measure_vector(env_id: str, num_envs: int, seconds: float = 0.5, seed: int = 0) -> float:
+def measure_vector(env_id: str, num_envs: int, seconds: float = 0.5, seed: int = 0) -> Rate:
     """Env steps/s (``num_envs`` per call) of the vector env, autoreset included."""
     env = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
     rng = np.random.default_rng(seed)
@@ -79,35 +94,42 @@ def measure_vector(env_id: str, num_envs: int, seconds: float = 0.5, seed: int =
     actions = actions.reshape(block, num_envs, *actions.shape[1:])
     for a in actions[:4]:
         env.step(a)
-    calls, start = 0, time.perf_counter()
+    calls, clock = 0, _Clock()
     while True:
         for a in actions:
             env.step(a)
         calls += len(actions)
-        elapsed = time.perf_counter() - start
-        if elapsed >= seconds:
+        wall, cpu = clock.elapsed()
+        if wall >= seconds:
             break
     env.close()
-    return calls * num_envs / elapsed
+    return Rate(calls * num_envs / wall, calls * num_envs / cpu)
 
 
-def _median(fn: Any, repeats: int, *args: Any) -> float | str:
+def _median(fn: Any, repeats: int, *args: Any) -> tuple[float | str, float | str]:
     try:
-        return statistics.median(fn(*args) for _ in range(repeats))
+        rates = [fn(*args) for _ in range(repeats)]
     except Exception as exc:  # an env that cannot be built or stepped is reported, not fatal
-        return f"unavailable: {type(exc).__name__}: {exc}"
+        failure = f"unavailable: {type(exc).__name__}: {exc}"
+        return failure, failure
+    return statistics.median(r.wall for r in rates), statistics.median(r.cpu for r in rates)
 
 
 def run_bench(
     env_ids: Sequence[str], num_envs: Sequence[int], seconds: float = 0.5, repeats: int = 3
 ) -> list[dict[str, Any]]:
     """Median steps/s over ``repeats`` runs of ``seconds`` each, per env id: ``single`` and
-    ``vector`` ({num_envs: steps/s}); a failure is a string ``"unavailable: ..."``."""
+    ``vector`` ({num_envs: steps/s}) per wall-clock second, ``single_cpu`` and ``vector_cpu``
+    per CPU-second; a failure is a string ``"unavailable: ..."``."""
     rows = []
     for env_id in env_ids:
         row: dict[str, Any] = {"env": env_id, "reference": REFERENCE.get(env_id)}
-        row["single"] = _median(measure_single, repeats, env_id, seconds)
-        row["vector"] = {n: _median(measure_vector, repeats, env_id, n, seconds) for n in num_envs}
+        row["single"], row["single_cpu"] = _median(measure_single, repeats, env_id, seconds)
+        row["vector"], row["vector_cpu"] = {}, {}
+        for n in num_envs:
+            row["vector"][n], row["vector_cpu"][n] = _median(
+                measure_vector, repeats, env_id, n, seconds
+            )
         rows.append(row)
     return rows
 
@@ -123,22 +145,29 @@ def _ratio(value: float | str, reference: int | None) -> str:
 
 
 def format_table(rows: list[dict[str, Any]], num_envs: Sequence[int]) -> str:
-    """A markdown table of the results, with ratios to the ANCHORS.md reference."""
+    """A markdown table of the results (wall-clock steps/s), with ratios to the ANCHORS.md
+    reference and, last, the single and largest vector figures per CPU-second."""
+    last = num_envs[-1]
     head = ["env", "single steps/s", "vs ref"]
     head += [f"vector n={n}" for n in num_envs]
-    head += [f"n={num_envs[-1]} vs ref", "reference (ANCHORS)"]
+    head += [f"n={last} vs ref", "reference (ANCHORS)", "single /CPU-s", f"n={last} /CPU-s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
         ref = row["reference"]
         cells = [row["env"], _cell(row["single"]), _ratio(row["single"], ref)]
         cells += [_cell(row["vector"][n]) for n in num_envs]
-        cells += [_ratio(row["vector"][num_envs[-1]], ref), f"{ref:,}" if ref else "-"]
+        cells += [_ratio(row["vector"][last], ref), f"{ref:,}" if ref else "-"]
+        cells += [_cell(row.get("single_cpu", "")), _cell(row.get("vector_cpu", {}).get(last, ""))]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
+def _per_cpu(value: Any) -> str:
+    return f" (per CPU-second: {value:,.0f})" if isinstance(value, float) else ""
+
+
 def check_targets(rows: list[dict[str, Any]]) -> list[str]:
-    """Lines saying whether each acceptance target was met in this run."""
+    """Lines saying whether each acceptance target was met in this run (wall clock)."""
     lines = []
     for row in rows:
         ref, single = row["reference"], row["single"]
@@ -147,6 +176,7 @@ def check_targets(rows: list[dict[str, Any]]) -> list[str]:
             lines.append(
                 f"{'met ' if met else 'MISS'} {row['env']} single >= {SINGLE_TARGET:.0f}x "
                 f"reference ({SINGLE_TARGET * ref:,.0f}): {single:,.0f}"
+                + _per_cpu(row.get("single_cpu"))
             )
         env_id, n, target = VECTOR_TARGET
         value = row["vector"].get(n)
@@ -154,6 +184,7 @@ def check_targets(rows: list[dict[str, Any]]) -> list[str]:
             met = value >= target
             lines.append(
                 f"{'met ' if met else 'MISS'} {env_id} vector n={n} >= {target:,}: {value:,.0f}"
+                + _per_cpu(row.get("vector_cpu", {}).get(n))
             )
     return lines
 
@@ -187,7 +218,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer bench env") -> int
     print(format_table(rows, args.num_envs))
     print("reference = the paper's public code, steps/s with resets, taken from ANCHORS.md "
           "(measured earlier on a 2-core x86-64 machine, NOT in this run); ratios are ours / "
-          "reference.")
+          "reference. /CPU-s = steps per CPU-second of this process, which other processes "
+          "sharing the CPUs disturb less than wall-clock figures.")
     for row in rows:
         for where, value in [("single", row["single"]), *row["vector"].items()]:
             if isinstance(value, str):
