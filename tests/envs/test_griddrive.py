@@ -318,3 +318,25 @@ def test_cached_map_layer_gives_the_same_frame_as_a_fresh_draw() -> None:
     a.reset()
     b.reset()
     np.testing.assert_array_equal(a.render(), b.render())
+
+
+def test_unseeded_resets_draw_from_np_random_and_continue_episodes() -> None:
+    a, b = GridDriveEnv("hard"), GridDriveEnv("hard")
+    a.reset()
+    b.reset()
+    assert a.episode == b.episode == 0
+    assert not np.array_equal(a.roads, b.roads)  # independent OS-entropy seed keys
+    a.reset()
+    assert a.episode == 1
+    a.reset(seed=3)
+    assert a.episode == 0
+
+
+def test_speeds_must_be_action_speeds() -> None:
+    env = GridDriveEnv("easy")
+    env.reset(seed=0)
+    for bad in (5, 120, -10):
+        with pytest.raises(ValueError, match="speed must be one of"):
+            env.is_legal(0, 0, bad)
+    with pytest.raises(RuntimeError, match="reset"):
+        GridDriveEnv("easy").road_code(0, 0)
