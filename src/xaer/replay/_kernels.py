@@ -87,7 +87,7 @@ def bounds(n_clusters, capacity, xi, bounded):
     return s_min, s_max
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
            slot_pos, free_stack, ctr, clear=True):
     """Remove one transition of cluster ``c`` (its oldest, or its lowest-priority one).
@@ -172,19 +172,42 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, choice, drop, bounded, xi, ca
     n_clusters = size.shape[0]
     s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
     for i in range(prio.shape[0]):
-        c = _choose(cand_ids[cand_ptr[i]:cand_ptr[i + 1]], choice_u[i], choice, size)
+        lo = cand_ptr[i]
+        if cand_ptr[i + 1] - lo == 1:
+            c = cand_ids[lo]
+        else:
+            c = _choose(cand_ids[lo:cand_ptr[i + 1]], choice_u[i], choice, size)
         if size[c] == 0:
             ctr[NONEMPTY] += 1
             s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
             _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
                   slot_cluster, slot_pos, free_stack, ctr)
+        if drop == DROP_OLDEST and size[c] >= s_max:
+            # the new transition takes over the slot of the cluster's oldest, at the ring's
+            # next position (the same position when the ring is full)
+            cp = cap[c]
+            o = off[c]
+            k = head[c]
+            slot = pos_slot[o + k]
+            n = size[c]
+            head[c] = k + 1 if k + 1 < cp else 0
+            if n != cp:
+                _set_leaf(sum_t, min_t, 2 * o, cp, k, 0.0, INF)
+                k = (k + n) % cp
+                pos_slot[o + k] = slot
+                slot_pos[slot] = k
+            stamp[slot] = ctr[NEXT_STAMP]
+            out_stamp[i] = ctr[NEXT_STAMP]
+            ctr[NEXT_STAMP] += 1
+            _set_leaf(sum_t, min_t, 2 * o, cp, k, prio[i], prio[i])
+            out_slot[i] = slot
+            out_cluster[i] = c
+            continue
         while True:
             if size[c] >= s_max:
-                # the insertion reuses the vacated position when the ring is full (oldest)
-                # or always (lowest: the hole is filled from the last position)
-                clear = drop == DROP_OLDEST and size[c] != cap[c]
+                # lowest-priority drop: the insertion refills the vacated last position
                 _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                       slot_cluster, slot_pos, free_stack, ctr, clear)
+                       slot_cluster, slot_pos, free_stack, ctr, False)
                 break
             if ctr[TOTAL] < capacity:
                 break
@@ -386,12 +409,55 @@ def has_slack(size, cap, slack):
 def write_rows(slots, keep, obs_dst, obs, next_dst, next_obs, act_dst, action, rew_dst, reward,
                term_dst, term):
     """Copy the rows of a batch that survived it into their slots (2-D row views)."""
+    d_obs = obs.shape[1]
+    d_act = action.shape[1]
     for i in range(slots.shape[0]):
         if not keep[i]:
             continue
         s = slots[i]
-        obs_dst[s] = obs[i]
-        next_dst[s] = next_obs[i]
-        act_dst[s] = action[i]
+        for j in range(d_obs):
+            obs_dst[s, j] = obs[i, j]
+            next_dst[s, j] = next_obs[i, j]
+        for j in range(d_act):
+            act_dst[s, j] = action[i, j]
         rew_dst[s] = reward[i]
         term_dst[s] = term[i]
+
+
+@nb.njit(cache=True)
+def how_labels(hist, hist_len, reward):
+    """HOW cluster of each reward (0 better, 1 worse): better when above the mean of the
+    last ``len(hist)`` rewards, its own included. ``hist[:hist_len]`` holds the previous
+    rewards, oldest first. Sums of float32 values in float64 are exact, so is the test."""
+    window = hist.shape[0]
+    b = reward.shape[0]
+    total = 0.0
+    for k in range(hist_len):
+        total += np.float64(hist[k])
+    out = np.empty(b, dtype=np.int64)
+    n = hist_len
+    for i in range(b):
+        r = np.float64(reward[i])
+        total += r
+        n += 1
+        if n > window:
+            # the reward that leaves the window: from hist, or from this batch
+            j = i - window
+            total -= np.float64(hist[hist_len + j]) if j < 0 else np.float64(reward[j])
+            n = window
+        out[i] = 0 if r * n > total else 1
+    return out
+
+
+@nb.njit(cache=True)
+def how_push(hist, hist_len, reward):
+    """Append rewards to the HOW window (oldest first); returns its new length."""
+    window = hist.shape[0]
+    b = reward.shape[0]
+    if b >= window:
+        hist[:] = reward[b - window:]
+        return window
+    keep = min(hist_len, window - b)
+    hist[:keep] = hist[hist_len - keep:hist_len].copy()
+    hist[keep:keep + b] = reward
+    return keep + b

@@ -225,20 +225,13 @@ class PrioritizedReplayBuffer(BaseBuffer):
             ptr[i + 1] = len(ids)
         return ptr, np.asarray(ids, dtype=np.int64), fresh, False
 
-    def _how(self, reward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """HOW cluster (0 better, 1 worse) of each reward and the next reward window.
+    def _how(self, reward: np.ndarray) -> np.ndarray:
+        """HOW cluster (0 better, 1 worse) of each reward.
 
         The running mean of a transition covers the last ``how_window`` rewards added, its
         own included, so "better" means above the mean of the previous ``how_window - 1``.
         Float32 rewards summed in float64 make the comparison exact."""
-        hist = self._how_rewards[: self._how_len]
-        ext = np.concatenate([hist, reward]).astype(np.float64)
-        cs = np.zeros(ext.shape[0] + 1)
-        np.cumsum(ext, out=cs[1:])
-        end = self._how_len + np.arange(1, reward.shape[0] + 1)
-        start = np.maximum(0, end - self.how_window)
-        better = ext[end - 1] * (end - start) > cs[end] - cs[start]
-        return np.where(better, 0, 1).astype(np.int64), ext[-self.how_window:]
+        return K.how_labels(self._how_rewards, self._how_len, reward)
 
     # ------------------------------------------------------------------ arena
     def _resize(self, new_cap: np.ndarray) -> None:
@@ -313,9 +306,9 @@ class PrioritizedReplayBuffer(BaseBuffer):
             if not np.all(np.isfinite(prio)) or np.any(prio <= 0):
                 raise ValueError("priorities must be finite and positive")
         fresh: list[str] = []
-        how = window = None
+        how = None
         if self.scheme in ("how", "how+why"):
-            how, window = self._how(arrays[2])
+            how = self._how(arrays[2])
         if self.scheme in ("why", "how+why"):
             ptr, ids, fresh, done = self._label_candidates(explanations, b, how)
             if how is not None and not done:
@@ -341,9 +334,8 @@ class PrioritizedReplayBuffer(BaseBuffer):
                      self._stamp, self._slot_cluster, self._slot_pos, self._free, self._ctr,
                      slots, stamps, clusters)
         self._write(slots, self._stamp[slots] == stamps, *arrays)
-        if self.scheme in ("how", "how+why"):
-            self._how_len = window.shape[0]
-            self._how_rewards[: self._how_len] = window
+        if how is not None:
+            self._how_len = K.how_push(self._how_rewards, self._how_len, arrays[2])
         if priorities is not None:
             self._max_priority = max(self._max_priority, float(prio.max()))
         if self.scheme != "none" and K.has_slack(self._size, self._cap, 4 * _MIN_CAP):
