@@ -461,3 +461,24 @@ def how_push(hist, hist_len, reward):
     hist[:keep] = hist[hist_len - keep:hist_len].copy()
     hist[keep:keep + b] = reward
     return keep + b
+
+
+@nb.njit(cache=True)
+def compact(sum_t, min_t, pos_slot, off, cap, order):
+    """Slide every cluster's region (in ``order`` of increasing offset) down to close the
+    gaps left by relocated clusters, keeping positions, heads and slot maps as they are;
+    returns the new top of the arena."""
+    top = 0
+    for t in range(order.shape[0]):
+        c = order[t]
+        o = off[c]
+        cp = cap[c]
+        if o != top:
+            for k in range(cp):
+                pos_slot[top + k] = pos_slot[o + k]
+            for j in range(2 * cp):
+                sum_t[2 * top + j] = sum_t[2 * o + j]
+                min_t[2 * top + j] = min_t[2 * o + j]
+            off[c] = top
+        top += cp
+    return top

@@ -79,6 +79,9 @@ class BaseBuffer:
         self.action = np.zeros((n, *self._act_shape), dtype=self._act_dtype)
         self.reward = np.zeros(n, dtype=np.float32)
         self.terminated = np.zeros(n, dtype=np.bool_)
+        for arr in (self.obs, self.next_obs, self.action, self.reward, self.terminated):
+            arr.fill(0)  # touch every page now: memory is committed up front, no page
+            # faults in the middle of training, and out-of-memory shows at construction
         # insertion number of the transition in each slot (-1: free); indices embed it
         self._stamp = np.full(n, -1, dtype=np.int64)
         self.rng = np.random.default_rng(seed)

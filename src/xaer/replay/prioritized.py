@@ -235,33 +235,59 @@ class PrioritizedReplayBuffer(BaseBuffer):
 
     # ------------------------------------------------------------------ arena
     def _resize(self, new_cap: np.ndarray) -> None:
-        """Give clusters new position capacities, relocating their rings and trees: at the
-        arena's top when there is room, else by compacting everything into a new arena."""
+        """Give clusters new position capacities, relocating their rings and trees to the
+        arena's top. Without room there, the changing clusters are parked in a scratch
+        arena, the others slide down in place (positions, heads and slot maps unchanged),
+        the arena is grown or shrunk if needed, and the parked clusters come back."""
         changed = np.nonzero(new_cap != self._cap)[0]
         if changed.size == 0:
             return
-        arena = self._pos_slot.shape[0]
-        if self._arena_top + int(new_cap[changed].sum()) <= arena:
+        need = int(new_cap[changed].sum())
+        if self._arena_top + need <= self._pos_slot.shape[0]:
             for c in changed.tolist():
-                K.relocate(self._sum_t, self._min_t, self._pos_slot, self._sum_t, self._min_t,
-                           self._pos_slot, self._slot_pos, self._off[c], self._cap[c],
-                           self._head[c], self._size[c], self._arena_top, new_cap[c])
-                self._off[c], self._cap[c], self._head[c] = self._arena_top, new_cap[c], 0
-                self._arena_top += int(new_cap[c])
+                self._relocate_from(self._sum_t, self._min_t, self._pos_slot, c,
+                                    int(self._cap[c]), int(new_cap[c]))
             return
-        live = int(new_cap.sum())
-        size = min(live + live // 4 + 64, max(live, 2 * self.capacity))
-        sum_t = np.zeros(2 * size, dtype=np.float64)
-        min_t = np.full(2 * size, np.inf, dtype=np.float64)
-        pos_slot = np.zeros(size, dtype=np.int32)
-        top = 0
-        for c in range(new_cap.shape[0]):
-            K.relocate(self._sum_t, self._min_t, self._pos_slot, sum_t, min_t, pos_slot,
-                       self._slot_pos, self._off[c], self._cap[c], self._head[c],
-                       self._size[c], top, new_cap[c])
-            self._off[c], self._cap[c], self._head[c] = top, new_cap[c], 0
-            top += int(new_cap[c])
-        self._sum_t, self._min_t, self._pos_slot, self._arena_top = sum_t, min_t, pos_slot, top
+        old_caps = self._cap[changed].copy()
+        scratch = int(old_caps.sum()) + 1
+        s_sum, s_min = np.empty(2 * scratch), np.empty(2 * scratch)
+        s_pos = np.empty(scratch, dtype=np.int32)
+        at = 0
+        for c, cp in zip(changed.tolist(), old_caps.tolist(), strict=True):
+            K.relocate(self._sum_t, self._min_t, self._pos_slot, s_sum, s_min, s_pos,
+                       self._slot_pos, self._off[c], cp, self._head[c], self._size[c], at, cp)
+            self._off[c], self._head[c] = at, 0
+            at += cp
+        self._cap[changed] = 0
+        live = np.nonzero(self._cap > 0)[0]
+        order = live[np.argsort(self._off[live], kind="stable")]
+        top = int(K.compact(self._sum_t, self._min_t, self._pos_slot, self._off, self._cap,
+                            order))
+        want, arena = top + need, self._pos_slot.shape[0]
+        if want > arena or arena > 2 * want + 1024:
+            size = min(want + want // 4 + 64, max(want, 2 * self.capacity))
+            sum_t, min_t = np.empty(2 * size), np.empty(2 * size)
+            pos_slot = np.empty(size, dtype=np.int32)
+            sum_t[: 2 * top] = self._sum_t[: 2 * top]
+            min_t[: 2 * top] = self._min_t[: 2 * top]
+            pos_slot[:top] = self._pos_slot[:top]
+            self._sum_t, self._min_t, self._pos_slot = sum_t, min_t, pos_slot
+        # a deterministic free tail, so equal histories give equal states
+        self._sum_t[2 * top:] = 0.0
+        self._min_t[2 * top:] = np.inf
+        self._pos_slot[top:] = 0
+        self._arena_top = top
+        for c, cp in zip(changed.tolist(), old_caps.tolist(), strict=True):
+            self._relocate_from(s_sum, s_min, s_pos, c, cp, int(new_cap[c]))
+
+    def _relocate_from(self, src_sum, src_min, src_pos, c: int, old_cap: int,
+                       new_cap: int) -> None:
+        """Move cluster ``c``'s ring from its region in ``src_*`` to the arena's top."""
+        K.relocate(src_sum, src_min, src_pos, self._sum_t, self._min_t, self._pos_slot,
+                   self._slot_pos, self._off[c], old_cap, self._head[c], self._size[c],
+                   self._arena_top, new_cap)
+        self._off[c], self._cap[c], self._head[c] = self._arena_top, new_cap, 0
+        self._arena_top += new_cap
 
     def _make_room(self, cluster_ids: np.ndarray) -> None:
         """Grow clusters so that every insertion of the batch finds a free position."""
