@@ -335,3 +335,15 @@ def test_memory_of_a_large_buffer(h):
         ratio = buf.nbytes() / buf.stored_nbytes()
         assert ratio <= 1.2, (scheme, ratio)
         del buf
+
+
+def test_eviction_that_empties_a_cluster_then_hits_the_new_s_max(h):
+    """Full buffer: the evicted cluster empties, C drops, S_max falls to the target's size,
+    so the target also loses its oldest before the insertion (found by hypothesis)."""
+    rng = np.random.default_rng(0)
+    buf = XAReplayBuffer(h.OBS, h.ACT, 5, scheme="how+why", xi=1.3, how_window=4, seed=0)
+    expl = [("a",), ("a", "b"), ("a", "b", "c"), ("a",), ("a",), ("a",)]
+    idx = buf.add(*h.transitions(rng, 6, reward=[0, 0, -1, 0, 0, 0]), explanations=expl)
+    names = [buf.cluster_names[c] if c >= 0 else None for c in buf.cluster_of(idx)]
+    assert names == [None, "b|worse", "c|worse", None, "a|better", "a|better"]
+    h.check_invariants(buf)

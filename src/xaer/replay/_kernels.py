@@ -89,7 +89,7 @@ def bounds(n_clusters, capacity, xi, bounded):
 
 @nb.njit(cache=True, inline="always")
 def _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
-           slot_pos, free_stack, ctr, clear=True):
+           slot_pos, free_stack, ctr, clear):
     """Remove one transition of cluster ``c`` (its oldest, or its lowest-priority one).
     ``clear=False`` leaves the vacated leaf's value for the insertion that is about to
     overwrite that very position (the ring's next position, or the packed last one)."""
@@ -129,7 +129,7 @@ def _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot
     for d in range(size.shape[0]):
         while size[d] > s_max:
             _evict(d, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                   slot_cluster, slot_pos, free_stack, ctr)
+                   slot_cluster, slot_pos, free_stack, ctr, True)
 
 
 @nb.njit(cache=True)
@@ -159,19 +159,24 @@ def _choose(cands, u, choice, size):
 
 
 @nb.njit(cache=True)
-def add_kernel(cand_ptr, cand_ids, choice_u, prio, choice, drop, bounded, xi, capacity,
-               sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster, slot_pos,
-               free_stack, ctr, out_slot, out_stamp, out_cluster):
+def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, bounded, xi,
+               capacity, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
+               slot_pos, free_stack, ctr, out_slot, out_index, out_keep):
     """Insert a batch, one transition after another, keeping the cluster-size bounds.
 
     Before each insertion: a cluster that becomes non-empty changes C, and clusters above
     the new S_max are trimmed; a target cluster at S_max loses its oldest (or lowest)
     transition; otherwise a full buffer loses the oldest (or lowest) transition among the
     clusters holding at least S_min. Requires ``cap[c] > size[c]`` room for every insertion
-    (the caller grows clusters beforehand)."""
+    (the caller grows clusters beforehand). ``prio`` gives each new priority, or is empty
+    for ``default_p``. Outputs: slots, indices, and whether each transition survived its
+    own batch."""
     n_clusters = size.shape[0]
     s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
-    for i in range(prio.shape[0]):
+    given = prio.shape[0] > 0
+    b = out_slot.shape[0]
+    for i in range(b):
+        p = prio[i] if given else default_p
         lo = cand_ptr[i]
         if cand_ptr[i + 1] - lo == 1:
             c = cand_ids[lo]
@@ -197,17 +202,18 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, choice, drop, bounded, xi, ca
                 pos_slot[o + k] = slot
                 slot_pos[slot] = k
             stamp[slot] = ctr[NEXT_STAMP]
-            out_stamp[i] = ctr[NEXT_STAMP]
+            out_index[i] = ctr[NEXT_STAMP] * capacity + slot
             ctr[NEXT_STAMP] += 1
-            _set_leaf(sum_t, min_t, 2 * o, cp, k, prio[i], prio[i])
+            _set_leaf(sum_t, min_t, 2 * o, cp, k, p, p)
             out_slot[i] = slot
-            out_cluster[i] = c
             continue
         while True:
             if size[c] >= s_max:
-                # lowest-priority drop: the insertion refills the vacated last position
+                # (reached when the bounds just changed) the insertion reuses the vacated
+                # position when the ring is full, or always for the lowest-priority drop
+                clear = drop == DROP_OLDEST and size[c] != cap[c]
                 _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                       slot_cluster, slot_pos, free_stack, ctr, False)
+                       slot_cluster, slot_pos, free_stack, ctr, clear)
                 break
             if ctr[TOTAL] < capacity:
                 break
@@ -223,7 +229,7 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, choice, drop, bounded, xi, ca
                         best = key
                         victim = d
             _evict(victim, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                   slot_cluster, slot_pos, free_stack, ctr)
+                   slot_cluster, slot_pos, free_stack, ctr, True)
             if size[victim] == 0 and victim != c:
                 ctr[NONEMPTY] -= 1
                 s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
@@ -237,13 +243,14 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, choice, drop, bounded, xi, ca
         slot_pos[slot] = k
         slot_cluster[slot] = c
         stamp[slot] = ctr[NEXT_STAMP]
-        out_stamp[i] = ctr[NEXT_STAMP]
+        out_index[i] = ctr[NEXT_STAMP] * capacity + slot
         ctr[NEXT_STAMP] += 1
-        _set_leaf(sum_t, min_t, 2 * off[c], cp, k, prio[i], prio[i])
+        _set_leaf(sum_t, min_t, 2 * off[c], cp, k, p, p)
         size[c] += 1
         ctr[TOTAL] += 1
         out_slot[i] = slot
-        out_cluster[i] = c
+    for i in range(b):
+        out_keep[i] = stamp[out_slot[i]] * capacity + out_slot[i] == out_index[i]
 
 
 @nb.njit(cache=True)

@@ -22,6 +22,7 @@ DROPS = {"oldest": K.DROP_OLDEST, "lowest_priority": K.DROP_LOWEST}
 HOW_NAMES = ("better", "worse")
 _MIN_CAP = 16
 _NO_HOW = np.zeros(0, dtype=np.int64)
+_NO_PRIO = np.zeros(0, dtype=np.float64)  # also: no choice draws
 
 
 def _check_real(value: Any, name: str, low: float, strict: bool = False) -> float:
@@ -88,6 +89,11 @@ class PrioritizedReplayBuffer(BaseBuffer):
         super().__init__(observation_space, action_space, capacity, seed)
         n = self.capacity
         self._bounded = self.scheme != "none"
+        self._how_on = self.scheme in ("how", "how+why")
+        self._why_on = self.scheme in ("why", "how+why")
+        self._choice_code = CLUSTER_CHOICES[self.cluster_choice]
+        self._drop_code = DROPS[self.drop]
+        self._prio_code = CLUSTER_PRIORITIES[self.cluster_priority]
         self._slot_cluster = np.full(n, -1, dtype=np.int32)
         self._slot_pos = np.zeros(n, dtype=np.int32)
         self._free = np.arange(n - 1, -1, -1, dtype=np.int32)
@@ -324,7 +330,7 @@ class PrioritizedReplayBuffer(BaseBuffer):
         arrays = self._check_transitions(obs, action, reward, next_obs, terminated)
         b = arrays[0].shape[0]
         if priorities is None:
-            prio = np.full(b, self._max_priority)
+            prio = _NO_PRIO
         else:
             prio = np.asarray(priorities, dtype=np.float64)
             if prio.shape != (b,):
@@ -333,9 +339,9 @@ class PrioritizedReplayBuffer(BaseBuffer):
                 raise ValueError("priorities must be finite and positive")
         fresh: list[str] = []
         how = None
-        if self.scheme in ("how", "how+why"):
+        if self._how_on:
             how = self._how(arrays[2])
-        if self.scheme in ("why", "how+why"):
+        if self._why_on:
             ptr, ids, fresh, done = self._label_candidates(explanations, b, how)
             if how is not None and not done:
                 ids = 2 * ids + np.repeat(how, np.diff(ptr))
@@ -347,26 +353,25 @@ class PrioritizedReplayBuffer(BaseBuffer):
             self._register(fresh)
         if b == 0:
             return np.zeros(0, dtype=np.int64)
-        if self.scheme != "none" and K.needs_room(ids, self._size, self._cap, self.capacity):
+        if self._bounded and K.needs_room(ids, self._size, self._cap, self.capacity):
             self._make_room(ids)
-        choice_u = (self.rng.random(b) if self.scheme in ("why", "how+why")
-                    else np.zeros(b))
+        choice_u = self.rng.random(b) if self._why_on else _NO_PRIO
         slots = np.empty(b, dtype=np.int64)
-        stamps = np.empty(b, dtype=np.int64)
-        clusters = np.empty(b, dtype=np.int64)
-        K.add_kernel(ptr, ids, choice_u, prio, CLUSTER_CHOICES[self.cluster_choice],
-                     DROPS[self.drop], self._bounded, self.xi, self.capacity, self._sum_t,
+        indices = np.empty(b, dtype=np.int64)
+        keep = np.empty(b, dtype=np.bool_)
+        K.add_kernel(ptr, ids, choice_u, prio, self._max_priority, self._choice_code,
+                     self._drop_code, self._bounded, self.xi, self.capacity, self._sum_t,
                      self._min_t, self._pos_slot, self._off, self._cap, self._head, self._size,
                      self._stamp, self._slot_cluster, self._slot_pos, self._free, self._ctr,
-                     slots, stamps, clusters)
-        self._write(slots, self._stamp[slots] == stamps, *arrays)
+                     slots, indices, keep)
+        self._write(slots, keep, *arrays)
         if how is not None:
             self._how_len = K.how_push(self._how_rewards, self._how_len, arrays[2])
         if priorities is not None:
             self._max_priority = max(self._max_priority, float(prio.max()))
-        if self.scheme != "none" and K.has_slack(self._size, self._cap, 4 * _MIN_CAP):
+        if self._bounded and K.has_slack(self._size, self._cap, 4 * _MIN_CAP):
             self._release_room()
-        return stamps * self.capacity + slots
+        return indices
 
     # ------------------------------------------------------------------ sample / update
     def _bounds(self) -> tuple[int, int]:
@@ -382,7 +387,7 @@ class PrioritizedReplayBuffer(BaseBuffer):
         slots = np.empty(b, dtype=np.int64)
         clusters = np.empty(b, dtype=np.int32)
         weights = np.empty(b, dtype=np.float32)
-        K.sample_kernel(u, CLUSTER_PRIORITIES[self.cluster_priority], self._bounds()[0],
+        K.sample_kernel(u, self._prio_code, self._bounds()[0],
                         self._beta, self._sum_t, self._min_t, self._pos_slot, self._off,
                         self._cap, self._size, self._times, slots, clusters, weights)
         obs, action, reward, next_obs, term = self._gather(slots)
