@@ -184,14 +184,12 @@ class DQNAgent(Agent):
         with torch.no_grad():
             target_out = self.target_net(next_obs)
             if c["distributional"]:
-                target_probs = torch.softmax(target_out, dim=-1)
                 if c["double_q"]:
                     next_action = self._q_values(self.q_net, next_obs).argmax(dim=1)
                 else:
-                    next_action = (target_probs @ self.support).argmax(dim=1)
-                target = project_distribution(
-                    target_probs[rows, next_action], reward, discount, self.support
-                )
+                    next_action = (torch.softmax(target_out, dim=-1) @ self.support).argmax(1)
+                next_probs = torch.softmax(target_out[rows, next_action], dim=-1)
+                target = project_distribution(next_probs, reward, discount, self.support)
             else:
                 target_q = target_out.squeeze(-1)
                 if c["double_q"]:

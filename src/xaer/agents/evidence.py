@@ -178,6 +178,95 @@ def table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+class _SpacesOnly(gym.Env):
+    """An environment that only declares spaces: Stable-Baselines3 needs one to build a model."""
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space) -> None:
+        self.observation_space, self.action_space = observation_space, action_space
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        return self.observation_space.sample(), 0.0, False, False, {}
+
+
+SPEED_CASES: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
+    # name: (algo, our options, Stable-Baselines3 options); spaces of GridDrive / GraphDrive.
+    "dqn (dueling, double, C51)": ("dqn", {}, {}),
+    "dqn (plain)": ("dqn", {"dueling": False, "double_q": False, "distributional": False,
+                            "max_grad_norm": 10.0}, {}),
+    "td3": ("td3", {}, {}),
+    "sac": ("sac", {}, {}),
+}
+
+
+def learner_speed(steps: int = 50, repeats: int = 3, threads: int = 1) -> list[dict[str, Any]]:
+    """Gradient steps per second (uniform sample of 256 + one update) at the paper's network
+    sizes, ours against Stable-Baselines3's ``train`` on the same spaces, interleaved; the
+    median of ``repeats`` timings of ``steps`` steps each."""
+    import stable_baselines3 as sb3
+    import torch
+    from stable_baselines3.common.logger import configure
+
+    from xaer.agents import make_agent
+    from xaer.replay import ReplayBuffer
+
+    torch.set_num_threads(threads)
+    grid = (gym.spaces.Box(0.0, 1.0, (494,), np.float32), gym.spaces.Discrete(48))
+    graph = (gym.spaces.Box(-1.0, 1.0, (136,), np.float32),
+             gym.spaces.Box(-1.0, 1.0, (2,), np.float32))
+    nets = {"dqn": [256, 256], "td3": [400, 300], "sac": [256, 256]}
+    rng = np.random.default_rng(0)
+    size = 2**14
+    timers: dict[str, Callable[[], None]] = {}
+    for name, (algo, ours, theirs) in SPEED_CASES.items():
+        obs_space, act_space = grid if algo == "dqn" else graph
+        obs = rng.random((size, obs_space.shape[0]), dtype=np.float32)
+        if algo == "dqn":
+            actions = rng.integers(0, act_space.n, size)
+        else:
+            actions = rng.uniform(-1, 1, (size, 2)).astype(np.float32)
+        rewards = rng.random(size, dtype=np.float32)
+        dones = rng.random(size) < 0.05
+        agent = make_agent(algo, obs_space, act_space, **ours)
+        buffer = ReplayBuffer(obs_space, act_space, size, seed=0)
+        buffer.add(obs, actions, rewards, obs[::-1], dones)
+
+        def ours_step(agent=agent, buffer=buffer) -> None:
+            for _ in range(steps):
+                agent.learn(buffer.sample(256), 10**6)
+
+        timers[f"xaer {name}"] = ours_step
+        if name == "dqn (plain)":
+            continue
+        model_class = {"dqn": sb3.DQN, "td3": sb3.TD3, "sac": sb3.SAC}[algo]
+        model = model_class("MlpPolicy", _SpacesOnly(obs_space, act_space), buffer_size=size,
+                            batch_size=256, device="cpu", seed=0,
+                            policy_kwargs={"net_arch": nets[algo]}, **theirs)
+        model.set_logger(configure(None, [""]))
+        rb = model.replay_buffer
+        rb.observations[:, 0] = obs
+        rb.next_observations[:, 0] = obs[::-1]
+        rb.actions[:, 0] = actions.reshape(size, -1)
+        rb.rewards[:, 0], rb.dones[:, 0], rb.full = rewards, dones, True
+
+        def sb3_step(model=model) -> None:
+            model.train(gradient_steps=steps, batch_size=256)
+
+        timers[f"SB3 {algo}"] = sb3_step
+    timings: dict[str, list[float]] = {k: [] for k in timers}
+    for fn in timers.values():
+        fn()  # warm-up
+    for _ in range(repeats):
+        for key, fn in timers.items():
+            start = time.perf_counter()
+            fn()
+            timings[key].append(steps / (time.perf_counter() - start))
+    return [{"case": k, "steps_per_s": float(np.median(v))} for k, v in timings.items()]
+
+
 def main(argv: Sequence[str] | None = None, prog: str = "python -m xaer.agents.evidence") -> int:
     """Run the checks, print the table; exit status 1 if one of our runs misses its target."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
@@ -186,7 +275,14 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m xaer.agents.e
     parser.add_argument("--seeds", default="0", help="comma-separated seeds (default: 0)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
     parser.add_argument("--runs", default=None, help="folder for our run folders (default: temp)")
+    parser.add_argument("--speed", action="store_true",
+                        help="instead: gradient steps/s at the paper's sizes, ours against SB3")
     args = parser.parse_args(argv)
+    if args.speed:
+        print("| learner (batch 256, uniform sample + update) | gradient steps/s |\n|---|---|")
+        for row in learner_speed(threads=args.threads):
+            print(f"| {row['case']} | {row['steps_per_s']:.0f} |")
+        return 0
     names = [t for t in args.tasks.split(",") if t]
     unknown = [t for t in names if t not in TASKS]
     if unknown:
