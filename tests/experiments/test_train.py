@@ -199,3 +199,15 @@ def test_continuous_agents_resume_exactly(tmp_path, algo):
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (part / name).read_text() == (full / name).read_text(), name
     assert set(runs.read_clusters(full)["cluster"].tolist()) <= {"better", "worse"}
+
+
+def test_graphdrive_sac_exact_resume(tmp_path):
+    config = griddrive(env_id="xaer/GraphDrive-Hard-v0", algo="sac", total_steps=1024,
+                       agent={"hidden_sizes": [16, 16]})
+    full = train(config, tmp_path / "full")
+    header = (full / runs.EPISODES).read_text().splitlines()[0].split(",")
+    assert {"is_in_junction", "moving_forward", "not_staying_on_the_road"} <= set(header)
+    part = train(config, tmp_path / "part", stop_at=512)
+    resume(part)
+    for name in (runs.EPISODES, runs.CLUSTERS):
+        assert (part / name).read_text() == (full / name).read_text(), name
