@@ -62,6 +62,8 @@ def test_unknown_algorithm_and_option() -> None:
         make_agent("sac", *SPACES["sac"], gamma=1.5)
     with pytest.raises(ValueError, match="v_min must be < v_max"):
         make_agent("dqn", *SPACES["dqn"], v_min=3.0, v_max=1.0)
+    with pytest.raises(ValueError, match="unknown device 'gpu0'"):
+        make_agent("dqn", *SPACES["dqn"], device="gpu0")
     with pytest.raises(ValueError, match="seed"):
         make_agent("dqn", *SPACES["dqn"], seed=-1)
     with pytest.raises(TypeError, match="target_entropy"):

@@ -127,10 +127,10 @@ class Agent(abc.ABC):
             )
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
             raise ValueError(f"seed must be a non-negative int, got {seed!r}")
-        if num_threads is not None:
-            if isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 1:
-                raise ValueError(f"num_threads must be a positive int or None, got {num_threads!r}")
-            torch.set_num_threads(num_threads)
+        if num_threads is not None and (
+            isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 1
+        ):
+            raise ValueError(f"num_threads must be a positive int or None, got {num_threads!r}")
         self._check_action_space(action_space)
         self.config: dict[str, Any] = resolve_options(self.algo, self.defaults, hyperparameters)
         self._check_config(self.config)
@@ -139,7 +139,12 @@ class Agent(abc.ABC):
         self.obs_shape: tuple[int, ...] = tuple(observation_space.shape)
         self.obs_dim = int(np.prod(self.obs_shape, dtype=np.int64))
         self.seed = int(seed)
-        self.device = torch.device(device)
+        try:
+            self.device = torch.device(device)
+        except (RuntimeError, TypeError) as error:
+            raise ValueError(f"unknown device {device!r}: {error}") from None
+        if num_threads is not None:  # only once every argument is known to be good
+            torch.set_num_threads(num_threads)
         self.np_random = np.random.default_rng(self.seed)
         self.torch_generator = torch.Generator(device=self.device)
         self.torch_generator.manual_seed(self.seed)
