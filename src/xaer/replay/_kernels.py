@@ -49,24 +49,6 @@ def _set_leaf(sum_t, min_t, base, cap, k, value, minval):
 
 
 @nb.njit(cache=True, inline="always")
-def _descend(sum_t, base, cap, u):
-    """The position whose cumulative-sum interval holds ``u`` (0 <= u < root), never an
-    empty leaf even when rounding pushes ``u`` past the root's sum."""
-    j = 1
-    while j < cap:
-        left = 2 * j
-        lv = sum_t[base + left]
-        if u < lv:
-            j = left
-        elif sum_t[base + left + 1] > 0.0:
-            u -= lv
-            j = left + 1
-        else:
-            j = left
-    return j - cap
-
-
-@nb.njit(cache=True, inline="always")
 def _argmin(min_t, base, cap):
     """The position of the smallest priority (leftmost among ties)."""
     j = 1
@@ -296,20 +278,45 @@ def sample_kernel(u, mode, s_min, beta, sum_t, min_t, pos_slot, off, cap, size, 
     last = n_clusters - 1
     while size[last] == 0:
         last -= 1
-    for i in range(out_slot.shape[0]):
+    b = out_slot.shape[0]
+    base = np.empty(b, dtype=np.int64)
+    node = np.ones(b, dtype=np.int64)
+    x = np.empty(b)
+    for i in range(b):
         if n_clusters == 1:
             c = 0
-            x = u[i]
+            v = u[i]
         else:
             c = min(np.searchsorted(cum, u[2 * i] * total, side="right"), last)
-            x = u[2 * i + 1]
-        base = 2 * off[c]
-        mass = sum_t[base + 1]
-        k = _descend(sum_t, base, cap[c], x * mass)
-        joint = (w[c] / total) * (sum_t[base + cap[c] + k] / mass)
-        out_weight[i] = (p_min / joint) ** beta
-        out_slot[i] = pos_slot[off[c] + k]
+            v = u[2 * i + 1]
         out_cluster[i] = c
+        base[i] = 2 * off[c]
+        x[i] = v * sum_t[base[i] + 1]
+    # descend all elements level by level: their independent memory loads overlap
+    active = True
+    while active:
+        active = False
+        for i in range(b):
+            j = node[i]
+            cp = cap[out_cluster[i]]
+            if j >= cp:
+                continue
+            active = True
+            left = 2 * j
+            lv = sum_t[base[i] + left]
+            if x[i] < lv:
+                node[i] = left
+            elif sum_t[base[i] + left + 1] > 0.0:
+                x[i] -= lv
+                node[i] = left + 1
+            else:
+                node[i] = left
+    for i in range(b):
+        c = out_cluster[i]
+        mass = sum_t[base[i] + 1]
+        joint = (w[c] / total) * (sum_t[base[i] + node[i]] / mass)
+        out_weight[i] = (p_min / joint) ** beta
+        out_slot[i] = pos_slot[off[c] + node[i] - cap[c]]
         times_sampled[c] += 1
 
 
@@ -329,6 +336,8 @@ def update_kernel(indices, td, alpha, eps, capacity, sum_t, min_t, off, cap, sta
         if indices[i] // capacity >= ctr[NEXT_STAMP]:
             return 3, i, 0.0
     top = 0.0
+    base = np.empty(n, dtype=np.int64)
+    node = np.zeros(n, dtype=np.int64)
     for i in range(n):
         s = indices[i] % capacity
         if stamp[s] != indices[i] // capacity:
@@ -337,7 +346,28 @@ def update_kernel(indices, td, alpha, eps, capacity, sum_t, min_t, off, cap, sta
         if p > top:
             top = p
         c = slot_cluster[s]
-        _set_leaf(sum_t, min_t, 2 * off[c], cap[c], slot_pos[s], p, p)
+        base[i] = 2 * off[c]
+        leaf = cap[c] + slot_pos[s]
+        sum_t[base[i] + leaf] = p
+        min_t[base[i] + leaf] = p
+        node[i] = leaf >> 1
+    # refresh ancestors level by level (overlapping loads); a node's last refresh comes
+    # after its children's, so every tree ends consistent
+    active = True
+    while active:
+        active = False
+        for i in range(n):
+            j = node[i]
+            if j < 1:
+                continue
+            active = True
+            bj = base[i] + j
+            left = base[i] + 2 * j
+            sum_t[bj] = sum_t[left] + sum_t[left + 1]
+            a = min_t[left]
+            m = min_t[left + 1]
+            min_t[bj] = a if a < m else m
+            node[i] = j >> 1
     return 0, -1, top
 
 
