@@ -67,10 +67,11 @@ def check_invariants(buf):
             assert mt[base + j] == min(mt[base + 2 * j], mt[base + 2 * j + 1])
         total += n
     assert total == len(buf) == len(seen)
-    free = buf._free[: buf._ctr[0]]
+    head, count = int(buf._ctr[0]), int(buf._ctr[1])
+    free = buf._free[(head + np.arange(count)) % n_slots]
     assert len(free) + total == n_slots
     assert set(free.tolist()) == set(np.nonzero(buf._stamp < 0)[0].tolist())
-    assert buf._ctr[2] == int((size > 0).sum())
+    assert buf._ctr[3] == int((size > 0).sum())
     if buf.scheme != "none":
         s_min, s_max = spec_bounds(n_slots, int((size > 0).sum()), buf.xi)
         assert size.max(initial=0) <= s_max

@@ -12,7 +12,10 @@ and a root-to-leaf descent picks a leaf in proportion to its value. Positions fo
 lowest-priority drop the ring stays packed at ``head = 0`` and removals fill the hole with the
 last position. Empty leaves hold 0 in the sum tree and +inf in the min tree.
 
-Counters (``ctr``): free-stack top, stored transitions, non-empty clusters, next stamp.
+Counters (``ctr``): head and length of the free-slot queue, stored transitions, non-empty
+clusters, next stamp. Free slots are reused first-freed first (a FIFO queue, never-used slots
+in ascending order at the start), so consecutive insertions mostly land on nearby slots and
+the storage writes stay cache- and TLB-friendly.
 Every stored slot carries the stamp (insertion number) of its transition, -1 when free; a
 sampled index is ``stamp * capacity + slot``, so an update whose stamp no longer matches
 refers to an evicted transition and is ignored.
@@ -25,7 +28,7 @@ import math
 import numba as nb
 import numpy as np
 
-FREE_TOP, TOTAL, NONEMPTY, NEXT_STAMP = 0, 1, 2, 3
+FREE_HEAD, FREE_COUNT, TOTAL, NONEMPTY, NEXT_STAMP = 0, 1, 2, 3, 4
 CHOICE_MIN, CHOICE_MAX, CHOICE_RANDOM = 0, 1, 2
 DROP_OLDEST, DROP_LOWEST = 0, 1
 PRIO_SUM, PRIO_AVG, PRIO_WEIGHTED_AVG, PRIO_UNIFORM = 0, 1, 2, 3
@@ -56,6 +59,23 @@ def _argmin(min_t, base, cap):
         left = 2 * j
         j = left if min_t[base + left] <= min_t[base + left + 1] else left + 1
     return j - cap
+
+
+@nb.njit(cache=True, inline="always")
+def _push_free(free, ctr, slot):
+    n = free.shape[0]
+    t = ctr[FREE_HEAD] + ctr[FREE_COUNT]
+    free[t - n if t >= n else t] = slot
+    ctr[FREE_COUNT] += 1
+
+
+@nb.njit(cache=True, inline="always")
+def _pop_free(free, ctr):
+    h = ctr[FREE_HEAD]
+    slot = free[h]
+    ctr[FREE_HEAD] = h + 1 if h + 1 < free.shape[0] else 0
+    ctr[FREE_COUNT] -= 1
+    return slot
 
 
 @nb.njit(cache=True)
@@ -99,8 +119,7 @@ def _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cl
     size[c] -= 1
     stamp[slot] = -1
     slot_cluster[slot] = -1
-    free_stack[ctr[FREE_TOP]] = slot
-    ctr[FREE_TOP] += 1
+    _push_free(free_stack, ctr, slot)
     ctr[TOTAL] -= 1
 
 
@@ -178,11 +197,18 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, boun
             slot = pos_slot[o + k]
             n = size[c]
             head[c] = k + 1 if k + 1 < cp else 0
+            if ctr[FREE_COUNT] > 0:
+                # the oldest's slot joins the free queue; take the queue's first instead
+                stamp[slot] = -1
+                slot_cluster[slot] = -1
+                _push_free(free_stack, ctr, slot)
+                slot = _pop_free(free_stack, ctr)
+                slot_cluster[slot] = c
             if n != cp:
                 _set_leaf(sum_t, min_t, 2 * o, cp, k, 0.0, INF)
                 k = (k + n) % cp
-                pos_slot[o + k] = slot
-                slot_pos[slot] = k
+            pos_slot[o + k] = slot
+            slot_pos[slot] = k
             stamp[slot] = ctr[NEXT_STAMP]
             out_index[i] = ctr[NEXT_STAMP] * capacity + slot
             ctr[NEXT_STAMP] += 1
@@ -217,8 +243,7 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, boun
                 s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
                 _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
                       slot_cluster, slot_pos, free_stack, ctr)
-        ctr[FREE_TOP] -= 1
-        slot = free_stack[ctr[FREE_TOP]]
+        slot = _pop_free(free_stack, ctr)
         cp = cap[c]
         k = (head[c] + size[c]) % cp
         pos_slot[off[c] + k] = slot

@@ -96,8 +96,8 @@ class PrioritizedReplayBuffer(BaseBuffer):
         self._prio_code = CLUSTER_PRIORITIES[self.cluster_priority]
         self._slot_cluster = np.full(n, -1, dtype=np.int32)
         self._slot_pos = np.zeros(n, dtype=np.int32)
-        self._free = np.arange(n - 1, -1, -1, dtype=np.int32)
-        self._ctr = np.array([n, 0, 0, 0], dtype=np.int64)
+        self._free = np.arange(n, dtype=np.int32)
+        self._ctr = np.array([0, n, 0, 0, 0], dtype=np.int64)
         self._how_rewards = np.zeros(self.how_window, dtype=np.float32)
         self._how_len = 0
         self._max_priority = 1.0
