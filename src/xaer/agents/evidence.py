@@ -9,7 +9,9 @@ episodes on fixed evaluation seeds). Needs the dev extras (stable-baselines3).
     python -m xaer.agents.evidence --tasks dqn-cartpole,sac-pendulum,td3-pendulum --seeds 0
 
 prints a markdown table, one row per task and seed, and exits non-zero if one of our runs
-misses its target (CartPole ≥ 475, Pendulum ≥ −200).
+misses its target (CartPole ≥ 475, Pendulum ≥ −200). With ``--speed`` it instead times
+gradient steps (uniform sample of 256 + update) at the paper's network sizes against
+Stable-Baselines3's ``train`` on the same spaces.
 """
 
 from __future__ import annotations
