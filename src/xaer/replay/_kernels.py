@@ -52,6 +52,40 @@ def _set_leaf(sum_t, min_t, base, cap, k, value, minval):
 
 
 @nb.njit(cache=True, inline="always")
+def _put_leaf(sum_t, min_t, base, cap, k, value, minval, lazy, d_base, d_node, nd):
+    """Set a leaf; with ``lazy`` only record it for ``_refresh`` (returns the new count)."""
+    if not lazy:
+        _set_leaf(sum_t, min_t, base, cap, k, value, minval)
+        return nd
+    sum_t[base + cap + k] = value
+    min_t[base + cap + k] = minval
+    d_base[nd] = base
+    d_node[nd] = (cap + k) >> 1
+    return nd + 1
+
+
+@nb.njit(cache=True)
+def _refresh(sum_t, min_t, d_base, d_node, nd):
+    """Recompute the ancestors of recorded leaves, level by level so that independent
+    loads overlap; a node's last refresh follows its children's, so trees end exact."""
+    active = True
+    while active:
+        active = False
+        for i in range(nd):
+            j = d_node[i]
+            if j < 1:
+                continue
+            active = True
+            base = d_base[i]
+            left = base + 2 * j
+            sum_t[base + j] = sum_t[left] + sum_t[left + 1]
+            a = min_t[left]
+            m = min_t[left + 1]
+            min_t[base + j] = a if a < m else m
+            d_node[i] = j >> 1
+
+
+@nb.njit(cache=True, inline="always")
 def _argmin(min_t, base, cap):
     """The position of the smallest priority (leftmost among ties)."""
     j = 1
@@ -176,6 +210,11 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, boun
     s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
     given = prio.shape[0] > 0
     b = out_slot.shape[0]
+    # oldest drop never reads the trees while inserting: refresh ancestors once at the end
+    lazy = drop == DROP_OLDEST
+    d_base = np.empty(2 * b if lazy else 0, dtype=np.int64)
+    d_node = np.empty(2 * b if lazy else 0, dtype=np.int64)
+    nd = 0
     for i in range(b):
         p = prio[i] if given else default_p
         lo = cand_ptr[i]
@@ -205,14 +244,14 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, boun
                 slot = _pop_free(free_stack, ctr)
                 slot_cluster[slot] = c
             if n != cp:
-                _set_leaf(sum_t, min_t, 2 * o, cp, k, 0.0, INF)
+                nd = _put_leaf(sum_t, min_t, 2 * o, cp, k, 0.0, INF, lazy, d_base, d_node, nd)
                 k = (k + n) % cp
             pos_slot[o + k] = slot
             slot_pos[slot] = k
             stamp[slot] = ctr[NEXT_STAMP]
             out_index[i] = ctr[NEXT_STAMP] * capacity + slot
             ctr[NEXT_STAMP] += 1
-            _set_leaf(sum_t, min_t, 2 * o, cp, k, p, p)
+            nd = _put_leaf(sum_t, min_t, 2 * o, cp, k, p, p, lazy, d_base, d_node, nd)
             out_slot[i] = slot
             continue
         while True:
@@ -252,10 +291,12 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, boun
         stamp[slot] = ctr[NEXT_STAMP]
         out_index[i] = ctr[NEXT_STAMP] * capacity + slot
         ctr[NEXT_STAMP] += 1
-        _set_leaf(sum_t, min_t, 2 * off[c], cp, k, p, p)
+        nd = _put_leaf(sum_t, min_t, 2 * off[c], cp, k, p, p, lazy, d_base, d_node, nd)
         size[c] += 1
         ctr[TOTAL] += 1
         out_slot[i] = slot
+    if lazy:
+        _refresh(sum_t, min_t, d_base, d_node, nd)
     for i in range(b):
         out_keep[i] = stamp[out_slot[i]] * capacity + out_slot[i] == out_index[i]
 
@@ -361,8 +402,8 @@ def update_kernel(indices, td, alpha, eps, capacity, sum_t, min_t, off, cap, sta
         if indices[i] // capacity >= ctr[NEXT_STAMP]:
             return 3, i, 0.0
     top = 0.0
-    base = np.empty(n, dtype=np.int64)
-    node = np.zeros(n, dtype=np.int64)
+    base = np.zeros(n, dtype=np.int64)
+    node = np.zeros(n, dtype=np.int64)  # stale indices keep node 0: nothing to refresh
     for i in range(n):
         s = indices[i] % capacity
         if stamp[s] != indices[i] // capacity:
@@ -376,23 +417,7 @@ def update_kernel(indices, td, alpha, eps, capacity, sum_t, min_t, off, cap, sta
         sum_t[base[i] + leaf] = p
         min_t[base[i] + leaf] = p
         node[i] = leaf >> 1
-    # refresh ancestors level by level (overlapping loads); a node's last refresh comes
-    # after its children's, so every tree ends consistent
-    active = True
-    while active:
-        active = False
-        for i in range(n):
-            j = node[i]
-            if j < 1:
-                continue
-            active = True
-            bj = base[i] + j
-            left = base[i] + 2 * j
-            sum_t[bj] = sum_t[left] + sum_t[left + 1]
-            a = min_t[left]
-            m = min_t[left + 1]
-            min_t[bj] = a if a < m else m
-            node[i] = j >> 1
+    _refresh(sum_t, min_t, base, node, n)
     return 0, -1, top
 
 
