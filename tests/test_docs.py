@@ -6,7 +6,16 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-GUIDES = ["README.md", "docs/cultures.md", "docs/experiments.md"]
+GUIDES = [
+    "README.md",
+    "docs/cultures.md",
+    "docs/envs.md",
+    "docs/graphdrive.md",
+    "docs/replay.md",
+    "docs/agents.md",
+    "docs/training.md",
+    "docs/experiments.md",
+]
 BLOCK = re.compile(r"```python\n(.*?)```", re.DOTALL)
 
 
