@@ -113,8 +113,8 @@ def _implementations(capacity: int, obs_dim: int, n_labels: int, chunks: list) -
             buf.add(*chunks[i][:5], explanations=chunks[i][5])
 
         def cycle(buf=buf) -> None:
-            batch = buf.sample(BATCH)
-            buf.update_priorities(batch.indices, td)
+            batch = buf.sample(min(BATCH, len(buf)))  # tiny smoke-test buffers hold less
+            buf.update_priorities(batch.indices, td[: batch.indices.shape[0]])
 
         impls[name] = (add, cycle)
     fill = capacity + capacity // 4
