@@ -17,8 +17,16 @@ $(VENV)/.dev: pyproject.toml
 	$(PY) -m pip install -q -e ".[dev]"
 	touch $(VENV)/.runtime $@
 
+# The main job: what the explainer says (xaer explain), then DQN-PER against XADQN HOW+WHY
+# on GridDrive-Medium (two runs in parallel, about 5 minutes here), scored side by side
+# and plotted. Runs already complete under runs/main are kept: delete it to train afresh.
+MAIN_STEPS ?= 3e5
 run: $(VENV)/.runtime
-	$(VENV)/bin/xaer explain
+	$(VENV)/bin/xaer explain --episodes 100
+	$(VENV)/bin/xaer grid --tasks xaer/GridDrive-Medium-v0 --algos dqn \
+		--variants baseline,how+why --seeds 1 --steps $(MAIN_STEPS) --workers 2 --root runs/main
+	$(VENV)/bin/xaer table runs/main
+	$(VENV)/bin/xaer plot runs/main --out runs/main/curves.png
 
 test: $(VENV)/.dev
 	$(VENV)/bin/ruff check src tests
@@ -28,5 +36,7 @@ test-slow: $(VENV)/.dev
 	$(PY) -m pytest -m slow
 
 bench: $(VENV)/.dev
+	$(VENV)/bin/xaer bench culture
 	$(VENV)/bin/xaer bench env
 	$(VENV)/bin/xaer bench replay
+	$(VENV)/bin/xaer bench train
