@@ -67,10 +67,14 @@ def check_invariants(buf):
             assert mt[base + j] == min(mt[base + 2 * j], mt[base + 2 * j + 1])
         total += n
     assert total == len(buf) == len(seen)
-    head, count = int(buf._ctr[0]), int(buf._ctr[1])
-    free = buf._free[(head + np.arange(count)) % n_slots]
-    assert len(free) + total == n_slots
+    words = int(buf._ctr[5])
+    n_sum = buf._free.shape[0] - words
+    bits = np.unpackbits(buf._free[n_sum:].view(np.uint8), bitorder="little").astype(bool)
+    summary = np.unpackbits(buf._free[:n_sum].view(np.uint8), bitorder="little").astype(bool)
+    free = np.nonzero(bits)[0]
+    assert int(buf._ctr[1]) == len(free) and len(free) + total == n_slots
     assert set(free.tolist()) == set(np.nonzero(buf._stamp < 0)[0].tolist())
+    assert (summary[:words] == (buf._free[n_sum:] != 0)).all() and not summary[words:].any()
     assert buf._ctr[3] == int((size > 0).sum())
     if buf.scheme != "none":
         s_min, s_max = spec_bounds(n_slots, int((size > 0).sum()), buf.xi)

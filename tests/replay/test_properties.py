@@ -71,3 +71,22 @@ def test_per_keeps_the_newest_transitions(h, capacity, batches, seed):
     want[-capacity:] = True
     np.testing.assert_array_equal(alive, want)
     h.check_invariants(buf)
+
+
+def test_invariants_over_many_free_bitset_words(h):
+    """Capacities spanning several 64-slot words and a summary word: the free-slot search
+    wraps and skips words (hypothesis' small buffers fit in one word)."""
+    rng = np.random.default_rng(7)
+    for capacity, scheme, drop in ((300, "why", "oldest"), (4200, "how+why", "oldest"),
+                                   (700, "why", "lowest_priority"), (130, "none", "oldest")):
+        buf = XAReplayBuffer(h.OBS, h.ACT, capacity, scheme=scheme, xi=2.0, drop=drop, seed=1)
+        for step in range(120):
+            b = int(rng.integers(1, 90))
+            labels = rng.choice(6, b, p=[0.5, 0.2, 0.15, 0.1, 0.04, 0.01])
+            buf.add(*h.transitions(rng, b), explanations=[(f"l{x}",) for x in labels])
+            if step % 7 == 0 and len(buf) >= 32:
+                s = buf.sample(32)
+                buf.update_priorities(s.indices, rng.normal(size=32))
+            if step % 20 == 0:
+                h.check_invariants(buf)
+        h.check_invariants(buf)

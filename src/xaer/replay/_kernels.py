@@ -12,10 +12,11 @@ and a root-to-leaf descent picks a leaf in proportion to its value. Positions fo
 lowest-priority drop the ring stays packed at ``head = 0`` and removals fill the hole with the
 last position. Empty leaves hold 0 in the sum tree and +inf in the min tree.
 
-Counters (``ctr``): head and length of the free-slot queue, stored transitions, non-empty
-clusters, next stamp. Free slots are reused first-freed first (a FIFO queue, never-used slots
-in ascending order at the start), so consecutive insertions mostly land on nearby slots and
-the storage writes stay cache- and TLB-friendly.
+Counters (``ctr``): the free-slot cursor, free slots, stored transitions, non-empty
+clusters, next stamp, words of the free bitset. Free slots form a two-level bitset (summary
+words, then one bit per slot); an insertion takes the first free slot at or after the cursor,
+so insertions sweep the storage forward: the slots ahead of the cursor hold the oldest
+transitions, mostly evicted already, and the storage writes stay nearly sequential.
 Every stored slot carries the stamp (insertion number) of its transition, -1 when free; a
 sampled index is ``stamp * capacity + slot``, so an update whose stamp no longer matches
 refers to an evicted transition and is ignored.
@@ -27,8 +28,9 @@ import math
 
 import numba as nb
 import numpy as np
+from numba.cpython.unsafe.numbers import trailing_zeros
 
-FREE_HEAD, FREE_COUNT, TOTAL, NONEMPTY, NEXT_STAMP = 0, 1, 2, 3, 4
+FREE_HEAD, FREE_COUNT, TOTAL, NONEMPTY, NEXT_STAMP, FREE_WORDS = 0, 1, 2, 3, 4, 5
 CHOICE_MIN, CHOICE_MAX, CHOICE_RANDOM = 0, 1, 2
 DROP_OLDEST, DROP_LOWEST = 0, 1
 PRIO_SUM, PRIO_AVG, PRIO_WEIGHTED_AVG, PRIO_UNIFORM = 0, 1, 2, 3
@@ -97,18 +99,49 @@ def _argmin(min_t, base, cap):
 
 @nb.njit(cache=True, inline="always")
 def _push_free(free, ctr, slot):
-    n = free.shape[0]
-    t = ctr[FREE_HEAD] + ctr[FREE_COUNT]
-    free[t - n if t >= n else t] = slot
+    """Mark ``slot`` free in the two-level bitset ``free`` (summary words first)."""
+    n_sum = free.shape[0] - ctr[FREE_WORDS]
+    w = slot >> 6
+    free[n_sum + w] |= np.uint64(1) << np.uint64(slot & 63)
+    free[w >> 6] |= np.uint64(1) << np.uint64(w & 63)
     ctr[FREE_COUNT] += 1
 
 
 @nb.njit(cache=True, inline="always")
 def _pop_free(free, ctr):
-    h = ctr[FREE_HEAD]
-    slot = free[h]
-    ctr[FREE_HEAD] = h + 1 if h + 1 < free.shape[0] else 0
+    """Take the first free slot at or after the cursor (wrapping), so that consecutive
+    insertions sweep the storage forward."""
+    n_words = ctr[FREE_WORDS]
+    n_sum = free.shape[0] - n_words
+    g = ctr[FREE_HEAD]
+    w = g >> 6
+    bits = free[n_sum + w] & ~((np.uint64(1) << np.uint64(g & 63)) - np.uint64(1))
+    if bits == 0:
+        # the next non-empty word after w, through the summary, wrapping once
+        w += 1
+        found = -1
+        for _turn in range(2):
+            sw = w >> 6
+            while sw < n_sum:
+                m = free[sw]
+                if sw == w >> 6 and (w & 63):
+                    m &= ~((np.uint64(1) << np.uint64(w & 63)) - np.uint64(1))
+                if m != 0:
+                    found = (sw << 6) + np.int64(trailing_zeros(m))
+                    break
+                sw += 1
+            if found >= 0:
+                break
+            w = 0
+        w = found
+        bits = free[n_sum + w]
+    slot = (w << 6) + np.int64(trailing_zeros(bits))
+    word = free[n_sum + w] & ~(np.uint64(1) << np.uint64(slot & 63))
+    free[n_sum + w] = word
+    if word == 0:
+        free[w >> 6] &= ~(np.uint64(1) << np.uint64(w & 63))
     ctr[FREE_COUNT] -= 1
+    ctr[FREE_HEAD] = slot + 1 if slot + 1 < ctr[FREE_WORDS] * 64 else 0
     return slot
 
 

@@ -96,8 +96,16 @@ class PrioritizedReplayBuffer(BaseBuffer):
         self._prio_code = CLUSTER_PRIORITIES[self.cluster_priority]
         self._slot_cluster = np.full(n, -1, dtype=np.int32)
         self._slot_pos = np.zeros(n, dtype=np.int32)
-        self._free = np.arange(n, dtype=np.int32)
-        self._ctr = np.array([0, n, 0, 0, 0], dtype=np.int64)
+        words = (n + 63) // 64
+        n_sum = (words + 63) // 64
+        self._free = np.zeros(n_sum + words, dtype=np.uint64)  # summary, then slot bits
+        bits = np.zeros(words * 64, dtype=np.bool_)
+        bits[:n] = True
+        self._free[n_sum:] = np.packbits(bits, bitorder="little").view(np.uint64)
+        summary = np.zeros(n_sum * 64, dtype=np.bool_)
+        summary[:words] = True
+        self._free[:n_sum] = np.packbits(summary, bitorder="little").view(np.uint64)
+        self._ctr = np.array([0, n, 0, 0, 0, words], dtype=np.int64)
         self._how_rewards = np.zeros(self.how_window, dtype=np.float32)
         self._how_len = 0
         self._max_priority = 1.0
