@@ -25,8 +25,11 @@ class CultureError(ValueError):
     """A culture file is malformed; the message names the file, the entry and the problem."""
 
 
-def load_culture(name_or_path: str | Path) -> Culture:
-    """Load a built-in culture (``"easy"``, ``"medium"``, ``"hard"``) or a YAML file by path."""
+def load_culture(name_or_path: str | Path | Culture) -> Culture:
+    """Load a built-in culture (``"easy"``, ``"medium"``, ``"hard"``) or a YAML file by path;
+    a ``Culture`` is returned as it is (so every ``culture=`` argument takes all three)."""
+    if isinstance(name_or_path, Culture):
+        return name_or_path
     if isinstance(name_or_path, str) and name_or_path.lower() in BUILTIN:
         return _load_builtin(name_or_path.lower())
     path = Path(name_or_path)

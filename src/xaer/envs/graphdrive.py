@@ -19,17 +19,13 @@ from gymnasium import spaces
 
 from xaer.cultures import Culture, load_culture
 from xaer.envs import graphdrive_kernels as K
+from xaer.envs.episodes import next_episode
 from xaer.envs.graphdrive_render import render_frame
 from xaer.envs.labels import decode
 from xaer.envs.roadnet import N_JUNCTIONS, RoadNetwork, fill_junction_roads
-from xaer.rng import seed_key
 
 OPTION_KEYS = ("network", "vehicle", "start", "heading", "road", "visited_roads")
 
-
-def resolve_culture(culture: str | Culture) -> Culture:
-    """A culture object from a built-in name, a file path, or a ``Culture``."""
-    return culture if isinstance(culture, Culture) else load_culture(culture)
 
 
 def observation_layout(n_road: int, n_vehicle: int) -> dict[str, slice]:
@@ -74,7 +70,7 @@ class GraphDriveEnv(gym.Env):
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
                 f"got {render_mode!r}"
             )
-        self.culture = resolve_culture(culture)
+        self.culture = load_culture(culture)
         self.sparse = bool(sparse)
         self.render_mode = render_mode
         self.tables = K.GraphDriveTables.build(self.culture, self.sparse)
@@ -107,14 +103,8 @@ class GraphDriveEnv(gym.Env):
         next episode of the current seed (the first seed key comes from ``self.np_random``)."""
         overrides = self._check_options(options) if options else {}
         super().reset(seed=seed)
-        if seed is not None:
-            self._seed_key = seed_key(seed)
-            self.episode = 0
-        elif self._seed_key is None:
-            self._seed_key = np.uint64(self.np_random.integers(0, 2**64, dtype=np.uint64))
-            self.episode = 0
-        else:
-            self.episode += 1
+        self._seed_key, self.episode = next_episode(seed, self._seed_key, self.episode,
+                                                    self.np_random)
         self.episode_key = np.uint64(K.episode_key(self._seed_key, self.episode))
         K.reset_one(self.episode_key, self._obs[0], *self._arrays, *self._reset_args)
         if overrides:

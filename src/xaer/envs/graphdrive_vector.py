@@ -16,11 +16,11 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from xaer.cultures import Culture
+from xaer.cultures import Culture, load_culture
 from xaer.envs import graphdrive_kernels as K
-from xaer.envs.graphdrive import observation_layout, resolve_culture
+from xaer.envs.episodes import expand_seeds, start_episodes
+from xaer.envs.graphdrive import observation_layout
 from xaer.envs.graphdrive_render import render_frame
-from xaer.rng import seed_key
 
 
 class GraphDriveVectorEnv(VectorEnv):
@@ -70,7 +70,7 @@ class GraphDriveVectorEnv(VectorEnv):
         if render_mode is not None and render_mode != "rgb_array":
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.num_envs = int(num_envs)
-        self.culture = resolve_culture(culture)
+        self.culture = load_culture(culture)
         self.sparse = bool(sparse)
         self.autoreset_mode = autoreset_mode
         self.copy = bool(copy)
@@ -120,41 +120,17 @@ class GraphDriveVectorEnv(VectorEnv):
                                  f"got {mask.dtype} {mask.shape}")
             if not self._started:
                 raise RuntimeError("the first reset() must reset every env (no reset_mask)")
-        seeds = None if seed is None else self._seeds(seed)
+        seeds = None if seed is None else expand_seeds(seed, self.num_envs)
         which = np.ones(self.num_envs, dtype=bool) if mask is None else mask
-        if seeds is None:
-            super().reset(seed=None)
-            if not self._started:
-                self._seed_keys[:] = self.np_random.integers(
-                    0, 2**64, size=self.num_envs, dtype=np.uint64
-                )
-                self._episodes[:] = 0
-            else:
-                self._episodes[which] += 1
-        else:
-            super().reset(seed=seeds[0])
-            keys = np.array([seed_key(s) for s in seeds], dtype=np.uint64)
-            self._seed_keys[which] = keys[which]
-            self._episodes[which] = 0
+        super().reset(seed=None if seeds is None else seeds[0])
+        start_episodes(self._seed_keys, self._episodes, seeds, self.np_random,
+                       first=not self._started, which=which)
         self._pending[which] = False
         t = self.tables
         K.reset_batch(np.flatnonzero(which).astype(np.int64), self._seed_keys, self._episodes,
                       self._obs, *self._arrays, *self._draw_args, t.n_road, t.n_vehicle)
         self._started = True
         return self._observations(self._obs), {}
-
-    def _seeds(self, seed: int | list[int]) -> list[int]:
-        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
-            seeds = [int(seed) + i for i in range(self.num_envs)]
-        elif isinstance(seed, list | tuple) and len(seed) == self.num_envs:
-            seeds = [int(s) for s in seed]
-        else:
-            raise ValueError(
-                f"seed must be None, an int, or a list of {self.num_envs} ints, got {seed!r}"
-            )
-        if min(seeds) < 0:
-            raise ValueError(f"seeds must be non-negative, got {seed!r}")
-        return seeds
 
     def step(
         self, actions: Any

@@ -17,6 +17,7 @@ import numpy as np
 from gymnasium import spaces
 
 from xaer.cultures import Culture, Verdict, load_culture
+from xaer.envs.episodes import next_episode
 from xaer.envs.labels import MOVING_FORWARD, NOT_VISITING_NEW_ROADS, ticket_label
 from xaer.rng import (
     draw_property_code,
@@ -24,7 +25,6 @@ from xaer.rng import (
     draw_uniform,
     episode_keys,
     mix64,
-    seed_key,
 )
 
 SIZE = 15
@@ -79,10 +79,6 @@ def explanation_labels(culture: Culture) -> tuple[str, ...]:
     return (MOVING_FORWARD, NOT_VISITING_NEW_ROADS, *tickets)
 
 
-def resolve_culture(culture: str | Culture) -> Culture:
-    """A culture object from a built-in name, a file path, or a ``Culture``."""
-    return culture if isinstance(culture, Culture) else load_culture(culture)
-
 
 def action_to_move(action: int) -> tuple[int, int]:
     """(direction index, speed on the culture scale) of an action."""
@@ -123,7 +119,7 @@ class GridDriveEnv(gym.Env):
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
                 f"got {render_mode!r}"
             )
-        self.culture = resolve_culture(culture)
+        self.culture = load_culture(culture)
         self.obs_mode = obs_mode
         self.render_mode = render_mode
         compiled = self.culture.compiled
@@ -185,14 +181,8 @@ class GridDriveEnv(gym.Env):
         next episode of the current seed (the first seed key then comes from
         ``self.np_random``)."""
         super().reset(seed=seed)
-        if seed is not None:
-            self._seed_key = seed_key(seed)
-            self.episode = 0
-        elif self._seed_key is None:
-            self._seed_key = np.uint64(self.np_random.integers(0, 2**64, dtype=np.uint64))
-            self.episode = 0
-        else:
-            self.episode += 1
+        self._seed_key, self.episode = next_episode(seed, self._seed_key, self.episode,
+                                                    self.np_random)
         key, start, vcode, *around = _episode_start(
             self._seed_key, self.episode, *self._road_tables, *self._vehicle_tables
         )

@@ -14,8 +14,9 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from xaer.cultures import Culture
+from xaer.cultures import Culture, load_culture
 from xaer.envs import griddrive_kernels as k
+from xaer.envs.episodes import expand_seeds, start_episodes
 from xaer.envs.griddrive import (
     N_ACTIONS,
     N_CELLS,
@@ -24,10 +25,8 @@ from xaer.envs.griddrive import (
     SIZE,
     GridDriveEnv,
     explanation_labels,
-    resolve_culture,
 )
 from xaer.envs.labels import MAX_LABELS, ticket_label
-from xaer.rng import seed_key
 
 N_STATE = 7
 
@@ -78,7 +77,7 @@ class GridDriveVectorEnv(VectorEnv):
         if render_mode is not None:
             raise ValueError("GridDriveVectorEnv does not render; use GridDriveEnv")
         self.num_envs = int(num_envs)
-        self.culture = resolve_culture(culture)
+        self.culture = load_culture(culture)
         self.obs_mode = obs_mode
         self.autoreset_mode = autoreset_mode
         self.copy = bool(copy)
@@ -143,20 +142,10 @@ class GridDriveVectorEnv(VectorEnv):
         """Reset every env: ``seed=s`` gives env ``i`` episode 0 of seed ``s + i`` (a list
         gives one seed per env); without a seed, every env starts its next episode (the
         first seed keys then come from ``self.np_random``)."""
-        if seed is None:
-            super().reset(seed=None)
-            if not self._started:
-                self._seed_keys[:] = self.np_random.integers(
-                    0, 2**64, size=self.num_envs, dtype=np.uint64
-                )
-                self._episodes[:] = 0
-            else:
-                self._episodes += 1
-        else:
-            seeds = self._seeds(seed)
-            super().reset(seed=seeds[0])
-            self._seed_keys[:] = [seed_key(s) for s in seeds]
-            self._episodes[:] = 0
+        seeds = None if seed is None else expand_seeds(seed, self.num_envs)
+        super().reset(seed=None if seeds is None else seeds[0])
+        start_episodes(self._seed_keys, self._episodes, seeds, self.np_random,
+                       first=not self._started)
         self._needs_reset[:] = False
         k.reset_all(
             self._seed_keys, self._episodes, self._state, self._visited, self._trail,
@@ -165,19 +154,6 @@ class GridDriveVectorEnv(VectorEnv):
         )
         self._started = True
         return self._observations(self._obs), {}
-
-    def _seeds(self, seed: int | list[int]) -> list[int]:
-        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
-            seeds = [int(seed) + i for i in range(self.num_envs)]
-        elif isinstance(seed, list | tuple) and len(seed) == self.num_envs:
-            seeds = [int(s) for s in seed]
-        else:
-            raise ValueError(
-                f"seed must be None, an int, or a list of {self.num_envs} ints, got {seed!r}"
-            )
-        if min(seeds) < 0:
-            raise ValueError(f"seeds must be non-negative, got {seed!r}")
-        return seeds
 
     def step(
         self, actions: Any
