@@ -92,3 +92,17 @@ def test_random_speeds_agree():
         v = hard.verdict_from_mask(hard.holding(road, vehicle, speeds[i]))
         assert hard.judge(road, vehicle, speeds[i]) == v
         assert (ok[i], hard.compiled.explanations[expl[i]]) == (v.ok, v.explanation)
+
+
+def test_table_speed_limits_equal_culture_speed_limits():
+    for culture in CULTURES:
+        compiled = culture.compiled
+        combos = np.arange(compiled.ok.shape[0])
+        lowest, highest = compiled.speed_limits(combos)
+        for c in combos[:: max(1, len(combos) // 2000)]:
+            road = culture.road_dict((c >> np.arange(compiled.n_road)) & 1)
+            shifts = compiled.n_road + np.arange(compiled.n_vehicle)
+            vehicle = culture.vehicle_dict((c >> shifts) & 1)
+            expected = culture.speed_limits(road, vehicle)
+            got = (None, None) if lowest[c] < 0 else (lowest[c], highest[c])
+            assert got == expected

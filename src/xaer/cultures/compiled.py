@@ -11,7 +11,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from xaer.cultures.culture import MAX_ARGUMENTS, MAX_TABLE_BITS
+from xaer.cultures.culture import (
+    MAX_ARGUMENTS,
+    MAX_LIMIT_SPEEDS,
+    MAX_TABLE_BITS,
+    MIN_LIMIT_SPEEDS,
+)
+
+LIMIT_SPEEDS = np.asarray(MAX_LIMIT_SPEEDS, dtype=np.int64)
 
 if TYPE_CHECKING:
     from xaer.cultures.culture import Culture, Verdict
@@ -113,6 +120,16 @@ class CompiledCulture:
     def verdict(self, combo: int, interval: int) -> Verdict:
         """The full verdict of one table entry."""
         return self.verdicts[self._verdict_rows[combo][interval]]
+
+    def speed_limits(self, combos: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
+        """(minimum, maximum) legal speed of each packed combo as CULTURES.md defines them
+        (first of 0..40, largest multiple of 10 up to 120); -1 where impassable."""
+        ok = self.ok[np.asarray(combos)[..., None], self.speed_intervals(LIMIT_SPEEDS)]
+        n_min = len(MIN_LIMIT_SPEEDS)
+        passable = ok[..., :n_min].any(axis=-1)
+        lowest = np.where(passable, LIMIT_SPEEDS[np.argmax(ok[..., :n_min], axis=-1)], -1)
+        highest = np.where(passable, LIMIT_SPEEDS[-1 - np.argmax(ok[..., ::-1], axis=-1)], -1)
+        return lowest.astype(np.int64), highest.astype(np.int64)
 
     # -- indexing ------------------------------------------------------------------------
 

@@ -15,6 +15,8 @@ from xaer.rng import draw_property_codes
 
 MAX_TABLE_BITS = 24  # compiled tables hold 2**bits x intervals entries
 MAX_ARGUMENTS = 63  # holding sets are int64 bit masks
+MIN_LIMIT_SPEEDS = tuple(range(0, 50, 10))  # where a road's minimum legal speed is looked for
+MAX_LIMIT_SPEEDS = tuple(range(0, 130, 10))  # where its maximum legal speed is looked for
 
 if TYPE_CHECKING:
     from xaer.cultures.compiled import CompiledCulture
@@ -256,10 +258,10 @@ class Culture:
         The minimum is the first of 0..40 (step 10) accepted, the maximum the largest
         multiple of 10 up to 120 accepted (CULTURES.md, "Speed limits").
         """
-        lowest = next((s for s in range(0, 50, 10) if self.judge(road, vehicle, s).ok), None)
+        lowest = next((s for s in MIN_LIMIT_SPEEDS if self.judge(road, vehicle, s).ok), None)
         if lowest is None:
             return None, None
-        highest = max(s for s in range(0, 130, 10) if self.judge(road, vehicle, s).ok)
+        highest = max(s for s in MAX_LIMIT_SPEEDS if self.judge(road, vehicle, s).ok)
         return lowest, highest
 
     # -- drawing roads and vehicles ------------------------------------------------------

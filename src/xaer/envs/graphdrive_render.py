@@ -4,7 +4,6 @@ vehicle at its current speed, visited roads, junctions, the car and its heading.
 from __future__ import annotations
 
 import math
-from functools import cache
 
 import numpy as np
 from PIL import Image, ImageDraw
@@ -42,20 +41,10 @@ BACKGROUND = (255, 255, 255)
 MARGIN = 2.0  # metres shown around the map
 
 
-_SPEEDS = np.arange(0, 130, 10)
-
-
-@cache
-def _speed_intervals(culture: Culture) -> np.ndarray:
-    return culture.compiled.speed_intervals(_SPEEDS)
-
-
 def _limits(culture: Culture, combo: int) -> tuple[int | None, int | None]:
     """``culture.speed_limits`` of a packed (road, vehicle) combo, from the compiled tables."""
-    ok = culture.compiled.ok[combo, _speed_intervals(culture)]
-    if not ok[:5].any():
-        return None, None
-    return int(_SPEEDS[np.argmax(ok[:5])]), int(_SPEEDS[np.flatnonzero(ok)[-1]])
+    low, high = culture.compiled.speed_limits(combo)
+    return (None, None) if low < 0 else (int(low), int(high))
 
 
 def road_legality(tables: GraphDriveTables, state: GraphDriveState, i: int) -> list[str]:

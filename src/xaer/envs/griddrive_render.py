@@ -22,23 +22,14 @@ GRID_LINE = (60, 60, 60)
 VEHICLE = (250, 200, 30)
 TEXT = (20, 20, 20)
 TEXT_ON_DARK = (235, 235, 235)
-#: Speeds at which ``Culture.speed_limits`` looks for the minimum and maximum legal speed.
-MIN_SEARCH = tuple(range(0, 50, 10))
-MAX_SEARCH = tuple(range(0, 130, 10))
 
 
 def speed_limit_table(culture: Culture, vehicle_code: int) -> tuple[np.ndarray, np.ndarray]:
-    """(minimum, maximum) legal speed per road code for one vehicle, as ``speed_limits``
-    defines them, from the compiled tables; -1 where the road is impassable."""
+    """(minimum, maximum) legal speed per road code for one vehicle (``speed_limits`` of
+    CULTURES.md, from the compiled tables); -1 where the road is impassable."""
     compiled = culture.compiled
     combos = np.arange(1 << compiled.n_road) | (vehicle_code << compiled.n_road)
-    speeds = np.asarray(MAX_SEARCH, dtype=np.float64)
-    ok = compiled.ok[combos[:, None], compiled.speed_intervals(speeds)[None, :]]
-    n_min = len(MIN_SEARCH)
-    has_min = ok[:, :n_min].any(axis=1)
-    lowest = np.where(has_min, 10 * np.argmax(ok[:, :n_min], axis=1), -1)
-    highest = np.where(has_min, 10 * (len(speeds) - 1 - np.argmax(ok[:, ::-1], axis=1)), -1)
-    return lowest, highest
+    return compiled.speed_limits(combos)
 
 
 def _blend(a: tuple[int, int, int], b: tuple[int, int, int], t: float) -> tuple[int, ...]:
