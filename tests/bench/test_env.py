@@ -60,8 +60,23 @@ def test_table_ratios_and_targets() -> None:
     assert targets[1].startswith("MISS") and "1,000,000" in targets[1]
 
 
-def test_reference_covers_the_dense_tasks() -> None:
-    assert set(REFERENCE) == {t for t in task_ids() if "Sparse" not in t}
+def test_reference_covers_every_task() -> None:
+    assert set(REFERENCE) == set(task_ids())
+    assert REFERENCE["xaer/GraphDrive-Hard-Sparse-v0"] == REFERENCE["xaer/GraphDrive-Hard-v0"]
+
+
+def test_targets_cover_both_families() -> None:
+    rows = [
+        {"env": "xaer/GraphDrive-Hard-v0", "reference": 1_868, "single": 20_000.0,
+         "vector": {1024: 150_000.0}},
+        {"env": "xaer/GridDrive-Hard-v0", "reference": 254, "single": 3_000.0,
+         "vector": {1024: 1_200_000.0}},
+    ]
+    lines = check_targets(rows)
+    assert lines[0].startswith("met  xaer/GraphDrive-Hard-v0 single >= 5x")
+    assert lines[1].startswith("MISS xaer/GraphDrive-Hard-v0 vector n=1024 >= 200,000")
+    assert lines[2].startswith("met  xaer/GridDrive-Hard-v0 single >= 10x")
+    assert lines[3].startswith("met  xaer/GridDrive-Hard-v0 vector n=1024 >= 1,000,000")
 
 
 def test_run_bench_reports_unavailable_envs_without_failing(monkeypatch) -> None:

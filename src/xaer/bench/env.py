@@ -28,8 +28,14 @@ REFERENCE = {
     "xaer/GraphDrive-Medium-v0": 1_867,
     "xaer/GraphDrive-Hard-v0": 1_868,
 }
-SINGLE_TARGET = 10.0
-VECTOR_TARGET = ("xaer/GridDrive-Hard-v0", 1024, 1_000_000)
+# the sparse tasks share the dense ones' dynamics; the reference measured only the dense
+REFERENCE.update({k.replace("-v0", "-Sparse-v0"): v for k, v in REFERENCE.items()
+                  if k.startswith("xaer/GraphDrive")})
+#: Acceptance targets: single env >= this multiple of the reference, per family (issues 2, 3).
+SINGLE_TARGETS = {"xaer/GridDrive": 10.0, "xaer/GraphDrive": 5.0}
+#: (env id, num_envs, steps/s) the vector env must reach.
+VECTOR_TARGETS = (("xaer/GridDrive-Hard-v0", 1024, 1_000_000),
+                  ("xaer/GraphDrive-Hard-v0", 1024, 200_000))
 ACTION_BLOCK = 4096
 
 
@@ -171,21 +177,22 @@ def check_targets(rows: list[dict[str, Any]]) -> list[str]:
     lines = []
     for row in rows:
         ref, single = row["reference"], row["single"]
-        if row["env"].startswith("xaer/GridDrive") and ref and isinstance(single, float):
-            met = single >= SINGLE_TARGET * ref
+        factor = next((f for p, f in SINGLE_TARGETS.items() if row["env"].startswith(p)), None)
+        if factor and ref and isinstance(single, float):
+            met = single >= factor * ref
             lines.append(
-                f"{'met ' if met else 'MISS'} {row['env']} single >= {SINGLE_TARGET:.0f}x "
-                f"reference ({SINGLE_TARGET * ref:,.0f}): {single:,.0f}"
+                f"{'met ' if met else 'MISS'} {row['env']} single >= {factor:.0f}x "
+                f"reference ({factor * ref:,.0f}): {single:,.0f}"
                 + _per_cpu(row.get("single_cpu"))
             )
-        env_id, n, target = VECTOR_TARGET
-        value = row["vector"].get(n)
-        if row["env"] == env_id and isinstance(value, float):
-            met = value >= target
-            lines.append(
-                f"{'met ' if met else 'MISS'} {env_id} vector n={n} >= {target:,}: {value:,.0f}"
-                + _per_cpu(row.get("vector_cpu", {}).get(n))
-            )
+        for env_id, n, target in VECTOR_TARGETS:
+            value = row["vector"].get(n)
+            if row["env"] == env_id and isinstance(value, float):
+                met = value >= target
+                lines.append(
+                    f"{'met ' if met else 'MISS'} {env_id} vector n={n} >= {target:,}: "
+                    f"{value:,.0f}" + _per_cpu(row.get("vector_cpu", {}).get(n))
+                )
     return lines
 
 
