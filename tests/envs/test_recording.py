@@ -86,7 +86,6 @@ def test_generic_over_other_rgb_array_envs(tmp_path: Path) -> None:
         assert np.asarray(gif.convert("RGB"))[0, 0, 0] == 120
 
 
-@pytest.mark.slow
 def test_records_graphdrive(tmp_path: Path) -> None:
     graph = save_episode("xaer/GraphDrive-Easy-v0", tmp_path / "graph", seed=0, max_steps=2)
     assert graph.frames == 3 and len(list((tmp_path / "graph").iterdir())) == 3
