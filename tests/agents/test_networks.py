@@ -91,3 +91,12 @@ def test_gaussian_actor_log_prob_matches_torch_distributions() -> None:
     torch.testing.assert_close(log_prob, expected, rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(log_prob, dist.log_prob(action), rtol=1e-3, atol=1e-3)
     torch.testing.assert_close(actor.deterministic(obs), torch.tanh(mean))
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+def test_q_network_chosen_equals_indexed_forward(dueling: bool) -> None:
+    torch.manual_seed(0)
+    net = QNetwork(5, 4, (16,), dueling=dueling, num_atoms=7)
+    obs, actions = torch.randn(12, 5), torch.randint(0, 4, (12,))
+    expected = net(obs)[torch.arange(12), actions]
+    torch.testing.assert_close(net.chosen(obs, actions), expected, rtol=1e-6, atol=1e-6)

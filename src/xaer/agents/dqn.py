@@ -182,23 +182,24 @@ class DQNAgent(Agent):
         discount = c["gamma"] * not_done
 
         with torch.no_grad():
-            target_out = self.target_net(next_obs)
-            if c["distributional"]:
-                if c["double_q"]:
-                    next_action = self._q_values(self.q_net, next_obs).argmax(dim=1)
+            if c["double_q"]:  # the online network picks, the target network values
+                next_action = self._q_values(self.q_net, next_obs).argmax(dim=1)
+                target_out = self.target_net.chosen(next_obs, next_action)
+            else:
+                target_all = self.target_net(next_obs)
+                if c["distributional"]:
+                    next_q = torch.softmax(target_all, dim=-1) @ self.support
                 else:
-                    next_action = (torch.softmax(target_out, dim=-1) @ self.support).argmax(1)
-                next_probs = torch.softmax(target_out[rows, next_action], dim=-1)
+                    next_q = target_all.squeeze(-1)
+                next_action = next_q.argmax(dim=1)
+                target_out = target_all[rows, next_action]
+            if c["distributional"]:
+                next_probs = torch.softmax(target_out, dim=-1)
                 target = project_distribution(next_probs, reward, discount, self.support)
             else:
-                target_q = target_out.squeeze(-1)
-                if c["double_q"]:
-                    next_action = self._q_values(self.q_net, next_obs).argmax(dim=1)
-                else:
-                    next_action = target_q.argmax(dim=1)
-                target = reward + discount * target_q[rows, next_action]
+                target = reward + discount * target_out.squeeze(-1)
 
-        out = self.q_net(obs)[rows, action_t]  # (B, atoms)
+        out = self.q_net.chosen(obs, action_t)  # (B, atoms)
         if c["distributional"]:
             per_sample = -(target * F.log_softmax(out, dim=-1)).sum(dim=-1)
             loss = (weights * per_sample).mean()

@@ -57,6 +57,17 @@ class QNetwork(nn.Module):
         value = self.value(features).view(-1, 1, self.num_atoms)
         return value + advantage - advantage.mean(dim=1, keepdim=True)
 
+    def chosen(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """``forward(obs)[arange(B), actions]`` (B, num_atoms), combining the dueling streams
+        only for the chosen actions (cheaper, forward and backward)."""
+        features = self.torso(obs)
+        advantage = self.advantage(features).view(-1, self.n_actions, self.num_atoms)
+        rows = torch.arange(advantage.shape[0], device=advantage.device)
+        taken = advantage[rows, actions]
+        if self.value is None:
+            return taken
+        return self.value(features) + taken - advantage.mean(dim=1)
+
 
 class EnsembleLinear(nn.Module):
     """``n`` independent linear layers applied to ``n`` inputs stacked as (n, B, in_features).
