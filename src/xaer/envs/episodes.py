@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from gymnasium.vector import AutoresetMode
 
 from xaer.rng import seed_key
 
@@ -56,3 +57,21 @@ def next_episode(
     if current_key is None:
         return np.uint64(np_random.integers(0, 2**64, dtype=np.uint64)), 0
     return current_key, episode + 1
+
+
+def check_vector_options(
+    name: str, num_envs: int, autoreset_mode: AutoresetMode | str
+) -> tuple[int, AutoresetMode]:
+    """The validated ``num_envs`` and autoreset mode of a vector env called ``name``."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
+        raise TypeError(f"num_envs must be a positive int, got {num_envs!r}")
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+    try:
+        mode = AutoresetMode(autoreset_mode)
+    except ValueError:
+        modes = [m.value for m in AutoresetMode]
+        raise ValueError(f"autoreset_mode must be one of {modes}, got {autoreset_mode!r}") from None
+    if mode == AutoresetMode.DISABLED:
+        raise ValueError(f"{name} supports NEXT_STEP and SAME_STEP autoreset")
+    return int(num_envs), mode

@@ -18,7 +18,7 @@ from gymnasium.vector.utils import batch_space
 
 from xaer.cultures import Culture, load_culture
 from xaer.envs import graphdrive_kernels as K
-from xaer.envs.episodes import expand_seeds, start_episodes
+from xaer.envs.episodes import check_vector_options, expand_seeds, start_episodes
 from xaer.envs.graphdrive import observation_layout
 from xaer.envs.graphdrive_render import render_frame
 
@@ -54,22 +54,12 @@ class GraphDriveVectorEnv(VectorEnv):
         copy: bool = True,
         render_mode: str | None = None,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
-            raise TypeError(f"num_envs must be a positive int, got {num_envs!r}")
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
-        try:
-            autoreset_mode = AutoresetMode(autoreset_mode)
-        except ValueError:
-            modes = [m.value for m in AutoresetMode]
-            raise ValueError(
-                f"autoreset_mode must be one of {modes}, got {autoreset_mode!r}"
-            ) from None
-        if autoreset_mode == AutoresetMode.DISABLED:
-            raise ValueError("GraphDriveVectorEnv supports NEXT_STEP and SAME_STEP autoreset")
+        num_envs, autoreset_mode = check_vector_options(
+            "GraphDriveVectorEnv", num_envs, autoreset_mode
+        )
         if render_mode is not None and render_mode != "rgb_array":
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.num_envs = int(num_envs)
+        self.num_envs = num_envs
         self.culture = load_culture(culture)
         self.sparse = bool(sparse)
         self.autoreset_mode = autoreset_mode

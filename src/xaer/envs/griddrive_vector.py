@@ -16,7 +16,7 @@ from gymnasium.vector.utils import batch_space
 
 from xaer.cultures import Culture, load_culture
 from xaer.envs import griddrive_kernels as k
-from xaer.envs.episodes import expand_seeds, start_episodes
+from xaer.envs.episodes import check_vector_options, expand_seeds, start_episodes
 from xaer.envs.griddrive import (
     N_ACTIONS,
     N_CELLS,
@@ -59,24 +59,14 @@ class GridDriveVectorEnv(VectorEnv):
         copy: bool = True,
         render_mode: str | None = None,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
-            raise TypeError(f"num_envs must be a positive int, got {num_envs!r}")
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        num_envs, autoreset_mode = check_vector_options(
+            "GridDriveVectorEnv", num_envs, autoreset_mode
+        )
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
-        try:
-            autoreset_mode = AutoresetMode(autoreset_mode)
-        except ValueError:
-            modes = [m.value for m in AutoresetMode]
-            raise ValueError(
-                f"autoreset_mode must be one of {modes}, got {autoreset_mode!r}"
-            ) from None
-        if autoreset_mode == AutoresetMode.DISABLED:
-            raise ValueError("GridDriveVectorEnv supports NEXT_STEP and SAME_STEP autoreset")
         if render_mode is not None:
             raise ValueError("GridDriveVectorEnv does not render; use GridDriveEnv")
-        self.num_envs = int(num_envs)
+        self.num_envs = num_envs
         self.culture = load_culture(culture)
         self.obs_mode = obs_mode
         self.autoreset_mode = autoreset_mode
