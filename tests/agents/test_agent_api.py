@@ -23,8 +23,8 @@ SMALL = {
 }
 
 
-def small(algo: str, seed: int = 0) -> Agent:
-    return make_agent(algo, *SPACES[algo], seed=seed, **SMALL[algo])
+def small(algo: str, seed: int = 0, **options) -> Agent:
+    return make_agent(algo, *SPACES[algo], seed=seed, **{**SMALL[algo], **options})
 
 
 def test_registry_and_spec_defaults() -> None:
@@ -147,10 +147,13 @@ def run_steps(agent: Agent, buffer: ReplayBuffer, env_rng: np.random.Generator, 
     return out
 
 
-@pytest.mark.parametrize("algo", ["dqn", "td3", "sac"])
-def test_state_dict_round_trip_continues_exactly(algo: str) -> None:
+@pytest.mark.parametrize(
+    ("algo", "options"),
+    [("dqn", {}), ("dqn", {"precision": "bf16"}), ("td3", {}), ("sac", {})],
+)
+def test_state_dict_round_trip_continues_exactly(algo: str, options: dict) -> None:
     obs_space, act_space = SPACES[algo]
-    agent = small(algo)
+    agent = small(algo, **options)
     buffer = ReplayBuffer(obs_space, act_space, 256, seed=1)
     env_rng = np.random.default_rng(2)
     run_steps(agent, buffer, env_rng, 0, 20)
@@ -159,7 +162,7 @@ def test_state_dict_round_trip_continues_exactly(algo: str) -> None:
 
     reference = run_steps(agent, buffer, env_rng, 80, 30)
 
-    resumed = small(algo, seed=7)  # a different seed: the state overrides everything
+    resumed = small(algo, seed=7, **options)  # a different seed: the state overrides all
     resumed.load_state_dict(state)
     buffer.load_state_dict(buffer_state)
     env_rng.bit_generator.state = env_state

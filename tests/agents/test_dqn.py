@@ -226,3 +226,30 @@ def test_act_explores_at_epsilon_and_is_greedy_when_deterministic() -> None:
     assert acts.shape == (4000,) and acts.dtype == np.int64
     assert np.mean(acts != 2) == pytest.approx(0.51 * 2 / 3, abs=0.03)
     assert set(np.unique(agent.act(obs, step=0))) == {0, 1, 2}
+
+
+# ---- precision ----------------------------------------------------------------------------
+def test_precision_option_is_checked() -> None:
+    assert small().config["precision"] == "fp32"
+    with pytest.raises(ValueError, match=r"dqn precision must be one of fp32, bf16, got 'fp16'"):
+        small(precision="fp16")
+
+
+@pytest.mark.parametrize("distributional", [False, True])
+def test_bf16_learns_like_fp32_with_float32_state(distributional: bool) -> None:
+    """bf16 autocast changes only the matrix products' rounding: TD errors and gradients agree
+    with fp32 to bf16 accuracy, and weights, gradients and Adam's moments stay float32."""
+    b = batch(64, terminated=np.arange(64) % 5 == 0)
+    fp32, bf16 = small(distributional=distributional), small(distributional=distributional,
+                                                                 precision="bf16")
+    td32, td16 = fp32.learn(b, step=0), bf16.learn(b, step=0)
+    assert td16.dtype == np.float64 and td16.shape == (64,) and np.isfinite(td16).all()
+    np.testing.assert_allclose(td16, td32, rtol=0.03, atol=0.01)
+    for p32, p16 in zip(fp32.q_net.parameters(), bf16.q_net.parameters(), strict=True):
+        assert p16.dtype == p16.grad.dtype == torch.float32
+        cosine = F.cosine_similarity(p32.grad.flatten(), p16.grad.flatten(), dim=0)
+        assert cosine > 0.98  # the same gradient direction, up to bf16 rounding
+    moments = [s["exp_avg"] for s in bf16.optimizer.state.values()]
+    assert moments and all(m.dtype == torch.float32 for m in moments)
+    with torch.no_grad():
+        assert bf16.q_values(b["obs"]).dtype == np.float32

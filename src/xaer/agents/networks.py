@@ -29,7 +29,8 @@ class QNetwork(nn.Module):
     With ``num_atoms == 1`` the single "logit" is the Q value itself; otherwise the logits of a
     categorical return distribution over ``num_atoms`` fixed atoms (C51). With ``dueling``, a
     state-value stream V and an advantage stream A are combined as ``V + A - mean_a A`` (per atom
-    for the distributional case), which identifies V and A.
+    for the distributional case), which identifies V and A. The heads' outputs are cast to
+    float32, so under bfloat16 autocast only the matrix products run in bfloat16.
     """
 
     def __init__(
@@ -51,22 +52,22 @@ class QNetwork(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         features = self.torso(obs)
-        advantage = self.advantage(features).view(-1, self.n_actions, self.num_atoms)
+        advantage = self.advantage(features).float().view(-1, self.n_actions, self.num_atoms)
         if self.value is None:
             return advantage
-        value = self.value(features).view(-1, 1, self.num_atoms)
+        value = self.value(features).float().view(-1, 1, self.num_atoms)
         return value + advantage - advantage.mean(dim=1, keepdim=True)
 
     def chosen(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """``forward(obs)[arange(B), actions]`` (B, num_atoms), combining the dueling streams
         only for the chosen actions (cheaper, forward and backward)."""
         features = self.torso(obs)
-        advantage = self.advantage(features).view(-1, self.n_actions, self.num_atoms)
+        advantage = self.advantage(features).float().view(-1, self.n_actions, self.num_atoms)
         rows = torch.arange(advantage.shape[0], device=advantage.device)
         taken = advantage[rows, actions]
         if self.value is None:
             return taken
-        return self.value(features) + taken - advantage.mean(dim=1)
+        return self.value(features).float() + taken - advantage.mean(dim=1)
 
 
 class EnsembleLinear(nn.Module):
