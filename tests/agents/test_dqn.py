@@ -78,6 +78,25 @@ def test_projection_on_paper_support_preserves_mass_and_mean() -> None:
     )
 
 
+def test_projection_matches_the_dense_formula() -> None:
+    """The scatter over the two neighbouring atoms equals the O(K²) definition
+    Σ_j p_j · max(0, 1 − |b_j − i|), on rewards that clip, terminal steps and atoms hit exactly."""
+    support = torch.linspace(-1.0, 32.0, 21)
+    gen = torch.Generator().manual_seed(1)
+    probs = torch.softmax(3 * torch.randn(512, 21, generator=gen), dim=1)
+    reward = torch.randn(512, generator=gen) * 10
+    reward[:64] = torch.round(reward[:64])  # lands on atoms (spacing 1.65) now and then
+    discount = torch.where(torch.rand(512, generator=gen) < 0.2, 0.0, 0.99)
+    discount[64:128] = 1.0
+    out = project_distribution(probs, reward, discount, support)
+    delta = 33.0 / 20
+    position = ((reward[:, None] + discount[:, None] * support).clamp(-1.0, 32.0) + 1.0) / delta
+    share = (1 - (position[:, :, None] - torch.arange(21.0)).abs()).clamp(min=0)
+    dense = (probs[:, :, None] * share).sum(1)
+    torch.testing.assert_close(out, dense, rtol=0, atol=1e-6)
+    torch.testing.assert_close(out.sum(1), torch.ones(512))
+
+
 # ---- switches -----------------------------------------------------------------------------
 @pytest.mark.parametrize("dueling", [False, True])
 @pytest.mark.parametrize("distributional", [False, True])

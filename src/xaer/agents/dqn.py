@@ -52,12 +52,20 @@ def project_distribution(
     the atom spacing. A shifted atom that lands exactly on an atom gives it all its mass.
     """
     v_min, v_max = support[0], support[-1]
-    delta = (v_max - v_min) / (support.numel() - 1)
+    k = support.numel()
+    delta = (v_max - v_min) / (k - 1)
     shifted = (reward[:, None] + discount[:, None] * support[None, :]).clamp(v_min, v_max)
     position = (shifted - v_min) / delta  # (B, K) fractional atom index of each shifted atom
-    index = torch.arange(support.numel(), device=support.device, dtype=support.dtype)
-    share = (1.0 - (position[:, :, None] - index[None, None, :]).abs()).clamp_(min=0.0)
-    return (next_probs[:, :, None] * share).sum(dim=1)
+    # Only the two atoms around b_j have a positive share: scatter them, O(B·K) not O(B·K²).
+    lower = position.floor().clamp_(max=k - 2)
+    lower_share = (1.0 - (position - lower).abs()).clamp_(min=0.0)
+    upper_share = (1.0 - (position - (lower + 1.0)).abs()).clamp_(min=0.0)
+    rows = torch.arange(next_probs.shape[0], device=next_probs.device)
+    index = (rows[:, None] * k + lower.long()).flatten()
+    out = torch.zeros(next_probs.numel(), device=next_probs.device, dtype=next_probs.dtype)
+    out.index_add_(0, index, (next_probs * lower_share).flatten())
+    out.index_add_(0, index + 1, (next_probs * upper_share).flatten())
+    return out.view_as(next_probs)
 
 
 class DQNAgent(Agent):

@@ -99,8 +99,10 @@ def evaluate(policy: Callable[[np.ndarray], np.ndarray], env_id: str,
     return returns
 
 
-def run_ours(name: str, seed: int, run_root: Path, threads: int | None = 1) -> dict[str, float]:
-    """Train our agent on task ``name`` through ``xaer.experiments.train``; evaluate it."""
+def run_ours(name: str, seed: int, run_root: Path, threads: int | None = 1,
+             precision: str = "fp32") -> dict[str, float]:
+    """Train our agent on task ``name`` through ``xaer.experiments.train``; evaluate it.
+    ``precision`` is the DQN learner's (ignored by TD3 and SAC)."""
     from xaer.agents import make_agent
     from xaer.experiments import runs
     from xaer.experiments.config import TrainConfig
@@ -111,7 +113,8 @@ def run_ours(name: str, seed: int, run_root: Path, threads: int | None = 1) -> d
         env_id=task.env_id, algo=task.algo, replay="uniform", seed=seed,
         total_steps=task.steps, num_envs=1, threads=threads, tensorboard=False, progress=False,
         log_interval=task.steps, checkpoint_interval=10 * task.steps,
-        agent=dict(task.agent), **task.loop,
+        agent={**task.agent, **({"precision": precision} if task.algo == "dqn" else {})},
+        **task.loop,
     )
     start = time.perf_counter()
     run_dir = train(config, run_root / f"{name}-seed{seed}")
@@ -154,10 +157,12 @@ def run_sb3(name: str, seed: int, threads: int | None = 1) -> dict[str, float]:
             "train_last10": float(np.mean(episodes[-10:])), "seconds": seconds}
 
 
-def compare(name: str, seed: int, run_root: Path, threads: int | None = 1) -> dict[str, Any]:
+def compare(name: str, seed: int, run_root: Path, threads: int | None = 1,
+            precision: str = "fp32") -> dict[str, Any]:
     """Ours and Stable-Baselines3 on one task and seed, in the same process."""
     return {"task": name, "seed": seed, "steps": TASKS[name].steps,
-            "target": TASKS[name].target, "xaer": run_ours(name, seed, run_root, threads),
+            "target": TASKS[name].target,
+            "xaer": run_ours(name, seed, run_root, threads, precision),
             "sb3": run_sb3(name, seed, threads)}
 
 
@@ -194,11 +199,13 @@ class _SpacesOnly(gym.Env):
         return self.observation_space.sample(), 0.0, False, False, {}
 
 
-SPEED_CASES: dict[str, tuple[str, dict[str, Any], dict[str, Any]]] = {
-    # name: (algo, our options, Stable-Baselines3 options); spaces of GridDrive / GraphDrive.
+SPEED_CASES: dict[str, tuple[str, dict[str, Any], dict[str, Any] | None]] = {
+    # name: (algo, our options, Stable-Baselines3 options or None for no SB3 row); spaces of
+    # GridDrive / GraphDrive.
     "dqn (dueling, double, C51)": ("dqn", {}, {}),
+    "dqn (dueling, double, C51), bf16": ("dqn", {"precision": "bf16"}, None),
     "dqn (plain)": ("dqn", {"dueling": False, "double_q": False, "distributional": False,
-                            "max_grad_norm": 10.0}, {}),
+                            "max_grad_norm": 10.0}, None),
     "td3": ("td3", {}, {}),
     "sac": ("sac", {}, {}),
 }
@@ -241,7 +248,7 @@ def learner_speed(steps: int = 50, repeats: int = 3, threads: int = 1) -> list[d
                 agent.learn(buffer.sample(256), 10**6)
 
         timers[f"xaer {name}"] = ours_step
-        if name == "dqn (plain)":
+        if theirs is None:
             continue
         model_class = {"dqn": sb3.DQN, "td3": sb3.TD3, "sac": sb3.SAC}[algo]
         model = model_class("MlpPolicy", _SpacesOnly(obs_space, act_space), buffer_size=size,
@@ -277,6 +284,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m xaer.agents.e
     parser.add_argument("--seeds", default="0", help="comma-separated seeds (default: 0)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
     parser.add_argument("--runs", default=None, help="folder for our run folders (default: temp)")
+    parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
+                        help="our DQN learner's precision (default: fp32)")
     parser.add_argument("--speed", action="store_true",
                         help="instead: gradient steps/s at the paper's sizes, ours against SB3")
     args = parser.parse_args(argv)
@@ -298,7 +307,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m xaer.agents.e
         rows = []
         for name in names:
             for seed in seeds:
-                rows.append(compare(name, seed, root, args.threads))
+                rows.append(compare(name, seed, root, args.threads, args.precision))
                 print(table(rows[-1:]).splitlines()[-1], flush=True)
     print(table(rows))
     return int(any(r["xaer"]["eval_mean"] < r["target"] for r in rows))

@@ -56,7 +56,7 @@ class QNetwork(nn.Module):
         if self.value is None:
             return advantage
         value = self.value(features).float().view(-1, 1, self.num_atoms)
-        return value + advantage - advantage.mean(dim=1, keepdim=True)
+        return advantage + (value - advantage.mean(dim=1, keepdim=True))  # one full-size add
 
     def chosen(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """``forward(obs)[arange(B), actions]`` (B, num_atoms), combining the dueling streams

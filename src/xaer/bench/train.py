@@ -23,6 +23,7 @@ TASKS = {"dqn": "xaer/GridDrive-Hard-v0", "sac": "xaer/GraphDrive-Hard-v0"}
 # (name, algo, agent hyperparameters over the paper's defaults)
 XAER_CASES = {
     "dqn": [("XADQN HOW+WHY", {}),
+            ("XADQN HOW+WHY, bf16", {"precision": "bf16"}),
             ("XADQN HOW+WHY, expected-value head", {"distributional": False})],
     "sac": [("XASAC HOW+WHY", {})],
 }
