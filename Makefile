@@ -18,13 +18,14 @@ $(VENV)/.dev: pyproject.toml
 	touch $(VENV)/.runtime $@
 
 # The main job: what the explainer says (xaer explain), then DQN-PER against XADQN HOW+WHY
-# on GridDrive-Medium (two runs in parallel, about 5 minutes here), scored side by side
-# and plotted. Runs already complete under runs/main are kept: delete it to train afresh.
+# on GridDrive-Medium (3 seeds each, two runs at a time, about 5 minutes here), scored side
+# by side and plotted. Complete runs under runs/main are kept: delete it to train afresh.
 MAIN_STEPS ?= 3e5
+MAIN_SEEDS ?= 3
 run: $(VENV)/.runtime
 	$(VENV)/bin/xaer explain --episodes 100
 	$(VENV)/bin/xaer grid --tasks xaer/GridDrive-Medium-v0 --algos dqn \
-		--variants baseline,how+why --seeds 1 --steps $(MAIN_STEPS) --workers 2 --root runs/main
+		--variants baseline,how+why --seeds $(MAIN_SEEDS) --steps $(MAIN_STEPS) --workers 2 --root runs/main
 	$(VENV)/bin/xaer table runs/main
 	$(VENV)/bin/xaer plot runs/main --out runs/main/curves.png
 
