@@ -75,3 +75,18 @@ def check_vector_options(
     if mode == AutoresetMode.DISABLED:
         raise ValueError(f"{name} supports NEXT_STEP and SAME_STEP autoreset")
     return int(num_envs), mode
+
+
+def step_outputs(obs: np.ndarray, same_step: bool) -> tuple[np.ndarray, ...]:
+    """Fresh output arrays a vector kernel fills in one step: rewards, terminated, truncated,
+    explanation masks, and (SAME_STEP only, else empty) final observations and their flags."""
+    n = obs.shape[0]
+    final_rows = n if same_step else 0
+    return (
+        np.empty(n, dtype=np.float64),
+        np.empty(n, dtype=np.bool_),
+        np.empty(n, dtype=np.bool_),
+        np.empty(n, dtype=np.uint64),
+        np.zeros((final_rows, *obs.shape[1:]), dtype=obs.dtype),
+        np.zeros(final_rows, dtype=np.bool_),
+    )

@@ -18,7 +18,12 @@ from gymnasium.vector.utils import batch_space
 
 from xaer.cultures import Culture, load_culture
 from xaer.envs import graphdrive_kernels as K
-from xaer.envs.episodes import check_vector_options, expand_seeds, start_episodes
+from xaer.envs.episodes import (
+    check_vector_options,
+    expand_seeds,
+    start_episodes,
+    step_outputs,
+)
 from xaer.envs.graphdrive import observation_layout
 from xaer.envs.graphdrive_render import render_frame
 
@@ -85,8 +90,6 @@ class GraphDriveVectorEnv(VectorEnv):
         self._episodes = np.zeros(n, dtype=np.int64)
         self._obs = np.zeros((n, t.obs_size), dtype=np.float32)
         self._pending = np.zeros(n, dtype=np.bool_)
-        self._empty_final = np.zeros((0, t.obs_size), dtype=np.float32)
-        self._no_final = np.zeros(0, dtype=np.bool_)
         self._started = False
 
     # -- API -----------------------------------------------------------------------------
@@ -130,18 +133,11 @@ class GraphDriveVectorEnv(VectorEnv):
         actions = self._check_actions(actions)
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        n = self.num_envs
-        rewards = np.empty(n, dtype=np.float64)
-        terminated = np.empty(n, dtype=np.bool_)
-        truncated = np.empty(n, dtype=np.bool_)
-        masks = np.empty(n, dtype=np.uint64)
         has_explanation = ~self._pending
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
-        if same_step:
-            final_obs = np.zeros_like(self._obs)
-            has_final = np.zeros(n, dtype=np.bool_)
-        else:
-            final_obs, has_final = self._empty_final, self._no_final
+        rewards, terminated, truncated, masks, final_obs, has_final = step_outputs(
+            self._obs, same_step
+        )
         t = self.tables
         K.step_batch(
             actions, same_step, self._pending, self._seed_keys, self._episodes, self._obs,

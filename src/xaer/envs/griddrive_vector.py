@@ -16,7 +16,12 @@ from gymnasium.vector.utils import batch_space
 
 from xaer.cultures import Culture, load_culture
 from xaer.envs import griddrive_kernels as k
-from xaer.envs.episodes import check_vector_options, expand_seeds, start_episodes
+from xaer.envs.episodes import (
+    check_vector_options,
+    expand_seeds,
+    start_episodes,
+    step_outputs,
+)
 from xaer.envs.griddrive import (
     N_ACTIONS,
     N_CELLS,
@@ -120,8 +125,6 @@ class GridDriveVectorEnv(VectorEnv):
         self._nb_codes = np.zeros((n, N_DIRECTIONS), dtype=np.int64)
         self._obs = np.zeros((n, size), dtype=np.float32)
         self._needs_reset = np.zeros(n, dtype=np.bool_)
-        self._empty_final = np.zeros((0, size), dtype=np.float32)
-        self._no_final = np.zeros(0, dtype=np.bool_)
         self._started = False
 
     # -- API -----------------------------------------------------------------------------
@@ -152,18 +155,11 @@ class GridDriveVectorEnv(VectorEnv):
         actions = self._check_actions(actions)
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        n = self.num_envs
-        rewards = np.empty(n, dtype=np.float64)
-        terminated = np.empty(n, dtype=np.bool_)
-        truncated = np.empty(n, dtype=np.bool_)
-        masks = np.empty(n, dtype=np.uint64)
-        has_explanation = np.empty(n, dtype=np.bool_)
+        has_explanation = np.empty(self.num_envs, dtype=np.bool_)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
-        if same_step:
-            final_obs = np.zeros_like(self._obs)
-            has_final = np.zeros(n, dtype=np.bool_)
-        else:
-            final_obs, has_final = self._empty_final, self._no_final
+        rewards, terminated, truncated, masks, final_obs, has_final = step_outputs(
+            self._obs, same_step
+        )
         k.step_all(
             actions, same_step, self._seed_keys, self._episodes, self._state, self._visited,
             self._trail, self._nb_codes, self._obs, self._needs_reset, rewards, terminated,
