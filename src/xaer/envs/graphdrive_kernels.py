@@ -485,6 +485,23 @@ def step_one(
     return result
 
 
+@nb.njit(cache=True, inline="always")
+def start_episode(
+    i: int, seed_keys: np.ndarray, episodes: np.ndarray, obs: np.ndarray, jxy: np.ndarray,
+    ends: np.ndarray, codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray,
+    vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray, stat: np.ndarray,
+    road_probs: np.ndarray, road_unless: np.ndarray, vehicle_probs: np.ndarray,
+    vehicle_unless: np.ndarray, n_road: int, n_vehicle: int,
+) -> None:
+    """Draw env ``i``'s episode ``episodes[i]`` of ``seed_keys[i]`` and write its first
+    observation."""
+    key = episode_key(seed_keys[i], episodes[i])
+    reset_env(i, key, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, road_probs,
+              road_unless, vehicle_probs, vehicle_unless)
+    observe_env(i, obs[i], jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, n_road,
+                n_vehicle)
+
+
 @nb.njit(cache=True)
 def reset_batch(
     indices: np.ndarray, seed_keys: np.ndarray, episodes: np.ndarray, obs: np.ndarray,
@@ -496,11 +513,9 @@ def reset_batch(
     """Reset the envs ``indices`` to episode ``episodes[i]`` of ``seed_keys[i]``."""
     for q in range(indices.shape[0]):
         i = indices[q]
-        key = episode_key(seed_keys[i], episodes[i])
-        reset_env(i, key, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, road_probs,
-                  road_unless, vehicle_probs, vehicle_unless)
-        observe_env(i, obs[i], jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, n_road,
-                    n_vehicle)
+        start_episode(i, seed_keys, episodes, obs, jxy, ends, codes, jroads, jdeg, vroad, vjunc,
+                      car, stat, road_probs, road_unless, vehicle_probs, vehicle_unless, n_road,
+                      n_vehicle)
 
 
 @nb.njit(cache=True)
@@ -519,11 +534,9 @@ def step_batch(
     for i in range(n):
         if pending[i]:
             episodes[i] += 1
-            key = episode_key(seed_keys[i], episodes[i])
-            reset_env(i, key, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat,
-                      road_probs, road_unless, vehicle_probs, vehicle_unless)
-            observe_env(i, obs[i], jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat,
-                        n_road, n_vehicle)
+            start_episode(i, seed_keys, episodes, obs, jxy, ends, codes, jroads, jdeg, vroad,
+                          vjunc, car, stat, road_probs, road_unless, vehicle_probs,
+                          vehicle_unless, n_road, n_vehicle)
             rewards[i] = 0.0
             terminated[i] = False
             truncated[i] = False
@@ -544,10 +557,8 @@ def step_batch(
                 final_obs[i, :] = obs[i, :]
                 has_final[i] = True
                 episodes[i] += 1
-                key = episode_key(seed_keys[i], episodes[i])
-                reset_env(i, key, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat,
-                          road_probs, road_unless, vehicle_probs, vehicle_unless)
-                observe_env(i, obs[i], jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat,
-                            n_road, n_vehicle)
+                start_episode(i, seed_keys, episodes, obs, jxy, ends, codes, jroads, jdeg,
+                              vroad, vjunc, car, stat, road_probs, road_unless, vehicle_probs,
+                              vehicle_unless, n_road, n_vehicle)
             else:
                 pending[i] = True
