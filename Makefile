@@ -18,7 +18,7 @@ $(VENV)/.dev: pyproject.toml
 	touch $(VENV)/.runtime $@
 
 # The main job: what the explainer says (xaer explain), then DQN-PER against XADQN HOW+WHY
-# on GridDrive-Medium (3 seeds each, two runs at a time, about 5 minutes here), scored side
+# on GridDrive-Medium (3 seeds each, two runs at a time, about 4 minutes here), scored side
 # by side and plotted. Complete runs under runs/main are kept: delete it to train afresh.
 MAIN_STEPS ?= 3e5
 MAIN_SEEDS ?= 3
