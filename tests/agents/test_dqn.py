@@ -200,6 +200,68 @@ def test_missing_weights_mean_uniform() -> None:
     )
 
 
+def autograd_gradients(agent: DQNAgent, b: dict) -> list[torch.Tensor]:
+    """The gradient of the weighted loss written plainly with the module's forward and autograd,
+    the definition the hand-written learner must equal."""
+    c = agent.config
+    obs, next_obs = torch.from_numpy(b["obs"]), torch.from_numpy(b["next_obs"])
+    action, rows = torch.from_numpy(b["action"]), torch.arange(len(b["obs"]))
+    reward, weights = torch.from_numpy(b["reward"]), torch.from_numpy(b["weights"])
+    discount = c["gamma"] * (1.0 - torch.from_numpy(b["terminated"]).float())
+    with torch.no_grad():
+        chooser = agent.q_net(next_obs) if c["double_q"] else agent.target_net(next_obs)
+        target_all = agent.target_net(next_obs)
+        if c["distributional"]:
+            next_action = (torch.softmax(chooser, -1) @ agent.support).argmax(1)
+            target = project_distribution(torch.softmax(target_all[rows, next_action], -1),
+                                          reward, discount, agent.support)
+        else:
+            next_action = chooser.squeeze(-1).argmax(1)
+            target = reward + discount * target_all[rows, next_action].squeeze(-1)
+    out = agent.q_net(obs)[rows, action]
+    if c["distributional"]:
+        per_sample = -(target * F.log_softmax(out, -1)).sum(-1)
+    else:
+        per_sample = F.smooth_l1_loss(out.squeeze(-1), target, reduction="none")
+    agent.q_net.zero_grad()
+    (weights * per_sample).mean().backward()
+    return grads(agent)
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+@pytest.mark.parametrize("double_q", [False, True])
+@pytest.mark.parametrize("distributional", [False, True])
+def test_hand_written_gradient_equals_autograd(dueling, double_q, distributional) -> None:
+    kw = {"dueling": dueling, "double_q": double_q, "distributional": distributional,
+          "max_grad_norm": 0.0, "hidden_sizes": (32, 16, 8), "v_min": -3.0, "v_max": 3.0}
+    w = np.random.default_rng(4).uniform(0.1, 1.0, 64).astype(np.float32)
+    b = batch(64, seed=5, weights=w, reward=np.random.default_rng(6).uniform(-2, 2, 64)
+              .astype(np.float32), terminated=np.arange(64) % 5 == 0)
+    manual, reference = small(**kw), small(**kw)
+    with torch.no_grad():  # a target network different from the online one
+        for p in reference.target_net.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    manual.target_net.load_state_dict(reference.target_net.state_dict())
+    expected = autograd_gradients(reference, b)
+    manual.learn(b, step=0)
+    for got, want in zip(grads(manual), expected, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-7)
+
+
+def test_bf16_gradient_is_close_to_fp32() -> None:
+    """bf16 keeps 8 significant bits in the matrix products: the gradient agrees with float32's
+    to a few parts in a hundred (the first layer sees bf16-rounded observations)."""
+    b = batch(256, seed=7, terminated=np.arange(256) % 7 == 0)
+    fp32, bf16 = small(max_grad_norm=0.0), small(max_grad_norm=0.0, precision="bf16")
+    fp32.learn(b, step=0)
+    bf16.learn(b, step=0)
+    for g32, g16 in zip(grads(fp32), grads(bf16), strict=True):
+        assert g16.dtype == torch.float32
+        cosine = F.cosine_similarity(g32.flatten(), g16.flatten(), dim=0)
+        assert cosine > 0.998
+        assert (g16 - g32).norm() <= 0.06 * g32.norm()
+
+
 # ---- target network and exploration -------------------------------------------------------
 def test_hard_target_copy_every_interval_env_steps() -> None:
     agent = small(target_update_interval=500)

@@ -94,9 +94,35 @@ def test_gaussian_actor_log_prob_matches_torch_distributions() -> None:
 
 
 @pytest.mark.parametrize("dueling", [False, True])
-def test_q_network_chosen_equals_indexed_forward(dueling: bool) -> None:
+def test_folded_head_equals_the_two_streams(dueling: bool) -> None:
     torch.manual_seed(0)
     net = QNetwork(5, 4, (16,), dueling=dueling, num_atoms=7)
-    obs, actions = torch.randn(12, 5), torch.randint(0, 4, (12,))
-    expected = net(obs)[torch.arange(12), actions]
-    torch.testing.assert_close(net.chosen(obs, actions), expected, rtol=1e-6, atol=1e-6)
+    obs = torch.randn(12, 5)
+    features = net.torso(obs)
+    advantage = net.advantage(features).view(12, 4, 7)
+    expected = advantage
+    if dueling:
+        expected = net.value(features)[:, None] + advantage - advantage.mean(1, keepdim=True)
+    torch.testing.assert_close(net(obs), expected, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+def test_head_gradient_is_the_chain_rule_of_the_fold(dueling: bool) -> None:
+    torch.manual_seed(0)
+    net = QNetwork(5, 4, (16,), dueling=dueling, num_atoms=7)
+    weight, bias = net.head()
+    weight_grad, bias_grad = torch.randn_like(weight), torch.randn_like(bias)
+    ((weight * weight_grad).sum() + (bias * bias_grad).sum()).backward()
+    expected = [p.grad for p in (net.advantage, net.value)[: 1 + dueling] for p in p.parameters()]
+    got = net.head_gradient(weight_grad, bias_grad)
+    for g, e in zip(got, expected, strict=True):
+        torch.testing.assert_close(g, e)
+
+
+def test_streams_at_other_weights_equal_a_network_holding_them() -> None:
+    torch.manual_seed(0)
+    a = QNetwork(5, 4, (16, 8), dueling=True, num_atoms=3)
+    b = QNetwork(5, 4, (16, 8), dueling=True, num_atoms=3)
+    obs = torch.randn(6, 5)
+    with torch.no_grad():
+        torch.testing.assert_close(a.streams(obs, b.compute_weights())[1], b(obs))

@@ -204,14 +204,6 @@ class Agent(abc.ABC):
         """One gradient step on a replay batch; returns the per-sample |TD error| (B,) float64."""
 
     # ---- shared helpers ------------------------------------------------------------------
-    def _low_precision(self) -> contextlib.AbstractContextManager:
-        """The context the learner's network passes run in: bfloat16 autocast of the matrix
-        products when the ``precision`` option is "bf16" (weights, gradients and optimiser
-        state stay float32), otherwise nothing."""
-        if self.config.get("precision", "fp32") == "bf16":
-            return torch.autocast(self.device.type, dtype=torch.bfloat16)
-        return contextlib.nullcontext()
-
     def _obs_tensor(self, obs: np.ndarray, name: str = "obs") -> torch.Tensor:
         """(N, *obs_shape) array → (N, obs_dim) float32 tensor, without a copy when possible."""
         array = np.asarray(obs)

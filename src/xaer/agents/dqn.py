@@ -118,6 +118,7 @@ class DQNAgent(Agent):
         self.target_net.load_state_dict(self.q_net.state_dict())
         self.target_net.requires_grad_(False)
         self._target_period = 0
+        self._compute_dtype = torch.bfloat16 if c["precision"] == "bf16" else torch.float32
 
     def _optimizers_built(self) -> None:
         c = self.config
@@ -125,6 +126,7 @@ class DQNAgent(Agent):
         self.optimizer = torch.optim.Adam(
             self.q_net.parameters(), lr=c["learning_rate"], fused=True
         )
+        self._compute: dict[QNetwork, tuple[tuple[int, ...], list[torch.Tensor]]] = {}
 
     def _modules(self) -> dict[str, nn.Module]:
         return {"q_net": self.q_net, "target_net": self.target_net}
@@ -184,7 +186,12 @@ class DQNAgent(Agent):
         return np.where(explore, random_actions, greedy)
 
     def learn(self, batch: Any, step: int) -> np.ndarray:
-        """One gradient step; returns |TD error| (or the cross-entropy if distributional)."""
+        """One gradient step; returns |TD error| (or the cross-entropy if distributional).
+
+        The passes and the gradient are written out by hand (``_gradient_step``) rather than
+        taken through autograd: the online network sees ``obs`` and ``next_obs`` in one batched
+        pass, and only the ``obs`` half is back-propagated. Tests pin it to autograd.
+        """
         c = self.config
         obs, action, reward, next_obs, not_done, weights = self._common_tensors(batch)
         size = obs.shape[0]
@@ -195,44 +202,15 @@ class DQNAgent(Agent):
         if size and (action.min() < 0 or action.max() >= self.n_actions):
             raise ValueError(f"batch action outside Discrete({self.n_actions})")
         action_t = torch.from_numpy(action).to(self.device, torch.int64)
-        rows = torch.arange(size, device=self.device)
-        discount = c["gamma"] * not_done
 
         with torch.no_grad():
-            if c["double_q"]:  # the online network picks, the target network values
-                with self._low_precision():
-                    next_all = self.q_net(next_obs)
-                next_action = self._expected(next_all).argmax(dim=1)
-                with self._low_precision():
-                    target_out = self.target_net.chosen(next_obs, next_action)
-            else:
-                with self._low_precision():
-                    target_all = self.target_net(next_obs)
-                next_action = self._expected(target_all).argmax(dim=1)
-                target_out = target_all[rows, next_action]
-            if c["distributional"]:
-                next_probs = torch.softmax(target_out, dim=-1)
-                target = project_distribution(next_probs, reward, discount, self.support)
-            else:
-                target = reward + discount * target_out.squeeze(-1)
-
-        with self._low_precision():
-            out = self.q_net.chosen(obs, action_t)  # (B, atoms), float32 in every precision
-        if c["distributional"]:
-            per_sample = -(target * F.log_softmax(out, dim=-1)).sum(dim=-1)
-            loss = (weights * per_sample).mean()
-            td_error = per_sample.detach()
-            q_taken = torch.softmax(out.detach(), dim=-1) @ self.support
-        else:
-            q_taken = out.squeeze(-1)
-            loss = (weights * F.smooth_l1_loss(q_taken, target, reduction="none")).mean()
-            td_error = (q_taken.detach() - target).abs()
-
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+            loss, td_error, q_taken = self._gradient_step(
+                obs, action_t, reward, next_obs, c["gamma"] * not_done, weights
+            )
         if c["max_grad_norm"] > 0:
             nn.utils.clip_grad_norm_(self.q_net.parameters(), c["max_grad_norm"], foreach=True)
         self.optimizer.step()
+        self._compute.pop(self.q_net, None)
         self.gradient_steps += 1
 
         period = int(step) // c["target_update_interval"]
@@ -242,8 +220,95 @@ class DQNAgent(Agent):
 
         self.metrics = {
             "loss": loss.item(),
-            "q_mean": q_taken.detach().mean().item(),
+            "q_mean": q_taken.mean().item(),
             "td_error_mean": td_error.mean().item(),
             "epsilon": self.epsilon(step),
         }
         return self._td_errors(td_error)
+
+    # ---- the learner's passes ---------------------------------------------------------------
+    def _compute_weights(self, net: QNetwork) -> list[torch.Tensor]:
+        """``net``'s weights as the learner uses them (folded head, compute precision), cached
+        until a parameter changes: in-place writes (target copies, ``load_state_dict``, edits by
+        hand) bump the version counters; the fused Adam step does not, so ``learn`` drops the
+        online network's entry itself."""
+        versions = tuple(p._version for p in net.parameters())
+        cached = self._compute.get(net)
+        if cached is None or cached[0] != versions:
+            cached = (versions, net.compute_weights(self._compute_dtype))
+            self._compute[net] = cached
+        return cached[1]
+
+    def _gradient_step(
+        self,
+        obs: torch.Tensor,
+        action: torch.Tensor,
+        reward: torch.Tensor,
+        next_obs: torch.Tensor,
+        discount: torch.Tensor,
+        weights: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Set the online network's ``.grad`` to the gradient of the weighted loss; return the
+        loss, the per-sample TD errors and the chosen actions' expected values."""
+        c = self.config
+        size, dtype = obs.shape[0], self._compute_dtype
+        rows = torch.arange(size, device=obs.device)
+        online = self._compute_weights(self.q_net)
+        both = torch.cat([obs, next_obs]) if c["double_q"] else obs
+        activations, logits = self.q_net.streams(both.to(dtype), online)
+        _, target_logits = self.target_net.streams(
+            next_obs.to(dtype), self._compute_weights(self.target_net)
+        )
+        # Double Q: the online network picks the next action, the target network values it.
+        chooser = logits[size:] if c["double_q"] else target_logits
+        next_action = self._expected(chooser.float()).argmax(dim=1)
+        target_out = target_logits[rows, next_action].float()
+
+        out = logits[rows, action].float()  # (B, K): the first B rows are obs
+        if c["distributional"]:
+            target_dist = project_distribution(
+                torch.softmax(target_out, dim=-1), reward, discount, self.support
+            )
+            log_probs = F.log_softmax(out, dim=-1)
+            td_error = -(target_dist * log_probs).sum(dim=-1)
+            loss = (weights * td_error).mean()
+            probs = torch.softmax(out, dim=-1)
+            q_taken = probs @ self.support
+            # d/d logits of −Σ t·log softmax(logits) = softmax·Σt − t
+            grad_out = probs * target_dist.sum(dim=-1, keepdim=True) - target_dist
+            grad_out *= (weights / size)[:, None]
+        else:
+            q_taken = out.squeeze(-1)
+            td = q_taken - (reward + discount * target_out.squeeze(-1))
+            loss = (weights * F.smooth_l1_loss(td, torch.zeros_like(td), reduction="none")).mean()
+            td_error = td.abs()
+            grad_out = (td.clamp(-1.0, 1.0) * weights / size)[:, None]
+        self._backward(online, activations, grad_out, action)
+        return loss, td_error, q_taken
+
+    def _backward(
+        self,
+        weights: list[torch.Tensor],
+        activations: list[torch.Tensor],
+        grad_out: torch.Tensor,
+        action: torch.Tensor,
+    ) -> None:
+        """Back-propagate ``grad_out`` (B, K), the loss gradient of the taken actions' logits,
+        through the first B rows of ``activations`` into the online parameters' ``.grad``."""
+        size, dtype = grad_out.shape[0], self._compute_dtype
+        grad_logits = grad_out.new_zeros(size, self.n_actions, grad_out.shape[1])
+        grad_logits[torch.arange(size, device=grad_out.device), action] = grad_out
+        grad = grad_logits.view(size, -1).to(dtype)
+        head_bias = grad_out.new_zeros(self.n_actions, grad_out.shape[1])
+        head_bias.index_add_(0, action, grad_out)
+        head = [grad.t() @ activations[-1][:size], head_bias.view(-1)]
+        grad = grad @ weights[-2]
+        torso: list[torch.Tensor] = []
+        for i in reversed(range(len(activations) - 1)):
+            grad = torch.ops.aten.threshold_backward(grad, activations[i + 1][:size], 0)
+            torso[:0] = [grad.t() @ activations[i][:size], grad.sum(dim=0, dtype=torch.float32)]
+            if i > 0:
+                grad = grad @ weights[2 * i]
+        head = self.q_net.head_gradient(head[0].float(), head[1])
+        for param, value in zip(self.q_net.parameters(), torso + head, strict=True):
+            param.grad = value.float()

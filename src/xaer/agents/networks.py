@@ -29,8 +29,9 @@ class QNetwork(nn.Module):
     With ``num_atoms == 1`` the single "logit" is the Q value itself; otherwise the logits of a
     categorical return distribution over ``num_atoms`` fixed atoms (C51). With ``dueling``, a
     state-value stream V and an advantage stream A are combined as ``V + A - mean_a A`` (per atom
-    for the distributional case), which identifies V and A. The heads' outputs are cast to
-    float32, so under bfloat16 autocast only the matrix products run in bfloat16.
+    for the distributional case), which identifies V and A. All three are linear in the last
+    hidden layer, so the combination is evaluated as one linear head with folded weights
+    (``head``): one matrix product instead of two plus a reduction and a broadcast.
     """
 
     def __init__(
@@ -50,24 +51,56 @@ class QNetwork(nn.Module):
         self.advantage = nn.Linear(width, n_actions * num_atoms)
         self.value = nn.Linear(width, num_atoms) if dueling else None
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        features = self.torso(obs)
-        advantage = self.advantage(features).float().view(-1, self.n_actions, self.num_atoms)
+    def head(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Weight (n_actions·num_atoms, width) and bias of the logits as one linear map of the
+        last hidden layer: ``A_a + V − mean_b A_b`` folded into the weights (dueling) or ``A``."""
+        weight, bias = self.advantage.weight, self.advantage.bias
         if self.value is None:
-            return advantage
-        value = self.value(features).float().view(-1, 1, self.num_atoms)
-        return advantage + (value - advantage.mean(dim=1, keepdim=True))  # one full-size add
+            return weight, bias
+        shape = (self.n_actions, self.num_atoms, -1)
+        w = weight.view(shape)
+        w = w + (self.value.weight - w.mean(dim=0)).unsqueeze(0)
+        b = bias.view(shape[:2])
+        b = b + (self.value.bias - b.mean(dim=0)).unsqueeze(0)
+        return w.reshape(weight.shape), b.reshape(bias.shape)
 
-    def chosen(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """``forward(obs)[arange(B), actions]`` (B, num_atoms), combining the dueling streams
-        only for the chosen actions (cheaper, forward and backward)."""
-        features = self.torso(obs)
-        advantage = self.advantage(features).float().view(-1, self.n_actions, self.num_atoms)
-        rows = torch.arange(advantage.shape[0], device=advantage.device)
-        taken = advantage[rows, actions]
+    def head_gradient(
+        self, weight_grad: torch.Tensor, bias_grad: torch.Tensor
+    ) -> list[torch.Tensor]:
+        """The gradients of the advantage (and value) parameters from those of ``head()``'s
+        folded weight and bias: the fold's chain rule, for a hand-written backward pass."""
         if self.value is None:
-            return taken
-        return self.value(features).float() + taken - advantage.mean(dim=1)
+            return [weight_grad, bias_grad]
+        w = weight_grad.view(self.n_actions, self.num_atoms, -1)
+        b = bias_grad.view(self.n_actions, self.num_atoms)
+        return [(w - w.mean(dim=0)).view_as(weight_grad), (b - b.mean(dim=0)).view_as(bias_grad),
+                w.sum(dim=0), b.sum(dim=0)]
+
+    def compute_weights(self, dtype: torch.dtype = torch.float32) -> list[torch.Tensor]:
+        """The torso's weights and biases and the folded head, detached, in ``dtype``: what
+        ``streams`` needs to evaluate the network outside autograd."""
+        with torch.no_grad():
+            torso = [p.detach().to(dtype) for p in self.torso.parameters()]
+            return torso + [t.detach().to(dtype) for t in self.head()]
+
+    def streams(
+        self, x: torch.Tensor, weights: Sequence[torch.Tensor] | None = None
+    ) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """The torso's activations ``[x, h1, …]`` and the logits (N, n_actions, num_atoms),
+        computed with ``weights`` as ``compute_weights`` lays them out (default: this
+        network's own parameters, differentiable)."""
+        if weights is None:
+            weights = [*self.torso.parameters(), *self.head()]
+        activations = [x]
+        for i in range(len(self.torso) // 2):
+            w, b = weights[2 * i], weights[2 * i + 1]
+            activations.append(torch.addmm(b, activations[-1], w.t()).relu_())
+        w, b = weights[-2], weights[-1]
+        logits = torch.addmm(b, activations[-1], w.t())
+        return activations, logits.view(len(x), self.n_actions, self.num_atoms)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.streams(obs)[1].float()
 
 
 class EnsembleLinear(nn.Module):
