@@ -90,6 +90,7 @@ def learner_cap(algo: str, env_id: str, threads: int | None, agent: dict | None 
 
     if threads is not None:
         torch.set_num_threads(threads)
+    torch.set_flush_denormal(True)  # as xaer's training loop does
     env = gym.make(env_id)
     model = make_agent(algo, env.observation_space, env.action_space, seed=0, **(agent or {}))
     rng = np.random.default_rng(0)

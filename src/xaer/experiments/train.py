@@ -208,13 +208,20 @@ def resume(run_dir: str | Path, stop_at: int | None = None,
 
 def _build(config: TrainConfig, envs: gym.vector.VectorEnv, labels: tuple[str, ...]
            ) -> tuple[Any, Any]:
-    """The agent and the replay buffer of a resolved config (errors before any file)."""
+    """The agent and the replay buffer of a resolved config (errors before any file).
+
+    Training sets torch's CPU to flush denormal floats to zero, for the whole process: Adam's
+    moment estimates of parameters whose gradient stays zero (inputs that are never on) decay
+    into the denormal range, where x86 arithmetic is about 100 times slower (seen as a 4×
+    slower optimiser step within a few thousand updates).
+    """
     import torch
 
     from xaer.agents import make_agent
 
     if config.threads is not None:
         torch.set_num_threads(config.threads)
+    torch.set_flush_denormal(True)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     agent = make_agent(config.algo, obs_space, act_space, seed=config.seed,
                        device=config.device, **config.agent)
