@@ -67,6 +67,12 @@ def resolve_options(
     return config
 
 
+def _all_finite(array: np.ndarray) -> bool:
+    """No NaN or infinity in ``array``. A finite sum proves it in one pass; a sum that is not
+    finite (a bad value, or an overflow of finite ones) is settled element by element."""
+    return bool(np.isfinite(array.sum())) or bool(np.isfinite(array).all())
+
+
 def require(condition: bool, message: str) -> None:
     """Raise ``ValueError(message)`` unless ``condition``."""
     if not condition:
@@ -238,7 +244,7 @@ class Agent(abc.ABC):
         for name, value in (("obs", obs), ("reward", reward), ("next_obs", next_obs),
                             ("weights", weights), ("action", action)):
             array = np.asarray(value) if value is not None else None
-            if array is not None and array.dtype.kind == "f" and not np.isfinite(array).all():
+            if array is not None and array.dtype.kind == "f" and not _all_finite(array):
                 raise ValueError(f"batch {name} contains NaN or infinite values")
         obs_t = self._obs_tensor(obs, "batch obs")
         size = obs_t.shape[0]

@@ -77,9 +77,9 @@ class DQNAgent(Agent):
     target copy every ``target_update_interval`` environment steps, ε-greedy exploration from
     ``epsilon_start`` to ``epsilon_end`` linearly over ``epsilon_decay_steps`` steps, and
     gradient-norm clipping at ``max_grad_norm`` (0 disables it; 40 is RLlib's DQN default).
-    ``precision="bf16"`` runs the learner's network passes under bfloat16 autocast (about 1.6×
-    more gradient steps/s on a CPU with AMX); weights, gradients, Adam's state, the losses and
-    the TD errors stay float32, and ``act`` stays float32.
+    ``precision="bf16"`` runs the network's matrix products (learner and ``act``) on bfloat16
+    copies of the weights, with float32 accumulation (about 1.5× more env steps/s on a CPU with
+    AMX); the weights, gradients, Adam's state, the losses and the TD errors stay float32.
     """
 
     algo = "dqn"
@@ -155,14 +155,16 @@ class DQNAgent(Agent):
             return out.squeeze(-1)
         return torch.softmax(out, dim=-1) @ self.support
 
-    def _q_values(self, net: QNetwork, obs: torch.Tensor) -> torch.Tensor:
-        """Expected action values (B, n_actions)."""
-        return self._expected(net(obs))
+    def _q_values(self, obs: torch.Tensor) -> torch.Tensor:
+        """Expected action values (B, n_actions) of the online network, float32, computed as
+        the learner computes them (folded head, compute precision)."""
+        weights = self._compute_weights(self.q_net)
+        return self._expected(self.q_net.streams(obs.to(self._compute_dtype), weights)[1].float())
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Expected Q values (N, n_actions) of the online network, for inspection and logging."""
-        with torch.inference_mode():
-            return self._q_values(self.q_net, self._obs_tensor(obs)).cpu().numpy()
+        with torch.no_grad():
+            return self._q_values(self._obs_tensor(obs)).cpu().numpy()
 
     def act(self, obs: np.ndarray, step: int, deterministic: bool = False) -> np.ndarray:
         """ε-greedy actions (N,) int64; ``deterministic`` is greedy and draws no random numbers.
@@ -179,8 +181,8 @@ class DQNAgent(Agent):
             random_actions = self.np_random.integers(self.n_actions, size=n)
         if explore.all():
             return random_actions
-        with torch.inference_mode():
-            greedy = self._q_values(self.q_net, obs_t).argmax(dim=1).cpu().numpy()
+        with torch.no_grad():
+            greedy = self._q_values(obs_t).argmax(dim=1).cpu().numpy()
         if random_actions is None:
             return greedy
         return np.where(explore, random_actions, greedy)
