@@ -298,9 +298,9 @@ class DQNAgent(Agent):
         """Back-propagate ``grad_out`` (B, K), the loss gradient of the taken actions' logits,
         through the first B rows of ``activations`` into the online parameters' ``.grad``."""
         size, dtype = grad_out.shape[0], self._compute_dtype
-        grad_logits = grad_out.new_zeros(size, self.n_actions, grad_out.shape[1])
-        grad_logits[torch.arange(size, device=grad_out.device), action] = grad_out
-        grad = grad_logits.view(size, -1).to(dtype)
+        grad_logits = grad_out.new_zeros(size, self.n_actions, grad_out.shape[1], dtype=dtype)
+        grad_logits[torch.arange(size, device=grad_out.device), action] = grad_out.to(dtype)
+        grad = grad_logits.view(size, -1)
         head_bias = grad_out.new_zeros(self.n_actions, grad_out.shape[1])
         head_bias.index_add_(0, action, grad_out)
         head = [grad.t() @ activations[-1][:size], head_bias.view(-1)]
@@ -311,6 +311,6 @@ class DQNAgent(Agent):
             torso[:0] = [grad.t() @ activations[i][:size], grad.sum(dim=0, dtype=torch.float32)]
             if i > 0:
                 grad = grad @ weights[2 * i]
-        head = self.q_net.head_gradient(head[0].float(), head[1])
+        head = self.q_net.head_gradient(*head)
         for param, value in zip(self.q_net.parameters(), torso + head, strict=True):
             param.grad = value.float()

@@ -23,6 +23,13 @@ def mlp(in_dim: int, hidden_sizes: Sequence[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def _fold(advantage: torch.Tensor, value: torch.Tensor, n_actions: int) -> torch.Tensor:
+    """``A_a + V − mean_b A_b`` for one head parameter: ``advantage`` (n_actions·K, …) and
+    ``value`` (K, …)."""
+    per_action = advantage.view(n_actions, *value.shape)
+    return (per_action + (value - per_action.mean(dim=0)).unsqueeze(0)).view(advantage.shape)
+
+
 class QNetwork(nn.Module):
     """Action values for a discrete action space, as logits of shape (B, n_actions, num_atoms).
 
@@ -57,31 +64,30 @@ class QNetwork(nn.Module):
         weight, bias = self.advantage.weight, self.advantage.bias
         if self.value is None:
             return weight, bias
-        shape = (self.n_actions, self.num_atoms, -1)
-        w = weight.view(shape)
-        w = w + (self.value.weight - w.mean(dim=0)).unsqueeze(0)
-        b = bias.view(shape[:2])
-        b = b + (self.value.bias - b.mean(dim=0)).unsqueeze(0)
-        return w.reshape(weight.shape), b.reshape(bias.shape)
+        return (_fold(weight, self.value.weight, self.n_actions),
+                _fold(bias, self.value.bias, self.n_actions))
 
     def head_gradient(
         self, weight_grad: torch.Tensor, bias_grad: torch.Tensor
     ) -> list[torch.Tensor]:
-        """The gradients of the advantage (and value) parameters from those of ``head()``'s
-        folded weight and bias: the fold's chain rule, for a hand-written backward pass."""
+        """The gradients of the advantage (and value) parameters, float32, from those of
+        ``head()``'s folded weight and bias: the fold's chain rule, for a hand-written backward
+        pass (the value's gradient is the sum over actions, the advantage's the deviation)."""
         if self.value is None:
-            return [weight_grad, bias_grad]
-        w = weight_grad.view(self.n_actions, self.num_atoms, -1)
-        b = bias_grad.view(self.n_actions, self.num_atoms)
-        return [(w - w.mean(dim=0)).view_as(weight_grad), (b - b.mean(dim=0)).view_as(bias_grad),
-                w.sum(dim=0), b.sum(dim=0)]
+            return [weight_grad.float(), bias_grad.float()]
+        grads = []
+        for grad in (weight_grad, bias_grad):
+            per_action = grad.float().view(self.n_actions, self.num_atoms, *grad.shape[1:])
+            total = per_action.sum(dim=0)
+            grads.append((per_action - total / self.n_actions).view(grad.shape))
+            grads.append(total)
+        return [grads[0], grads[2], grads[1], grads[3]]
 
     def compute_weights(self, dtype: torch.dtype = torch.float32) -> list[torch.Tensor]:
         """The torso's weights and biases and the folded head, detached, in ``dtype``: what
         ``streams`` needs to evaluate the network outside autograd."""
         with torch.no_grad():
-            torso = [p.detach().to(dtype) for p in self.torso.parameters()]
-            return torso + [t.detach().to(dtype) for t in self.head()]
+            return [p.detach().to(dtype) for p in (*self.torso.parameters(), *self.head())]
 
     def streams(
         self, x: torch.Tensor, weights: Sequence[torch.Tensor] | None = None
