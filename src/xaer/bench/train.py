@@ -24,7 +24,9 @@ TASKS = {"dqn": "xaer/GridDrive-Hard-v0", "sac": "xaer/GraphDrive-Hard-v0"}
 XAER_CASES = {
     "dqn": [("XADQN HOW+WHY", {}),
             ("XADQN HOW+WHY, bf16", {"precision": "bf16"}),
-            ("XADQN HOW+WHY, expected-value head", {"distributional": False})],
+            ("XADQN HOW+WHY, expected-value head", {"distributional": False}),
+            ("XADQN HOW+WHY, SB3's network (plain 256-256)",
+             {"dueling": False, "double_q": False, "distributional": False})],
     "sac": [("XASAC HOW+WHY", {})],
 }
 SB3_NAMES = {"dqn": "SB3 DQN", "sac": "SB3 SAC"}
