@@ -77,9 +77,9 @@ class DQNAgent(Agent):
     target copy every ``target_update_interval`` environment steps, ε-greedy exploration from
     ``epsilon_start`` to ``epsilon_end`` linearly over ``epsilon_decay_steps`` steps, and
     gradient-norm clipping at ``max_grad_norm`` (0 disables it; 40 is RLlib's DQN default).
-    ``precision="bf16"`` runs the network's matrix products (learner and ``act``) on bfloat16
-    copies of the weights, with float32 accumulation (about 1.5× more env steps/s on a CPU with
-    AMX); the weights, gradients, Adam's state, the losses and the TD errors stay float32.
+    ``precision="bf16"`` runs the learner's matrix products on bfloat16 copies of the weights,
+    with float32 accumulation (about 1.4× more env steps/s on a CPU with AMX); the weights,
+    gradients, Adam's state, the losses, the TD errors and ``act`` stay float32.
     """
 
     algo = "dqn"
@@ -156,10 +156,10 @@ class DQNAgent(Agent):
         return torch.softmax(out, dim=-1) @ self.support
 
     def _q_values(self, obs: torch.Tensor) -> torch.Tensor:
-        """Expected action values (B, n_actions) of the online network, float32, computed as
-        the learner computes them (folded head, compute precision)."""
-        weights = self._compute_weights(self.q_net)
-        return self._expected(self.q_net.streams(obs.to(self._compute_dtype), weights)[1].float())
+        """Expected action values (B, n_actions) of the online network, in float32 whatever
+        the learner's precision: a bfloat16 logit near 5 is only good to ±0.02, enough to
+        flip the greedy choice between close action values."""
+        return self._expected(self.q_net(obs))
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Expected Q values (N, n_actions) of the online network, for inspection and logging."""
