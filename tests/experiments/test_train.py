@@ -7,7 +7,7 @@ import pytest
 
 from xaer.experiments import runs
 from xaer.experiments.config import ConfigError, TrainConfig
-from xaer.experiments.train import TrainError, main, resume, train
+from xaer.experiments.train import TrainError, denormals_flushed, main, resume, train
 
 SMALL = {"hidden_sizes": [32, 32]}
 
@@ -65,6 +65,18 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path):
     for net, params in a["agent"]["networks"].items():
         for key, value in params.items():
             assert value.equal(b["agent"]["networks"][net][key]), (net, key)
+
+
+def test_denormals_flushed_during_training_only(tmp_path):
+    """The loop flushes denormals (Adam slows 4× on them) and leaves the process as it was."""
+    seen = []
+    assert not denormals_flushed()
+    part = train(cartpole(), tmp_path / "run", stop_at=400,
+                 callback=lambda steps: seen.append(denormals_flushed()))
+    assert seen and all(seen) and not denormals_flushed()
+    resume(part, callback=lambda steps: seen.append(denormals_flushed()))
+    assert all(seen) and not denormals_flushed()
+    assert np.float32(1e-40) * np.float32(1.0) > 0  # subnormals are back for everyone else
 
 
 def test_resume_after_rows_written_past_the_checkpoint(tmp_path):

@@ -89,10 +89,10 @@ def learner_cap(algo: str, env_id: str, threads: int | None, agent: dict | None 
 
     import xaer  # noqa: F401 - registers the xaer/ ids
     from xaer.agents import make_agent
+    from xaer.experiments.train import flush_denormals
 
     if threads is not None:
         torch.set_num_threads(threads)
-    torch.set_flush_denormal(True)  # as xaer's training loop does
     env = gym.make(env_id)
     model = make_agent(algo, env.observation_space, env.action_space, seed=0, **(agent or {}))
     rng = np.random.default_rng(0)
@@ -103,13 +103,15 @@ def learner_cap(algo: str, env_id: str, threads: int | None, agent: dict | None 
              "terminated": np.zeros(batch_size, np.float32),
              "weights": np.ones(batch_size, np.float32)}
     step = 20_000  # past every exploration warm-up
-    for _ in range(3):
-        model.learn(batch, step)
-    start = time.perf_counter()
-    for _ in range(repeats):
-        model.learn(batch, step)
+    with flush_denormals():  # as xaer's training loop does
+        for _ in range(3):
+            model.learn(batch, step)
+        start = time.perf_counter()
+        for _ in range(repeats):
+            model.learn(batch, step)
+        seconds = time.perf_counter() - start
     env.close()
-    return train_every * repeats / (time.perf_counter() - start)
+    return train_every * repeats / seconds
 
 
 def time_sb3(algo: str, env_id: str, steps: int, learning_starts: int,

@@ -25,7 +25,7 @@ import random
 import signal
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -155,6 +155,29 @@ def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
 # -- the loop --------------------------------------------------------------------------------
 
 
+def denormals_flushed() -> bool:
+    """Whether the CPU flushes denormal floats to zero in this thread (probed, since torch
+    offers only a setter)."""
+    return bool(np.float32(1e-40) * np.float32(1.0) == 0.0)
+
+
+@contextmanager
+def flush_denormals() -> Iterator[None]:
+    """Within the block, flush denormal floats to zero (``torch.set_flush_denormal``), then
+    restore the previous state. Adam's moment estimates of parameters whose gradient stays
+    zero (inputs that are never on) decay into the denormal range, where x86 arithmetic is
+    about 100 times slower: without this the optimiser step became 4× slower within a few
+    thousand updates on GridDrive."""
+    import torch
+
+    before = denormals_flushed()
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(before)
+
+
 def train(config: TrainConfig, run_dir: str | Path | None = None,
           stop_at: int | None = None, callback: Callback | None = None) -> Path:
     """Train one run from scratch into ``run_dir`` (default ``runs/<name>``); return it.
@@ -186,7 +209,8 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
     run_dir = _new_run_dir(resolved) if run_dir is None else Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     runs.write_config(run_dir, resolved)
-    return _loop(resolved, run_dir, envs, labels, agent, buffer, None, stop_at, callback)
+    with flush_denormals():
+        return _loop(resolved, run_dir, envs, labels, agent, buffer, None, stop_at, callback)
 
 
 def resume(run_dir: str | Path, stop_at: int | None = None,
@@ -203,25 +227,19 @@ def resume(run_dir: str | Path, stop_at: int | None = None,
     envs = restore_envs(checkpoint.get("envs"), run_dir)
     labels = explanation_labels(envs)
     agent, buffer = _build(config, envs, labels)
-    return _loop(config, run_dir, envs, labels, agent, buffer, checkpoint, stop_at, callback)
+    with flush_denormals():
+        return _loop(config, run_dir, envs, labels, agent, buffer, checkpoint, stop_at, callback)
 
 
 def _build(config: TrainConfig, envs: gym.vector.VectorEnv, labels: tuple[str, ...]
            ) -> tuple[Any, Any]:
-    """The agent and the replay buffer of a resolved config (errors before any file).
-
-    Training sets torch's CPU to flush denormal floats to zero, for the whole process: Adam's
-    moment estimates of parameters whose gradient stays zero (inputs that are never on) decay
-    into the denormal range, where x86 arithmetic is about 100 times slower (seen as a 4×
-    slower optimiser step within a few thousand updates).
-    """
+    """The agent and the replay buffer of a resolved config (errors before any file)."""
     import torch
 
     from xaer.agents import make_agent
 
     if config.threads is not None:
         torch.set_num_threads(config.threads)
-    torch.set_flush_denormal(True)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     agent = make_agent(config.algo, obs_space, act_space, seed=config.seed,
                        device=config.device, **config.agent)
