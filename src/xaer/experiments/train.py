@@ -164,10 +164,11 @@ def denormals_flushed() -> bool:
 @contextmanager
 def flush_denormals() -> Iterator[None]:
     """Within the block, flush denormal floats to zero (``torch.set_flush_denormal``), then
-    restore the previous state. Adam's moment estimates of parameters whose gradient stays
-    zero (inputs that are never on) decay into the denormal range, where x86 arithmetic is
-    about 100 times slower: without this the optimiser step became 4× slower within a few
-    thousand updates on GridDrive."""
+    restore the calling thread's previous state. Adam's moment estimates of parameters whose
+    gradient stays zero (inputs that are never on) decay into the denormal range, where x86
+    arithmetic is about 100 times slower: without this the optimiser step became 4× slower
+    within a few thousand updates on GridDrive. The setting is per thread and new threads
+    inherit it, so torch's worker threads started inside the block keep it afterwards."""
     import torch
 
     before = denormals_flushed()
@@ -189,27 +190,27 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
     """
     if run_dir is not None and (Path(run_dir) / runs.CONFIG).exists():
         raise TrainError(f"{run_dir} already holds a run; resume it or pick another folder")
-    envs = make_envs(config.env_id, config.num_envs, config.env_kwargs)
-    try:
-        labels = explanation_labels(envs)
-        algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
-        from xaer.agents import DEFAULTS
+    with flush_denormals():  # from before torch's worker threads start: they inherit it
+        envs = make_envs(config.env_id, config.num_envs, config.env_kwargs)
+        try:
+            labels = explanation_labels(envs)
+            algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
+            from xaer.agents import DEFAULTS
 
-        resolved = config.resolved(algo, DEFAULTS[algo])
-        if resolved.replay in NEEDS_EXPLANATIONS and not labels:
-            raise TrainError(
-                f"replay {resolved.replay!r} clusters by explanation, but {config.env_id} "
-                "emits none (its vector env has no explanation_labels); use replay 'how', "
-                "'none', 'per' or 'uniform'"
-            )
-        agent, buffer = _build(resolved, envs, labels)
-    except BaseException:
-        envs.close()
-        raise
-    run_dir = _new_run_dir(resolved) if run_dir is None else Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    runs.write_config(run_dir, resolved)
-    with flush_denormals():
+            resolved = config.resolved(algo, DEFAULTS[algo])
+            if resolved.replay in NEEDS_EXPLANATIONS and not labels:
+                raise TrainError(
+                    f"replay {resolved.replay!r} clusters by explanation, but {config.env_id} "
+                    "emits none (its vector env has no explanation_labels); use replay 'how', "
+                    "'none', 'per' or 'uniform'"
+                )
+            agent, buffer = _build(resolved, envs, labels)
+        except BaseException:
+            envs.close()
+            raise
+        run_dir = _new_run_dir(resolved) if run_dir is None else Path(run_dir)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        runs.write_config(run_dir, resolved)
         return _loop(resolved, run_dir, envs, labels, agent, buffer, None, stop_at, callback)
 
 
@@ -224,10 +225,10 @@ def resume(run_dir: str | Path, stop_at: int | None = None,
     if runs.is_complete(run_dir):
         return run_dir
     checkpoint = runs.load_checkpoint(run_dir, config)
-    envs = restore_envs(checkpoint.get("envs"), run_dir)
-    labels = explanation_labels(envs)
-    agent, buffer = _build(config, envs, labels)
     with flush_denormals():
+        envs = restore_envs(checkpoint.get("envs"), run_dir)
+        labels = explanation_labels(envs)
+        agent, buffer = _build(config, envs, labels)
         return _loop(config, run_dir, envs, labels, agent, buffer, checkpoint, stop_at, callback)
 
 
