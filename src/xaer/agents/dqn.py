@@ -126,7 +126,8 @@ class DQNAgent(Agent):
         self.optimizer = torch.optim.Adam(
             self.q_net.parameters(), lr=c["learning_rate"], fused=True
         )
-        self._compute: dict[QNetwork, tuple[tuple[int, ...], list[torch.Tensor]]] = {}
+        self._compute: dict[tuple[QNetwork, torch.dtype],
+                            tuple[tuple[int, ...], list[torch.Tensor]]] = {}
 
     def _modules(self) -> dict[str, nn.Module]:
         return {"q_net": self.q_net, "target_net": self.target_net}
@@ -159,7 +160,8 @@ class DQNAgent(Agent):
         """Expected action values (B, n_actions) of the online network, in float32 whatever
         the learner's precision: a bfloat16 logit near 5 is only good to ±0.02, enough to
         flip the greedy choice between close action values."""
-        return self._expected(self.q_net(obs))
+        weights = self._compute_weights(self.q_net, torch.float32)
+        return self._expected(self.q_net.streams(obs, weights)[1])
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Expected Q values (N, n_actions) of the online network, for inspection and logging."""
@@ -212,7 +214,8 @@ class DQNAgent(Agent):
         if c["max_grad_norm"] > 0:
             nn.utils.clip_grad_norm_(self.q_net.parameters(), c["max_grad_norm"], foreach=True)
         self.optimizer.step()
-        self._compute.pop(self.q_net, None)
+        for key in [key for key in self._compute if key[0] is self.q_net]:
+            del self._compute[key]
         self.gradient_steps += 1
 
         period = int(step) // c["target_update_interval"]
@@ -229,16 +232,19 @@ class DQNAgent(Agent):
         return self._td_errors(td_error)
 
     # ---- the learner's passes ---------------------------------------------------------------
-    def _compute_weights(self, net: QNetwork) -> list[torch.Tensor]:
-        """``net``'s weights as the learner uses them (folded head, compute precision), cached
-        until a parameter changes: in-place writes (target copies, ``load_state_dict``, edits by
-        hand) bump the version counters; the fused Adam step does not, so ``learn`` drops the
-        online network's entry itself."""
+    def _compute_weights(
+        self, net: QNetwork, dtype: torch.dtype | None = None
+    ) -> list[torch.Tensor]:
+        """``net``'s weights with the head folded, in ``dtype`` (default the learner's
+        precision), cached until a parameter changes: in-place writes (target copies,
+        ``load_state_dict``, edits by hand) bump the version counters; the fused Adam step
+        does not, so ``learn`` drops the online network's entries itself."""
+        key = (net, dtype or self._compute_dtype)
         versions = tuple(p._version for p in net.parameters())
-        cached = self._compute.get(net)
+        cached = self._compute.get(key)
         if cached is None or cached[0] != versions:
-            cached = (versions, net.compute_weights(self._compute_dtype))
-            self._compute[net] = cached
+            cached = (versions, net.compute_weights(key[1]))
+            self._compute[key] = cached
         return cached[1]
 
     def _gradient_step(
