@@ -76,7 +76,10 @@ def check_invariants(buf):
     assert set(free.tolist()) == set(np.nonzero(buf._stamp < 0)[0].tolist())
     assert (summary[:words] == (buf._free[n_sum:] != 0)).all() and not summary[words:].any()
     assert buf._ctr[3] == int((size > 0).sum())
-    if buf.scheme != "none":
+    if buf.scheme != "none" and buf.eviction == "reference":
+        stats = buf.cluster_stats()
+        assert (stats["S_min"], stats["S_max"]) == (int(buf._ctr[6]), int(buf._ctr[7]))
+    elif buf.scheme != "none":
         s_min, s_max = spec_bounds(n_slots, int((size > 0).sum()), buf.xi)
         assert size.max(initial=0) <= s_max
         stats = buf.cluster_stats()

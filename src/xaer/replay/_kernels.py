@@ -13,10 +13,12 @@ lowest-priority drop the ring stays packed at ``head = 0`` and removals fill the
 last position. Empty leaves hold 0 in the sum tree and +inf in the min tree.
 
 Counters (``ctr``): the free-slot cursor, free slots, stored transitions, non-empty
-clusters, next stamp, words of the free bitset. Free slots form a two-level bitset (summary
-words, then one bit per slot); an insertion takes the first free slot at or after the cursor,
-so insertions sweep the storage forward: the slots ahead of the cursor hold the oldest
-transitions, mostly evicted already, and the storage writes stay nearly sequential.
+clusters, next stamp, words of the free bitset, and the (S_min, S_max) in force under the
+reference eviction rule (which recomputes them only when a cluster appears or empties).
+Free slots form a two-level bitset (summary words, then one bit per slot); an insertion
+takes the first free slot at or after the cursor, so insertions sweep the storage forward:
+the slots ahead of the cursor hold the oldest transitions, mostly evicted already, and the
+storage writes stay nearly sequential.
 Every stored slot carries the stamp (insertion number) of its transition, -1 when free; a
 sampled index is ``stamp * capacity + slot``, so an update whose stamp no longer matches
 refers to an evicted transition and is ignored.
@@ -30,7 +32,8 @@ import numba as nb
 import numpy as np
 from numba.cpython.unsafe.numbers import trailing_zeros
 
-FREE_HEAD, FREE_COUNT, TOTAL, NONEMPTY, NEXT_STAMP, FREE_WORDS = 0, 1, 2, 3, 4, 5
+FREE_HEAD, FREE_COUNT, TOTAL, NONEMPTY, NEXT_STAMP, FREE_WORDS, REF_SMIN, REF_SMAX = range(8)
+N_COUNTERS = 8
 CHOICE_MIN, CHOICE_MAX, CHOICE_RANDOM = 0, 1, 2
 DROP_OLDEST, DROP_LOWEST = 0, 1
 PRIO_SUM, PRIO_AVG, PRIO_WEIGHTED_AVG, PRIO_UNIFORM = 0, 1, 2, 3
@@ -335,6 +338,81 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, boun
 
 
 @nb.njit(cache=True)
+def _resize_reference(capacity, xi, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+                      slot_cluster, slot_pos, free_stack, ctr):
+    """The reference rule's bounds update, run when a cluster appears or empties: new bounds
+    over the non-empty clusters; only if S_max changed, clusters above it are trimmed and
+    both bounds stored (an unchanged S_max keeps the old S_min too, as the authors' code)."""
+    s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, True)
+    if s_max == ctr[REF_SMAX]:
+        return
+    _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
+          slot_pos, free_stack, ctr)
+    ctr[REF_SMIN] = s_min
+    ctr[REF_SMAX] = s_max
+
+
+@nb.njit(cache=True)
+def add_kernel_reference(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, xi,
+                         capacity, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+                         slot_cluster, slot_pos, free_stack, ctr, out_slot, out_index, out_keep):
+    """Insert a batch under the paper's reference eviction rule, one transition at a time.
+
+    If the target cluster holds the stored S_max, or the buffer is full, the oldest (or
+    lowest-priority) transition among the clusters holding at least the stored S_min leaves,
+    whichever cluster it is in (so the target may overshoot S_max); then the transition joins
+    its cluster. The bounds are recomputed (``_resize_reference``) only when a cluster empties
+    or appears. Same room requirement and outputs as ``add_kernel``."""
+    n_clusters = size.shape[0]
+    given = prio.shape[0] > 0
+    b = out_slot.shape[0]
+    for i in range(b):
+        p = prio[i] if given else default_p
+        lo = cand_ptr[i]
+        if cand_ptr[i + 1] - lo == 1:
+            c = cand_ids[lo]
+        else:
+            c = _choose(cand_ids[lo:cand_ptr[i + 1]], choice_u[i], choice, size)
+        if size[c] >= ctr[REF_SMAX] or ctr[TOTAL] >= capacity:
+            victim = -1
+            best = INF
+            for d in range(n_clusters):
+                if size[d] >= ctr[REF_SMIN] and size[d] > 0:
+                    if drop == DROP_OLDEST:
+                        key = float(stamp[pos_slot[off[d] + head[d]]])
+                    else:
+                        key = min_t[2 * off[d] + 1]
+                    if key < best:
+                        best = key
+                        victim = d
+            _evict(victim, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+                   slot_cluster, slot_pos, free_stack, ctr, True)
+            if size[victim] == 0:
+                ctr[NONEMPTY] -= 1
+                _resize_reference(capacity, xi, drop, sum_t, min_t, pos_slot, off, cap, head,
+                                  size, stamp, slot_cluster, slot_pos, free_stack, ctr)
+        slot = _pop_free(free_stack, ctr)
+        cp = cap[c]
+        k = (head[c] + size[c]) % cp
+        pos_slot[off[c] + k] = slot
+        slot_pos[slot] = k
+        slot_cluster[slot] = c
+        stamp[slot] = ctr[NEXT_STAMP]
+        out_index[i] = ctr[NEXT_STAMP] * capacity + slot
+        ctr[NEXT_STAMP] += 1
+        _set_leaf(sum_t, min_t, 2 * off[c], cp, k, p, p)
+        size[c] += 1
+        ctr[TOTAL] += 1
+        out_slot[i] = slot
+        if size[c] == 1:
+            ctr[NONEMPTY] += 1
+            _resize_reference(capacity, xi, drop, sum_t, min_t, pos_slot, off, cap, head,
+                              size, stamp, slot_cluster, slot_pos, free_stack, ctr)
+    for i in range(b):
+        out_keep[i] = stamp[out_slot[i]] * capacity + out_slot[i] == out_index[i]
+
+
+@nb.njit(cache=True)
 def cluster_weights(sum_t, min_t, off, size, mode, s_min, w):
     """Unnormalised cluster weights ``w_c`` into ``w``; returns (their sum, P_min), P_min
     being the smallest joint probability P(c)·P(τ|c) over all stored transitions."""
@@ -566,6 +644,28 @@ def how_labels(hist, hist_len, reward):
             total -= np.float64(hist[hist_len + j]) if j < 0 else np.float64(reward[j])
             n = window
         out[i] = 0 if r * n > total else 1
+    return out
+
+
+@nb.njit(cache=True)
+def how_labels_decay(stats, window, reward):
+    """HOW cluster of each reward under the reference's decaying mean, updating ``stats``
+    (count, mean) in place: once ``window`` values are in, the count shrinks by
+    (window-1)/window before each push; the reward is pushed, then compared with the mean."""
+    b = reward.shape[0]
+    out = np.empty(b, dtype=np.int64)
+    n = stats[0]
+    mean = stats[1]
+    shrink = (window - 1) / window
+    for i in range(b):
+        if int(n) >= window:
+            n *= shrink
+        r = np.float64(reward[i])
+        mean += (r - mean) / (n + 1.0)
+        n += 1.0
+        out[i] = 0 if r > mean else 1
+    stats[0] = n
+    stats[1] = mean
     return out
 
 

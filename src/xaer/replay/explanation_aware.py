@@ -21,7 +21,14 @@ class XAReplayBuffer(PrioritizedReplayBuffer):
     largest (``"max"``) or a random one. ``xi`` (ξ >= 1) sets the size bounds
     ``S_min = floor(max(1, N/(C·ξ)))``, ``S_max = ceil(min(N, S_min + (ξ-1)·C·S_min))`` over
     C non-empty clusters; ``drop`` says which transition leaves first (``"oldest"`` or
-    ``"lowest_priority"``). Clusters are drawn by ``cluster_priority``: ``"sum"`` (Σp),
+    ``"lowest_priority"``). ``eviction="bounded"`` (default) keeps every cluster within those
+    bounds as stated above: a cluster at S_max loses its own oldest. ``eviction="reference"``
+    is the paper's public code exactly: a cluster at S_max or a full buffer loses the oldest
+    transition among the clusters holding at least S_min, wherever it is (so a cluster can
+    overshoot S_max), and the bounds are recomputed only when a cluster appears or empties
+    (and S_min only when S_max changes). ``how_mean``: ``"window"`` (the mean of the last
+    ``how_window`` rewards) or ``"decay"`` (the reference code's decaying running mean).
+    Clusters are drawn by ``cluster_priority``: ``"sum"`` (Σp),
     ``"avg"`` (Σp/size), ``"weighted_avg"`` (avg × min(1, size/S_min)) or ``None``
     (uniform, the "sans simplicity" ablation); transitions inside by priority. Weights are
     ``(P_min / (P(c)·P(τ|c))) ** beta`` with P_min the smallest joint probability stored.
@@ -56,8 +63,10 @@ class XAReplayBuffer(PrioritizedReplayBuffer):
         drop: str = "oldest",
         labels: Sequence[str] | None = None,
         seed: int | None = None,
+        eviction: str = "bounded",
+        how_mean: str = "window",
     ) -> None:
         self._setup(observation_space, action_space, capacity, seed, scheme=scheme, xi=xi,
                     alpha=alpha, beta=beta, eps=eps, cluster_priority=cluster_priority,
                     cluster_choice=cluster_choice, how_window=how_window, drop=drop,
-                    labels=labels)
+                    labels=labels, eviction=eviction, how_mean=how_mean)

@@ -19,6 +19,8 @@ CLUSTER_PRIORITIES = {"sum": K.PRIO_SUM, "avg": K.PRIO_AVG,
                       "weighted_avg": K.PRIO_WEIGHTED_AVG, None: K.PRIO_UNIFORM}
 CLUSTER_CHOICES = {"min": K.CHOICE_MIN, "max": K.CHOICE_MAX, "random": K.CHOICE_RANDOM}
 DROPS = {"oldest": K.DROP_OLDEST, "lowest_priority": K.DROP_LOWEST}
+EVICTIONS = ("bounded", "reference")
+HOW_MEANS = ("window", "decay")
 HOW_NAMES = ("better", "worse")
 _MIN_CAP = 16
 _NO_HOW = np.zeros(0, dtype=np.int64)
@@ -70,11 +72,13 @@ class PrioritizedReplayBuffer(BaseBuffer):
     ) -> None:
         self._setup(observation_space, action_space, capacity, seed, scheme="none", xi=1.0,
                     alpha=alpha, beta=beta, eps=eps, cluster_priority="sum",
-                    cluster_choice="min", how_window=256, drop="oldest", labels=None)
+                    cluster_choice="min", how_window=256, drop="oldest", labels=None,
+                    eviction="bounded", how_mean="window")
 
     # ------------------------------------------------------------------ construction
     def _setup(self, observation_space, action_space, capacity, seed, *, scheme, xi, alpha,
-               beta, eps, cluster_priority, cluster_choice, how_window, drop, labels) -> None:
+               beta, eps, cluster_priority, cluster_choice, how_window, drop, labels,
+               eviction, how_mean) -> None:
         self.scheme = _choose_option(scheme, SCHEMES, "scheme")
         self.xi = _check_real(xi, "xi", 1.0)
         self.alpha = _check_real(alpha, "alpha", 0.0)
@@ -85,6 +89,8 @@ class PrioritizedReplayBuffer(BaseBuffer):
         self.cluster_choice = _choose_option(cluster_choice, CLUSTER_CHOICES, "cluster_choice")
         self.how_window = check_positive_int(how_window, "how_window")
         self.drop = _choose_option(drop, DROPS, "drop")
+        self.eviction = _choose_option(eviction, EVICTIONS, "eviction")
+        self.how_mean = _choose_option(how_mean, HOW_MEANS, "how_mean")
         self.labels = self._check_labels(labels)
         super().__init__(observation_space, action_space, capacity, seed)
         n = self.capacity
@@ -105,8 +111,11 @@ class PrioritizedReplayBuffer(BaseBuffer):
         summary = np.zeros(n_sum * 64, dtype=np.bool_)
         summary[:words] = True
         self._free[:n_sum] = np.packbits(summary, bitorder="little").view(np.uint64)
-        self._ctr = np.array([0, n, 0, 0, 0, words], dtype=np.int64)
+        self._ctr = np.zeros(K.N_COUNTERS, dtype=np.int64)
+        self._ctr[[K.FREE_COUNT, K.FREE_WORDS, K.REF_SMIN, K.REF_SMAX]] = (n, words, 1, n)
+        self._reference = self._bounded and self.eviction == "reference"
         self._how_rewards = np.zeros(self.how_window, dtype=np.float32)
+        self._how_stats = np.zeros(2, dtype=np.float64)  # decaying mean: (count, mean)
         self._how_len = 0
         self._max_priority = 1.0
         self._label_names: list[str] = []
@@ -239,13 +248,20 @@ class PrioritizedReplayBuffer(BaseBuffer):
             ptr[i + 1] = len(ids)
         return ptr, np.asarray(ids, dtype=np.int64), fresh, False
 
-    def _how(self, reward: np.ndarray) -> np.ndarray:
-        """HOW cluster (0 better, 1 worse) of each reward.
+    def _how(self, reward: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """HOW cluster (0 better, 1 worse) of each reward, and the decaying mean's state
+        after them (``how_mean="decay"``; committed by ``add`` once the batch is stored).
 
-        The running mean of a transition covers the last ``how_window`` rewards added, its
-        own included, so "better" means above the mean of the previous ``how_window - 1``.
-        Float32 rewards summed in float64 make the comparison exact."""
-        return K.how_labels(self._how_rewards, self._how_len, reward)
+        ``"window"``: the running mean of a transition covers the last ``how_window`` rewards
+        added, its own included, so "better" means above the mean of the previous
+        ``how_window - 1``; float32 rewards summed in float64 make the comparison exact.
+        ``"decay"``: the reference code's running mean, whose count shrinks by
+        (w-1)/w per reward once w = ``how_window`` rewards are in (an exponential average
+        with rate 1/w from then on), the reward's own value included."""
+        if self.how_mean == "decay":
+            stats = self._how_stats.copy()
+            return K.how_labels_decay(stats, self.how_window, reward), stats
+        return K.how_labels(self._how_rewards, self._how_len, reward), None
 
     # ------------------------------------------------------------------ arena
     def _resize(self, new_cap: np.ndarray) -> None:
@@ -346,9 +362,9 @@ class PrioritizedReplayBuffer(BaseBuffer):
             if not np.all(np.isfinite(prio)) or np.any(prio <= 0):
                 raise ValueError("priorities must be finite and positive")
         fresh: list[str] = []
-        how = None
+        how = how_stats = None
         if self._how_on:
-            how = self._how(arrays[2])
+            how, how_stats = self._how(arrays[2])
         if self._why_on:
             ptr, ids, fresh, done = self._label_candidates(explanations, b, how)
             if how is not None and not done:
@@ -367,13 +383,22 @@ class PrioritizedReplayBuffer(BaseBuffer):
         slots = np.empty(b, dtype=np.int64)
         indices = np.empty(b, dtype=np.int64)
         keep = np.empty(b, dtype=np.bool_)
-        K.add_kernel(ptr, ids, choice_u, prio, self._max_priority, self._choice_code,
-                     self._drop_code, self._bounded, self.xi, self.capacity, self._sum_t,
-                     self._min_t, self._pos_slot, self._off, self._cap, self._head, self._size,
-                     self._stamp, self._slot_cluster, self._slot_pos, self._free, self._ctr,
-                     slots, indices, keep)
+        if self._reference:
+            K.add_kernel_reference(
+                ptr, ids, choice_u, prio, self._max_priority, self._choice_code,
+                self._drop_code, self.xi, self.capacity, self._sum_t, self._min_t,
+                self._pos_slot, self._off, self._cap, self._head, self._size, self._stamp,
+                self._slot_cluster, self._slot_pos, self._free, self._ctr, slots, indices, keep)
+        else:
+            K.add_kernel(ptr, ids, choice_u, prio, self._max_priority, self._choice_code,
+                         self._drop_code, self._bounded, self.xi, self.capacity, self._sum_t,
+                         self._min_t, self._pos_slot, self._off, self._cap, self._head,
+                         self._size, self._stamp, self._slot_cluster, self._slot_pos,
+                         self._free, self._ctr, slots, indices, keep)
         self._write(slots, keep, *arrays)
-        if how is not None:
+        if how_stats is not None:
+            self._how_stats[:] = how_stats
+        elif how is not None:
             self._how_len = K.how_push(self._how_rewards, self._how_len, arrays[2])
         if priorities is not None:
             self._max_priority = max(self._max_priority, float(prio.max()))
@@ -383,6 +408,8 @@ class PrioritizedReplayBuffer(BaseBuffer):
 
     # ------------------------------------------------------------------ sample / update
     def _bounds(self) -> tuple[int, int]:
+        if self._reference:
+            return int(self._ctr[K.REF_SMIN]), int(self._ctr[K.REF_SMAX])
         return K.bounds(int(self._ctr[K.NONEMPTY]) if self._bounded else 1, self.capacity,
                         self.xi, self._bounded)
 
@@ -467,7 +494,8 @@ class PrioritizedReplayBuffer(BaseBuffer):
         return {**super()._config(), "scheme": self.scheme, "xi": self.xi, "alpha": self.alpha,
                 "eps": self.eps, "cluster_priority": self.cluster_priority,
                 "cluster_choice": self.cluster_choice, "how_window": self.how_window,
-                "drop": self.drop, "labels": None if self.labels is None else list(self.labels)}
+                "drop": self.drop, "eviction": self.eviction, "how_mean": self.how_mean,
+                "labels": None if self.labels is None else list(self.labels)}
 
     def _scalars(self) -> dict[str, Any]:
         return {"beta": self._beta, "how_len": self._how_len, "max_priority": self._max_priority,
