@@ -40,10 +40,14 @@ class ReplayBuffer(BaseBuffer):
     def __len__(self) -> int:
         return self._size
 
-    def add(self, obs, action, reward, next_obs, terminated, explanations=None) -> np.ndarray:
+    def add(self, obs, action, reward, next_obs, terminated, explanations=None,
+            priorities=None) -> np.ndarray:
         """Store a batch of transitions (leading dimension B); ``explanations`` is accepted
-        for interface compatibility and ignored. Returns the indices of the new transitions."""
+        for interface compatibility and ignored, ``priorities`` must be None (uniform replay
+        has none). Returns the indices of the new transitions."""
         del explanations
+        if priorities is not None:
+            raise ValueError("uniform replay has no priorities; pass priorities=None")
         arrays = self._check_transitions(obs, action, reward, next_obs, terminated)
         b = arrays[0].shape[0]
         n = self.capacity
