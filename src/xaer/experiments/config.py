@@ -8,6 +8,7 @@ that depend on the algorithm (ξ, the agent's hyperparameters) are filled in by
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -21,6 +22,11 @@ REPLAYS = ("uniform", "per", "none", "how", "why", "how+why")
 CLUSTER_PRIORITIES = ("sum", "avg", "weighted_avg", None)
 CLUSTER_CHOICES = ("min", "max", "random")
 DROPS = ("oldest", "lowest_priority")
+EVICTIONS = ("bounded", "reference")
+HOW_MEANS = ("window", "decay")
+INSERT_PRIORITIES = ("max", "computed", "one")
+TIMEOUTS = ("bootstrap", "terminal")
+PRESETS = ("modern", "paper")
 # Table I's variants: name -> (replay scheme, cluster priority strategy).
 VARIANTS: dict[str, tuple[str, str | None]] = {
     "baseline": ("none", "sum"),
@@ -31,8 +37,27 @@ VARIANTS: dict[str, tuple[str, str | None]] = {
 }
 # Replay schemes that cluster by the environment's explanation labels.
 NEEDS_EXPLANATIONS = ("why", "how+why")
-# SPEC §5: ξ per algorithm (the cluster size proportion of the XAER buffer).
+# The paper's ξ per algorithm (the cluster size proportion of the XAER buffer).
 XI_DEFAULTS = {"dqn": 1.0, "td3": 1.0, "sac": 3.0}
+
+# Settings a preset decides when the config leaves them unset (None). "modern" is xaer's
+# default; "paper" is what the authors' public code ran (see docs/reproduction.md for the
+# source of each value). ``insert_priority`` of the paper preset depends on the replay
+# scheme (RLlib's PER baseline inserts with priority 1, the XAER buffer with the new
+# transition's computed TD error); DQN's network and clipping are agent hyperparameters.
+PRESET_FIELDS: dict[str, dict[str, Any]] = {
+    "modern": {"num_envs": 64, "eviction": "bounded", "how_mean": "window",
+               "insert_priority": "max", "timeouts": "bootstrap"},
+    "paper": {"num_envs": 1, "eviction": "reference", "how_mean": "decay",
+              "insert_priority": "computed", "timeouts": "terminal"},
+}
+PRESET_AGENT: dict[str, dict[str, dict[str, Any]]] = {
+    "modern": {},
+    "paper": {"dqn": {"activation": "tanh", "head_hidden": [256], "max_grad_norm": 0.0}},
+}
+
+
+_log = logging.getLogger("xaer.config")
 
 
 class ConfigError(ValueError):
@@ -41,11 +66,15 @@ class ConfigError(ValueError):
 
 @dataclass
 class TrainConfig:
-    """Every setting of one training run (SPEC §5 defaults; see docs/training.md).
+    """Every setting of one training run (the paper's defaults; see docs/training.md).
 
     ``algo=None`` picks DQN for discrete action spaces and SAC for continuous ones when the
     environment is built; ``variant`` (a Table I name) sets ``replay`` and
-    ``cluster_priority`` together, and is otherwise derived from them.
+    ``cluster_priority`` together, and is otherwise derived from them. ``preset``
+    (``"modern"`` or ``"paper"``) fills the settings left unset (None): ``num_envs``,
+    ``eviction``, ``how_mean``, ``insert_priority``, ``timeouts`` and, for DQN, the network
+    and gradient clipping; a value given explicitly wins over the preset (and a warning says
+    so when it contradicts it).
     """
 
     env_id: str
@@ -54,7 +83,8 @@ class TrainConfig:
     variant: str | None = None
     seed: int = 0
     total_steps: int = 40_000_000
-    num_envs: int = 64
+    preset: str = "modern"
+    num_envs: int | None = None
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     buffer_size: int = 2**14
     learning_starts: int = 2**14
@@ -69,6 +99,10 @@ class TrainConfig:
     cluster_choice: str = "min"
     how_window: int = 256
     drop: str = "oldest"
+    eviction: str | None = None
+    how_mean: str | None = None
+    insert_priority: str | None = None
+    timeouts: str | None = None
     agent: dict[str, Any] = field(default_factory=dict)
     log_interval: int = 10_000
     checkpoint_interval: int = 1_000_000
@@ -103,8 +137,18 @@ class TrainConfig:
             )
         _choice("cluster_choice", self.cluster_choice, CLUSTER_CHOICES)
         _choice("drop", self.drop, DROPS)
+        _choice("preset", self.preset, PRESETS)
+        for name, choices in (("eviction", EVICTIONS), ("how_mean", HOW_MEANS),
+                              ("insert_priority", INSERT_PRIORITIES), ("timeouts", TIMEOUTS)):
+            if getattr(self, name) is not None:
+                _choice(name, getattr(self, name), choices)
+        if self.replay == "uniform" and self.insert_priority not in (None, "max"):
+            raise ConfigError(f"insert_priority {self.insert_priority!r} needs a prioritised "
+                              "replay; uniform replay has no priorities")
         _integer("seed", self.seed, minimum=0)
-        for name in ("total_steps", "num_envs", "buffer_size", "batch_size", "train_every",
+        if self.num_envs is not None:
+            _integer("num_envs", self.num_envs, minimum=1)
+        for name in ("total_steps", "buffer_size", "batch_size", "train_every",
                      "gradient_steps", "how_window", "log_interval", "checkpoint_interval"):
             _integer(name, getattr(self, name), minimum=1)
         _integer("learning_starts", self.learning_starts, minimum=0)
@@ -175,8 +219,34 @@ class TrainConfig:
             values["variant"] = variant_name(replay, values["cluster_priority"])
         return TrainConfig(**values)
 
+    def with_preset(self, warn: bool = True) -> TrainConfig:
+        """A copy with the variant named and every setting the preset decides filled in
+        (explicit values kept; with ``warn``, each one that contradicts the preset is
+        logged)."""
+        values = dataclasses.asdict(self.with_variant())
+        for name, value in self.preset_values().items():
+            given = values[name]
+            if given is None:
+                values[name] = value
+            elif warn and given != value and self.preset != "modern":
+                _log.warning("preset %r sets %s=%r; the explicit %s=%r is used",
+                             self.preset, name, value, name, given)
+        return TrainConfig(**values)
+
+    def preset_values(self) -> dict[str, Any]:
+        """The top-level settings this config's preset gives (``insert_priority`` of the
+        paper preset: 1 for the PER baseline, computed for the XAER schemes)."""
+        values = dict(PRESET_FIELDS[self.preset])
+        replay = self.with_variant().replay
+        if replay == "uniform":
+            values["insert_priority"] = "max"
+        elif self.preset == "paper" and replay in ("none", "per"):
+            values["insert_priority"] = "one"
+        return values
+
     def resolved(self, algo: str, agent_defaults: Mapping[str, Any]) -> TrainConfig:
-        """The full config of a run of ``algo``: variant, ξ and hyperparameters filled in.
+        """The full config of a run of ``algo``: variant, preset, ξ and hyperparameters filled
+        in (explicit agent hyperparameters win over the preset's).
 
         ``agent_defaults`` are the agent's defaults (``xaer.agents.DEFAULTS[algo]``); keys of
         ``self.agent`` that are not among them are an error.
@@ -196,12 +266,18 @@ class TrainConfig:
                     f"agent hyperparameter {name}={self.agent[name]!r} differs from the "
                     f"config's {name}={getattr(self, name)!r}; set it once, at the top level"
                 )
-        values = dataclasses.asdict(self.with_variant())
+        values = dataclasses.asdict(self.with_preset())
         values["algo"] = algo
         if values["xi"] is None:
             values["xi"] = XI_DEFAULTS[algo]
+        preset_agent = PRESET_AGENT[self.preset].get(algo, {})
+        for name, value in preset_agent.items():
+            if name in self.agent and self.agent[name] != value:
+                _log.warning("preset %r sets %s hyperparameter %s=%r; the explicit %s=%r is "
+                             "used", self.preset, algo, name, value, name, self.agent[name])
         values["agent"] = {
             **dict(agent_defaults),
+            **preset_agent,
             **{k: coerce_like(v, agent_defaults[k]) for k, v in self.agent.items()},
         }
         for name in _SHARED_WITH_AGENT:

@@ -147,8 +147,8 @@ def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
         observation_space, action_space, scheme=config.replay, xi=config.xi,
         alpha=config.alpha, beta=config.beta, eps=config.eps,
         cluster_priority=config.cluster_priority, cluster_choice=config.cluster_choice,
-        how_window=config.how_window, drop=config.drop,
-        labels=tuple(labels) if labels else None, **common,
+        how_window=config.how_window, drop=config.drop, eviction=config.eviction,
+        how_mean=config.how_mean, labels=tuple(labels) if labels else None, **common,
     )
 
 
@@ -191,7 +191,8 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
     if run_dir is not None and (Path(run_dir) / runs.CONFIG).exists():
         raise TrainError(f"{run_dir} already holds a run; resume it or pick another folder")
     with flush_denormals():  # from before torch's worker threads start: they inherit it
-        envs = make_envs(config.env_id, config.num_envs, config.env_kwargs)
+        num_envs = config.with_preset(warn=False).num_envs
+        envs = make_envs(config.env_id, num_envs, config.env_kwargs)
         try:
             labels = explanation_labels(envs)
             algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
@@ -255,6 +256,8 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
 
     n, n_labels = config.num_envs, len(labels)
     masks_needed = config.replay in NEEDS_EXPLANATIONS
+    timeouts_terminal = config.timeouts == "terminal"
+    insert_priorities = _insert_priorities(config, agent)
     label_bits = np.arange(n_labels, dtype=np.uint64)
 
     if checkpoint is None:
@@ -325,8 +328,11 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
                 done = np.logical_or(terminated, truncated)
                 real_next_obs = _with_final_obs(next_obs, infos, done)
                 masks = infos["explanation"] if n_labels else None
-                buffer.add(obs, actions, rewards, real_next_obs, terminated,
-                           explanations=masks if masks_needed else None)
+                stored_done = done if timeouts_terminal else terminated
+                buffer.add(obs, actions, rewards, real_next_obs, stored_done,
+                           explanations=masks if masks_needed else None,
+                           priorities=insert_priorities(obs, actions, rewards, real_next_obs,
+                                                        stored_done))
                 obs = next_obs
                 steps_done += n
 
@@ -392,6 +398,28 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
                 bar.close()
             envs.close()
     return run_dir
+
+
+def _insert_priorities(config: TrainConfig, agent: Any) -> Callable[..., np.ndarray | None]:
+    """The priorities new transitions enter the buffer with, per ``insert_priority``:
+    ``"max"`` leaves them to the buffer (the largest so far), ``"one"`` gives 1 (RLlib's PER),
+    ``"computed"`` gives ``(|δ| + eps) ** alpha`` from the agent's TD errors of the new
+    transitions under its current networks, in one batched pass (the authors' XAER)."""
+    if config.insert_priority == "one":
+        return lambda obs, *rest: np.ones(len(rest[1]), dtype=np.float64)
+    if config.insert_priority != "computed":
+        return lambda *transition: None
+
+    from xaer.replay import ReplayBatch
+
+    def computed(obs: Any, action: Any, reward: Any, next_obs: Any, done: Any) -> np.ndarray:
+        ones = np.ones(len(reward), dtype=np.float32)
+        batch = ReplayBatch(obs, action, reward, next_obs, done, ones,
+                            np.zeros(len(reward), dtype=np.int64))
+        td = np.abs(np.asarray(agent.td_errors(batch), dtype=np.float64))
+        return (td + config.eps) ** config.alpha
+
+    return computed
 
 
 def _with_final_obs(next_obs: Any, infos: dict[str, Any], done: np.ndarray) -> Any:
