@@ -126,3 +126,71 @@ def test_streams_at_other_weights_equal_a_network_holding_them() -> None:
     obs = torch.randn(6, 5)
     with torch.no_grad():
         torch.testing.assert_close(a.streams(obs, b.compute_weights())[1], b(obs))
+
+
+def test_activation_is_taken_from_the_option() -> None:
+    """Same seed, same parameters: only the torso's nonlinearity differs, and it is tanh."""
+    torch.manual_seed(0)
+    relu = QNetwork(5, 4, (16, 8), dueling=True, num_atoms=3)
+    torch.manual_seed(0)
+    tanh = QNetwork(5, 4, (16, 8), dueling=True, num_atoms=3, activation="tanh")
+    for p, q in zip(relu.parameters(), tanh.parameters(), strict=True):
+        assert torch.equal(p, q)
+    obs = torch.randn(6, 5)
+    assert not torch.allclose(relu(obs), tanh(obs))
+    h = torch.tanh(tanh.torso[2](torch.tanh(tanh.torso[0](obs))))
+    advantage = tanh.advantage(h).view(6, 4, 3)
+    expected = tanh.value(h)[:, None] + advantage - advantage.mean(1, keepdim=True)
+    torch.testing.assert_close(tanh(obs), expected)
+    with pytest.raises(ValueError, match="activation must be one of relu, tanh, got 'sigmoid'"):
+        QNetwork(5, 4, (16,), dueling=True, num_atoms=3, activation="sigmoid")
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+def test_head_hidden_layers_are_per_stream_relu_layers(dueling: bool) -> None:
+    torch.manual_seed(0)
+    net = QNetwork(5, 4, (16,), dueling=dueling, num_atoms=3, activation="tanh",
+                   head_hidden=(12, 10))
+    obs = torch.randn(7, 5)
+    h = torch.tanh(net.torso[0](obs))
+
+    def stream(hidden: torch.nn.Sequential, out: torch.nn.Linear) -> torch.Tensor:
+        x = h
+        for layer in hidden[::2]:
+            x = torch.relu(layer(x))
+        return out(x)
+
+    assert [m.out_features for m in net.advantage_hidden[::2]] == [12, 10]
+    expected = stream(net.advantage_hidden, net.advantage).view(7, 4, 3)
+    if dueling:
+        assert net.value_hidden is not net.advantage_hidden
+        assert [m.out_features for m in net.value_hidden[::2]] == [12, 10]
+        value = stream(net.value_hidden, net.value)[:, None]
+        expected = value + expected - expected.mean(1, keepdim=True)
+    else:
+        assert net.value_hidden is None and net.value is None
+    torch.testing.assert_close(net(obs), expected)
+    # Every declared parameter is used by forward (a plain sum would cancel the centred A).
+    out = net(obs)
+    (out * torch.randn_like(out)).sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in net.parameters())
+
+
+@pytest.mark.parametrize(
+    ("options", "supported"),
+    [({}, True), ({"activation": "tanh"}, False), ({"head_hidden": (8,)}, False),
+     ({"activation": "tanh", "head_hidden": (8,)}, False)],
+)
+def test_fused_helpers_refuse_the_networks_they_do_not_cover(options, supported) -> None:
+    torch.manual_seed(0)
+    net = QNetwork(5, 4, (16,), dueling=True, num_atoms=3, **options)
+    assert net.fused_supported is supported
+    obs = torch.randn(3, 5)
+    if supported:
+        torch.testing.assert_close(net.streams(obs)[1], net(obs), rtol=1e-6, atol=1e-6)
+        return
+    weight = torch.zeros(12, 16)
+    for call in (lambda: net.streams(obs), net.head, net.compute_weights,
+                 lambda: net.head_gradient(weight, torch.zeros(12))):
+        with pytest.raises(ValueError, match="covers ReLU torsos with linear heads only"):
+            call()

@@ -14,13 +14,24 @@ LOG_STD_MIN = -20.0
 LOG_STD_MAX = 2.0
 
 
-def mlp(in_dim: int, hidden_sizes: Sequence[int]) -> nn.Sequential:
-    """Linear + ReLU layers of the given widths (the output is the last hidden activation)."""
+ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh}
+
+
+def mlp(in_dim: int, hidden_sizes: Sequence[int], activation: str = "relu") -> nn.Sequential:
+    """Linear layers of the given widths, each followed by ``activation`` ("relu" or "tanh");
+    the output is the last hidden activation (no layers: the identity)."""
     layers: list[nn.Module] = []
     for width in hidden_sizes:
-        layers += [nn.Linear(in_dim, width), nn.ReLU()]
+        layers += [nn.Linear(in_dim, width), ACTIVATIONS[activation]()]
         in_dim = width
     return nn.Sequential(*layers)
+
+
+def fused_supported(activation: str, head_hidden: Sequence[int]) -> bool:
+    """Whether a ``QNetwork`` of this torso activation and head can run through the fused
+    helpers (``head``, ``streams``, …): a ReLU torso with linear heads, where the dueling
+    combination is one linear map of the last hidden layer."""
+    return activation == "relu" and not tuple(head_hidden)
 
 
 def _fold(advantage: torch.Tensor, value: torch.Tensor, n_actions: int) -> torch.Tensor:
@@ -34,11 +45,17 @@ class QNetwork(nn.Module):
     """Action values for a discrete action space, as logits of shape (B, n_actions, num_atoms).
 
     With ``num_atoms == 1`` the single "logit" is the Q value itself; otherwise the logits of a
-    categorical return distribution over ``num_atoms`` fixed atoms (C51). With ``dueling``, a
-    state-value stream V and an advantage stream A are combined as ``V + A - mean_a A`` (per atom
-    for the distributional case), which identifies V and A. All three are linear in the last
-    hidden layer, so the combination is evaluated as one linear head with folded weights
-    (``head``): one matrix product instead of two plus a reduction and a broadcast.
+    categorical return distribution over ``num_atoms`` fixed atoms (C51). The torso is an MLP of
+    ``hidden_sizes`` with ``activation`` ("relu" or "tanh"). The advantage stream A (and with
+    ``dueling`` the state-value stream V) has its own ReLU hidden layers of widths
+    ``head_hidden`` (none by default) and a linear output; the streams are combined as
+    ``V + A - mean_a A`` per atom, which identifies V and A.
+
+    ``forward`` evaluates exactly these modules. For a ReLU torso with linear heads
+    (``fused_supported``) the fused helpers evaluate the same network faster outside autograd:
+    A and V are then linear in the last hidden layer, so the combination is one linear head
+    with folded weights (``head``), one matrix product instead of two plus a reduction and a
+    broadcast. On any other network they raise rather than compute a different one.
     """
 
     def __init__(
@@ -49,18 +66,44 @@ class QNetwork(nn.Module):
         *,
         dueling: bool,
         num_atoms: int,
+        activation: str = "relu",
+        head_hidden: Sequence[int] = (),
     ) -> None:
         super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ValueError(
+                f"activation must be one of {', '.join(ACTIVATIONS)}, got {activation!r}"
+            )
         self.n_actions = n_actions
         self.num_atoms = num_atoms
-        self.torso = mlp(obs_dim, hidden_sizes)
+        self.activation = activation
+        self.head_hidden = tuple(head_hidden)
+        self.torso = mlp(obs_dim, hidden_sizes, activation)
         width = hidden_sizes[-1]
-        self.advantage = nn.Linear(width, n_actions * num_atoms)
-        self.value = nn.Linear(width, num_atoms) if dueling else None
+        stream_width = self.head_hidden[-1] if self.head_hidden else width
+        self.advantage_hidden = mlp(width, self.head_hidden)
+        self.advantage = nn.Linear(stream_width, n_actions * num_atoms)
+        self.value_hidden = mlp(width, self.head_hidden) if dueling else None
+        self.value = nn.Linear(stream_width, num_atoms) if dueling else None
+
+    @property
+    def fused_supported(self) -> bool:
+        """Whether the fused helpers (``head``, ``head_gradient``, ``compute_weights``,
+        ``streams``) cover this network: a ReLU torso with linear heads."""
+        return fused_supported(self.activation, self.head_hidden)
+
+    def _require_fused(self, what: str) -> None:
+        if not self.fused_supported:
+            raise ValueError(
+                f"QNetwork.{what} covers ReLU torsos with linear heads only; this network has "
+                f"activation={self.activation!r}, head_hidden={list(self.head_hidden)}: "
+                "evaluate it with forward (and learn it with the autograd learner)"
+            )
 
     def head(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Weight (n_actions·num_atoms, width) and bias of the logits as one linear map of the
         last hidden layer: ``A_a + V − mean_b A_b`` folded into the weights (dueling) or ``A``."""
+        self._require_fused("head")
         weight, bias = self.advantage.weight, self.advantage.bias
         if self.value is None:
             return weight, bias
@@ -73,6 +116,7 @@ class QNetwork(nn.Module):
         """The gradients of the advantage (and value) parameters, float32, from those of
         ``head()``'s folded weight and bias: the fold's chain rule, for a hand-written backward
         pass (the value's gradient is the sum over actions, the advantage's the deviation)."""
+        self._require_fused("head_gradient")
         if self.value is None:
             return [weight_grad.float(), bias_grad.float()]
         grads = []
@@ -86,6 +130,7 @@ class QNetwork(nn.Module):
     def compute_weights(self, dtype: torch.dtype = torch.float32) -> list[torch.Tensor]:
         """The torso's weights and biases and the folded head, detached, in ``dtype``: what
         ``streams`` needs to evaluate the network outside autograd."""
+        self._require_fused("compute_weights")
         with torch.no_grad():
             return [p.detach().to(dtype) for p in (*self.torso.parameters(), *self.head())]
 
@@ -95,6 +140,7 @@ class QNetwork(nn.Module):
         """The torso's activations ``[x, h1, …]`` and the logits (N, n_actions, num_atoms),
         computed with ``weights`` as ``compute_weights`` lays them out (default: this
         network's own parameters, differentiable)."""
+        self._require_fused("streams")
         if weights is None:
             weights = [*self.torso.parameters(), *self.head()]
         activations = [x]
@@ -106,7 +152,15 @@ class QNetwork(nn.Module):
         return activations, logits.view(len(x), self.n_actions, self.num_atoms)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.streams(obs)[1].float()
+        """Logits (B, n_actions, num_atoms): torso, each stream's hidden layers and output,
+        then ``V + A − mean_a A`` per atom (dueling) or A."""
+        features = self.torso(obs)
+        advantage = self.advantage(self.advantage_hidden(features))
+        advantage = advantage.view(len(obs), self.n_actions, self.num_atoms)
+        if self.value is None:
+            return advantage
+        value = self.value(self.value_hidden(features)).unsqueeze(1)
+        return value + advantage - advantage.mean(dim=1, keepdim=True)
 
 
 class EnsembleLinear(nn.Module):
