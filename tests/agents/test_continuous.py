@@ -179,3 +179,28 @@ def test_paper_defaults() -> None:
     assert sac.critic.layers[1].weight.shape == (2, 256, 256)
     assert sac.alpha == pytest.approx(1.0) and sac.target_entropy == -2.0
     assert sac.config["alpha_learning_rate"] == 3e-4
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_td_errors_are_what_learn_returns_and_change_nothing(algo: str) -> None:
+    """td_errors draws its target noise (TD3) or next actions (SAC) from a copy of the agent's
+    generator: called just before learn it gives learn's values, and the agent's state, random
+    streams included, is unchanged, so training goes on exactly as without the call."""
+    agent, twin = small(algo, tau=0.5), small(algo, tau=0.5)
+    for a in (agent, twin):
+        a.learn(batch(16, seed=1), step=0)
+    b = batch(32, seed=2)
+    before = agent.state_dict()
+    td = agent.td_errors({**b, "weights": np.ones(32, np.float32)})
+    after = agent.state_dict()
+    for name, net in before["networks"].items():
+        for key, value in net.items():
+            assert torch.equal(value, after["networks"][name][key])
+    assert torch.equal(after["torch_rng"], before["torch_rng"])
+    assert after["numpy_rng"] == before["numpy_rng"]
+    assert str(after["optimizers"]) == str(before["optimizers"])
+    assert td.dtype == np.float64 and td.shape == (32,) and (td > 0).all()
+    learned = agent.learn(b, step=1)
+    np.testing.assert_allclose(td, learned, rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(learned, twin.learn(b, step=1))  # training is unchanged
+    np.testing.assert_array_equal(agent.learn(b, step=2), twin.learn(b, step=2))

@@ -43,10 +43,12 @@ def _check_option(algo: str, name: str, value: Any, default: Any) -> Any:
         if isinstance(value, str | bytes) or not isinstance(value, Sequence):
             raise TypeError(f"{where} must be a sequence of layer widths, got {value!r}")
         widths = tuple(value)
-        if not widths or any(
+        may_be_empty = not default  # an option whose default has no layers may have none
+        if (not widths and not may_be_empty) or any(
             isinstance(w, bool) or not isinstance(w, int | np.integer) or w < 1 for w in widths
         ):
-            raise ValueError(f"{where} must be non-empty positive ints, got {value!r}")
+            what = "positive ints (or empty)" if may_be_empty else "non-empty positive ints"
+            raise ValueError(f"{where} must be {what}, got {value!r}")
         return tuple(int(w) for w in widths)
     return value
 
@@ -209,6 +211,12 @@ class Agent(abc.ABC):
     def learn(self, batch: Any, step: int) -> np.ndarray:
         """One gradient step on a replay batch; returns the per-sample |TD error| (B,) float64."""
 
+    @abc.abstractmethod
+    def td_errors(self, batch: Any) -> np.ndarray:
+        """The per-sample |TD error| (B,) float64 of a batch under the current networks, as
+        ``learn`` would return it, without a gradient or optimiser step and without advancing
+        the agent's random generators: a priority for transitions about to be stored."""
+
     # ---- shared helpers ------------------------------------------------------------------
     def _obs_tensor(self, obs: np.ndarray, name: str = "obs") -> torch.Tensor:
         """(N, *obs_shape) array → (N, obs_dim) float32 tensor, without a copy when possible."""
@@ -262,6 +270,13 @@ class Agent(abc.ABC):
     def _td_errors(errors: torch.Tensor) -> np.ndarray:
         return errors.detach().to("cpu", torch.float64).numpy()
 
+    def _generator_copy(self) -> torch.Generator:
+        """A new generator in the agent's torch generator's current state: what is drawn from
+        it leaves the agent's own stream, and so all later training, unchanged."""
+        generator = torch.Generator(device=self.device)
+        generator.set_state(self.torch_generator.get_state())
+        return generator
+
     # ---- checkpoints ---------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue exactly: networks, optimisers, counters, RNG states.
@@ -282,7 +297,10 @@ class Agent(abc.ABC):
         )
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore a ``state_dict``; an incompatible or corrupt state raises and changes nothing."""
+        """Restore a ``state_dict``; an incompatible or corrupt state raises and changes nothing.
+
+        Options added since the state was saved take their defaults, which reproduce what the
+        agent did before they existed."""
         if not isinstance(state, Mapping):
             raise ValueError(f"agent state must be a mapping, got {type(state).__name__}")
         expected = {"algo", "config", "obs_shape", "networks", "optimizers", "counters",
@@ -292,7 +310,8 @@ class Agent(abc.ABC):
             raise ValueError(f"corrupt agent state: missing {', '.join(missing)}")
         if state["algo"] != self.algo:
             raise ValueError(f"agent state is for {state['algo']!r}, not {self.algo!r}")
-        config = dict(state["config"]) if isinstance(state["config"], Mapping) else None
+        config = ({**self.defaults, **state["config"]} if isinstance(state["config"], Mapping)
+                  else None)
         if config != self.config:
             diff = sorted(
                 k for k in set(self.config) | set(config or {})

@@ -115,6 +115,36 @@ class SACAgent(ContinuousAgent):
                 unit = self.actor.sample(obs_t, self.torch_generator)[0]
         return self._to_env_action(unit.cpu().numpy())
 
+    def _target(
+        self,
+        reward: torch.Tensor,
+        next_obs: torch.Tensor,
+        not_done: torch.Tensor,
+        alpha: torch.Tensor,
+        generator: torch.Generator,
+    ) -> torch.Tensor:
+        """The critics' soft regression target (B,), with a′ ~ π(s′) drawn from ``generator``."""
+        with torch.no_grad():
+            next_action, next_log_prob = self.actor.sample(next_obs, generator)
+            next_q = self.critic_target(next_obs, next_action).min(dim=0).values
+            return reward + self.config["gamma"] * not_done * (next_q - alpha * next_log_prob)
+
+    def td_errors(self, batch: Any) -> np.ndarray:
+        """|Q − target| averaged over the two critics, as ``learn`` returns it. a′ is drawn
+        from a copy of the agent's generator, after skipping the draws ``learn`` makes first
+        (the new actions for ``obs``), so called just before ``learn`` on the same batch it
+        gives exactly ``learn``'s values, and the agent's stream is untouched (every call until
+        the next ``learn`` reuses the same draws)."""
+        obs, action, reward, next_obs, not_done, _ = self._common_tensors(batch)
+        action_t = self._unit_action_tensor(action, obs.shape[0])
+        generator = self._generator_copy()
+        torch.randn((obs.shape[0], self.act_dim), generator=generator, device=self.device)
+        alpha = self.entropy.log_alpha.detach().exp()
+        target = self._target(reward, next_obs, not_done, alpha, generator)
+        with torch.no_grad():
+            errors = self.critic(obs, action_t) - target
+        return self._td_errors(errors.abs().mean(dim=0))
+
     def learn(self, batch: Any, step: int) -> np.ndarray:
         """One gradient step of α, the critics and the actor, then the soft target update."""
         c = self.config
@@ -131,11 +161,7 @@ class SACAgent(ContinuousAgent):
         alpha_loss.backward()
         self.alpha_optimizer.step()
 
-        with torch.no_grad():
-            next_action, next_log_prob = self.actor.sample(next_obs, self.torch_generator)
-            next_q = self.critic_target(next_obs, next_action).min(dim=0).values
-            target = reward + c["gamma"] * not_done * (next_q - alpha * next_log_prob)
-
+        target = self._target(reward, next_obs, not_done, alpha, self.torch_generator)
         q = self.critic(obs, action_t)  # (2, B)
         errors = q - target
         critic_loss = 0.5 * (weights * errors.square()).mean(dim=1).sum()

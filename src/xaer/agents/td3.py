@@ -97,19 +97,41 @@ class TD3Agent(ContinuousAgent):
             unit = np.clip(unit + noise, -1.0, 1.0)
         return self._to_env_action(unit)
 
+    def _target(
+        self,
+        reward: torch.Tensor,
+        next_obs: torch.Tensor,
+        not_done: torch.Tensor,
+        generator: torch.Generator,
+    ) -> torch.Tensor:
+        """The critics' regression target (B,), its smoothing noise drawn from ``generator``."""
+        c = self.config
+        with torch.no_grad():
+            noise = torch.randn(
+                (next_obs.shape[0], self.act_dim), generator=generator, device=self.device
+            ).mul_(c["target_noise"]).clamp_(-c["target_noise_clip"], c["target_noise_clip"])
+            next_action = (self.actor_target(next_obs) + noise).clamp_(-1.0, 1.0)
+            next_q = self.critic_target(next_obs, next_action).min(dim=0).values
+            return reward + c["gamma"] * not_done * next_q
+
+    def td_errors(self, batch: Any) -> np.ndarray:
+        """|Q − target| averaged over the two critics, as ``learn`` returns it. The smoothing
+        noise comes from a copy of the agent's generator, so called just before ``learn`` on
+        the same batch it gives exactly ``learn``'s values, and the agent's stream is untouched
+        (every call until the next ``learn`` reuses the same noise)."""
+        obs, action, reward, next_obs, not_done, _ = self._common_tensors(batch)
+        action_t = self._unit_action_tensor(action, obs.shape[0])
+        target = self._target(reward, next_obs, not_done, self._generator_copy())
+        with torch.no_grad():
+            errors = self.critic(obs, action_t) - target
+        return self._td_errors(errors.abs().mean(dim=0))
+
     def learn(self, batch: Any, step: int) -> np.ndarray:
         """One critic step (and every ``policy_delay`` steps one actor step and target update)."""
         c = self.config
         obs, action, reward, next_obs, not_done, weights = self._common_tensors(batch)
         action_t = self._unit_action_tensor(action, obs.shape[0])
-
-        with torch.no_grad():
-            noise = torch.randn(
-                action_t.shape, generator=self.torch_generator, device=self.device
-            ).mul_(c["target_noise"]).clamp_(-c["target_noise_clip"], c["target_noise_clip"])
-            next_action = (self.actor_target(next_obs) + noise).clamp_(-1.0, 1.0)
-            next_q = self.critic_target(next_obs, next_action).min(dim=0).values
-            target = reward + c["gamma"] * not_done * next_q
+        target = self._target(reward, next_obs, not_done, self.torch_generator)
 
         q = self.critic(obs, action_t)  # (2, B)
         errors = q - target
