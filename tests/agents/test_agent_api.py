@@ -149,7 +149,10 @@ def run_steps(agent: Agent, buffer: ReplayBuffer, env_rng: np.random.Generator, 
 
 @pytest.mark.parametrize(
     ("algo", "options"),
-    [("dqn", {}), ("dqn", {"precision": "bf16"}), ("td3", {}), ("sac", {})],
+    [("dqn", {}), ("dqn", {"precision": "bf16"}), ("dqn", {"learner": "autograd"}),
+     ("dqn", {"activation": "tanh", "head_hidden": (16,)}),
+     ("dqn", {"activation": "tanh", "head_hidden": (16,), "precision": "bf16"}),
+     ("td3", {}), ("sac", {})],
 )
 def test_state_dict_round_trip_continues_exactly(algo: str, options: dict) -> None:
     obs_space, act_space = SPACES[algo]
@@ -173,6 +176,20 @@ def test_state_dict_round_trip_continues_exactly(algo: str, options: dict) -> No
         for p, q in zip(module.state_dict().values(),
                         resumed._modules()[name].state_dict().values(), strict=True):
             assert torch.equal(p, q)
+
+
+def test_state_saved_before_an_option_existed_loads_with_its_default() -> None:
+    """A state saved by an older version lacks the options added since; their defaults
+    reproduce what that agent did, so it loads. Another value of such an option does not."""
+    agent = small("dqn")
+    old = agent.state_dict()
+    for name in ("activation", "head_hidden", "learner"):
+        del old["config"][name]
+    twin = small("dqn", seed=4)
+    twin.load_state_dict(old)
+    assert twin.config == agent.config
+    with pytest.raises(ValueError, match="different hyperparameters: activation"):
+        small("dqn", activation="tanh").load_state_dict(old)
 
 
 def test_saved_state_is_a_copy() -> None:

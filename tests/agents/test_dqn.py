@@ -1,6 +1,8 @@
 """DQN: the distributional projection by hand, each Rainbow switch, bootstrapping, IS weights,
 target copies and exploration."""
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 import torch
@@ -8,6 +10,7 @@ from gymnasium import spaces
 from torch.nn import functional as F
 
 from xaer.agents import DQNAgent, make_agent, project_distribution
+from xaer.agents.networks import QNetwork
 
 OBS = spaces.Box(-1.0, 1.0, (4,), np.float32)
 ACT = spaces.Discrete(3)
@@ -200,17 +203,21 @@ def test_missing_weights_mean_uniform() -> None:
     )
 
 
-def autograd_gradients(agent: DQNAgent, b: dict) -> list[torch.Tensor]:
-    """The gradient of the weighted loss written plainly with the module's forward and autograd,
-    the definition the hand-written learner must equal."""
+def autograd_gradients(
+    agent: DQNAgent,
+    b: dict,
+    logits: Callable[[QNetwork, torch.Tensor], torch.Tensor] = QNetwork.__call__,
+) -> list[torch.Tensor]:
+    """The gradient of the weighted loss written plainly with autograd and ``logits(net, x)``
+    (default: the module's forward), the definition both learners must equal."""
     c = agent.config
     obs, next_obs = torch.from_numpy(b["obs"]), torch.from_numpy(b["next_obs"])
     action, rows = torch.from_numpy(b["action"]), torch.arange(len(b["obs"]))
     reward, weights = torch.from_numpy(b["reward"]), torch.from_numpy(b["weights"])
     discount = c["gamma"] * (1.0 - torch.from_numpy(b["terminated"]).float())
     with torch.no_grad():
-        chooser = agent.q_net(next_obs) if c["double_q"] else agent.target_net(next_obs)
-        target_all = agent.target_net(next_obs)
+        target_all = logits(agent.target_net, next_obs)
+        chooser = logits(agent.q_net, next_obs) if c["double_q"] else target_all
         if c["distributional"]:
             next_action = (torch.softmax(chooser, -1) @ agent.support).argmax(1)
             target = project_distribution(torch.softmax(target_all[rows, next_action], -1),
@@ -218,7 +225,7 @@ def autograd_gradients(agent: DQNAgent, b: dict) -> list[torch.Tensor]:
         else:
             next_action = chooser.squeeze(-1).argmax(1)
             target = reward + discount * target_all[rows, next_action].squeeze(-1)
-    out = agent.q_net(obs)[rows, action]
+    out = logits(agent.q_net, obs)[rows, action]
     if c["distributional"]:
         per_sample = -(target * F.log_softmax(out, -1)).sum(-1)
     else:
@@ -334,3 +341,185 @@ def test_bf16_learns_like_fp32_with_float32_state(distributional: bool) -> None:
     assert moments and all(m.dtype == torch.float32 for m in moments)
     with torch.no_grad():
         assert bf16.q_values(b["obs"]).dtype == np.float32
+
+
+# ---- network options and the two learners -------------------------------------------------
+def gradient_case(seed: int = 5) -> dict:
+    """A batch with varied weights, rewards and terminal steps, for the gradient comparisons."""
+    w = np.random.default_rng(4).uniform(0.1, 1.0, 64).astype(np.float32)
+    return batch(64, seed=seed, weights=w, reward=np.random.default_rng(6).uniform(-2, 2, 64)
+                 .astype(np.float32), terminated=np.arange(64) % 5 == 0)
+
+
+def perturb_target(agent: DQNAgent) -> None:
+    """A target network different from the online one (seeded, so two agents agree)."""
+    gen = torch.Generator().manual_seed(9)
+    with torch.no_grad():
+        for p in agent.target_net.parameters():
+            p.add_(0.1 * torch.randn(p.shape, generator=gen))
+
+
+@pytest.mark.parametrize("hidden_sizes", [(16,), (32, 16, 8)])
+@pytest.mark.parametrize("dueling", [False, True])
+@pytest.mark.parametrize("double_q", [False, True])
+@pytest.mark.parametrize("distributional", [False, True])
+def test_fused_and_autograd_learners_agree(hidden_sizes, dueling, double_q, distributional):
+    kw = {"dueling": dueling, "double_q": double_q, "distributional": distributional,
+          "hidden_sizes": hidden_sizes, "max_grad_norm": 0.0, "v_min": -3.0, "v_max": 3.0}
+    fused, plain = small(learner="fused", **kw), small(learner="autograd", **kw)
+    assert (fused.learner, plain.learner) == ("fused", "autograd")
+    for agent in (fused, plain):
+        perturb_target(agent)
+    b = gradient_case()
+    td_fused, td_plain = fused.learn(b, step=0), plain.learn(b, step=0)
+    np.testing.assert_allclose(td_plain, td_fused, rtol=1e-5, atol=1e-7)
+    for got, want in zip(grads(plain), grads(fused), strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-7)
+    for key in ("loss", "q_mean", "td_error_mean"):
+        assert plain.metrics[key] == pytest.approx(fused.metrics[key], rel=1e-5, abs=1e-7)
+
+
+@pytest.mark.parametrize(
+    ("options", "learner", "covered"),
+    [({}, "fused", True), ({"learner": "autograd"}, "autograd", True),
+     ({"activation": "tanh"}, "autograd", False), ({"head_hidden": [8]}, "autograd", False),
+     ({"activation": "tanh", "head_hidden": (8,)}, "autograd", False),
+     ({"activation": "tanh", "learner": "autograd"}, "autograd", False)],
+)
+def test_auto_learner_is_fused_only_where_it_applies(options, learner, covered) -> None:
+    agent = small(**options)
+    assert agent.learner == learner and agent.q_net.fused_supported is covered
+    td = agent.learn(batch(8), step=0)
+    assert td.shape == (8,) and np.isfinite(td).all()
+    assert agent.act(np.zeros((5, 4), np.float32), step=10**6).shape == (5,)
+    assert agent.q_values(np.zeros((5, 4), np.float32)).shape == (5, 3)
+
+
+@pytest.mark.parametrize("options", [{"activation": "tanh"}, {"head_hidden": (8,)}])
+def test_fused_learner_refuses_networks_it_does_not_cover(options: dict) -> None:
+    with pytest.raises(ValueError, match=r"dqn learner 'fused' covers ReLU torsos with linear "
+                       r"heads only, got activation='(relu|tanh)', head_hidden=\[.*\]; use "
+                       r"learner 'autograd' or 'auto'"):
+        small(learner="fused", **options)
+
+
+@pytest.mark.parametrize(
+    ("options", "error", "message"),
+    [({"activation": "sigmoid"}, ValueError,
+      r"dqn activation must be one of relu, tanh, got 'sigmoid'"),
+     ({"head_hidden": [0]}, ValueError,
+      r"dqn option 'head_hidden' must be positive ints \(or empty\), got \[0\]"),
+     ({"head_hidden": "256"}, TypeError, r"dqn option 'head_hidden' must be a sequence"),
+     ({"learner": "x"}, ValueError, r"dqn learner must be one of auto, fused, autograd, got 'x'")],
+)
+def test_bad_network_and_learner_options(options: dict, error: type, message: str) -> None:
+    with pytest.raises(error, match=message):
+        small(**options)
+
+
+def test_network_options_read_back_from_yaml() -> None:
+    agent = small(activation="tanh", head_hidden=[8, 4])
+    assert agent.config["head_hidden"] == (8, 4)
+    assert small(head_hidden=[]).config["head_hidden"] == ()
+    assert [m.out_features for m in agent.q_net.value_hidden[::2]] == [8, 4]
+
+
+def authors_logits(net: QNetwork, x: torch.Tensor) -> torch.Tensor:
+    """The authors' network written out with functional ops on the parameters: a tanh torso,
+    one ReLU hidden layer per stream, then V + A − mean A per atom (or A)."""
+    h = x
+    for layer in net.torso[::2]:
+        h = torch.tanh(F.linear(h, layer.weight, layer.bias))
+    hidden = net.advantage_hidden[0]
+    a = F.linear(torch.relu(F.linear(h, hidden.weight, hidden.bias)), net.advantage.weight,
+                 net.advantage.bias).view(len(x), net.n_actions, net.num_atoms)
+    if net.value is None:
+        return a
+    hidden = net.value_hidden[0]
+    v = F.linear(torch.relu(F.linear(h, hidden.weight, hidden.bias)), net.value.weight,
+                 net.value.bias)
+    return v[:, None, :] + a - a.mean(dim=1, keepdim=True)
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+@pytest.mark.parametrize("double_q", [False, True])
+@pytest.mark.parametrize("distributional", [False, True])
+def test_autograd_learner_on_the_authors_network_equals_a_reference(
+    dueling, double_q, distributional
+) -> None:
+    kw = {"dueling": dueling, "double_q": double_q, "distributional": distributional,
+          "hidden_sizes": (32, 32), "activation": "tanh", "head_hidden": [256],
+          "max_grad_norm": 0.0, "v_min": -3.0, "v_max": 3.0}
+    learner, reference = small(**kw), small(**kw)
+    assert learner.learner == "autograd"
+    for agent in (learner, reference):
+        perturb_target(agent)
+    b = gradient_case()
+    expected = autograd_gradients(reference, b, authors_logits)
+    learner.learn(b, step=0)
+    for got, want in zip(grads(learner), expected, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-7)
+
+
+def test_authors_network_defaults_shape() -> None:
+    """The authors' network at the paper's sizes: 256-256 tanh torso, a 256-wide ReLU layer in
+    each stream, 21 atoms."""
+    agent = make_agent("dqn", spaces.Box(-1, 1, (494,), np.float32), spaces.Discrete(48),
+                       activation="tanh", head_hidden=[256])
+    shapes = {k: tuple(v.shape) for k, v in agent.q_net.state_dict().items()}
+    assert shapes == {
+        "torso.0.weight": (256, 494), "torso.0.bias": (256,),
+        "torso.2.weight": (256, 256), "torso.2.bias": (256,),
+        "advantage_hidden.0.weight": (256, 256), "advantage_hidden.0.bias": (256,),
+        "advantage.weight": (48 * 21, 256), "advantage.bias": (48 * 21,),
+        "value_hidden.0.weight": (256, 256), "value_hidden.0.bias": (256,),
+        "value.weight": (21, 256), "value.bias": (21,),
+    }
+    assert isinstance(agent.q_net.torso[1], torch.nn.Tanh)
+    assert isinstance(agent.q_net.value_hidden[1], torch.nn.ReLU)
+
+
+def test_bf16_autograd_learner_is_close_to_fp32() -> None:
+    """bf16 with the autograd learner: matrix products under torch.autocast, everything the
+    agent keeps in float32."""
+    kw = {"activation": "tanh", "head_hidden": (16,), "max_grad_norm": 0.0}
+    b = batch(256, seed=7, terminated=np.arange(256) % 7 == 0)
+    fp32, bf16 = small(**kw), small(precision="bf16", **kw)
+    assert bf16.learner == "autograd"
+    td32, td16 = fp32.learn(b, step=0), bf16.learn(b, step=0)
+    assert td16.dtype == np.float64 and np.isfinite(td16).all()
+    np.testing.assert_allclose(td16, td32, rtol=0.03, atol=0.01)
+    for p32, p16 in zip(fp32.q_net.parameters(), bf16.q_net.parameters(), strict=True):
+        assert p16.dtype == p16.grad.dtype == torch.float32
+        cosine = F.cosine_similarity(p32.grad.flatten(), p16.grad.flatten(), dim=0)
+        assert cosine > 0.99
+    moments = [s["exp_avg"] for s in bf16.optimizer.state.values()]
+    assert moments and all(m.dtype == torch.float32 for m in moments)
+    assert bf16.q_values(b["obs"]).dtype == np.float32
+
+
+# ---- td_errors ----------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"distributional": False}, {"double_q": False}, {"precision": "bf16"},
+     {"learner": "autograd"}, {"activation": "tanh", "head_hidden": (16,)},
+     {"activation": "tanh", "head_hidden": (16,), "precision": "bf16"},
+     {"activation": "tanh", "head_hidden": (16,), "distributional": False}],
+)
+def test_td_errors_are_what_learn_returns_and_change_nothing(options: dict) -> None:
+    agent = small(**options)
+    perturb_target(agent)
+    agent.learn(batch(32, seed=1), step=0)  # Adam moments and cached weights in use
+    b = gradient_case(seed=8)
+    before = agent.state_dict()
+    td = agent.td_errors({**b, "weights": np.ones(64, np.float32)})
+    after = agent.state_dict()
+    for name, net in before["networks"].items():
+        for key, value in net.items():
+            assert torch.equal(value, after["networks"][name][key])
+    assert after["numpy_rng"] == before["numpy_rng"]
+    assert torch.equal(after["torch_rng"], before["torch_rng"])
+    assert after["counters"] == before["counters"]
+    assert str(after["optimizers"]) == str(before["optimizers"])
+    assert td.dtype == np.float64 and td.shape == (64,)
+    np.testing.assert_allclose(td, agent.learn(b, step=64), rtol=1e-6, atol=1e-7)

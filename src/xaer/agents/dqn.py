@@ -13,11 +13,13 @@ from torch import nn
 from torch.nn import functional as F
 
 from xaer.agents.base import PRECISIONS, Agent, hard_update, require
-from xaer.agents.networks import QNetwork
+from xaer.agents.networks import ACTIVATIONS, QNetwork, fused_supported
 
 DQN_DEFAULTS = MappingProxyType(
     {
         "hidden_sizes": (256, 256),
+        "activation": "relu",
+        "head_hidden": (),
         "dueling": True,
         "double_q": True,
         "distributional": True,
@@ -33,8 +35,10 @@ DQN_DEFAULTS = MappingProxyType(
         "epsilon_decay_steps": 10_000,
         "batch_size": 256,
         "precision": "fp32",
+        "learner": "auto",
     }
 )
+LEARNERS = ("auto", "fused", "autograd")
 
 
 def project_distribution(
@@ -77,9 +81,16 @@ class DQNAgent(Agent):
     target copy every ``target_update_interval`` environment steps, ε-greedy exploration from
     ``epsilon_start`` to ``epsilon_end`` linearly over ``epsilon_decay_steps`` steps, and
     gradient-norm clipping at ``max_grad_norm`` (0 disables it; 40 is RLlib's DQN default).
-    ``precision="bf16"`` runs the learner's matrix products on bfloat16 copies of the weights,
-    with float32 accumulation (about 1.4× more env steps/s on a CPU with AMX); the weights,
-    gradients, Adam's state, the losses, the TD errors and ``act`` stay float32.
+    The network: a torso of ``hidden_sizes`` with ``activation`` ("relu" or "tanh"), then
+    ReLU layers of widths ``head_hidden`` in each head stream (none by default).
+
+    ``learner`` picks how the gradient is computed: "fused" (hand-written passes, covers ReLU
+    torsos with linear heads), "autograd" (the modules' forward and ``loss.backward()``, any
+    network), or "auto" (fused where it applies, else autograd); ``self.learner`` is the one in
+    use. ``precision="bf16"`` runs the learner's matrix products in bfloat16 with float32
+    accumulation (fused: on bfloat16 copies of the weights; autograd: under ``torch.autocast``;
+    about 1.4× more env steps/s on a CPU with AMX); the weights, gradients, Adam's state, the
+    losses, the TD errors and ``act`` stay float32.
     """
 
     algo = "dqn"
@@ -102,6 +113,15 @@ class DQNAgent(Agent):
         require(config["max_grad_norm"] >= 0, "dqn max_grad_norm must be >= 0")
         require(config["precision"] in PRECISIONS, f"dqn precision must be one of "
                 f"{', '.join(PRECISIONS)}, got {config['precision']!r}")
+        require(config["activation"] in ACTIVATIONS, f"dqn activation must be one of "
+                f"{', '.join(ACTIVATIONS)}, got {config['activation']!r}")
+        require(config["learner"] in LEARNERS, f"dqn learner must be one of "
+                f"{', '.join(LEARNERS)}, got {config['learner']!r}")
+        require(config["learner"] != "fused"
+                or fused_supported(config["activation"], config["head_hidden"]),
+                "dqn learner 'fused' covers ReLU torsos with linear heads only, got "
+                f"activation={config['activation']!r}, head_hidden={list(config['head_hidden'])}; "
+                "use learner 'autograd' or 'auto'")
         for name in ("epsilon_start", "epsilon_end"):
             require(0.0 <= config[name] <= 1.0, f"dqn {name} must be in [0, 1]")
 
@@ -109,16 +129,16 @@ class DQNAgent(Agent):
         c = self.config
         self.n_actions = int(self.action_space.n)
         atoms = c["num_atoms"] if c["distributional"] else 1
-        self.q_net = QNetwork(
-            self.obs_dim, self.n_actions, c["hidden_sizes"], dueling=c["dueling"], num_atoms=atoms
-        )
-        self.target_net = QNetwork(
-            self.obs_dim, self.n_actions, c["hidden_sizes"], dueling=c["dueling"], num_atoms=atoms
-        )
+        shape = {"dueling": c["dueling"], "num_atoms": atoms, "activation": c["activation"],
+                 "head_hidden": c["head_hidden"]}
+        self.q_net = QNetwork(self.obs_dim, self.n_actions, c["hidden_sizes"], **shape)
+        self.target_net = QNetwork(self.obs_dim, self.n_actions, c["hidden_sizes"], **shape)
         self.target_net.load_state_dict(self.q_net.state_dict())
         self.target_net.requires_grad_(False)
         self._target_period = 0
         self._compute_dtype = torch.bfloat16 if c["precision"] == "bf16" else torch.float32
+        fused = c["learner"] == "fused" or (c["learner"] == "auto" and self.q_net.fused_supported)
+        self.learner = "fused" if fused else "autograd"
 
     def _optimizers_built(self) -> None:
         c = self.config
@@ -159,7 +179,10 @@ class DQNAgent(Agent):
     def _q_values(self, obs: torch.Tensor) -> torch.Tensor:
         """Expected action values (B, n_actions) of the online network, in float32 whatever
         the learner's precision: a bfloat16 logit near 5 is only good to ±0.02, enough to
-        flip the greedy choice between close action values."""
+        flip the greedy choice between close action values. Through the cached folded
+        weights where the network allows them, else through ``forward``."""
+        if not self.q_net.fused_supported:
+            return self._expected(self.q_net(obs))
         weights = self._compute_weights(self.q_net, torch.float32)
         return self._expected(self.q_net.streams(obs, weights)[1])
 
@@ -189,14 +212,8 @@ class DQNAgent(Agent):
             return greedy
         return np.where(explore, random_actions, greedy)
 
-    def learn(self, batch: Any, step: int) -> np.ndarray:
-        """One gradient step; returns |TD error| (or the cross-entropy if distributional).
-
-        The passes and the gradient are written out by hand (``_gradient_step``) rather than
-        taken through autograd: the online network sees ``obs`` and ``next_obs`` in one batched
-        pass, and only the ``obs`` half is back-propagated. Tests pin it to autograd.
-        """
-        c = self.config
+    def _batch_tensors(self, batch: Any) -> tuple[torch.Tensor, ...]:
+        """obs, action (int64), reward, next_obs, discount γ·(1 − terminated), weights."""
         obs, action, reward, next_obs, not_done, weights = self._common_tensors(batch)
         size = obs.shape[0]
         action = np.asarray(action)
@@ -206,11 +223,23 @@ class DQNAgent(Agent):
         if size and (action.min() < 0 or action.max() >= self.n_actions):
             raise ValueError(f"batch action outside Discrete({self.n_actions})")
         action_t = torch.from_numpy(action).to(self.device, torch.int64)
+        return obs, action_t, reward, next_obs, self.config["gamma"] * not_done, weights
 
-        with torch.no_grad():
-            loss, td_error, q_taken = self._gradient_step(
-                obs, action_t, reward, next_obs, c["gamma"] * not_done, weights
-            )
+    def learn(self, batch: Any, step: int) -> np.ndarray:
+        """One gradient step; returns |TD error| (or the cross-entropy if distributional).
+
+        The gradient comes from ``_fused_step`` (passes and gradient written out by hand: the
+        online network sees ``obs`` and ``next_obs`` in one batched pass, and only the ``obs``
+        half is back-propagated) or ``_autograd_step``, as ``self.learner`` says; tests pin
+        the two to each other and to autograd.
+        """
+        c = self.config
+        tensors = self._batch_tensors(batch)
+        if self.learner == "fused":
+            with torch.no_grad():
+                loss, td_error, q_taken = self._fused_step(*tensors)
+        else:
+            loss, td_error, q_taken = self._autograd_step(*tensors)
         if c["max_grad_norm"] > 0:
             nn.utils.clip_grad_norm_(self.q_net.parameters(), c["max_grad_norm"], foreach=True)
         self.optimizer.step()
@@ -231,7 +260,92 @@ class DQNAgent(Agent):
         }
         return self._td_errors(td_error)
 
-    # ---- the learner's passes ---------------------------------------------------------------
+    def td_errors(self, batch: Any) -> np.ndarray:
+        """What ``learn`` would return for ``batch`` now (|TD error|, or the cross-entropy if
+        distributional), through the same passes of the same learner, without a gradient or
+        an optimiser step; DQN draws no random numbers here."""
+        obs, action, reward, next_obs, discount, _ = self._batch_tensors(batch)
+        with torch.no_grad():
+            if self.learner == "fused":
+                _, logits, chooser, target_logits = self._fused_passes(obs, next_obs)
+            else:
+                logits, chooser, target_logits = self._plain_passes(obs, next_obs)
+            target = self._bootstrap(chooser, target_logits, reward, discount)
+            out = logits[torch.arange(obs.shape[0], device=obs.device), action].float()
+            return self._td_errors(self._losses(out, target)[1])
+
+    # ---- shared by both learners ------------------------------------------------------------
+    def _bootstrap(
+        self,
+        chooser: torch.Tensor,
+        target_logits: torch.Tensor,
+        reward: torch.Tensor,
+        discount: torch.Tensor,
+    ) -> torch.Tensor:
+        """The regression target from the next observations' logits: ``chooser``'s (the online
+        network's under double Q, else the target network's) greedy action a*, valued by the
+        target network. The projected distribution of ``r + γZ(s′, a*)`` (B, K) if
+        distributional, else ``r + γQ(s′, a*)`` (B,)."""
+        rows = torch.arange(chooser.shape[0], device=chooser.device)
+        next_action = self._expected(chooser.float()).argmax(dim=1)
+        target_out = target_logits[rows, next_action].float()
+        if self.config["distributional"]:
+            return project_distribution(
+                torch.softmax(target_out, dim=-1), reward, discount, self.support
+            )
+        return reward + discount * target_out.squeeze(-1)
+
+    def _losses(
+        self, out: torch.Tensor, target: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-sample loss and TD error of the taken actions' logits ``out`` (B, K): both the
+        cross-entropy to the target distribution, or the Huber loss and |Q − target|."""
+        if self.config["distributional"]:
+            cross_entropy = -(target * F.log_softmax(out, dim=-1)).sum(dim=-1)
+            return cross_entropy, cross_entropy
+        td = out.squeeze(-1) - target
+        return F.smooth_l1_loss(td, torch.zeros_like(td), reduction="none"), td.abs()
+
+    # ---- the autograd learner ---------------------------------------------------------------
+    def _autocast(self) -> torch.autocast:
+        """bfloat16 matrix products with float32 accumulation under ``precision="bf16"``."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16,
+                              enabled=self._compute_dtype == torch.bfloat16)
+
+    def _plain_passes(
+        self, obs: torch.Tensor, next_obs: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Through the modules' ``forward``: the online logits of ``obs`` (differentiable when
+        grad is on), and without grad the next action's chooser and the target logits."""
+        with self._autocast():
+            logits = self.q_net(obs)
+            with torch.no_grad():
+                target_logits = self.target_net(next_obs)
+                chooser = self.q_net(next_obs) if self.config["double_q"] else target_logits
+        return logits, chooser, target_logits
+
+    def _autograd_step(
+        self,
+        obs: torch.Tensor,
+        action: torch.Tensor,
+        reward: torch.Tensor,
+        next_obs: torch.Tensor,
+        discount: torch.Tensor,
+        weights: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Set the online network's ``.grad`` by ``loss.backward()``; return the loss, the
+        per-sample TD errors and the taken actions' expected values. Any network."""
+        logits, chooser, target_logits = self._plain_passes(obs, next_obs)
+        with torch.no_grad():
+            target = self._bootstrap(chooser, target_logits, reward, discount)
+        out = logits[torch.arange(obs.shape[0], device=obs.device), action].float()
+        per_sample, td_error = self._losses(out, target)
+        loss = (weights * per_sample).mean()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        return loss.detach(), td_error.detach(), self._expected(out.detach())
+
+    # ---- the fused learner ------------------------------------------------------------------
     def _compute_weights(
         self, net: QNetwork, dtype: torch.dtype | None = None
     ) -> list[torch.Tensor]:
@@ -247,7 +361,22 @@ class DQNAgent(Agent):
             self._compute[key] = cached
         return cached[1]
 
-    def _gradient_step(
+    def _fused_passes(
+        self, obs: torch.Tensor, next_obs: torch.Tensor
+    ) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The online network's activations (``obs`` and, under double Q, ``next_obs`` in one
+        batched pass), the logits of ``obs``, the next action's chooser and the target
+        network's logits of ``next_obs``, on the cached folded weights."""
+        size, dtype = obs.shape[0], self._compute_dtype
+        both = torch.cat([obs, next_obs]) if self.config["double_q"] else obs
+        activations, logits = self.q_net.streams(both.to(dtype), self._compute_weights(self.q_net))
+        _, target_logits = self.target_net.streams(
+            next_obs.to(dtype), self._compute_weights(self.target_net)
+        )
+        chooser = logits[size:] if self.config["double_q"] else target_logits
+        return activations, logits[:size], chooser, target_logits
+
+    def _fused_step(
         self,
         obs: torch.Tensor,
         action: torch.Tensor,
@@ -256,42 +385,25 @@ class DQNAgent(Agent):
         discount: torch.Tensor,
         weights: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Set the online network's ``.grad`` to the gradient of the weighted loss; return the
-        loss, the per-sample TD errors and the chosen actions' expected values."""
-        c = self.config
-        size, dtype = obs.shape[0], self._compute_dtype
-        rows = torch.arange(size, device=obs.device)
-        online = self._compute_weights(self.q_net)
-        both = torch.cat([obs, next_obs]) if c["double_q"] else obs
-        activations, logits = self.q_net.streams(both.to(dtype), online)
-        _, target_logits = self.target_net.streams(
-            next_obs.to(dtype), self._compute_weights(self.target_net)
-        )
-        # Double Q: the online network picks the next action, the target network values it.
-        chooser = logits[size:] if c["double_q"] else target_logits
-        next_action = self._expected(chooser.float()).argmax(dim=1)
-        target_out = target_logits[rows, next_action].float()
-
-        out = logits[rows, action].float()  # (B, K): the first B rows are obs
-        if c["distributional"]:
-            target_dist = project_distribution(
-                torch.softmax(target_out, dim=-1), reward, discount, self.support
-            )
-            log_probs = F.log_softmax(out, dim=-1)
-            td_error = -(target_dist * log_probs).sum(dim=-1)
-            loss = (weights * td_error).mean()
+        """Set the online network's ``.grad`` to the gradient of the weighted loss by the
+        hand-written backward pass; return the loss, the per-sample TD errors and the taken
+        actions' expected values. ReLU torsos with linear heads only."""
+        size = obs.shape[0]
+        activations, logits, chooser, target_logits = self._fused_passes(obs, next_obs)
+        target = self._bootstrap(chooser, target_logits, reward, discount)
+        out = logits[torch.arange(size, device=obs.device), action].float()
+        per_sample, td_error = self._losses(out, target)
+        loss = (weights * per_sample).mean()
+        if self.config["distributional"]:
             probs = torch.softmax(out, dim=-1)
             q_taken = probs @ self.support
             # d/d logits of −Σ t·log softmax(logits) = softmax·Σt − t
-            grad_out = probs * target_dist.sum(dim=-1, keepdim=True) - target_dist
+            grad_out = probs * target.sum(dim=-1, keepdim=True) - target
             grad_out *= (weights / size)[:, None]
         else:
             q_taken = out.squeeze(-1)
-            td = q_taken - (reward + discount * target_out.squeeze(-1))
-            loss = (weights * F.smooth_l1_loss(td, torch.zeros_like(td), reduction="none")).mean()
-            td_error = td.abs()
-            grad_out = (td.clamp(-1.0, 1.0) * weights / size)[:, None]
-        self._backward(online, activations, grad_out, action)
+            grad_out = ((q_taken - target).clamp(-1.0, 1.0) * weights / size)[:, None]
+        self._backward(self._compute_weights(self.q_net), activations, grad_out, action)
         return loss, td_error, q_taken
 
     def _backward(
