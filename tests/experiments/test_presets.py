@@ -10,7 +10,7 @@ from xaer.agents import DEFAULTS
 from xaer.experiments import runs
 from xaer.experiments import train as train_module
 from xaer.experiments.config import ConfigError, TrainConfig
-from xaer.experiments.train import main, train
+from xaer.experiments.train import main, resume, train
 
 PAPER_TOP = {"num_envs": 1, "eviction": "reference", "how_mean": "decay",
              "timeouts": "terminal"}
@@ -170,3 +170,33 @@ def test_command_line_preset(tmp_path):
     assert config.insert_priority == "one" and config.eviction == "reference"
     assert config.agent["activation"] == "tanh" and config.agent["head_hidden"] == [256]
     assert main(["--env", "xaer/GridDrive-Medium-v0", "--preset", "authors"]) == 2
+
+
+def test_one_env_stores_a_fragment_at_a_time_and_resumes_exactly(tmp_path, monkeypatch):
+    sizes = []
+    original = train_module._build
+
+    def build(*args, **kwargs):
+        agent, buffer = original(*args, **kwargs)
+        add = buffer.add
+
+        def spy(*a, **k):
+            sizes.append(len(a[2]))
+            return add(*a, **k)
+
+        buffer.add = spy
+        return agent, buffer
+
+    monkeypatch.setattr(train_module, "_build", build)
+    fields = dict(env_id="xaer/GridDrive-Medium-v0", algo="dqn", preset="paper",
+                  variant="how+why", num_envs=1, total_steps=640, buffer_size=256,
+                  learning_starts=128, batch_size=32, train_every=64, log_interval=64,
+                  checkpoint_interval=1000, tensorboard=False, progress=False, threads=1,
+                  agent={"hidden_sizes": [16, 16], "head_hidden": [16]})
+    whole = train(TrainConfig(**fields), tmp_path / "whole")
+    assert sizes[:3] == [64, 64, 64]  # one rollout fragment per add, priorities in one pass
+    sizes.clear()
+    cut = train(TrainConfig(**fields), tmp_path / "cut", stop_at=300)  # mid-fragment
+    resume(cut)
+    for name in (runs.EPISODES, runs.CLUSTERS):
+        assert (whole / name).read_text() == (cut / name).read_text()

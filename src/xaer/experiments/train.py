@@ -258,6 +258,10 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
     masks_needed = config.replay in NEEDS_EXPLANATIONS
     timeouts_terminal = config.timeouts == "terminal"
     insert_priorities = _insert_priorities(config, agent)
+    # Transitions are stored once per rollout fragment of train_every env steps (RLlib's
+    # rollout_fragment_length), i.e. every vector step when num_envs >= train_every: with
+    # one env, the new transitions' priorities are computed in one pass per fragment.
+    fragment = max(1, config.train_every // n)
     label_bits = np.arange(n_labels, dtype=np.uint64)
 
     if checkpoint is None:
@@ -271,6 +275,7 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
         ep_length = np.zeros(n, dtype=np.int64)
         ep_labels = np.zeros((n, n_labels), dtype=np.int64)
         recent = np.full(RECENT_EPISODES, np.nan)
+        pending = []
         episodes_log = runs.CsvLog(run_dir / runs.EPISODES, (*runs.EPISODE_COLUMNS, *labels))
         clusters_log = runs.CsvLog(run_dir / runs.CLUSTERS, runs.CLUSTER_COLUMNS)
     else:
@@ -284,6 +289,7 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
             next_log, next_checkpoint = c["next_log"], c["next_checkpoint"]
             ep_return, ep_length, ep_labels, recent = (
                 c["ep_return"], c["ep_length"], c["ep_labels"], c["recent"])
+            pending = list(c.get("pending", []))
             random.setstate(checkpoint["rng"]["python"])
             np.random.set_state(checkpoint["rng"]["numpy"])  # noqa: NPY002
             torch.set_rng_state(checkpoint["rng"]["torch"])
@@ -309,6 +315,7 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
             "episodes_done": episodes_done, "next_log": next_log,
             "next_checkpoint": next_checkpoint, "ep_return": ep_return,
             "ep_length": ep_length, "ep_labels": ep_labels, "recent": recent,
+            "pending": pending,
             "episodes_bytes": episodes_log.flush(), "clusters_bytes": clusters_log.flush(),
         }
         rng = {"python": random.getstate(), "numpy": np.random.get_state(),  # noqa: NPY002
@@ -329,10 +336,15 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
                 real_next_obs = _with_final_obs(next_obs, infos, done)
                 masks = infos["explanation"] if n_labels else None
                 stored_done = done if timeouts_terminal else terminated
-                buffer.add(obs, actions, rewards, real_next_obs, stored_done,
-                           explanations=masks if masks_needed else None,
-                           priorities=insert_priorities(obs, actions, rewards, real_next_obs,
-                                                        stored_done))
+                step = (obs, actions, rewards, real_next_obs, stored_done,
+                        masks if masks_needed else None)
+                pending.append(_copy_tree(step) if fragment > 1 else step)
+                if len(pending) >= fragment:
+                    obs_f, act_f, rew_f, next_f, done_f, masks_f = _concat_steps(pending)
+                    buffer.add(obs_f, act_f, rew_f, next_f, done_f, explanations=masks_f,
+                               priorities=insert_priorities(obs_f, act_f, rew_f, next_f,
+                                                            done_f))
+                    pending.clear()
                 obs = next_obs
                 steps_done += n
 
@@ -398,6 +410,30 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
                 bar.close()
             envs.close()
     return run_dir
+
+
+def _copy_tree(value: Any) -> Any:
+    """A copy of nested tuples/dicts of arrays (vector envs may reuse their output arrays)."""
+    if isinstance(value, tuple):
+        return tuple(_copy_tree(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _copy_tree(v) for k, v in value.items()}
+    return None if value is None else np.array(value, copy=True)
+
+
+def _concat_steps(steps: list[tuple]) -> tuple:
+    """The vector steps of a fragment as one batch (one row per env per step, in order)."""
+    if len(steps) == 1:
+        return steps[0]
+
+    def cat(values: list[Any]) -> Any:
+        if values[0] is None:
+            return None
+        if isinstance(values[0], dict):
+            return {k: np.concatenate([v[k] for v in values]) for k in values[0]}
+        return np.concatenate(values)
+
+    return tuple(cat([step[i] for step in steps]) for i in range(len(steps[0])))
 
 
 def _insert_priorities(config: TrainConfig, agent: Any) -> Callable[..., np.ndarray | None]:
