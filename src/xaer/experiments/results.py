@@ -1,9 +1,13 @@
-"""Reading finished or running training runs back: their config and episode curves."""
+"""Reading finished or running training runs back: their config and episode curves, or the
+compact summary folders that ``xaer summarize`` makes of them (see
+:mod:`xaer.experiments.summary`). A *result* is either a :class:`RunCurve` (a run folder, every
+episode) or a :class:`RunSummary` (a summary folder: per-region and per-bin statistics only)."""
 
 from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,6 +18,44 @@ import yaml
 CONFIG_FILE = "config.yaml"
 EPISODES_FILE = "episodes.csv"
 STATUS_FILE = "status.json"
+REGIONS_FILE = "regions.csv"
+QUANTILES_FILE = "quantiles.csv"
+CURVE_FILE = "curve.csv"
+CLUSTERS_FILE = "clusters.csv"
+REGION_COLUMNS = ("region", "start_step", "end_step", "episodes", "median", "q25", "q75", "mean")
+CURVE_COLUMNS = ("end_step", "median", "q25", "q75", "mean", "count")
+QUANTILE_POINTS = 101  # order statistics kept per region, so that summaries can be pooled
+
+
+@dataclass(frozen=True)
+class BinStats:
+    """Episode-return statistics per equal span of training steps (an episode counts in the span
+    of the step at which it ended); NaN where a span has no episode."""
+
+    total_steps: int
+    episodes: np.ndarray
+    mean: np.ndarray
+    median: np.ndarray
+    q25: np.ndarray
+    q75: np.ndarray
+    quantiles: np.ndarray | None = None  # (bins, QUANTILE_POINTS): see quantile_ranks
+
+    @property
+    def bins(self) -> int:
+        """How many spans the steps are split into."""
+        return len(self.episodes)
+
+    @property
+    def edges(self) -> np.ndarray:
+        """The bins + 1 step boundaries of the spans."""
+        return np.arange(self.bins + 1) * self.total_steps / self.bins
+
+
+def quantile_ranks(n: int) -> np.ndarray:
+    """The ranks (0-based, in ascending order of return) of a span's ``n`` episodes whose returns
+    ``BinStats.quantiles`` keeps: QUANTILE_POINTS evenly spaced ones, so every rank when
+    ``n <= QUANTILE_POINTS``."""
+    return np.rint(np.linspace(0, max(n - 1, 0), QUANTILE_POINTS)).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -39,9 +81,40 @@ class RunCurve:
         return self.algo, self.env_id
 
 
+@dataclass(frozen=True)
+class RunSummary:
+    """A summary folder: a run's identity, its per-region statistics (``regions.csv`` and
+    ``quantiles.csv``) and its binned learning curve (``curve.csv``)."""
+
+    path: Path
+    env_id: str
+    algo: str
+    variant: str
+    seed: int
+    total_steps: int
+    steps_done: int
+    complete: bool
+    regions: BinStats = field(repr=False)
+    curve: BinStats = field(repr=False)
+    config: dict[str, Any] = field(repr=False)
+
+    @property
+    def task(self) -> tuple[str, str]:
+        """The (algo, env_id) pair that names a row of the results table."""
+        return self.algo, self.env_id
+
+
+Result = RunCurve | RunSummary
+
+
 def is_run_dir(path: Path) -> bool:
     """Whether ``path`` holds a run (a config and an episodes file)."""
     return (path / CONFIG_FILE).is_file() and (path / EPISODES_FILE).is_file()
+
+
+def is_summary_dir(path: Path) -> bool:
+    """Whether ``path`` holds a run summary (a config, a regions file and a curve file)."""
+    return all((path / name).is_file() for name in (CONFIG_FILE, REGIONS_FILE, CURVE_FILE))
 
 
 def find_runs(root: str | Path) -> list[Path]:
@@ -54,12 +127,19 @@ def find_runs(root: str | Path) -> list[Path]:
     return sorted(p.parent for p in root.rglob(CONFIG_FILE) if is_run_dir(p.parent))
 
 
-def load_run(path: str | Path) -> RunCurve:
-    """Load a run folder's config, status and episode curve."""
-    path = Path(path)
-    if not is_run_dir(path):
-        raise FileNotFoundError(f"{path} is not a run folder (needs {CONFIG_FILE} and "
-                                f"{EPISODES_FILE})")
+def find_results(root: str | Path) -> list[Path]:
+    """Every run folder and summary folder at or below ``root``, sorted."""
+    root = Path(root)
+    if not root.exists():
+        raise FileNotFoundError(f"no such folder: {root}")
+    if is_run_dir(root) or is_summary_dir(root):
+        return [root]
+    return sorted(p.parent for p in root.rglob(CONFIG_FILE)
+                  if is_run_dir(p.parent) or is_summary_dir(p.parent))
+
+
+def _identity(path: Path) -> dict[str, Any]:
+    """The config and status of a run or summary folder, as :class:`RunCurve` fields."""
     config = yaml.safe_load((path / CONFIG_FILE).read_text()) or {}
     missing = [k for k in ("env_id", "algo", "total_steps") if k not in config]
     if missing:
@@ -67,6 +147,27 @@ def load_run(path: str | Path) -> RunCurve:
     status: dict[str, Any] = {}
     if (path / STATUS_FILE).is_file():
         status = json.loads((path / STATUS_FILE).read_text())
+    return {
+        "path": path,
+        "env_id": str(config["env_id"]),
+        "algo": str(config["algo"]),
+        "variant": str(config.get("variant", config.get("replay", "?"))),
+        "seed": int(config.get("seed", 0)),
+        "total_steps": int(float(config["total_steps"])),
+        "complete": bool(status.get("complete", False)),
+        "config": config,
+        "status": status,
+    }
+
+
+def load_run(path: str | Path) -> RunCurve:
+    """Load a run folder's config, status and episode curve."""
+    path = Path(path)
+    if not is_run_dir(path):
+        raise FileNotFoundError(f"{path} is not a run folder (needs {CONFIG_FILE} and "
+                                f"{EPISODES_FILE})")
+    ident = _identity(path)
+    status = ident.pop("status")
     with open(path / EPISODES_FILE, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
@@ -74,18 +175,79 @@ def load_run(path: str | Path) -> RunCurve:
             raise ValueError(f"{path / EPISODES_FILE}: header must start with step,return,length")
         rows = [r[:3] for r in reader if r]
     table = np.array(rows, dtype=np.float64).reshape(-1, 3)
-    total = int(float(config["total_steps"]))
     return RunCurve(
-        path=path,
-        env_id=str(config["env_id"]),
-        algo=str(config["algo"]),
-        variant=str(config.get("variant", config.get("replay", "?"))),
-        seed=int(config.get("seed", 0)),
-        total_steps=total,
+        **ident,
         steps_done=int(status.get("steps_done", table[-1, 0] if len(table) else 0)),
-        complete=bool(status.get("complete", False)),
         steps=table[:, 0].astype(np.int64),
         returns=table[:, 1],
         lengths=table[:, 2].astype(np.int64),
-        config=config,
     )
+
+
+def load_summary(path: str | Path) -> RunSummary:
+    """Load a summary folder's config, status, region statistics and binned curve."""
+    path = Path(path)
+    if not is_summary_dir(path):
+        raise FileNotFoundError(f"{path} is not a summary folder (needs {CONFIG_FILE}, "
+                                f"{REGIONS_FILE} and {CURVE_FILE})")
+    ident = _identity(path)
+    status = ident.pop("status")
+    total = ident["total_steps"]
+    regions = read_csv_columns(path / REGIONS_FILE, REGION_COLUMNS)
+    quantiles = None
+    if (path / QUANTILES_FILE).is_file():
+        names = ("region", *(f"q{k}" for k in range(QUANTILE_POINTS)))
+        table = read_csv_columns(path / QUANTILES_FILE, names)
+        quantiles = np.stack([table[n] for n in names[1:]], axis=1)
+    curve = read_csv_columns(path / CURVE_FILE, CURVE_COLUMNS)
+    return RunSummary(
+        **ident,
+        steps_done=int(status.get("steps_done", 0)),
+        regions=BinStats(total, regions["episodes"].astype(np.int64), regions["mean"],
+                         regions["median"], regions["q25"], regions["q75"], quantiles),
+        curve=BinStats(total, curve["count"].astype(np.int64), curve["mean"], curve["median"],
+                       curve["q25"], curve["q75"]),
+    )
+
+
+def load_result(path: str | Path) -> Result:
+    """Load a run folder or a summary folder (a folder that is both loads as the run)."""
+    path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(f"no such folder: {path}")
+    if is_run_dir(path):
+        return load_run(path)
+    if is_summary_dir(path):
+        return load_summary(path)
+    raise ValueError(f"{path} is neither a run folder ({CONFIG_FILE} and {EPISODES_FILE}) nor "
+                     f"a summary folder ({CONFIG_FILE}, {REGIONS_FILE} and {CURVE_FILE})")
+
+
+def load_results(roots: Iterable[str | Path]) -> list[Result]:
+    """Every run and summary folder under ``roots``; a summary of a run also given is an error,
+    since its seed would count twice."""
+    paths = [p for root in roots for p in find_results(root)]
+    results = [load_result(p) for p in dict.fromkeys(paths)]
+    runs = {yaml.safe_dump(r.config): r.path for r in results if isinstance(r, RunCurve)}
+    for r in results:
+        twin = runs.get(yaml.safe_dump(r.config)) if isinstance(r, RunSummary) else None
+        if twin is not None:
+            raise ValueError(f"{r.path} is a summary of {twin} (same config.yaml); give roots "
+                             f"that hold each run once")
+    return results
+
+
+def read_csv_columns(path: Path, columns: Iterable[str]) -> dict[str, np.ndarray]:
+    """Float columns of a CSV file by name (an empty cell is NaN); every name must be there."""
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None) or []
+        rows = [r for r in reader if r]
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise ValueError(f"{path}: missing columns {missing}")
+    out = {}
+    for name in columns:
+        i = header.index(name)
+        out[name] = np.array([float(r[i]) if r[i] else np.nan for r in rows], dtype=np.float64)
+    return out
