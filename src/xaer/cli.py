@@ -15,6 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "score": ("xaer.experiments.scoring", "score runs with the paper's protocol"),
     "table": ("xaer.experiments.table", "print the Table I layout for a folder of runs"),
     "plot": ("xaer.experiments.plot", "plot learning curves for a folder of runs"),
+    "summarize": ("xaer.experiments.summary", "reduce run folders to compact summary folders"),
     "grid": ("xaer.experiments.grid", "run a grid of (task, variant, seed) runs"),
 }
 BENCHMARKS: dict[str, tuple[str, str]] = {
