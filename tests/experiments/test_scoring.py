@@ -108,3 +108,84 @@ def test_plot_writes_png(tmp_path: Path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     x, median, q25, q75 = plot.binned_curve([load_run(tmp_path / "runs" / "sparse")], 10)
     assert np.isnan(median[1]) and median[0] == 0.5 and median[9] == 1.5
+
+
+def _summaries(tmp_path: Path) -> tuple[Path, Path]:
+    """The grid's run folders and a folder of their summaries."""
+    from xaer.experiments.summary import summarize
+
+    _grid(tmp_path / "runs")
+    for path in find_runs(tmp_path / "runs"):
+        summarize(path, tmp_path / "results")
+    return tmp_path / "runs", tmp_path / "results"
+
+
+def test_score_and_table_accept_summaries(tmp_path: Path, capsys):
+    runs, results = _summaries(tmp_path)
+    assert scoring.main([str(runs)]) == 0
+    from_runs = capsys.readouterr().out.replace(str(runs), "ROOT")
+    assert scoring.main([str(results)]) == 0
+    assert capsys.readouterr().out.replace(str(results), "ROOT") == from_runs
+    assert "best mean" in from_runs
+    # about 10 episodes a region: pooled seeds from summaries are exact too
+    assert table.main([str(results)]) == 0
+    summary_table = capsys.readouterr().out
+    assert table.main([str(runs)]) == 0
+    assert capsys.readouterr().out == summary_table
+    assert table.main([str(results), "--mean"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("| task | seeds | baseline (ours) | baseline (mean) | "
+                               "baseline (paper) | WHY (ours) | WHY (mean) | WHY (paper) |")
+    medium = next(line for line in lines if line.startswith("| DQN Grid Medium |"))
+    baseline = [load_run(p) for p in find_runs(runs) if "baseline" in p.name]
+    mean = scoring.best_mean(scoring.pooled_region_stats(baseline))
+    assert medium.split(" | ")[3] == f"{mean.mean:.2f}"
+
+
+def test_plot_accepts_summaries(tmp_path: Path):
+    from xaer.experiments.results import load_result
+
+    runs, results = _summaries(tmp_path)
+    out = tmp_path / "from-summaries.png"
+    assert plot.main([str(results), "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    run = load_run(runs / "grid-medium-baseline-0")
+    summary = load_result(results / "grid-medium-baseline-0")
+    x, median, q25, q75 = plot.binned_curve([summary], 10)  # a summary keeps its own 100 bins
+    expected = scoring.bin_stats(run.steps, run.returns, run.total_steps, 100)
+    np.testing.assert_array_equal(median, expected.median)
+    np.testing.assert_array_equal(q25, expected.q25)
+    np.testing.assert_allclose(x, (np.arange(100) + 0.5) * 10)
+    # two seeds from summaries: bin quantiles averaged by episode counts
+    other = load_result(results / "grid-medium-baseline-1")
+    _, pooled, _, _ = plot.binned_curve([summary, other], 10)
+    both = np.isfinite(summary.curve.median) & np.isfinite(other.curve.median)
+    w = summary.curve.episodes / (summary.curve.episodes + other.curve.episodes)
+    np.testing.assert_allclose(pooled[both], (w * summary.curve.median
+                                              + (1 - w) * other.curve.median)[both])
+
+
+def test_cluster_share_plot(tmp_path: Path):
+    runs, results = _summaries(tmp_path)
+    clusters = ["step,cluster,size,priority_mass,p_cluster,samples"]
+    for k, step in enumerate(range(100, 1001, 100)):
+        for i, name in enumerate(["moving_forward", "ticket", "stop", *"abcdefgh"]):
+            clusters.append(f"{step},{name},{10 * (i + 1)},1.0,0.1,{k * (12 - i)}")
+    for seed in range(2):
+        path = runs / f"grid-medium-how+why-{seed}" / "clusters.csv"
+        path.write_text("\n".join(clusters) + "\n")
+    from xaer.experiments.summary import summarize
+
+    for seed in range(2):
+        summarize(runs / f"grid-medium-how+why-{seed}", results)
+    for root in (runs, results):
+        out = tmp_path / f"shares-{root.name}.png"
+        assert plot.main([str(root), "--clusters", "--out", str(out)]) == 0
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    shares = plot.mean_shares([s for s in (
+        plot.read_cluster_shares(runs / f"grid-medium-how+why-{seed}") for seed in range(2)) if s])
+    np.testing.assert_allclose(shares.buffer.sum(axis=1), 1.0)
+    with pytest.raises(ValueError, match="no cluster statistics"):
+        plot.plot_cluster_shares([load_run(runs / "sparse")], tmp_path / "none.png")
+    with pytest.raises(SystemExit):
+        plot.main([str(runs), "--clusters", "--bins", "5", "--out", str(tmp_path / "x.png")])

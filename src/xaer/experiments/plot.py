@@ -1,4 +1,11 @@
-"""Learning curves per task: one line per variant, median return with its IQR band."""
+"""Learning curves per task (one line per variant, median return with its IQR band), and each
+cluster's share of the buffer and of the sampled batches over training.
+
+Run folders are binned from their episodes; summary folders plot their ``curve.csv`` (100
+bins, which a plot holding summaries then uses for run folders too). A line pooling several
+run folders takes the quantiles of all their episodes in a bin; one pooling summaries
+averages the runs' bin quantiles weighted by their episode counts (a summary does not hold the
+episodes themselves)."""
 
 from __future__ import annotations
 
@@ -6,60 +13,80 @@ import argparse
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from xaer.experiments.results import RunCurve, find_runs, load_run
-from xaer.experiments.table import ROW_ORDER, VARIANTS, group_runs
+from xaer.experiments.results import BinStats, Result, RunCurve, load_results
+from xaer.experiments.scoring import bin_stats
+from xaer.experiments.summary import CURVE_BINS, ClusterShares, read_cluster_shares
+from xaer.experiments.table import (
+    LABEL_AUTO,
+    cell_title,
+    group_runs,
+    ordered_cells,
+    ordered_tasks,
+)
+
+TOP_CLUSTERS = 7  # clusters drawn by name; the rest are stacked as "other"
+OTHER = "other"
 
 
 def binned_curve(
-    runs: Sequence[RunCurve], bins: int
+    runs: Sequence[Result], bins: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(bin centres, median, q25, q75) of episode returns pooled over runs, per step bin.
 
-    Empty bins are NaN, so a plotted line shows a gap rather than an invented value.
+    Empty bins are NaN, so a plotted line shows a gap rather than an invented value. Where a
+    summary is among ``runs``, the bins are the summaries' own (``bins`` is not used).
     """
-    total = max(r.total_steps for r in runs)
-    steps = np.concatenate([r.steps for r in runs])
-    returns = np.concatenate([r.returns for r in runs])
-    which = np.minimum(steps * bins // total, bins - 1)
-    centres = (np.arange(bins) + 0.5) * total / bins
-    stats = np.full((3, bins), np.nan)
-    for b in np.unique(which):
-        stats[:, b] = np.percentile(returns[which == b], [50, 25, 75])
-    return centres, stats[0], stats[1], stats[2]
+    if all(isinstance(r, RunCurve) for r in runs):
+        total = max(r.total_steps for r in runs)
+        steps = np.concatenate([r.steps for r in runs])  # type: ignore[union-attr]
+        returns = np.concatenate([r.returns for r in runs])  # type: ignore[union-attr]
+        stats = bin_stats(steps, returns, total, bins)
+    else:
+        stats = _pooled_curve(runs)
+    centres = (np.arange(stats.bins) + 0.5) * stats.total_steps / stats.bins
+    return centres, stats.median, stats.q25, stats.q75
 
 
-def plot_runs(runs: Sequence[RunCurve], out: str | Path, bins: int = 40) -> Path:
-    """Write one panel per task to ``out`` (PNG, SVG or PDF, by suffix)."""
+def _pooled_curve(runs: Sequence[Result]) -> BinStats:
+    """Bin statistics of runs that include summaries: count-weighted averages of quantiles."""
+    totals = {r.total_steps for r in runs}
+    if len(totals) != 1:
+        raise ValueError(f"a curve pooling summaries needs one total_steps, got {sorted(totals)}")
+    parts = [bin_stats(r.steps, r.returns, r.total_steps, CURVE_BINS)
+             if isinstance(r, RunCurve) else r.curve for r in runs]
+    if len(parts) == 1:
+        return parts[0]
+    if len({p.bins for p in parts}) != 1:
+        raise ValueError("summaries pooled into one curve must share their bins")
+    counts = np.stack([p.episodes for p in parts]).astype(np.float64)
+    total = counts.sum(axis=0)
+    weights = counts / np.maximum(total, 1)
+
+    def average(name: str) -> np.ndarray:
+        values = np.stack([getattr(p, name) for p in parts])
+        return np.where(total > 0, np.nansum(values * weights, axis=0), np.nan)
+
+    return BinStats(parts[0].total_steps, total.astype(np.int64), average("mean"),
+                    average("median"), average("q25"), average("q75"))
+
+
+def _figure(rows: int, cols: int, width: float, height: float) -> tuple[Any, Any]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if not runs:
-        raise ValueError("no runs to plot")
-    groups = group_runs(runs)
-    tasks = [t for t in ROW_ORDER if t in groups] + sorted(t for t in groups if t not in ROW_ORDER)
-    cols = min(3, len(tasks))
-    rows = math.ceil(len(tasks) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 3.6 * rows), squeeze=False)
-    for ax, task in zip(axes.flat, tasks, strict=False):
-        variants = [v for v in VARIANTS if v in groups[task]]
-        variants += sorted(set(groups[task]) - set(VARIANTS))
-        for variant in variants:
-            x, median, q25, q75 = binned_curve(groups[task][variant], bins)
-            seeds = len(groups[task][variant])
-            (line,) = ax.plot(x, median, label=f"{variant} ({seeds} seed{'s' * (seeds > 1)})")
-            ax.fill_between(x, q25, q75, color=line.get_color(), alpha=0.2, linewidth=0)
-        ax.set_title(task)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("episode return")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize="small")
-    for ax in list(axes.flat)[len(tasks):]:
-        ax.axis("off")
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    return fig, axes
+
+
+def _save(fig: Any, out: str | Path) -> Path:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -68,17 +95,132 @@ def plot_runs(runs: Sequence[RunCurve], out: str | Path, bins: int = 40) -> Path
     return out
 
 
+def plot_runs(runs: Sequence[Result], out: str | Path, bins: int = 40,
+              label_by: str = LABEL_AUTO) -> Path:
+    """Write one panel of learning curves per task to ``out`` (PNG, SVG or PDF, by suffix);
+    where summaries are among ``runs``, every line has their bins, for comparable lines."""
+    if not runs:
+        raise ValueError("no runs to plot")
+    if not all(isinstance(r, RunCurve) for r in runs):
+        bins = CURVE_BINS
+    groups = group_runs(runs, label_by)
+    tasks = ordered_tasks(groups)
+    cols = min(3, len(tasks))
+    fig, axes = _figure(math.ceil(len(tasks) / cols), cols, 5.2, 3.6)
+    for ax, task in zip(axes.flat, tasks, strict=False):
+        for cell in ordered_cells(groups[task]):
+            x, median, q25, q75 = binned_curve(groups[task][cell], bins)
+            seeds = len(groups[task][cell])
+            (line,) = ax.plot(x, median,
+                              label=f"{cell_title(cell)} ({seeds} seed{'s' * (seeds > 1)})")
+            ax.fill_between(x, q25, q75, color=line.get_color(), alpha=0.2, linewidth=0)
+        ax.set_title(task)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("episode return")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    for ax in list(axes.flat)[len(tasks):]:
+        ax.axis("off")
+    return _save(fig, out)
+
+
+def mean_shares(shares: Sequence[ClusterShares]) -> ClusterShares:
+    """Several seeds' cluster shares on the steps of the longest one, averaged over the seeds
+    that have reached each step."""
+    longest = max(shares, key=lambda s: s.steps[-1] if len(s.steps) else -1)
+    steps = longest.steps
+    names = tuple(sorted({n for s in shares for n in s.clusters}))
+    out = np.full((2, len(shares), len(steps), len(names)), np.nan)
+    for i, s in enumerate(shares):
+        if not len(s.steps):
+            continue
+        for j, name in enumerate(names):
+            for k, table in enumerate((s.buffer, s.sampled)):
+                if name in s.clusters:
+                    column = table[:, s.clusters.index(name)]
+                else:  # a cluster this seed never had: share 0 wherever shares are defined
+                    column = np.where(np.isnan(table).all(axis=1), np.nan, 0.0)
+                out[k, i, :, j] = np.interp(steps, s.steps, column, left=np.nan, right=np.nan)
+    seen = np.isfinite(out).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.nansum(out, axis=1) / seen
+    return ClusterShares(steps, names, mean[0], mean[1])
+
+
+def plot_cluster_shares(runs: Sequence[Result], out: str | Path,
+                        label_by: str = LABEL_AUTO) -> Path:
+    """Write, per task and cell, stacked areas of each cluster's share of the buffer and of the
+    sampled batches over training (the largest clusters by name, the rest as "other")."""
+    groups = group_runs(runs, label_by)
+    panels: list[tuple[str, ClusterShares]] = []
+    for task in ordered_tasks(groups):
+        for cell in ordered_cells(groups[task]):
+            shares = [read_cluster_shares(r.path) for r in groups[task][cell]]
+            found = [s for s in shares if s is not None and len(s.steps)]
+            if found:
+                panels.append((f"{task}: {cell_title(cell)} ({len(found)} seed"
+                               f"{'s' * (len(found) > 1)})", mean_shares(found)))
+    if not panels:
+        raise ValueError("no cluster statistics to plot (no clusters.csv in these folders)")
+    weight: dict[str, float] = {}
+    for _, s in panels:
+        for j, name in enumerate(s.clusters):
+            both = np.concatenate([s.buffer[:, j], s.sampled[:, j]])
+            weight[name] = max(weight.get(name, 0.0), float(np.nan_to_num(np.nanmean(both))))
+    ranked = sorted(weight, key=lambda n: -weight[n])
+    named = ranked[:TOP_CLUSTERS] if len(ranked) > TOP_CLUSTERS + 1 else ranked
+    import matplotlib.pyplot as plt
+
+    colours = dict(zip(named, plt.get_cmap("tab10").colors, strict=False))
+    colours[OTHER] = (0.6, 0.6, 0.6)
+    fig, axes = _figure(len(panels), 2, 6.0, 2.8)
+    for row, (title, s) in enumerate(panels):
+        for ax, table, what in zip(axes[row], (s.buffer, s.sampled),
+                                   ("buffer", "sampled batches"), strict=True):
+            defined = ~np.isnan(table).all(axis=1)
+            values = np.nan_to_num(table[defined])
+            keys = [n for n in named if n in s.clusters]
+            layers = [values[:, s.clusters.index(n)] for n in keys]
+            rest = [j for j, n in enumerate(s.clusters) if n not in named]
+            if rest:
+                keys.append(OTHER)
+                layers.append(values[:, rest].sum(axis=1))
+            ax.stackplot(s.steps[defined], *layers, labels=keys,
+                         colors=[colours[k] for k in keys], linewidth=0)
+            ax.set_title(f"{title}: share of the {what}", fontsize="small")
+            ax.set_xlabel("environment steps")
+            ax.set_ylim(0, 1)
+            ax.grid(alpha=0.3)
+    labels = [*named, OTHER] if len(ranked) > len(named) else named
+    handles = [plt.Rectangle((0, 0), 1, 1, color=colours[k]) for k in labels]
+    axes[0, -1].legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                       fontsize="small", title="cluster")
+    return _save(fig, out)
+
+
 def main(argv: Sequence[str] | None = None, prog: str = "xaer plot") -> int:
-    """``xaer plot RUNS_ROOT --out FILE.png``."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__)
-    parser.add_argument("root", help="folder holding run folders (searched recursively)")
+    """``xaer plot ROOT... --out FILE.png [--clusters]``."""
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser.add_argument("roots", nargs="+", metavar="ROOT",
+                        help="folders holding run or summary folders (searched recursively)")
     parser.add_argument("--out", required=True, help="image file to write (.png, .svg, .pdf)")
-    parser.add_argument("--bins", type=int, default=40, help="step bins along the x axis")
+    parser.add_argument("--bins", type=int, help="step bins along the x axis of learning curves "
+                        "from run folders (default 40)")
+    parser.add_argument("--clusters", action="store_true",
+                        help="plot cluster shares of the buffer and of sampled batches instead")
+    parser.add_argument("--label-by", default=LABEL_AUTO, metavar="auto|FIELD[,FIELD]",
+                        help="config fields that tell runs of one variant apart (see xaer table)")
     args = parser.parse_args(argv)
-    if args.bins < 1:
+    if args.clusters and args.bins is not None:
+        parser.error("--bins goes with learning curves, not --clusters")
+    bins = 40 if args.bins is None else args.bins
+    if bins < 1:
         parser.error("--bins must be at least 1")
-    paths = find_runs(args.root)
-    if not paths:
-        parser.error(f"no run folders under {args.root}")
-    print(plot_runs([load_run(p) for p in paths], args.out, args.bins))
+    runs = load_results(args.roots)
+    if not runs:
+        parser.error(f"no run or summary folders under {args.roots}")
+    if args.clusters:
+        print(plot_cluster_shares(runs, args.out, args.label_by))
+    else:
+        print(plot_runs(runs, args.out, bins, args.label_by))
     return 0

@@ -1,13 +1,20 @@
-"""The paper's Table I layout: tasks × variants, our scores beside the paper's."""
+"""The paper's Table I layout: tasks × variants, our scores beside the paper's.
+
+Runs are grouped into *cells*: (task, variant, arm). A variant's runs normally differ only in
+their seed, and then the arm is empty. Runs of one variant that differ in another setting (a
+second study folder with ``xi=100``, ``eviction=reference`` or ``num_envs=1``) are told apart
+by their arm: the config fields whose values differ among the runs of that (task, variant),
+found automatically (``--label-by auto``) or named (``--label-by xi,num_envs``)."""
 
 from __future__ import annotations
 
 import argparse
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
-from xaer.experiments.results import RunCurve, find_runs, load_run
-from xaer.experiments.scoring import REGIONS, Score, score_runs
+from xaer.experiments.results import Result, load_results
+from xaer.experiments.scoring import REGIONS, Score, best_mean, best_region, pooled_region_stats
 
 VARIANTS = ("baseline", "how", "why", "how+why", "how+why-sans-simplicity")
 VARIANT_TITLES = ("baseline", "HOW", "WHY", "HOW+WHY", "HOW+WHY sans simp.")
@@ -44,54 +51,163 @@ def task_title(algo: str, env_id: str) -> str:
     return f"{title} (sparse)" if sparse else title
 
 
-def group_runs(runs: Sequence[RunCurve]) -> dict[str, dict[str, list[RunCurve]]]:
-    """Runs by task title, then by variant."""
-    groups: dict[str, dict[str, list[RunCurve]]] = defaultdict(lambda: defaultdict(list))
-    for run in runs:
-        groups[task_title(run.algo, run.env_id)][run.variant].append(run)
+Arm = tuple[tuple[str, str], ...]  # (config field, value) pairs that tell a cell's runs apart
+Cell = tuple[str, Arm]  # (variant, arm)
+LABEL_AUTO = "auto"
+# fields that differ between runs without changing what is learned
+BOOKKEEPING_FIELDS = frozenset({"seed", "device", "threads", "progress", "tensorboard",
+                                "log_interval", "checkpoint_interval"})
+
+
+def flat_config(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
+    """A config's fields as dotted names (``agent.lr``) with their values as printed text."""
+    out: dict[str, str] = {}
+    for key, value in config.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flat_config(value, name + "."))
+        elif isinstance(value, float) and value.is_integer():
+            out[name] = str(int(value))
+        else:
+            out[name] = f"{value:g}" if isinstance(value, float) else str(value)
+    return out
+
+
+def run_arms(runs: Sequence[Result], label_by: str = LABEL_AUTO) -> list[Arm]:
+    """Each run's arm: with ``auto``, the config fields whose values differ among the runs of
+    its (task, variant), seeds and bookkeeping aside; else those of a comma list of fields."""
+    flats = [flat_config(r.config) for r in runs]
+    if label_by == LABEL_AUTO:
+        cells: dict[tuple[str, str, str], list[int]] = defaultdict(list)
+        for i, r in enumerate(runs):
+            cells[(r.algo, r.env_id, r.variant)].append(i)
+        fields_of: dict[int, list[str]] = {}
+        for members in cells.values():
+            names = sorted({k for i in members for k in flats[i]} - BOOKKEEPING_FIELDS)
+            differ = [k for k in names if len({flats[i].get(k) for i in members}) > 1]
+            fields_of.update(dict.fromkeys(members, differ))
+        return [tuple((k, flats[i].get(k, "—")) for k in fields_of[i]) for i in range(len(runs))]
+    fields = [f.strip() for f in label_by.split(",") if f.strip()]
+    known = {k for flat in flats for k in flat}
+    unknown = [f for f in fields if f not in known]
+    if not fields or unknown:
+        raise ValueError(f"--label-by: no config field named {unknown or label_by!r} in these "
+                         f"runs; fields: {', '.join(sorted(known))}")
+    return [tuple((k, flat.get(k, "—")) for k in fields) for flat in flats]
+
+
+def arm_label(arm: Arm) -> str:
+    """An arm as text, e.g. 'xi=100, num_envs=1' (empty when a variant has one arm)."""
+    return ", ".join(f"{k}={v}" for k, v in arm)
+
+
+def cell_title(cell: Cell) -> str:
+    """A cell's column or row name: the variant's title, then its arm in brackets."""
+    variant, arm = cell
+    title = VARIANT_TITLES[VARIANTS.index(variant)] if variant in VARIANTS else variant
+    return f"{title} [{arm_label(arm)}]" if arm else title
+
+
+def group_runs(
+    runs: Sequence[Result], label_by: str = LABEL_AUTO
+) -> dict[str, dict[Cell, list[Result]]]:
+    """Runs by task title, then by cell: variant and arm (see :func:`run_arms`)."""
+    groups: dict[str, dict[Cell, list[Result]]] = defaultdict(lambda: defaultdict(list))
+    for run, arm in zip(runs, run_arms(runs, label_by), strict=True):
+        groups[task_title(run.algo, run.env_id)][(run.variant, arm)].append(run)
     return groups
 
 
-def results_table(runs: Sequence[RunCurve], regions: int = REGIONS) -> str:
-    """Markdown table: one row per task, for each variant ours (pooled over seeds) | paper."""
-    groups = group_runs(runs)
-    order = [t for t in ROW_ORDER if t in groups] + sorted(t for t in groups if t not in ROW_ORDER)
-    variants = [v for v in VARIANTS if any(v in groups[t] for t in order)]
-    variants += sorted({v for t in order for v in groups[t]} - set(VARIANTS))
-    titles = [VARIANT_TITLES[VARIANTS.index(v)] if v in VARIANTS else v for v in variants]
-    head = "| task | seeds | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in titles) + " |"
-    rule = "|---|---|" + "---|---|" * len(variants)
+def ordered_tasks(groups: Mapping[str, Any]) -> list[str]:
+    """Task titles in the paper's row order, then the others sorted."""
+    return [t for t in ROW_ORDER if t in groups] + sorted(t for t in groups if t not in ROW_ORDER)
+
+
+def ordered_cells(cells: Iterable[Cell]) -> list[Cell]:
+    """Cells in the paper's variant order (others after, sorted), arms sorted within."""
+    def key(cell: Cell) -> tuple[int, str, Arm]:
+        variant, arm = cell
+        return (VARIANTS.index(variant) if variant in VARIANTS else len(VARIANTS), variant, arm)
+
+    return sorted(set(cells), key=key)
+
+
+def results_table(
+    runs: Sequence[Result], regions: int = REGIONS, mean: bool = False,
+    label_by: str = LABEL_AUTO,
+) -> str:
+    """Markdown table: one row per task, for each cell ours (pooled over seeds) | paper; with
+    ``mean``, also the best region mean (pooled) beside ours."""
+    groups = group_runs(runs, label_by)
+    order = ordered_tasks(groups)
+    cells = ordered_cells(c for t in order for c in groups[t])
+    head = "| task | seeds | " + " | ".join(
+        f"{cell_title(c)} (ours)" + (f" | {cell_title(c)} (mean)" if mean else "")
+        + f" | {cell_title(c)} (paper)" for c in cells) + " |"
+    rule = "|---|---|" + ("---|---|---|" if mean else "---|---|") * len(cells)
     lines = [head, rule]
     for task in order:
         seeds = sorted({r.seed for rs in groups[task].values() for r in rs})
-        cells = []
-        scores: dict[str, Score] = {
-            v: score_runs(groups[task][v], regions) for v in variants if v in groups[task]
-        }
+        row = []
+        stats = {c: pooled_region_stats(groups[task][c], regions) for c in cells
+                 if c in groups[task]}
+        scores: dict[Cell, Score] = {c: best_region(st) for c, st in stats.items()}
         best = max(scores.values(), key=lambda s: s.median).median if scores else None
-        for v in variants:
-            if v in scores:
-                text = str(scores[v])
-                cells.append(f"**{text}**" if scores[v].median == best else text)
+        for c in cells:
+            if c in scores:
+                text = str(scores[c])
+                row.append(f"**{text}**" if scores[c].median == best else text)
             else:
-                cells.append("—")
+                row.append("—")
+            if mean:
+                row.append(str(best_mean(stats[c])) if c in stats else "—")
             paper = PAPER_TABLE.get(task)
-            cells.append(f"{paper[VARIANTS.index(v)]:.2f}" if paper and v in VARIANTS else "—")
-        lines.append(f"| {task} | {len(seeds)} | " + " | ".join(cells) + " |")
+            row.append(f"{paper[VARIANTS.index(c[0])]:.2f}" if paper and c[0] in VARIANTS
+                       else "—")
+        lines.append(f"| {task} | {len(seeds)} | " + " | ".join(row) + " |")
     return "\n".join(lines)
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
-    """``xaer table RUNS_ROOT``: print the Table I layout for every run under the folder."""
+    """``xaer table ROOT...``: print the Table I layout, or with ``--stats`` the IQM and
+    probability-of-improvement table, for every run and summary under the folders."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__)
-    parser.add_argument("root", help="folder holding run folders (searched recursively)")
+    parser.add_argument("roots", nargs="+", metavar="ROOT",
+                        help="folders holding run or summary folders (searched recursively)")
     parser.add_argument("--regions", type=int, default=REGIONS)
     parser.add_argument("--out", help="also write the markdown table to this file")
+    parser.add_argument("--mean", action="store_true",
+                        help="also report the best region mean (read it where the median is "
+                             "pinned, e.g. at -1)")
+    parser.add_argument("--label-by", default=LABEL_AUTO, metavar="auto|FIELD[,FIELD]",
+                        help="config fields that tell runs of one variant apart into cells "
+                             "(default auto: those whose values differ)")
+    parser.add_argument("--stats", action="store_true",
+                        help="per cell over seeds: IQM and P(> baseline) with 95%% stratified "
+                             "bootstrap CIs (rliable)")
+    parser.add_argument("--baseline-variant", metavar="VARIANT",
+                        help="with --stats: the variant others are compared with "
+                             "(default baseline)")
+    parser.add_argument("--reps", type=int, metavar="N",
+                        help="with --stats: bootstrap resamples (default 2000)")
     args = parser.parse_args(argv)
-    paths = find_runs(args.root)
-    if not paths:
-        parser.error(f"no run folders under {args.root}")
-    table = results_table([load_run(p) for p in paths], args.regions)
+    if not args.stats and (args.baseline_variant is not None or args.reps is not None):
+        parser.error("--baseline-variant and --reps go with --stats")
+    if args.reps is not None and args.reps < 1:
+        parser.error("--reps must be at least 1")
+    runs = load_results(args.roots)
+    if not runs:
+        parser.error(f"no run or summary folders under {args.roots}")
+    if args.stats:
+        from xaer.experiments import stats
+
+        cells = stats.study_stats(
+            runs, baseline_variant=args.baseline_variant or stats.BASELINE,
+            label_by=args.label_by, regions=args.regions, reps=args.reps or stats.REPS,
+            mean=args.mean)
+        table = stats.stats_table(cells, args.baseline_variant or stats.BASELINE)
+    else:
+        table = results_table(runs, args.regions, mean=args.mean, label_by=args.label_by)
     print(table)
     if args.out:
         with open(args.out, "w") as f:
