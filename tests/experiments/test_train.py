@@ -50,7 +50,8 @@ def test_run_folder(tmp_path):
     cl = runs.read_clusters(run_dir)
     assert cl["step"].tolist() == [200, 400, 600, 800, 1000, 1200]
     assert set(cl["cluster"].tolist()) == {"all"}
-    assert cl["size"].tolist() == [200, 400, 600, 800, 1000, 1024]
+    # stored once per rollout fragment of train_every = 16 env steps (4 vector steps)
+    assert cl["size"].tolist() == [192, 400, 592, 800, 992, 1024]
     assert runs.has_checkpoint(run_dir)
 
 
