@@ -38,6 +38,7 @@ CHOICE_MIN, CHOICE_MAX, CHOICE_RANDOM = 0, 1, 2
 DROP_OLDEST, DROP_LOWEST = 0, 1
 PRIO_SUM, PRIO_AVG, PRIO_WEIGHTED_AVG, PRIO_UNIFORM = 0, 1, 2, 3
 INF = np.inf
+_NO_INT = np.zeros(0, dtype=np.int64)
 
 
 @nb.njit(cache=True, inline="always")
@@ -150,7 +151,7 @@ def _pop_free(free, ctr):
 
 @nb.njit(cache=True)
 def bounds(n_clusters, capacity, xi, bounded):
-    """(S_min, S_max) for ``n_clusters`` non-empty clusters (SPEC §3); unbounded: (N, N)."""
+    """(S_min, S_max) for ``n_clusters`` non-empty clusters; unbounded: (N, N)."""
     if not bounded:
         return capacity, capacity
     c = max(n_clusters, 1)
@@ -203,6 +204,46 @@ def _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot
                    slot_cluster, slot_pos, free_stack, ctr, True)
 
 
+@nb.njit(cache=True, inline="always")
+def _least_important(min_size, drop, min_t, pos_slot, off, head, size, stamp):
+    """The cluster holding the oldest (or lowest-priority) transition among the non-empty
+    clusters of at least ``min_size`` transitions: where a full buffer evicts."""
+    victim = -1
+    best = INF
+    for d in range(size.shape[0]):
+        if size[d] >= min_size and size[d] > 0:
+            if drop == DROP_OLDEST:
+                key = float(stamp[pos_slot[off[d] + head[d]]])
+            else:
+                key = min_t[2 * off[d] + 1]
+            if key < best:
+                best = key
+                victim = d
+    return victim
+
+
+@nb.njit(cache=True, inline="always")
+def _append(c, p, i, capacity, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+            slot_cluster, slot_pos, free_stack, ctr, out_slot, out_index, lazy, d_base, d_node,
+            nd):
+    """Store transition ``i`` of a batch with priority ``p`` at the end of cluster ``c``'s
+    ring, in the first free slot (room must exist); returns the recorded-leaf count."""
+    slot = _pop_free(free_stack, ctr)
+    cp = cap[c]
+    k = (head[c] + size[c]) % cp
+    pos_slot[off[c] + k] = slot
+    slot_pos[slot] = k
+    slot_cluster[slot] = c
+    stamp[slot] = ctr[NEXT_STAMP]
+    out_index[i] = ctr[NEXT_STAMP] * capacity + slot
+    ctr[NEXT_STAMP] += 1
+    nd = _put_leaf(sum_t, min_t, 2 * off[c], cp, k, p, p, lazy, d_base, d_node, nd)
+    size[c] += 1
+    ctr[TOTAL] += 1
+    out_slot[i] = slot
+    return nd
+
+
 @nb.njit(cache=True)
 def _choose(cands, u, choice, size):
     """The cluster of one transition among its candidate clusters."""
@@ -242,7 +283,6 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, boun
     (the caller grows clusters beforehand). ``prio`` gives each new priority, or is empty
     for ``default_p``. Outputs: slots, indices, and whether each transition survived its
     own batch."""
-    n_clusters = size.shape[0]
     s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
     given = prio.shape[0] > 0
     b = out_slot.shape[0]
@@ -300,17 +340,7 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, boun
                 break
             if ctr[TOTAL] < capacity:
                 break
-            victim = -1
-            best = INF
-            for d in range(n_clusters):
-                if size[d] >= s_min and size[d] > 0:
-                    if drop == DROP_OLDEST:
-                        key = float(stamp[pos_slot[off[d] + head[d]]])
-                    else:
-                        key = min_t[2 * off[d] + 1]
-                    if key < best:
-                        best = key
-                        victim = d
+            victim = _least_important(s_min, drop, min_t, pos_slot, off, head, size, stamp)
             _evict(victim, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
                    slot_cluster, slot_pos, free_stack, ctr, True)
             if size[victim] == 0 and victim != c:
@@ -318,19 +348,9 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, boun
                 s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
                 _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
                       slot_cluster, slot_pos, free_stack, ctr)
-        slot = _pop_free(free_stack, ctr)
-        cp = cap[c]
-        k = (head[c] + size[c]) % cp
-        pos_slot[off[c] + k] = slot
-        slot_pos[slot] = k
-        slot_cluster[slot] = c
-        stamp[slot] = ctr[NEXT_STAMP]
-        out_index[i] = ctr[NEXT_STAMP] * capacity + slot
-        ctr[NEXT_STAMP] += 1
-        nd = _put_leaf(sum_t, min_t, 2 * off[c], cp, k, p, p, lazy, d_base, d_node, nd)
-        size[c] += 1
-        ctr[TOTAL] += 1
-        out_slot[i] = slot
+        nd = _append(c, p, i, capacity, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+                     slot_cluster, slot_pos, free_stack, ctr, out_slot, out_index, lazy, d_base,
+                     d_node, nd)
     if lazy:
         _refresh(sum_t, min_t, d_base, d_node, nd)
     for i in range(b):
@@ -363,7 +383,6 @@ def add_kernel_reference(cand_ptr, cand_ids, choice_u, prio, default_p, choice, 
     whichever cluster it is in (so the target may overshoot S_max); then the transition joins
     its cluster. The bounds are recomputed (``_resize_reference``) only when a cluster empties
     or appears. Same room requirement and outputs as ``add_kernel``."""
-    n_clusters = size.shape[0]
     given = prio.shape[0] > 0
     b = out_slot.shape[0]
     for i in range(b):
@@ -374,36 +393,17 @@ def add_kernel_reference(cand_ptr, cand_ids, choice_u, prio, default_p, choice, 
         else:
             c = _choose(cand_ids[lo:cand_ptr[i + 1]], choice_u[i], choice, size)
         if size[c] >= ctr[REF_SMAX] or ctr[TOTAL] >= capacity:
-            victim = -1
-            best = INF
-            for d in range(n_clusters):
-                if size[d] >= ctr[REF_SMIN] and size[d] > 0:
-                    if drop == DROP_OLDEST:
-                        key = float(stamp[pos_slot[off[d] + head[d]]])
-                    else:
-                        key = min_t[2 * off[d] + 1]
-                    if key < best:
-                        best = key
-                        victim = d
+            victim = _least_important(ctr[REF_SMIN], drop, min_t, pos_slot, off, head, size,
+                                      stamp)
             _evict(victim, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
                    slot_cluster, slot_pos, free_stack, ctr, True)
             if size[victim] == 0:
                 ctr[NONEMPTY] -= 1
                 _resize_reference(capacity, xi, drop, sum_t, min_t, pos_slot, off, cap, head,
                                   size, stamp, slot_cluster, slot_pos, free_stack, ctr)
-        slot = _pop_free(free_stack, ctr)
-        cp = cap[c]
-        k = (head[c] + size[c]) % cp
-        pos_slot[off[c] + k] = slot
-        slot_pos[slot] = k
-        slot_cluster[slot] = c
-        stamp[slot] = ctr[NEXT_STAMP]
-        out_index[i] = ctr[NEXT_STAMP] * capacity + slot
-        ctr[NEXT_STAMP] += 1
-        _set_leaf(sum_t, min_t, 2 * off[c], cp, k, p, p)
-        size[c] += 1
-        ctr[TOTAL] += 1
-        out_slot[i] = slot
+        _append(c, p, i, capacity, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
+                slot_cluster, slot_pos, free_stack, ctr, out_slot, out_index, False, _NO_INT,
+                _NO_INT, 0)
         if size[c] == 1:
             ctr[NONEMPTY] += 1
             _resize_reference(capacity, xi, drop, sum_t, min_t, pos_slot, off, cap, head,
