@@ -1,0 +1,495 @@
+"""Stable-Baselines3 integration: xaer's explanation-aware replay inside SB3's off-policy agents.
+
+``XAReplayBuffer`` is an SB3 ``ReplayBuffer`` that stores and samples through one
+:class:`xaer.replay.XAReplayBuffer` (so clusters, priorities and importance weights are exactly
+xaer's); pass it as ``replay_buffer_class`` with xaer's options in ``replay_buffer_kwargs``.
+``XADQN``, ``XASAC`` and ``XATD3`` are SB3's DQN, SAC and TD3 with one change in ``train()``:
+with this buffer, the TD losses are weighted by the importance weights and the sampled
+transitions' priorities are updated from their TD errors after every gradient step; with any
+other buffer they are SB3's algorithms unchanged.
+
+Example::
+
+    model = XADQN("MlpPolicy", "xaer/GridDrive-Medium-v0", replay_buffer_class=XAReplayBuffer,
+                  replay_buffer_kwargs={"scheme": "how+why", "xi": 3.0, "seed": 0})
+    model.learn(100_000)
+    model.replay_buffer.cluster_stats()
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import DQN, SAC, TD3
+from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
+from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.vec_env import VecNormalize
+from torch.nn import functional as F
+
+from xaer.replay import XAReplayBuffer as _CoreBuffer
+from xaer.replay.base import check_positive_int
+
+__all__ = ["XADQN", "XASAC", "XATD3", "XAReplayBuffer", "XAReplayBufferSamples"]
+
+_SPACES = (spaces.Box, spaces.Discrete, spaces.MultiBinary, spaces.MultiDiscrete)
+_WHY_SCHEMES = ("why", "how+why")
+
+
+class XAReplayBufferSamples(NamedTuple):
+    """SB3's ``ReplayBufferSamples`` fields (tensors on the buffer's device; ``dones`` marks
+    terminations only, ``discounts`` is always None: one-step returns) plus ``weights``, the
+    importance weights (B, 1), and ``indices`` (B,) for ``update_priorities``."""
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    discounts: th.Tensor | None
+    weights: th.Tensor
+    indices: np.ndarray
+
+
+def _row_shape(space: spaces.Space) -> tuple[int, ...]:
+    """Shape of one value of ``space`` as xaer stores it (a Discrete value is a scalar)."""
+    return () if isinstance(space, spaces.Discrete) else tuple(int(n) for n in space.shape)
+
+
+def _check_space(space: spaces.Space, what: str) -> None:
+    if isinstance(space, spaces.Dict):
+        raise ValueError(f"XAReplayBuffer does not support Dict {what}s; flatten them first "
+                         "(gymnasium.wrappers.FlattenObservation)")
+    if not isinstance(space, _SPACES):
+        raise ValueError(f"XAReplayBuffer needs a Box, Discrete, MultiBinary or MultiDiscrete "
+                         f"{what} space, got {type(space).__name__}")
+
+
+class XAReplayBuffer(ReplayBuffer):
+    """SB3 replay buffer backed by xaer's explanation-aware buffer (``scheme="none"``: PER).
+
+    SB3's arguments keep their meaning: ``buffer_size`` transitions in all, held as
+    ``buffer_size // n_envs`` rows of ``n_envs`` (``pos``, ``full`` and ``size()`` count rows,
+    as in SB3; ``len(buffer)`` counts transitions). A step that ended by a time limit
+    (``infos[i]["TimeLimit.truncated"]``) is stored non-terminal, so it bootstraps, unless
+    ``handle_timeout_termination=False``. ``optimize_memory_usage=True`` and Dict observation
+    spaces are refused.
+
+    The keyword-only options are xaer's (see ``xaer.replay.XAReplayBuffer``): ``scheme``,
+    ``xi``, ``alpha``, ``beta``, ``eps``, ``cluster_priority``, ``cluster_choice``,
+    ``how_window``, ``drop``, ``eviction``, ``how_mean``, ``labels``. The WHY schemes read
+    each step's labels from ``infos[i][explanation_key]`` (a tuple/list of label strings or
+    one string). ``seed`` seeds the buffer's generator; None draws it from NumPy's global
+    generator, which SB3 seeds from the model's ``seed``.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        *,
+        scheme: str = "how+why",
+        xi: float = 1.0,
+        alpha: float = 0.6,
+        beta: float = 0.4,
+        eps: float = 1e-6,
+        cluster_priority: str | None = "sum",
+        cluster_choice: str = "min",
+        how_window: int = 256,
+        drop: str = "oldest",
+        eviction: str = "bounded",
+        how_mean: str = "window",
+        labels: Sequence[str] | None = None,
+        explanation_key: str = "explanation",
+        seed: int | None = None,
+    ) -> None:
+        if optimize_memory_usage:
+            raise ValueError("XAReplayBuffer does not support optimize_memory_usage=True: "
+                             "evictions leave no ring of consecutive observations to share")
+        if not isinstance(handle_timeout_termination, bool | np.bool_):
+            raise ValueError("handle_timeout_termination must be a bool, got "
+                             f"{handle_timeout_termination!r}")
+        buffer_size = check_positive_int(buffer_size, "buffer_size")
+        n_envs = check_positive_int(n_envs, "n_envs")
+        _check_space(observation_space, "observation")
+        _check_space(action_space, "action")
+        if not isinstance(explanation_key, str) or not explanation_key:
+            raise ValueError(f"explanation_key must be a non-empty string, got "
+                             f"{explanation_key!r}")
+        BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device,
+                            n_envs=n_envs)
+        self.buffer_size = max(buffer_size // n_envs, 1)
+        self.optimize_memory_usage = False
+        self.handle_timeout_termination = bool(handle_timeout_termination)
+        self.explanation_key = explanation_key
+        if seed is None:  # SB3 seeds NumPy's global generator from the model's seed
+            seed = int(np.random.randint(2**31 - 1))  # noqa: NPY002
+        self._core_args: dict[str, Any] = dict(
+            capacity=self.buffer_size * self.n_envs, scheme=scheme, xi=xi, alpha=alpha,
+            beta=beta, eps=eps, cluster_priority=cluster_priority,
+            cluster_choice=cluster_choice, how_window=how_window, drop=drop, eviction=eviction,
+            how_mean=how_mean, labels=labels, seed=seed)
+        self.xa_buffer = self._build_core()
+        self._needs_labels = self.xa_buffer.scheme in _WHY_SCHEMES
+        self._obs_row = _row_shape(observation_space)
+        self._act_row = _row_shape(action_space)
+        self._act_dtype = self._maybe_cast_dtype(action_space.dtype)
+
+    def _build_core(self) -> _CoreBuffer:
+        return _CoreBuffer(self.observation_space, self.action_space, **self._core_args)
+
+    # ------------------------------------------------------------------ add
+    def _explanations(self, infos: list[dict[str, Any]]) -> list[tuple[str, ...]]:
+        """Each env's labels from its info dict, or a clear error."""
+        key, out = self.explanation_key, []
+        for i, info in enumerate(infos):
+            if key not in info:
+                raise ValueError(
+                    f"scheme {self.xa_buffer.scheme!r} needs the step's labels in "
+                    f"infos[{i}][{key!r}], but that info has keys {sorted(info)}; use "
+                    "scheme='none' or 'how' for an environment without explanations, or "
+                    "set explanation_key")
+            labels = info[key]
+            if isinstance(labels, str):
+                out.append((labels,))
+            elif isinstance(labels, tuple | list):
+                out.append(tuple(labels))
+            else:
+                raise ValueError(f"infos[{i}][{key!r}] must be a tuple/list of label strings "
+                                 f"or one string, got {labels!r}")
+        return out
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Store one vector step (``n_envs`` transitions, in env order)."""
+        n = self.n_envs
+        if len(infos) != n:
+            raise ValueError(f"infos has {len(infos)} entries, expected n_envs={n}")
+        done = np.asarray(done).reshape(n).astype(np.bool_)
+        if self.handle_timeout_termination:
+            truncated = np.array([bool(info.get("TimeLimit.truncated", False))
+                                  for info in infos])
+            terminated = done & ~truncated
+        else:
+            terminated = done
+        self.xa_buffer.add(
+            np.asarray(obs).reshape((n, *self._obs_row)),
+            np.asarray(action).reshape((n, *self._act_row)),
+            np.asarray(reward).reshape(n),
+            np.asarray(next_obs).reshape((n, *self._obs_row)),
+            terminated,
+            explanations=self._explanations(infos) if self._needs_labels else None,
+        )
+        self.pos += 1
+        if self.pos == self.buffer_size:
+            self.full = True
+            self.pos = 0
+
+    def __len__(self) -> int:
+        return len(self.xa_buffer)
+
+    # ------------------------------------------------------------------ sample / update
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> XAReplayBufferSamples:
+        """``batch_size`` transitions drawn by xaer (with replacement, so also more than are
+        stored, as SB3 allows), normalised by ``env`` like SB3's buffer does."""
+        stored = len(self.xa_buffer)
+        if stored == 0:
+            raise ValueError("cannot sample from an empty XAReplayBuffer")
+        b = check_positive_int(batch_size, "batch_size")
+        if b <= stored:
+            batch = self.xa_buffer.sample(b)
+            obs, act, rew, nxt, term, weights, indices = (
+                batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated,
+                batch.weights, batch.indices)
+        else:  # several draws of at most `stored` (one P_min throughout: same weights)
+            parts = [self.xa_buffer.sample(min(stored, b - at)) for at in range(0, b, stored)]
+            obs, act, rew, nxt, term, weights, indices = (
+                np.concatenate([getattr(p, k) for p in parts]) for k in
+                ("obs", "action", "reward", "next_obs", "terminated", "weights", "indices"))
+        data = (
+            self._normalize_obs(obs.reshape((b, *self.obs_shape)), env),
+            act.reshape(b, self.action_dim).astype(self._act_dtype, copy=False),
+            self._normalize_obs(nxt.reshape((b, *self.obs_shape)), env),
+            term.astype(np.float32).reshape(b, 1),
+            self._normalize_reward(rew.reshape(b, 1), env),
+        )
+        return XAReplayBufferSamples(*map(self.to_torch, data), None,
+                                     self.to_torch(weights.reshape(b, 1)), indices)
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None):
+        raise NotImplementedError("XAReplayBuffer has no addressable rows: call sample()")
+
+    def update_priorities(self, indices: np.ndarray, td_errors: np.ndarray | th.Tensor) -> None:
+        """Set the priorities of sampled transitions from their TD errors ((B,) or (B, 1);
+        updates for transitions evicted since they were sampled are ignored)."""
+        if isinstance(td_errors, th.Tensor):
+            td_errors = td_errors.detach().cpu().numpy()
+        td = np.asarray(td_errors)
+        if td.ndim == 2 and td.shape[1] == 1:
+            td = td[:, 0]
+        self.xa_buffer.update_priorities(indices, td)
+
+    def cluster_stats(self) -> dict[str, Any]:
+        """xaer's statistics: per cluster ``size``, ``priority_mass``, ``probability``,
+        ``times_sampled``; plus ``S_min``, ``S_max`` and ``P_min``."""
+        return self.xa_buffer.cluster_stats()
+
+    def reset(self) -> None:
+        """Empty the buffer (a fresh xaer buffer with the original options and seed)."""
+        super().reset()
+        self.xa_buffer = self._build_core()
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["xa_buffer"] = self.xa_buffer.state_dict()
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        core_state = state.pop("xa_buffer")
+        self.__dict__.update(state)
+        self.xa_buffer = self._build_core()
+        self.xa_buffer.load_state_dict(core_state)
+
+
+# ---------------------------------------------------------------------- algorithms
+def _weighted_td_loss(
+    loss: Callable[..., th.Tensor],
+    current_q_values: Sequence[th.Tensor],
+    target_q_values: th.Tensor,
+    weights: th.Tensor,
+) -> tuple[th.Tensor, np.ndarray]:
+    """Σ over critics of mean(weights · per-sample loss), and each sample's |Q − target|
+    averaged over the critics (the new priorities' TD errors)."""
+    total = sum((loss(q, target_q_values, reduction="none") * weights).mean()
+                for q in current_q_values)
+    with th.no_grad():
+        td = (th.cat(tuple(current_q_values), dim=1) - target_q_values).abs().mean(dim=1)
+    return total, td.cpu().numpy()
+
+
+class XADQN(DQN):
+    """SB3's DQN; with an ``XAReplayBuffer`` the Huber loss is importance-weighted and
+    priorities follow |Q − target| after every gradient step."""
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        # SB3 2.9.2's DQN.train, the loss and the priority update aside
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+
+        losses = []
+        for _ in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            discounts = (replay_data.discounts if replay_data.discounts is not None
+                         else self.gamma)
+
+            with th.no_grad():
+                next_q_values = self.q_net_target(replay_data.next_observations)
+                next_q_values, _ = next_q_values.max(dim=1)
+                next_q_values = next_q_values.reshape(-1, 1)
+                target_q_values = (replay_data.rewards
+                                   + (1 - replay_data.dones) * discounts * next_q_values)
+
+            current_q_values = self.q_net(replay_data.observations)
+            current_q_values = th.gather(current_q_values, dim=1,
+                                         index=replay_data.actions.long())
+
+            td = None
+            if isinstance(replay_data, XAReplayBufferSamples):
+                loss, td = _weighted_td_loss(F.smooth_l1_loss, (current_q_values,),
+                                             target_q_values, replay_data.weights)
+            else:
+                loss = F.smooth_l1_loss(current_q_values, target_q_values)
+            losses.append(loss.item())
+
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+            if td is not None:
+                self.replay_buffer.update_priorities(replay_data.indices, td)
+
+        self._n_updates += gradient_steps
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", np.mean(losses))
+
+
+class XASAC(SAC):
+    """SB3's SAC; with an ``XAReplayBuffer`` the critics' losses are importance-weighted and
+    priorities follow |Q − target| averaged over the critics after every gradient step."""
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        # SB3 2.9.2's SAC.train, the critic loss and the priority update aside
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers += [self.ent_coef_optimizer]
+        self._update_learning_rate(optimizers)
+
+        ent_coef_losses, ent_coefs = [], []
+        actor_losses, critic_losses = [], []
+
+        for gradient_step in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            discounts = (replay_data.discounts if replay_data.discounts is not None
+                         else self.gamma)
+
+            if self.use_sde:
+                self.actor.reset_noise()
+
+            actions_pi, log_prob = self.actor.action_log_prob(replay_data.observations)
+            log_prob = log_prob.reshape(-1, 1)
+
+            ent_coef_loss = None
+            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
+                ent_coef = th.exp(self.log_ent_coef.detach())
+                assert isinstance(self.target_entropy, float)
+                ent_coef_loss = -(self.log_ent_coef
+                                  * (log_prob + self.target_entropy).detach()).mean()
+                ent_coef_losses.append(ent_coef_loss.item())
+            else:
+                ent_coef = self.ent_coef_tensor
+
+            ent_coefs.append(ent_coef.item())
+
+            if ent_coef_loss is not None and self.ent_coef_optimizer is not None:
+                self.ent_coef_optimizer.zero_grad()
+                ent_coef_loss.backward()
+                self.ent_coef_optimizer.step()
+
+            with th.no_grad():
+                next_actions, next_log_prob = self.actor.action_log_prob(
+                    replay_data.next_observations)
+                next_q_values = th.cat(
+                    self.critic_target(replay_data.next_observations, next_actions), dim=1)
+                next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+                next_q_values = next_q_values - ent_coef * next_log_prob.reshape(-1, 1)
+                target_q_values = (replay_data.rewards
+                                   + (1 - replay_data.dones) * discounts * next_q_values)
+
+            current_q_values = self.critic(replay_data.observations, replay_data.actions)
+
+            td = None
+            if isinstance(replay_data, XAReplayBufferSamples):
+                critic_loss, td = _weighted_td_loss(F.mse_loss, current_q_values,
+                                                    target_q_values, replay_data.weights)
+                critic_loss = 0.5 * critic_loss
+            else:
+                critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values)
+                                        for current_q in current_q_values)
+            assert isinstance(critic_loss, th.Tensor)
+            critic_losses.append(critic_loss.item())
+
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            q_values_pi = th.cat(self.critic(replay_data.observations, actions_pi), dim=1)
+            min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
+            actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
+            actor_losses.append(actor_loss.item())
+
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+
+            if gradient_step % self.target_update_interval == 0:
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(),
+                              self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+            if td is not None:
+                self.replay_buffer.update_priorities(replay_data.indices, td)
+
+        self._n_updates += gradient_steps
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/ent_coef", np.mean(ent_coefs))
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        if len(ent_coef_losses) > 0:
+            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
+
+
+class XATD3(TD3):
+    """SB3's TD3; with an ``XAReplayBuffer`` the critics' losses are importance-weighted and
+    priorities follow |Q − target| averaged over the critics after every gradient step."""
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        # SB3 2.9.2's TD3.train, the critic loss and the priority update aside
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            discounts = (replay_data.discounts if replay_data.discounts is not None
+                         else self.gamma)
+
+            with th.no_grad():
+                noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
+                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_actions = (self.actor_target(replay_data.next_observations)
+                                + noise).clamp(-1, 1)
+                next_q_values = th.cat(
+                    self.critic_target(replay_data.next_observations, next_actions), dim=1)
+                next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+                target_q_values = (replay_data.rewards
+                                   + (1 - replay_data.dones) * discounts * next_q_values)
+
+            current_q_values = self.critic(replay_data.observations, replay_data.actions)
+
+            td = None
+            if isinstance(replay_data, XAReplayBufferSamples):
+                critic_loss, td = _weighted_td_loss(F.mse_loss, current_q_values,
+                                                    target_q_values, replay_data.weights)
+            else:
+                critic_loss = sum(F.mse_loss(current_q, target_q_values)
+                                  for current_q in current_q_values)
+            assert isinstance(critic_loss, th.Tensor)
+            critic_losses.append(critic_loss.item())
+
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            if self._n_updates % self.policy_delay == 0:
+                actor_loss = -self.critic.q1_forward(replay_data.observations,
+                                                     self.actor(replay_data.observations)).mean()
+                actor_losses.append(actor_loss.item())
+
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(),
+                              self.tau)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+                polyak_update(self.critic_batch_norm_stats,
+                              self.critic_batch_norm_stats_target, 1.0)
+                polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target,
+                              1.0)
+            if td is not None:
+                self.replay_buffer.update_priorities(replay_data.indices, td)
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if len(actor_losses) > 0:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
