@@ -73,11 +73,13 @@ def make_envs(env_id: str, num_envs: int, env_kwargs: dict[str, Any] | None = No
 def env_state(envs: gym.vector.VectorEnv) -> bytes:
     """The whole vector env (every copy's episode state and RNG) as bytes, for checkpoints.
 
-    A ``SyncVectorEnv``'s constructor closures are left out: they are not needed once built.
+    A ``SyncVectorEnv``'s constructor closures are left out (also under vector wrappers):
+    they are not needed once built.
     """
-    fns = getattr(envs, "env_fns", None)
+    base = envs.unwrapped
+    fns = getattr(base, "env_fns", None)
     if fns is not None:
-        envs.env_fns = None
+        base.env_fns = None
     try:
         return pickle.dumps(envs, protocol=pickle.HIGHEST_PROTOCOL)
     except (pickle.PicklingError, TypeError, AttributeError) as exc:
@@ -85,7 +87,7 @@ def env_state(envs: gym.vector.VectorEnv) -> bytes:
                          ) from None
     finally:
         if fns is not None:
-            envs.env_fns = fns
+            base.env_fns = fns
 
 
 def restore_envs(state: Any, run_dir: Path) -> gym.vector.VectorEnv:
