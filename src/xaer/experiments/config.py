@@ -17,6 +17,8 @@ from typing import Any
 
 import yaml
 
+from xaer.explainers import EXPLAINERS
+
 ALGOS = ("dqn", "td3", "sac")
 REPLAYS = ("uniform", "per", "none", "how", "why", "how+why")
 CLUSTER_PRIORITIES = ("sum", "avg", "weighted_avg", None)
@@ -74,7 +76,8 @@ class TrainConfig:
     (``"modern"`` or ``"paper"``) fills the settings left unset (None): ``num_envs``,
     ``eviction``, ``how_mean``, ``insert_priority``, ``timeouts`` and, for DQN, the network
     and gradient clipping; a value given explicitly wins over the preset (and a warning says
-    so when it contradicts it).
+    so when it contradicts it). ``explainer`` names a ready explainer
+    (``xaer.explainers.EXPLAINERS``) that labels the transitions of a task without its own.
     """
 
     env_id: str
@@ -86,6 +89,7 @@ class TrainConfig:
     preset: str = "modern"
     num_envs: int | None = None
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    explainer: str | None = None
     buffer_size: int = 2**14
     learning_starts: int = 2**14
     batch_size: int = 256
@@ -138,6 +142,8 @@ class TrainConfig:
         _choice("cluster_choice", self.cluster_choice, CLUSTER_CHOICES)
         _choice("drop", self.drop, DROPS)
         _choice("preset", self.preset, PRESETS)
+        if self.explainer is not None:
+            _choice("explainer", self.explainer, tuple(EXPLAINERS))
         for name, choices in (("eviction", EVICTIONS), ("how_mean", HOW_MEANS),
                               ("insert_priority", INSERT_PRIORITIES), ("timeouts", TIMEOUTS)):
             if getattr(self, name) is not None:

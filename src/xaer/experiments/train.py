@@ -49,25 +49,37 @@ class TrainError(RuntimeError):
 # -- building the pieces ---------------------------------------------------------------------
 
 
-def make_envs(env_id: str, num_envs: int, env_kwargs: dict[str, Any] | None = None
-              ) -> gym.vector.VectorEnv:
+def make_envs(env_id: str, num_envs: int, env_kwargs: dict[str, Any] | None = None,
+              explainer: str | None = None) -> gym.vector.VectorEnv:
     """``num_envs`` copies of ``env_id`` as one vector env that autoresets in the same step.
 
     xaer tasks use their own NumPy vector env; other ids (CartPole, Pendulum, ...) use
     Gymnasium's ``SyncVectorEnv`` (their own vector envs lack the same-step autoreset).
+    ``explainer`` (a name of ``xaer.explainers.EXPLAINERS``, imported first since it may
+    register ``env_id``) wraps the vector env so that it emits label masks.
     """
     import xaer  # noqa: F401 - registers the xaer/ ids
 
+    explain = None
+    if explainer is not None:
+        from xaer.explainers import load_explainer
+
+        try:
+            explain = load_explainer(explainer)
+        except (ImportError, ValueError) as exc:
+            raise ConfigError(str(exc)) from None
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as exc:
         raise ConfigError(f"unknown env_id {env_id!r}: {exc}") from None
     kwargs = dict(env_kwargs or {})
     if spec.namespace == "xaer" and spec.vector_entry_point is not None:
-        return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+        envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
                             autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
-    return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync",
-                        vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs)
+    else:
+        envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync",
+                            vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP}, **kwargs)
+    return envs if explain is None else explain.wrap(envs)
 
 
 def env_state(envs: gym.vector.VectorEnv) -> bytes:
@@ -194,7 +206,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
         raise TrainError(f"{run_dir} already holds a run; resume it or pick another folder")
     with flush_denormals():  # from before torch's worker threads start: they inherit it
         num_envs = config.with_preset(warn=False).num_envs
-        envs = make_envs(config.env_id, num_envs, config.env_kwargs)
+        envs = make_envs(config.env_id, num_envs, config.env_kwargs, config.explainer)
         try:
             labels = explanation_labels(envs)
             algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
