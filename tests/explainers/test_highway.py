@@ -70,7 +70,7 @@ def test_vector_highway_emits_masks():
 
 def test_config_knows_the_explainers():
     assert TrainConfig(env_id="highway-fast-v0", explainer="highway").explainer == "highway"
-    with pytest.raises(ConfigError, match="unknown explainer 'nope'; choose one of \\['highway'\\]"):
+    with pytest.raises(ConfigError, match=r"unknown explainer 'nope'; choose one of \['highway'\]"):
         TrainConfig(env_id="highway-fast-v0", explainer="nope")
 
 
