@@ -1,0 +1,49 @@
+"""Explainers by name: registering one's own, and a library that is not installed."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from xaer.experiments import runs
+from xaer.experiments.config import ConfigError, TrainConfig
+from xaer.experiments.train import make_envs, train
+from xaer.explainers import EXPLAINERS, load_explainer
+
+SIDE = '''
+from xaer.explainers import Explainer
+
+def side(obs, action, reward, next_obs, terminated, truncated, info):
+    return (("left", "right")[int(action)],)
+
+EXPLAINER = Explainer(side, ("left", "right"))
+'''
+
+
+@pytest.fixture
+def module_dir(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield tmp_path
+    for name in ("my_side", "my_missing"):
+        sys.modules.pop(name, None)
+
+
+def test_own_explainer_trains_by_name(module_dir, monkeypatch):
+    (module_dir / "my_side.py").write_text(SIDE)
+    monkeypatch.setitem(EXPLAINERS, "side", "my_side:EXPLAINER")
+    config = TrainConfig(env_id="CartPole-v1", explainer="side", replay="why", total_steps=256,
+                         num_envs=4, buffer_size=256, learning_starts=64, batch_size=32,
+                         log_interval=128, agent={"hidden_sizes": [16]}, tensorboard=False,
+                         progress=False, threads=1)
+    run_dir = train(config, module_dir / "run")
+    assert set(runs.read_clusters(run_dir)["cluster"].tolist()) == {"left", "right"}
+
+
+def test_missing_library_names_the_extra(module_dir, monkeypatch):
+    (module_dir / "my_missing.py").write_text("import no_such_simulator_xyz\n")
+    monkeypatch.setitem(EXPLAINERS, "sim", "my_missing:EXPLAINER")
+    with pytest.raises(ImportError, match=r"needs 'no_such_simulator_xyz'.*xaer\[sim\]"):
+        load_explainer("sim")
+    with pytest.raises(ConfigError, match="no_such_simulator_xyz"):
+        make_envs("CartPole-v1", 1, explainer="sim")
