@@ -15,6 +15,8 @@ GUIDES = [
     "docs/agents.md",
     "docs/training.md",
     "docs/experiments.md",
+    "docs/explainers.md",
+    "docs/own_culture.md",
 ]
 BLOCK = re.compile(r"```python\n(.*?)```", re.DOTALL)
 
