@@ -47,3 +47,14 @@ def test_missing_library_names_the_extra(module_dir, monkeypatch):
         load_explainer("sim")
     with pytest.raises(ConfigError, match="no_such_simulator_xyz"):
         make_envs("CartPole-v1", 1, explainer="sim")
+
+
+def test_command_line_explainer_option():
+    from xaer.experiments.train import build_parser, config_from_args
+
+    for text, value in (("none", None), ("highway", "highway")):
+        args = build_parser().parse_args(["--env", "CartPole-v1", "--explainer", text])
+        assert config_from_args(args).explainer == value
+    with pytest.raises(ConfigError, match="unknown explainer 'nope'"):
+        config_from_args(build_parser().parse_args(["--env", "CartPole-v1", "--explainer",
+                                                    "nope"]))

@@ -624,7 +624,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         if f.name in _DICT_FIELDS:
             overrides[f.name] = dict(_key_value(item, f.name) for item in value)
         elif f.name in ("env_id", "algo", "replay", "variant", "cluster_priority",
-                        "cluster_choice", "drop", "device"):
+                        "cluster_choice", "drop", "device", "explainer"):
             overrides[f.name] = None if value.lower() in ("none", "null") else value
         else:
             overrides[f.name] = _yaml_value(value, f.name)
