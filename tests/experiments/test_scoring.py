@@ -15,7 +15,7 @@ from xaer.experiments.scoring import score_returns, score_runs
 
 def write_run(folder: Path, env_id, algo, variant, seed, steps, returns, total, complete=True):
     folder.mkdir(parents=True)
-    config = {"env_id": env_id, "algo": algo, "variant": variant, "replay": variant,
+    config = {"env_id": env_id, "algo": algo, "variant": variant,
               "seed": seed, "total_steps": total}
     (folder / "config.yaml").write_text(yaml.safe_dump(config))
     lines = ["step,return,length,moving_forward"]

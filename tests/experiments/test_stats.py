@@ -21,7 +21,7 @@ REPS = 300  # enough for the properties tested; the command's default is 2000
 def write_run(folder: Path, variant, seed, level, total=1000, **fields):
     """A run whose every episode returns about ``level`` (plus a little seeded noise)."""
     folder.mkdir(parents=True)
-    config = {"env_id": TASK, "algo": "dqn", "variant": variant, "replay": variant,
+    config = {"env_id": TASK, "algo": "dqn", "variant": variant,
               "seed": seed, "total_steps": total, "xi": None, "num_envs": 64, **fields}
     (folder / "config.yaml").write_text(yaml.safe_dump(config))
     rng = np.random.default_rng([seed, int(level * 1000) + 10**6])  # same seed and level: same data
@@ -110,15 +110,16 @@ def test_arms_from_several_roots_are_told_apart(tmp_path: Path, capsys):
     study(tmp_path / "xi100", {"how+why": [5.0, 6.0, 7.0]}, xi=100)
     runs = load_results([tmp_path / "main", tmp_path / "xi100"])
     cells = stats.study_stats(runs, reps=REPS)
-    assert [c.title for c in cells] == ["baseline", "how+why [xi=100]", "how+why [xi=None]"]
-    assert cells[1].improvement.estimate == 1.0 and cells[2].improvement.estimate == 0.0
+    # (xi unset resolves to the algorithm's default, 1)
+    assert [c.title for c in cells] == ["baseline", "how+why [xi=1]", "how+why [xi=100]"]
+    assert cells[1].improvement.estimate == 0.0 and cells[2].improvement.estimate == 1.0
     # naming the fields instead: every run is labelled by them
     named = stats.study_stats(runs, label_by="xi,num_envs", reps=REPS)
-    assert [c.title for c in named] == ["baseline [xi=None, num_envs=64]",
-                                       "how+why [xi=100, num_envs=64]",
-                                       "how+why [xi=None, num_envs=64]"]
-    with pytest.raises(ValueError, match="no config field named \\['eviction'\\]"):
-        stats.study_stats(runs, label_by="eviction", reps=REPS)
+    assert [c.title for c in named] == ["baseline [xi=1, num_envs=64]",
+                                       "how+why [xi=1, num_envs=64]",
+                                       "how+why [xi=100, num_envs=64]"]
+    with pytest.raises(ValueError, match="no config field named \\['nonsense'\\]"):
+        stats.study_stats(runs, label_by="nonsense", reps=REPS)
     # through the command line, from summaries of the same runs
     for run in runs:
         summarize(run.path, tmp_path / "results" / run.path.parent.name)

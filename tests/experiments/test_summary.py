@@ -36,7 +36,7 @@ def write_run(folder: Path, steps, returns, total, variant="how+why", seed=0, cl
               complete=True, **fields):
     """A run folder as training writes it: config, episodes, status and (optionally) clusters."""
     folder.mkdir(parents=True)
-    config = {"env_id": TASK, "algo": "dqn", "variant": variant, "replay": variant,
+    config = {"env_id": TASK, "algo": "dqn", "variant": variant,
               "seed": seed, "total_steps": total, **fields}
     (folder / "config.yaml").write_text(yaml.safe_dump(config))
     lines = ["step,return,length,moving_forward"]

@@ -250,12 +250,14 @@ class TrainConfig:
             values["insert_priority"] = "one"
         return values
 
-    def resolved(self, algo: str, agent_defaults: Mapping[str, Any]) -> TrainConfig:
+    def resolved(self, algo: str, agent_defaults: Mapping[str, Any],
+                 warn: bool = True) -> TrainConfig:
         """The full config of a run of ``algo``: variant, preset, ξ and hyperparameters filled
         in (explicit agent hyperparameters win over the preset's).
 
         ``agent_defaults`` are the agent's defaults (``xaer.agents.DEFAULTS[algo]``); keys of
-        ``self.agent`` that are not among them are an error.
+        ``self.agent`` that are not among them are an error. ``warn`` as for
+        :meth:`with_preset`.
         """
         if algo not in ALGOS:
             raise ConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
@@ -272,13 +274,13 @@ class TrainConfig:
                     f"agent hyperparameter {name}={self.agent[name]!r} differs from the "
                     f"config's {name}={getattr(self, name)!r}; set it once, at the top level"
                 )
-        values = dataclasses.asdict(self.with_preset())
+        values = dataclasses.asdict(self.with_preset(warn))
         values["algo"] = algo
         if values["xi"] is None:
             values["xi"] = XI_DEFAULTS[algo]
         preset_agent = PRESET_AGENT[self.preset].get(algo, {})
         for name, value in preset_agent.items():
-            if name in self.agent and self.agent[name] != value:
+            if warn and name in self.agent and self.agent[name] != value:
                 _log.warning("preset %r sets %s hyperparameter %s=%r; the explicit %s=%r is "
                              "used", self.preset, algo, name, value, name, self.agent[name])
         values["agent"] = {

@@ -13,6 +13,7 @@ from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
+from xaer.experiments.config import ConfigError, TrainConfig
 from xaer.experiments.results import Result, load_results
 from xaer.experiments.scoring import REGIONS, Score, best_mean, best_region, pooled_region_stats
 
@@ -73,10 +74,23 @@ def flat_config(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
     return out
 
 
+def full_config(result: Result) -> dict[str, Any]:
+    """A run's config with every field this version knows filled in (defaults, the preset's
+    values, the agent's hyperparameters), so that runs written before a field existed
+    compare equal to runs that hold its default."""
+    from xaer.agents import DEFAULTS
+
+    try:
+        config = TrainConfig.from_dict(result.config, source=str(result.path))
+        return config.resolved(result.algo, DEFAULTS[result.algo], warn=False).to_dict()
+    except (ConfigError, KeyError) as exc:
+        raise ValueError(f"{result.path}: its config.yaml does not load: {exc}") from None
+
+
 def run_arms(runs: Sequence[Result], label_by: str = LABEL_AUTO) -> list[Arm]:
     """Each run's arm: with ``auto``, the config fields whose values differ among the runs of
     its (task, variant), seeds and bookkeeping aside; else those of a comma list of fields."""
-    flats = [flat_config(r.config) for r in runs]
+    flats = [flat_config(full_config(r)) for r in runs]
     if label_by == LABEL_AUTO:
         cells: dict[tuple[str, str, str], list[int]] = defaultdict(list)
         for i, r in enumerate(runs):
