@@ -1,13 +1,23 @@
 """The training loop: run folder contents, exact resume, Ctrl-C, and clear errors."""
 
+import dataclasses
+import logging
 import signal
+import sys
 
 import numpy as np
 import pytest
 
 from xaer.experiments import runs
-from xaer.experiments.config import ConfigError, TrainConfig
-from xaer.experiments.train import TrainError, denormals_flushed, main, resume, train
+from xaer.experiments.config import FIELD_HELP, ConfigError, TrainConfig
+from xaer.experiments.train import (
+    TrainError,
+    build_parser,
+    denormals_flushed,
+    main,
+    resume,
+    train,
+)
 
 SMALL = {"hidden_sizes": [32, 32]}
 
@@ -53,6 +63,36 @@ def test_run_folder(tmp_path):
     # stored once per rollout fragment of train_every = 16 env steps (4 vector steps)
     assert cl["size"].tolist() == [192, 400, 592, 800, 992, 1024]
     assert runs.has_checkpoint(run_dir)
+    header = (run_dir / runs.METRICS).read_text().splitlines()[0]
+    assert tuple(header.split(",")) == runs.METRIC_COLUMNS
+    m = runs.read_metrics(run_dir)
+    assert m["step"].tolist() == [200, 400, 600, 800, 1000, 1200]
+    assert m["buffer_fill"].tolist() == [s / 1024 for s in cl["size"].tolist()]
+    assert m["clusters"].tolist() == [1] * 6 and np.all(m["steps_per_second"] > 0)
+    # gradient steps from learning_starts = 128 on: one per train_every = 16 env steps
+    assert m["gradient_steps"].tolist() == [(s - 128) // 16 + 1 for s in m["step"].tolist()]
+    for name in ("loss", "q_mean", "td_error_mean", "td_error_max", "importance_weight_mean"):
+        assert np.all(np.isfinite(m[name])), name
+    assert np.all(m["td_error_max"] >= m["td_error_mean"])
+    assert np.all((m["importance_weight_mean"] > 0) & (m["importance_weight_mean"] <= 1))
+    # episode means since the previous row, from the same episodes as episodes.csv
+    first = ep["step"] <= 200
+    assert m["episode_return"][0] == pytest.approx(ep["return"][first].mean(), rel=1e-6)
+
+
+def test_metrics_before_learning_and_without_episodes(tmp_path):
+    run_dir = train(cartpole(total_steps=400, learning_starts=256, log_interval=8),
+                    tmp_path / "run")
+    m = runs.read_metrics(run_dir)
+    early = m["step"] < 256
+    assert early.any() and np.all(m["gradient_steps"][early] == 0)
+    assert np.all(np.isnan(m["loss"][early])) and np.all(np.isfinite(m["loss"][~early]))
+    assert np.isnan(m["episode_return"][0])  # no episode ends within the first 8 steps
+
+
+def _without_rate(path):
+    """metrics.csv without its last column (steps_per_second, a clock reading)."""
+    return [line.rsplit(",", 1)[0] for line in path.read_text().splitlines()]
 
 
 def test_resume_reproduces_the_uninterrupted_run(tmp_path):
@@ -62,6 +102,7 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path):
     resume(part)
     for name in (runs.EPISODES, runs.CLUSTERS, runs.STATUS):
         assert (part / name).read_text() == (full / name).read_text(), name
+    assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)
     a, b = runs.load_checkpoint(full), runs.load_checkpoint(part)
     for net, params in a["agent"]["networks"].items():
         for key, value in params.items():
@@ -86,8 +127,11 @@ def test_resume_after_rows_written_past_the_checkpoint(tmp_path):
     part = train(cartpole(checkpoint_interval=400), tmp_path / "part", stop_at=400)
     with open(part / runs.EPISODES, "a") as f:
         f.write("999,1,1\n")
+    with open(part / runs.METRICS, "a") as f:
+        f.write("999,1,,,,,,,,,,1\n")
     resume(part)
     assert (part / runs.EPISODES).read_text() == (full / runs.EPISODES).read_text()
+    assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)
 
 
 def test_sigint_checkpoints_and_stops(tmp_path, monkeypatch):
@@ -140,12 +184,36 @@ def test_griddrive_labels_and_exact_resume(tmp_path):
     resume(part)
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (part / name).read_text() == (full / name).read_text(), name
+    assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)
 
 
 def test_tensorboard_scalars(tmp_path):
     pytest.importorskip("tensorboard")
     run_dir = train(cartpole(tensorboard=True, total_steps=400), tmp_path / "run")
     assert list((run_dir / runs.TENSORBOARD).glob("events.out.tfevents.*"))
+
+
+def test_without_tensorboard_one_warning_and_metrics_csv(tmp_path, monkeypatch, caplog):
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # import fails
+    with caplog.at_level(logging.WARNING, logger="xaer.train"):
+        run_dir = train(cartpole(tensorboard=True, total_steps=400), tmp_path / "run")
+    warnings = [r for r in caplog.records if "tensorboard" in r.getMessage()]
+    assert len(warnings) == 1 and "pip install tensorboard" in warnings[0].getMessage()
+    assert not (run_dir / runs.TENSORBOARD).exists()
+    assert runs.read_metrics(run_dir)["step"].tolist() == [200, 400]
+
+
+def test_every_option_of_xaer_train_has_help():
+    names = [f.name for f in dataclasses.fields(TrainConfig)]
+    assert sorted(FIELD_HELP) == sorted(names)
+    actions = {a.dest: a for a in build_parser()._actions}
+    for name in names:
+        text = actions[name].help
+        assert text.startswith(FIELD_HELP[name]) and len(FIELD_HELP[name]) > 10, name
+        assert "default: " in text or "repeatable" in text or "required" in text, name
+    assert actions["buffer_size"].help.endswith("(default: 16384)")
+    assert actions["tensorboard"].help.endswith("(default: true)")
+    assert actions["algo"].help.endswith("(default: null)")
 
 
 @pytest.mark.parametrize(
@@ -211,7 +279,9 @@ def test_continuous_agents_resume_exactly(tmp_path, algo):
     resume(part)
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (part / name).read_text() == (full / name).read_text(), name
+    assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)
     assert set(runs.read_clusters(full)["cluster"].tolist()) <= {"better", "worse"}
+    assert np.all(np.isfinite(runs.read_metrics(full)["loss"][2:]))  # critic_loss
 
 
 def test_graphdrive_sac_exact_resume(tmp_path):
@@ -224,3 +294,4 @@ def test_graphdrive_sac_exact_resume(tmp_path):
     resume(part)
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (part / name).read_text() == (full / name).read_text(), name
+    assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)

@@ -59,6 +59,57 @@ PRESET_AGENT: dict[str, dict[str, dict[str, Any]]] = {
 }
 
 
+# One sentence per TrainConfig field: ``xaer train --help`` shows it beside the default.
+FIELD_HELP: dict[str, str] = {
+    "env_id": "the Gymnasium id of the task, e.g. xaer/GridDrive-Medium-v0 or CartPole-v1",
+    "algo": "dqn, td3 or sac; null picks DQN for a Discrete action space, SAC for a Box",
+    "replay": "uniform, per, or an XAER scheme: none (one cluster, i.e. PER), how, why, "
+              "how+why; null means how+why",
+    "variant": "a Table I name (baseline, how, why, how+why, how+why-sans-simplicity, "
+               "uniform, per) that sets replay and cluster_priority together",
+    "seed": "seeds Python, NumPy, torch, the vector env, the agent and the buffer",
+    "total_steps": "environment steps of the whole run",
+    "preset": "modern or paper: fills num_envs, eviction, how_mean, insert_priority, timeouts "
+              "and DQN's network when they are left null",
+    "num_envs": "copies of the task in the vector env; null takes the preset's, 64 or 1",
+    "env_kwargs": "keyword arguments of the env, e.g. culture=FILE.yaml",
+    "explainer": "a ready explainer (highway) that labels a task without explanations of "
+                 "its own; null for none",
+    "buffer_size": "replay buffer capacity in transitions",
+    "learning_starts": "environment steps before the first gradient step, at least "
+                       "batch_size",
+    "batch_size": "transitions per gradient step",
+    "train_every": "environment steps per gradient_steps gradient steps and per stored "
+                   "rollout fragment",
+    "gradient_steps": "gradient steps per train_every environment steps",
+    "xi": "XAER cluster size proportion, at least 1; null takes 1 for DQN and TD3, 3 for SAC",
+    "alpha": "priority exponent of prioritised replay",
+    "beta": "importance-sampling exponent of prioritised replay",
+    "eps": "offset added to |TD error| before the priority exponent",
+    "cluster_priority": "how a cluster's draw probability comes from its priorities: sum, "
+                        "avg, weighted_avg, or null for uniform cluster draws",
+    "cluster_choice": "the cluster of a transition with several labels: min or max (by "
+                      "size), or random",
+    "how_window": "rewards in HOW's running mean",
+    "drop": "which transition a full buffer evicts: oldest or lowest_priority",
+    "eviction": "XAER eviction rule, bounded or reference; null takes the preset's",
+    "how_mean": "HOW's running mean, window or decay; null takes the preset's",
+    "insert_priority": "priority of new transitions, max, one or computed; null takes the "
+                       "preset's",
+    "timeouts": "whether a time limit bootstraps (bootstrap) or is stored as terminal "
+                "(terminal); null takes the preset's",
+    "agent": "agent hyperparameters over xaer.agents.DEFAULTS, e.g. learning_rate=1e-3",
+    "log_interval": "environment steps between rows of metrics.csv and clusters.csv and "
+                    "TensorBoard scalars",
+    "checkpoint_interval": "environment steps between checkpoints, plus one at the end and "
+                           "one on Ctrl-C",
+    "threads": "torch threads, as torch.set_num_threads; null leaves torch's default",
+    "device": "torch device of the agent, e.g. cpu or cuda",
+    "tensorboard": "also write TensorBoard scalars to tb/, when tensorboard is installed",
+    "progress": "show a progress bar",
+}
+
+
 _log = logging.getLogger("xaer.config")
 
 

@@ -5,6 +5,7 @@ A run folder holds (see docs/training.md, "Run folder")::
     config.yaml         the full resolved TrainConfig
     episodes.csv        step,return,length,<one column per explanation label>
     clusters.csv        step,cluster,size,priority_mass,p_cluster,samples
+    metrics.csv         step,gradient_steps,loss,q_mean,td_error_mean,td_error_max,...
     status.json         {"steps_done": int, "total_steps": int, "complete": bool}
     checkpoints/latest.pt
     tb/                 TensorBoard scalars (when tensorboard is installed)
@@ -30,12 +31,19 @@ from xaer.experiments.config import ConfigError, TrainConfig
 CONFIG = "config.yaml"
 EPISODES = "episodes.csv"
 CLUSTERS = "clusters.csv"
+METRICS = "metrics.csv"
 STATUS = "status.json"
 CHECKPOINTS = "checkpoints"
 LATEST = "latest.pt"
 TENSORBOARD = "tb"
 EPISODE_COLUMNS = ("step", "return", "length")
 CLUSTER_COLUMNS = ("step", "cluster", "size", "priority_mass", "p_cluster", "samples")
+# One row per log_interval (docs/training.md, "Run folder"); the learner's columns are empty
+# before the first gradient step, the episode columns when no episode ended since the last row.
+METRIC_COLUMNS = ("step", "gradient_steps", "loss", "q_mean", "td_error_mean", "td_error_max",
+                  "importance_weight_mean", "buffer_fill", "clusters", "episode_return",
+                  "episode_length", "steps_per_second")
+_METRIC_INTS = ("step", "gradient_steps", "clusters")
 CHECKPOINT_FORMAT = "xaer-checkpoint"
 CHECKPOINT_VERSION = 1
 
@@ -80,7 +88,7 @@ def is_complete(run_dir: str | Path) -> bool:
     return bool(read_status(run_dir)["complete"])
 
 
-# -- episodes.csv and clusters.csv -----------------------------------------------------------
+# -- episodes.csv, clusters.csv and metrics.csv ---------------------------------------------
 
 
 class CsvLog:
@@ -155,6 +163,21 @@ def format_cluster_rows(step: int, stats: Mapping[str, Mapping[str, Any]]) -> st
     return out.getvalue()
 
 
+def format_metrics_row(values: Mapping[str, float | int | None]) -> str:
+    """One ``metrics.csv`` row: integers as they are, floats with 7 significant digits,
+    a missing (None) value as an empty field."""
+    cells = []
+    for name in METRIC_COLUMNS:
+        value = values.get(name)
+        if value is None:
+            cells.append("")
+        elif name in _METRIC_INTS:
+            cells.append(str(int(value)))
+        else:
+            cells.append(f"{float(value):.7g}")
+    return ",".join(cells) + "\n"
+
+
 def read_episodes(run_dir: str | Path) -> dict[str, np.ndarray]:
     """``episodes.csv`` as columns: ``step``, ``return``, ``length`` and each label's counts."""
     return _read_csv(Path(run_dir) / EPISODES, floats=("return",))
@@ -164,6 +187,23 @@ def read_clusters(run_dir: str | Path) -> dict[str, np.ndarray]:
     """``clusters.csv`` as columns (``cluster`` as strings)."""
     return _read_csv(Path(run_dir) / CLUSTERS, floats=("priority_mass", "p_cluster"),
                      strings=("cluster",))
+
+
+def read_metrics(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """``metrics.csv`` as columns (``step``, ``gradient_steps``, ``clusters`` as integers, the
+    others as floats with NaN for empty fields)."""
+    with open(Path(run_dir) / METRICS, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        rows = list(reader)
+    columns: dict[str, np.ndarray] = {}
+    for i, name in enumerate(header):
+        values = [row[i] for row in rows]
+        if name in _METRIC_INTS:
+            columns[name] = np.array(values, dtype=np.int64)
+        else:
+            columns[name] = np.array([v if v else "nan" for v in values], dtype=np.float64)
+    return columns
 
 
 def _read_csv(path: Path, floats: Sequence[str] = (), strings: Sequence[str] = ()

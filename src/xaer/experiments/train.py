@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import pickle
 import random
 import signal
@@ -36,10 +37,11 @@ import yaml
 from gymnasium.vector import AutoresetMode
 
 from xaer.experiments import runs
-from xaer.experiments.config import NEEDS_EXPLANATIONS, ConfigError, TrainConfig
+from xaer.experiments.config import FIELD_HELP, NEEDS_EXPLANATIONS, ConfigError, TrainConfig
 
 Callback = Callable[[int], "bool | None"]
 RECENT_EPISODES = 100  # the progress bar's "recent mean return" window
+_log = logging.getLogger("xaer.train")
 
 
 class TrainError(RuntimeError):
@@ -290,8 +292,12 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
         ep_labels = np.zeros((n, n_labels), dtype=np.int64)
         recent = np.full(RECENT_EPISODES, np.nan)
         pending = []
+        since_log_returns: list[float] = []
+        since_log_lengths: list[int] = []
+        learned = None
         episodes_log = runs.CsvLog(run_dir / runs.EPISODES, (*runs.EPISODE_COLUMNS, *labels))
         clusters_log = runs.CsvLog(run_dir / runs.CLUSTERS, runs.CLUSTER_COLUMNS)
+        metrics_log = runs.CsvLog(run_dir / runs.METRICS, runs.METRIC_COLUMNS)
     else:
         try:
             agent.load_state_dict(checkpoint["agent"])
@@ -304,6 +310,10 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
             ep_return, ep_length, ep_labels, recent = (
                 c["ep_return"], c["ep_length"], c["ep_labels"], c["recent"])
             pending = list(c.get("pending", []))
+            # (checkpoints written before metrics.csv existed lack these three)
+            since_log_returns = list(c.get("since_log_returns", []))
+            since_log_lengths = list(c.get("since_log_lengths", []))
+            learned = c.get("learned")
             random.setstate(checkpoint["rng"]["python"])
             np.random.set_state(checkpoint["rng"]["numpy"])  # noqa: NPY002
             torch.set_rng_state(checkpoint["rng"]["torch"])
@@ -315,12 +325,12 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
                                    truncate_to=c["episodes_bytes"])
         clusters_log = runs.CsvLog(run_dir / runs.CLUSTERS, runs.CLUSTER_COLUMNS,
                                    truncate_to=c["clusters_bytes"])
+        metrics_log = runs.CsvLog(run_dir / runs.METRICS, runs.METRIC_COLUMNS,
+                                  truncate_to=c.get("metrics_bytes"))
     runs.write_status(run_dir, steps_done, config.total_steps, complete=False)
     tb = _tensorboard(run_dir, config, purge_step=steps_done if checkpoint else None)
     bar = _progress(config, steps_done)
     end = config.total_steps if stop_at is None else min(stop_at, config.total_steps)
-    since_log_returns: list[float] = []
-    since_log_lengths: list[int] = []
     t_log, steps_at_log = time.perf_counter(), steps_done
 
     def save() -> None:
@@ -329,8 +339,10 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
             "episodes_done": episodes_done, "next_log": next_log,
             "next_checkpoint": next_checkpoint, "ep_return": ep_return,
             "ep_length": ep_length, "ep_labels": ep_labels, "recent": recent,
-            "pending": pending,
+            "pending": pending, "since_log_returns": since_log_returns,
+            "since_log_lengths": since_log_lengths, "learned": _copy_learned(learned),
             "episodes_bytes": episodes_log.flush(), "clusters_bytes": clusters_log.flush(),
+            "metrics_bytes": metrics_log.flush(),
         }
         rng = {"python": random.getstate(), "numpy": np.random.get_state(),  # noqa: NPY002
                "torch": torch.get_rng_state()}
@@ -390,12 +402,16 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
                         if config.replay != "uniform":
                             buffer.update_priorities(batch.indices, td_errors)
                         updates_done += 1
+                        learned = (agent.metrics, batch.weights, td_errors)
 
                 if steps_done >= next_log:
                     stats = _cluster_stats(buffer)
                     clusters_log.write_text(runs.format_cluster_rows(steps_done, stats))
                     now = time.perf_counter()
                     rate = (steps_done - steps_at_log) / max(now - t_log, 1e-9)
+                    metrics_log.write_text(runs.format_metrics_row(_metrics_row(
+                        steps_done, updates_done, learned, buffer, stats, since_log_returns,
+                        since_log_lengths, rate)))
                     if tb is not None:
                         _log_scalars(tb, steps_done, rate, since_log_returns,
                                      since_log_lengths, stats, agent, updates_done)
@@ -418,6 +434,7 @@ def _loop(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
         finally:
             episodes_log.close()
             clusters_log.close()
+            metrics_log.close()
             if tb is not None:
                 tb.close()
             if bar is not None:
@@ -506,6 +523,41 @@ def _cluster_stats(buffer: Any) -> dict[str, dict[str, Any]]:
     }
 
 
+Learned = tuple[dict[str, Any], np.ndarray, np.ndarray]  # agent.metrics, weights, |TD errors|
+
+
+def _copy_learned(learned: Learned | None) -> Learned | None:
+    """The last gradient step's figures, copied for a checkpoint."""
+    if learned is None:
+        return None
+    metrics, weights, td = learned
+    return dict(metrics), np.array(weights, copy=True), np.array(td, copy=True)
+
+
+def _metrics_row(step: int, updates: int, learned: Learned | None, buffer: Any,
+                 stats: dict[str, dict[str, Any]], returns: list[float], lengths: list[int],
+                 rate: float) -> dict[str, float | int | None]:
+    """One ``metrics.csv`` row (``runs.METRIC_COLUMNS``): the last gradient step's loss, Q
+    mean, |TD error| and importance weights, the buffer's fill and non-empty clusters, the
+    episodes since the last row, and the steps per second."""
+    row: dict[str, float | int | None] = {
+        "step": step, "gradient_steps": updates,
+        "buffer_fill": len(buffer) / buffer.capacity,
+        "clusters": sum(1 for s in stats.values() if s["size"] > 0),
+        "steps_per_second": rate,
+    }
+    if learned is not None:
+        metrics, weights, td = learned
+        row["loss"] = metrics.get("loss", metrics.get("critic_loss"))
+        row["q_mean"] = metrics.get("q_mean")
+        row["td_error_mean"], row["td_error_max"] = float(np.mean(td)), float(np.max(td))
+        row["importance_weight_mean"] = float(np.mean(weights))
+    if returns:
+        row["episode_return"] = float(np.mean(returns))
+        row["episode_length"] = float(np.mean(lengths))
+    return row
+
+
 def _postfix(recent: np.ndarray, n_clusters: int) -> dict[str, Any]:
     mean = float(np.nanmean(recent)) if np.isfinite(recent).any() else float("nan")
     return {"return": f"{mean:.3g}", "clusters": n_clusters}
@@ -530,6 +582,9 @@ def _tensorboard(run_dir: Path, config: TrainConfig, purge_step: int | None) -> 
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
+        _log.warning("tensorboard is not installed, so %s gets no TensorBoard scalars "
+                     "(metrics.csv has the same figures); pip install tensorboard to get "
+                     "them, or set tensorboard: false to silence this", run_dir)
         return None
     return SummaryWriter(str(run_dir / runs.TENSORBOARD), purge_step=purge_step)
 
@@ -604,14 +659,23 @@ def build_parser(prog: str = "xaer train") -> argparse.ArgumentParser:
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
         names = (*_ALIASES.get(f.name, ()), flag)
+        text = FIELD_HELP[f.name].replace("%", "%%")
         if f.name in _DICT_FIELDS:
             fields.add_argument(*names, dest=f.name, action="append", metavar="KEY=VALUE",
-                                help=f"{f.name} entry (repeatable)")
+                                help=f"{text} (one entry per option, repeatable)")
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            fields.add_argument(*names, dest=f.name, metavar="VALUE", help=f"{text} (required)")
         else:
-            default = f.default if f.default is not dataclasses.MISSING else None
             fields.add_argument(*names, dest=f.name, metavar="VALUE",
-                                help=f"default: {default}")
+                                help=f"{text} (default: {_yaml_text(f.default)})")
     return parser
+
+
+def _yaml_text(value: Any) -> str:
+    """A default as it would be typed on the command line (YAML: null, true, 16384)."""
+    if value is None or isinstance(value, bool):
+        return yaml.safe_dump(value).split("\n")[0]
+    return str(value)
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
