@@ -17,6 +17,7 @@ GUIDES = [
     "docs/experiments.md",
     "docs/explainers.md",
     "docs/own_culture.md",
+    "docs/sb3.md",
 ]
 BLOCK = re.compile(r"```python\n(.*?)```", re.DOTALL)
 

@@ -16,6 +16,7 @@ from stable_baselines3 import DQN, SAC, TD3
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
 
 import xaer  # noqa: F401  (registers the xaer/ environments)
 from xaer.integrations.sb3 import XADQN, XASAC, XATD3, XAReplayBuffer, XAReplayBufferSamples
@@ -381,7 +382,7 @@ def test_evidence_xadqn_cartpole(scheme):
                   replay_buffer_class=XAReplayBuffer,
                   replay_buffer_kwargs={"scheme": scheme, "seed": 0}, **copy.deepcopy(CARTPOLE_ZOO))
     model.learn(50_000)
-    env = gym.make("CartPole-v1")
+    env = Monitor(gym.make("CartPole-v1"))
     env.reset(seed=1_000)
     mean, std = evaluate_policy(model, env, n_eval_episodes=20, deterministic=True)
     _report(f"XADQN CartPole-v1 scheme={scheme}", time.perf_counter() - t0, mean, std, 20)
@@ -396,32 +397,32 @@ def test_evidence_xasac_pendulum():
                   replay_buffer_class=XAReplayBuffer,
                   replay_buffer_kwargs={"scheme": "none", "seed": 0})
     model.learn(20_000)
-    env = gym.make("Pendulum-v1")
+    env = Monitor(gym.make("Pendulum-v1"))
     env.reset(seed=1_000)
     mean, std = evaluate_policy(model, env, n_eval_episodes=20, deterministic=True)
     _report("XASAC Pendulum-v1", time.perf_counter() - t0, mean, std, 20)
     assert mean >= -200
 
 
-GRID_DQN = {"learning_rate": 5e-4, "batch_size": 256, "buffer_size": 2**14,
-            "learning_starts": 1_000, "gamma": 0.99, "target_update_interval": 500,
+GRID_DQN = {"learning_rate": 1e-4, "batch_size": 256, "buffer_size": 100_000,
+            "learning_starts": 1_000, "gamma": 0.95, "target_update_interval": 1_000,
             "train_freq": 8, "gradient_steps": 2, "exploration_fraction": 0.1,
             "exploration_final_eps": 0.02, "policy_kwargs": {"net_arch": [256, 256]}}
 
 
 @pytest.mark.slow
 def test_evidence_xadqn_griddrive_how_why():
-    """XADQN + how+why on GridDrive-Medium, 1.5e5 steps over 8 envs: well above random
+    """XADQN + how+why on GridDrive-Medium, 2e5 steps over 8 envs: well above random
     (whose mean return is about 0.7)."""
     t0 = time.perf_counter()
     env = make_vec_env(GRID, n_envs=8, seed=0)
     model = XADQN("MlpPolicy", env, seed=0, device="cpu", replay_buffer_class=XAReplayBuffer,
-                  replay_buffer_kwargs={"scheme": "how+why", "xi": 3.0, "seed": 0},
+                  replay_buffer_kwargs={"scheme": "how+why", "seed": 0},
                   **copy.deepcopy(GRID_DQN))
-    model.learn(150_000)
-    eval_env = gym.make(GRID)
+    model.learn(200_000)
+    eval_env = Monitor(gym.make(GRID))
     eval_env.reset(seed=1_000)
     mean, std = evaluate_policy(model, eval_env, n_eval_episodes=100, deterministic=True)
     _report("XADQN how+why GridDrive-Medium-v0", time.perf_counter() - t0, mean, std, 100)
     print(_stored_sizes(model.replay_buffer))
-    assert mean >= 3.0
+    assert mean >= 5.0
