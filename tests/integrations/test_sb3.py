@@ -302,6 +302,13 @@ def test_save_load_round_trip(tmp_path):
     assert np.array_equal(clone.sample(16).indices, b.sample(16).indices)
 
 
+def test_seed_none_follows_the_models_seed():
+    """Without a buffer seed, a model seeded alike gives the same buffer generator."""
+    states = [_dqn(buffer_kwargs={"scheme": "none"}, seed=s).replay_buffer.xa_buffer
+              .rng.bit_generator.state for s in (5, 5, 6)]
+    assert states[0] == states[1] != states[2]
+
+
 # ---------------------------------------------------------------------- bad input
 def test_refuses_optimize_memory_usage():
     with pytest.raises(ValueError, match="optimize_memory_usage"):
