@@ -1,5 +1,6 @@
 """xaer grid: the plan of runs, skipping complete runs, resuming interrupted ones."""
 
+import sys
 from pathlib import Path
 
 import pytest
@@ -80,3 +81,20 @@ def test_a_failing_run_is_reported_and_the_others_go_on(tmp_path):
     outcomes = run_grid(bad + good)
     assert outcomes[bad[0].run_dir].startswith("failed: TrainError: algo 'td3' needs")
     assert outcomes[good[0].run_dir] == "trained, complete"
+
+
+def test_ray_backend_options_are_checked_before_anything_runs(tmp_path, capsys, monkeypatch):
+    root = tmp_path / "grid"
+    argv = ["--tasks", "xaer/GridDrive-Easy-v0", "--variants", "how", "--steps", "256",
+            "--root", str(root)]
+    assert main([*argv, "--backend", "ray", "--cpus-per-run", "0"]) == 2
+    assert "--cpus-per-run must be > 0" in capsys.readouterr().err
+    assert main([*argv, "--backend", "ray", "--gpus-per-run", "-1"]) == 2
+    assert "--gpus-per-run must be >= 0" in capsys.readouterr().err
+    assert main([*argv, "--cpus-per-run", "2", "--address", "auto"]) == 2
+    assert "--address, --cpus-per-run belong(s) to --backend ray" in capsys.readouterr().err
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    assert main([*argv, "--backend", "ray"]) == 2
+    err = capsys.readouterr().err
+    assert "needs Ray Tune, which is not installed" in err and 'pip install "xaer[ray]"' in err
+    assert not root.exists()

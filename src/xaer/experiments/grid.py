@@ -4,7 +4,8 @@
 --steps 2e6 --workers 2 --root runs/grid``: one run folder per combination, named
 ``<task>__<algo>__<variant>__seed<seed>`` under ``--root``; complete runs are skipped,
 interrupted ones resumed from their checkpoint, so the same command can be rerun until the
-whole grid is done.
+whole grid is done. ``--backend ray`` runs the cells as Ray Tune trials on a cluster
+(``xaer.experiments.ray_backend``).
 """
 
 from __future__ import annotations
@@ -18,10 +19,17 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from xaer.experiments import runs
 from xaer.experiments.config import ALGOS, VARIANTS, ConfigError, TrainConfig
+
+if TYPE_CHECKING:
+    from xaer.experiments.train import Callback
+
+BACKENDS = ("local", "ray")
+# The ray backend's own options (None when not given) and their defaults.
+RAY_OPTIONS = {"address": None, "cpus_per_run": 1.0, "gpus_per_run": 0.0, "retries": 3}
 
 
 @dataclass(frozen=True)
@@ -74,19 +82,23 @@ def plan(tasks: Sequence[str], algos: Sequence[str] | str, variants: Sequence[st
     return out
 
 
-def run_one(config: TrainConfig, run_dir: Path) -> str:
-    """Bring one run to completion: skip it if complete, resume it, or start it afresh."""
+def run_one(config: TrainConfig, run_dir: Path, callback: Callback | None = None) -> str:
+    """Bring one run to completion: skip it if complete, resume it, or start it afresh.
+
+    ``callback`` as for ``train``: returning True stops the run with a checkpoint (the Ray
+    backend's stop request).
+    """
     from xaer.experiments.train import resume, train
 
     if runs.is_complete(run_dir):
         return "skipped (complete)"
     if runs.has_checkpoint(run_dir):
-        resume(run_dir)
+        resume(run_dir, callback=callback)
         how = "resumed"
     else:
         if run_dir.exists():  # started but stopped before its first checkpoint
             shutil.rmtree(run_dir)
-        train(config, run_dir)
+        train(config, run_dir, callback=callback)
         how = "trained"
     status = runs.read_status(run_dir)
     if status["complete"]:
@@ -158,8 +170,27 @@ def build_parser(prog: str = "xaer grid") -> argparse.ArgumentParser:
                         help=f"comma list of {', '.join(VARIANTS)} (default: all)")
     parser.add_argument("--seeds", default="1", help="a count N (seeds 0..N-1) or a comma list")
     parser.add_argument("--steps", required=True, help="env steps per run, e.g. 2e6")
-    parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
-    parser.add_argument("--root", default="runs/grid", help="folder of the run folders")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="local: processes (default 1); ray: most trials at once "
+                             "(default: as many as the cluster's resources hold)")
+    parser.add_argument("--root", default="runs/grid",
+                        help="folder of the run folders (ray on several nodes: a folder "
+                             "every node sees at the same path)")
+    parser.add_argument("--backend", choices=BACKENDS, default="local",
+                        help='local: a process pool on this machine (the default); ray: one '
+                             'Ray Tune trial per run (pip install "xaer[ray]")')
+    ray = parser.add_argument_group("ray backend")
+    ray.add_argument("--address", metavar="auto|HOST:PORT",
+                     help="the Ray cluster to join: auto (RAY_ADDRESS or the one `ray start` "
+                          "began here) or HOST:PORT; default: start a local Ray instance")
+    ray.add_argument("--cpus-per-run", type=float, metavar="N",
+                     help="CPUs each trial reserves, also its torch threads (default 1)")
+    ray.add_argument("--gpus-per-run", type=float, metavar="N",
+                     help="GPUs each trial reserves, fractions allowed; above 0 the runs "
+                          "default to device=cuda (default 0)")
+    ray.add_argument("--retries", type=int, metavar="N",
+                     help="times Tune restarts a failed trial, which resumes from its "
+                          "checkpoint (default 3)")
     parser.add_argument("--config", metavar="FILE.yaml",
                         help="other config fields shared by every run (YAML)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
@@ -176,20 +207,35 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
 
     args = build_parser(prog).parse_args(argv)
     try:
-        if args.workers < 1:
-            raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+        ray_options = _ray_options(args)
+        workers = args.workers
+        if workers is not None and workers < 1:
+            raise ConfigError(f"--workers must be >= 1, got {workers}")
         base: dict[str, Any] = {}
         if args.config:
             base.update(yaml.safe_load(Path(args.config).read_text()) or {})
         base.update(dict(_key_value(item, "set") for item in args.set))
         base.setdefault("progress", False)
-        base.setdefault("threads", max(1, (os.cpu_count() or 1) // args.workers))
+        if ray_options is None:
+            base.setdefault("threads", max(1, (os.cpu_count() or 1) // (workers or 1)))
+        else:
+            base.setdefault("threads", max(1, int(ray_options["cpus_per_run"])))
+            if ray_options["gpus_per_run"] > 0:
+                base.setdefault("device", "cuda")
         algos = "auto" if args.algos == "auto" else _split(args.algos)
         grid = plan(_split(args.tasks), algos, _split(args.variants), parse_seeds(args.seeds),
                     int(float(args.steps)), args.root,
                     {k: v for k, v in TrainConfig.from_dict(
                         {"env_id": "-", **base}).to_dict().items()
                      if k in base})
+        started = False
+        if ray_options is not None and not args.dry_run:
+            from xaer.experiments import ray_backend
+
+            ray_backend.check_resources(ray_options["cpus_per_run"],
+                                        ray_options["gpus_per_run"], ray_options["retries"],
+                                        workers)
+            started = ray_backend.connect(ray_options["address"])
     except (ConfigError, OSError, ValueError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
@@ -202,10 +248,33 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
             print(f"{cell.run_dir}: {done}")
         return 0
     try:
-        outcomes = run_grid(grid, args.workers)
+        if ray_options is None:
+            outcomes = run_grid(grid, workers or 1)
+        else:
+            outcomes = ray_backend.run_grid_ray(
+                grid, ray_options["cpus_per_run"], ray_options["gpus_per_run"],
+                ray_options["retries"], workers)
     except KeyboardInterrupt:
         print("interrupted: rerun the same command to resume", file=sys.stderr)
         return 130
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
     failed = [p for p, o in outcomes.items() if o.startswith("failed")]
     print(f"{len(grid) - len(failed)} of {len(grid)} runs ok", flush=True)
     return 1 if failed else 0
+
+
+def _ray_options(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The ray backend's options with their defaults (None for the local backend, where
+    giving one is an error)."""
+    given = {name: getattr(args, name) for name in RAY_OPTIONS
+             if getattr(args, name) is not None}
+    if args.backend != "ray":
+        if given:
+            flags = ", ".join("--" + name.replace("_", "-") for name in given)
+            raise ConfigError(f"{flags} belong(s) to --backend ray")
+        return None
+    return {**RAY_OPTIONS, **given}
