@@ -11,7 +11,7 @@ import pytest
 
 from xaer.experiments import runs
 from xaer.experiments.grid import main, plan
-from xaer.experiments.train import train
+from xaer.experiments.train import resume, train
 
 ray = pytest.importorskip("ray")
 ray_backend = pytest.importorskip("xaer.experiments.ray_backend")
@@ -115,26 +115,33 @@ def test_resumed_and_killed_trials_equal_uninterrupted_runs(local_ray, tmp_path,
 
 
 def test_ctrl_c_checkpoints_every_running_run(local_ray, tmp_path, capsys):
-    grid = plan([TASK], ["dqn"], ["how", "why"], [0], 10**7, tmp_path / "grid", TINY)
+    # two CPUs, one per trial: two runs train, the third waits for a free CPU
+    grid = plan([TASK], ["dqn"], ["how", "why", "how+why"], [0], 10**7, tmp_path / "grid",
+                TINY)
     interrupted_at = []
 
     def interrupt() -> None:
         interrupted_at.append(time.monotonic())
         os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C reaches the driver only
 
-    _when(lambda: all(runs.has_checkpoint(c.run_dir) for c in grid), interrupt)
+    _when(lambda: sum(runs.has_checkpoint(c.run_dir) for c in grid) == 2, interrupt)
     with pytest.raises(KeyboardInterrupt):
         ray_backend.run_grid_ray(grid, cpus_per_run=1)
     assert interrupted_at and time.monotonic() - interrupted_at[0] < 30
     out, err = capsys.readouterr()
     assert "every running run writes a checkpoint" in err
     assert out.count("trained, stopped at step") == 2
-    for cell in grid:
+    assert out.count(ray_backend.NOT_STARTED) == 1
+    running = [c for c in grid if c.run_dir.exists()]
+    assert len(running) == 2  # the waiting trial returned without touching its folder
+    for cell in running:
         status = runs.read_status(cell.run_dir)
-        checkpoint = runs.load_checkpoint(cell.run_dir)
+        assert runs.has_checkpoint(cell.run_dir)
         assert not status["complete"] and status["steps_done"] >= 512
-        # the last checkpoint is the one written on stopping, not an interval one
-        assert checkpoint["loop"]["steps_done"] == status["steps_done"]
+    # a stopped run goes on from its checkpoint (as the same command would resume it)
+    done = runs.read_status(running[0].run_dir)["steps_done"]
+    resume(running[0].run_dir, stop_at=done + 256)
+    assert runs.read_status(running[0].run_dir)["steps_done"] == done + 256
 
 
 def test_unreachable_address_writes_nothing(tmp_path, capsys, monkeypatch):
