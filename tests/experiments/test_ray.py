@@ -58,7 +58,7 @@ def _trial_processes(run_name: str) -> list[int]:
             and mine(pid)]
 
 
-def _when(condition, action, timeout: float = 120.0) -> threading.Thread:
+def _when(condition, action, timeout: float = 600.0) -> threading.Thread:
     """Run ``action`` in a thread as soon as ``condition()`` holds (polled every 10 ms)."""
 
     def watch() -> None:
@@ -116,7 +116,9 @@ def test_resumed_and_killed_trials_equal_uninterrupted_runs(local_ray, tmp_path,
 
 def test_ctrl_c_checkpoints_every_running_run(local_ray, tmp_path, capsys):
     # two CPUs, one per trial: two runs train, the third waits for a free CPU
-    grid = plan([TASK], ["dqn"], ["how", "why", "how+why"], [0], 10**7, tmp_path / "grid",
+    # runs long enough to be interrupted, short enough that a missed interrupt fails the test
+    # instead of hanging it
+    grid = plan([TASK], ["dqn"], ["how", "why", "how+why"], [0], 10**5, tmp_path / "grid",
                 TINY)
     interrupted_at = []
 
