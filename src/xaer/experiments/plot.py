@@ -157,11 +157,12 @@ def plot_cluster_shares(runs: Sequence[Result], out: str | Path,
         for cell in ordered_cells(groups[task]):
             shares = [read_cluster_shares(r.path) for r in groups[task][cell]]
             found = [s for s in shares if s is not None and len(s.steps)]
-            if found:
+            if found and any(len(s.clusters) > 1 for s in found):  # one cluster: nothing to show
                 panels.append((f"{task}: {cell_title(cell)} ({len(found)} seed"
                                f"{'s' * (len(found) > 1)})", mean_shares(found)))
     if not panels:
-        raise ValueError("no cluster statistics to plot (no clusters.csv in these folders)")
+        raise ValueError("no cluster statistics to plot (no clusters.csv with more than one "
+                         "cluster in these folders)")
     weight: dict[str, float] = {}
     for _, s in panels:
         for j, name in enumerate(s.clusters):
@@ -187,7 +188,7 @@ def plot_cluster_shares(runs: Sequence[Result], out: str | Path,
                 layers.append(values[:, rest].sum(axis=1))
             ax.stackplot(s.steps[defined], *layers, labels=keys,
                          colors=[colours[k] for k in keys], linewidth=0)
-            ax.set_title(f"{title}: share of the {what}", fontsize="small")
+            ax.set_title(f"{title}\nshare of the {what}", fontsize="small")
             ax.set_xlabel("environment steps")
             ax.set_ylim(0, 1)
             ax.grid(alpha=0.3)
