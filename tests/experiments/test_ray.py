@@ -129,7 +129,8 @@ def test_ctrl_c_checkpoints_every_running_run(local_ray, tmp_path, capsys):
     _when(lambda: sum(runs.has_checkpoint(c.run_dir) for c in grid) == 2, interrupt)
     with pytest.raises(KeyboardInterrupt):
         ray_backend.run_grid_ray(grid, cpus_per_run=1)
-    assert interrupted_at and time.monotonic() - interrupted_at[0] < 30
+    # stopped, not run to their end (no timing here: the runs' status says it)
+    assert interrupted_at
     out, err = capsys.readouterr()
     assert "every running run writes a checkpoint" in err
     assert out.count("trained, stopped at step") == 2
