@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 PYTHON ?= python3
 
-.PHONY: run test test-slow lint bench
+.PHONY: run test test-slow lint bench report
 
 $(VENV)/.runtime: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -41,3 +41,19 @@ bench: $(VENV)/.dev
 	$(VENV)/bin/xaer bench env
 	$(VENV)/bin/xaer bench replay
 	$(VENV)/bin/xaer bench train
+
+# The study of docs/reproduction.md, regenerated from the run summaries under results/ (no
+# training): the tables with IQM, bootstrap CIs and probability of improvement, and figures.
+STUDY := results/study
+ABLATION := $(wildcard $(STUDY)/xi3 $(STUDY)/xi100 $(STUDY)/eviction-reference \
+	$(STUDY)/insert-computed $(STUDY)/one-env)
+report: $(VENV)/.runtime
+	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/paper --stats --mean --label-by preset
+	$(VENV)/bin/xaer table $(STUDY)/modern $(ABLATION) --stats --mean \
+		--label-by xi,eviction,insert_priority,num_envs
+	$(VENV)/bin/xaer plot $(STUDY)/modern $(STUDY)/paper --label-by preset \
+		--out docs/figures/study-curves.png
+	$(VENV)/bin/xaer plot $(STUDY)/modern $(STUDY)/paper --label-by preset --clusters \
+		--out docs/figures/study-clusters.png
+	$(VENV)/bin/xaer plot $(STUDY)/modern $(ABLATION) --label-by xi,eviction,insert_priority,num_envs \
+		--out docs/figures/ablation-curves.png
