@@ -90,9 +90,12 @@ def _save(fig: Any, out: str | Path) -> Path:
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, bbox_inches="tight")  # legends placed outside stay whole
     plt.close(fig)
     return out
+
+
+LONG_LABEL = 45  # legend entries longer than this go below the panel
 
 
 def plot_runs(runs: Sequence[Result], out: str | Path, bins: int = 40,
@@ -118,7 +121,11 @@ def plot_runs(runs: Sequence[Result], out: str | Path, bins: int = 40,
         ax.set_xlabel("environment steps")
         ax.set_ylabel("episode return")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize="small")
+        labels = ax.get_legend_handles_labels()[1]
+        if max(len(label) for label in labels) > LONG_LABEL:  # below the panel, not over it
+            ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(0.0, -0.22))
+        else:
+            ax.legend(fontsize="small")
     for ax in list(axes.flat)[len(tasks):]:
         ax.axis("off")
     return _save(fig, out)
