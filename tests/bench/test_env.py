@@ -97,7 +97,7 @@ def test_cli_prints_the_table_and_writes_json(tmp_path: Path, capsys) -> None:
     assert main(args) == 0
     text = capsys.readouterr().out
     assert "| xaer/GridDrive-Easy-v0 |" in text
-    assert "ANCHORS.md" in text and "NOT in this run" in text
+    assert "docs/design.md" in text and "NOT in this run" in text
     data = json.loads(out.read_text())
     assert data["rows"][0]["env"] == "xaer/GridDrive-Easy-v0"
     assert set(data["rows"][0]["vector"]) == {"1", "4"}

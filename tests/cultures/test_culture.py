@@ -1,4 +1,4 @@
-"""The dialogue game of CULTURES.md, on the hand-worked examples and the three cultures."""
+"""The dialogue game of docs/cultures.md, on the hand-worked examples and the three cultures."""
 
 import numpy as np
 import pytest

@@ -168,7 +168,7 @@ def test_reset_mask_resets_only_the_chosen_envs():
         venv.reset(options={"network": None})
 
 
-#: Mean random-policy episode lengths of the paper's code (ANCHORS.md).
+#: Mean random-policy episode lengths of the paper's code (docs/design.md).
 REFERENCE_LENGTHS = {"Easy": 18.5, "Medium": 18.3, "Hard": 14.6}
 
 

@@ -1,4 +1,4 @@
-"""GridDrive single environment: SPEC section 4 semantics, randomness, bad input, rendering."""
+"""GridDrive single environment: the semantics of docs/envs.md, randomness, bad input, render."""
 
 from __future__ import annotations
 

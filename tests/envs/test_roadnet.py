@@ -88,7 +88,7 @@ def test_maps_satisfy_every_invariant(maps):
             deg = net.degrees()
             for a, b in tri - used:
                 assert deg[a] >= MAX_DEGREE or deg[b] >= MAX_DEGREE
-    assert 27.5 < n_roads.mean() < 29.5  # SPEC: "in practice ... near 28-29"
+    assert 27.5 < n_roads.mean() < 29.5  # the design (docs/design.md): "in practice ... near 28-29"
     assert redraws.max() == 0  # no redraw in these 3000 maps
 
 

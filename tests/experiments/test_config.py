@@ -1,4 +1,4 @@
-"""TrainConfig: SPEC §5 defaults, variants, YAML and command-line loading, validation."""
+"""TrainConfig: docs/design.md defaults, variants, YAML and command-line loading, validation."""
 
 import pytest
 

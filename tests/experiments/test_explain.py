@@ -13,7 +13,7 @@ from xaer.experiments.policies import random_policy, rule_aware_policy
 
 @pytest.mark.parametrize(("level", "ceiling"), [("Easy", 23.4), ("Medium", 17.3), ("Hard", 14.0)])
 def test_rule_aware_policy_reaches_the_greedy_ceiling(level, ceiling):
-    # ANCHORS.md: the greedy rule-aware policy's median return over 400 episodes.
+    # docs/design.md: the greedy rule-aware policy's median return over 400 episodes.
     env = gym.make(f"xaer/GridDrive-{level}-v0")
     result = roll_out(env, rule_aware_policy, episodes=100, seed=1)
     assert abs(np.median(result.returns) - ceiling) < 1.5
@@ -24,7 +24,7 @@ def test_random_policy_gets_tickets_in_hard():
     env = gym.make("xaer/GridDrive-Hard-v0")
     result = roll_out(env, random_policy, episodes=300, seed=2)
     tickets = sum(length < 32 for length in result.lengths)  # only a ticket ends it early
-    # ANCHORS.md: about two thirds of random steps in Hard get a ticket; episodes ~1.5 steps
+    # docs/design.md: about two thirds of random steps in Hard get a ticket; episodes ~1.5 steps
     assert 0.55 < tickets / sum(result.lengths) < 0.75
     assert 1.2 < np.mean(result.lengths) < 1.9
     assert result.ticket is not None and result.ticket.startswith("PRO:")

@@ -20,7 +20,7 @@ def transitions(rng, b, reward=None):
 
 
 def spec_bounds(n, c, xi):
-    """S_min, S_max of SPEC §3, written independently of the library."""
+    """S_min, S_max of docs/design.md, written independently of the library."""
     c = max(c, 1)
     s_min = math.floor(max(1, n / (c * xi)))
     return s_min, math.ceil(min(n, s_min + (xi - 1) * c * s_min))

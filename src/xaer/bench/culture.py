@@ -1,5 +1,5 @@
 """``xaer bench culture``: verdicts per second, one at a time (the dialogue game) and batched
-(the compiled tables), against the paper's dialogue figures of ANCHORS.md."""
+(the compiled tables), against the paper's dialogue figures of docs/design.md."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 
 from xaer.cultures import load_culture
 
-#: ANCHORS.md: the paper's reference dialogue, one verdict at a time, on this machine kind.
+#: docs/design.md: the paper's reference dialogue, one verdict at a time, on this machine kind.
 REFERENCE_VERDICTS_PER_S = {"easy": 155_000, "medium": 101_000, "hard": 92_000}
 
 
@@ -60,5 +60,5 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer bench culture") ->
         ratio = f"{r['single'] / ref:.1f}×" if ref else "—"
         print(f"| {name} | {r['single']:,.0f} | {ratio} | {r['batched']:,.0f} "
               f"| {r['build_s'] * 1000:.0f} ms |")
-    print("\n* reference: the paper's dialogue, figures from shared/ANCHORS.md (not this run)")
+    print("\n* reference: the paper's dialogue, figures from docs/design.md (not this run)")
     return 0

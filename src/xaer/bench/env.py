@@ -1,6 +1,6 @@
 """``xaer bench env``: environment steps per second under random actions, resets included,
 for the single env (``gymnasium.make``) and the vector env (``gymnasium.make_vec``) at
-several ``num_envs``, compared with the reference figures of ANCHORS.md."""
+several ``num_envs``, compared with reference figures of docs/design.md."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ import numpy as np
 import xaer  # noqa: F401  (registers the xaer/ ids)
 from xaer.envs.registration import task_ids
 
-#: Steps/s of the paper's public code with resets (ANCHORS.md; not measured by this command).
+#: Steps/s of the paper's public code with resets (docs/design.md; not measured by this command).
 REFERENCE = {
     "xaer/GridDrive-Easy-v0": 1_978,
     "xaer/GridDrive-Medium-v0": 2_333,
@@ -54,7 +54,7 @@ def _random_actions(space: gym.Space, count: int, rng: np.random.Generator) -> n
 class Rate(NamedTuple):
     """A throughput measured two ways."""
 
-    wall: float  #: steps per wall-clock second (the metric of ANCHORS.md)
+    wall: float  #: steps per wall-clock second (the metric of docs/design.md)
     cpu: float  #: steps per CPU-second of this process (less sensitive to other load)
 
 
@@ -151,12 +151,12 @@ def _ratio(value: float | str, reference: int | None) -> str:
 
 
 def format_table(rows: list[dict[str, Any]], num_envs: Sequence[int]) -> str:
-    """A markdown table of the results (wall-clock steps/s), with ratios to the ANCHORS.md
+    """A markdown table of the results (wall-clock steps/s), with ratios to the docs/design.md
     reference and, last, the single and largest vector figures per CPU-second."""
     last = num_envs[-1]
     head = ["env", "single steps/s", "vs ref"]
     head += [f"vector n={n}" for n in num_envs]
-    head += [f"n={last} vs ref", "reference (ANCHORS)", "single /CPU-s", f"n={last} /CPU-s"]
+    head += [f"n={last} vs ref", "reference (reference)", "single /CPU-s", f"n={last} /CPU-s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
         ref = row["reference"]
@@ -201,7 +201,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer bench env") -> int
     parser = argparse.ArgumentParser(
         prog=prog,
         description="Environment steps/s under random actions, resets included, single and "
-        "vectorised, with ratios to the reference figures of ANCHORS.md.",
+        "vectorised, with ratios to reference figures of docs/design.md.",
     )
     parser.add_argument("--envs", nargs="+", default=None, help="task ids (default: all nine)")
     parser.add_argument("--num-envs", nargs="+", type=int, default=[1, 64, 1024])
@@ -223,7 +223,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer bench env") -> int
           f"{args.seconds:g} s; {machine}; load average {_load()}")
     rows = run_bench(env_ids, args.num_envs, args.seconds, args.repeats)
     print(format_table(rows, args.num_envs))
-    print("reference = the paper's public code, steps/s with resets, taken from ANCHORS.md "
+    print("reference = the paper's public code, steps/s with resets, taken from docs/design.md "
           "(measured earlier on a 2-core x86-64 machine, NOT in this run); ratios are ours / "
           "reference. /CPU-s = steps per CPU-second of this process, which other processes "
           "sharing the CPUs disturb less than wall-clock figures.")

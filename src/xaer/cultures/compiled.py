@@ -122,7 +122,7 @@ class CompiledCulture:
         return self.verdicts[self._verdict_rows[combo][interval]]
 
     def speed_limits(self, combos: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
-        """(minimum, maximum) legal speed of each packed combo as CULTURES.md defines them
+        """(minimum, maximum) legal speed of each packed combo as docs/cultures.md defines them
         (first of 0..40, largest multiple of 10 up to 120); -1 where impassable."""
         ok = self.ok[np.asarray(combos)[..., None], self.speed_intervals(LIMIT_SPEEDS)]
         n_min = len(MIN_LIMIT_SPEEDS)

@@ -94,7 +94,7 @@ class PropertyDraw:
 class Culture:
     """A ruleset: boolean road and vehicle properties, arguments over them, and attacks.
 
-    ``judge`` runs the dialogue game of CULTURES.md; ``compiled`` gives the same verdicts
+    ``judge`` runs the dialogue game of docs/cultures.md; ``compiled`` gives the same verdicts
     for whole arrays at once from lookup tables.
     """
 
@@ -256,7 +256,7 @@ class Culture:
         """(minimum, maximum) legal speed on the culture scale; (None, None) if impassable.
 
         The minimum is the first of 0..40 (step 10) accepted, the maximum the largest
-        multiple of 10 up to 120 accepted (CULTURES.md, "Speed limits").
+        multiple of 10 up to 120 accepted (docs/cultures.md, "Speed limits").
         """
         lowest = next((s for s in MIN_LIMIT_SPEEDS if self.judge(road, vehicle, s).ok), None)
         if lowest is None:

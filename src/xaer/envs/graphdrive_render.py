@@ -49,7 +49,7 @@ def _limits(culture: Culture, combo: int) -> tuple[int | None, int | None]:
 
 def road_legality(tables: GraphDriveTables, state: GraphDriveState, i: int) -> list[str]:
     """For each road of env ``i``: ``"legal"`` at the current speed, ``"impassable"`` for this
-    vehicle at any speed (CULTURES.md speed limits), or ``"wrong_speed"``."""
+    vehicle at any speed (docs/cultures.md speed limits), or ``"wrong_speed"``."""
     speed = CULTURE_MAX_SPEED * (state.car[i, SPEED] - MIN_SPEED) / SPEED_RANGE
     interval = int(np.searchsorted(tables.thresholds, speed, side="left"))
     vehicle_bits = int(state.stat[i, VEHICLE]) << tables.n_road

@@ -1,6 +1,6 @@
 """GridDrive: drive a vehicle over a 15x15 toroidal grid of roads without getting a ticket.
 
-Every cell is a road drawn by a culture (CULTURES.md); each step moves one cell in one of
+Every cell is a road drawn by a culture (docs/cultures.md); each step moves one cell in one of
 4 directions at one of 12 speeds, and the culture judges the destination. The map, the
 vehicle and the start cell are pure functions of the episode key (``xaer.rng``), so the
 vectorised version (``xaer.envs.griddrive_vector``) draws exactly the same episodes.
@@ -86,7 +86,7 @@ def action_to_move(action: int) -> tuple[int, int]:
 
 
 class GridDriveEnv(gym.Env):
-    """The GridDrive task (SPEC section 4) for one culture.
+    """The GridDrive task (docs/design.md section 4) for one culture.
 
     Args:
         culture: ``"easy"``, ``"medium"``, ``"hard"``, a culture file path, or a ``Culture``.
@@ -269,7 +269,7 @@ class GridDriveEnv(gym.Env):
     # -- stepping ------------------------------------------------------------------------
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        """Move one cell; reward and ``info["explanation"]`` as SPEC section 4."""
+        """Move one cell; reward and ``info["explanation"]`` as docs/design.md section 4."""
         a = _check_action(action)
         if self._key is None:
             raise RuntimeError("call reset() before step()")

@@ -26,7 +26,7 @@ TEXT_ON_DARK = (235, 235, 235)
 
 def speed_limit_table(culture: Culture, vehicle_code: int) -> tuple[np.ndarray, np.ndarray]:
     """(minimum, maximum) legal speed per road code for one vehicle (``speed_limits`` of
-    CULTURES.md, from the compiled tables); -1 where the road is impassable."""
+    docs/cultures.md, from the compiled tables); -1 where the road is impassable."""
     compiled = culture.compiled
     combos = np.arange(1 << compiled.n_road) | (vehicle_code << compiled.n_road)
     return compiled.speed_limits(combos)

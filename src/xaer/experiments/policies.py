@@ -1,5 +1,5 @@
 """Reference policies that need no learning: uniform random, and a rule-aware GridDrive driver
-that consults the culture before every move (the greedy ceiling of ANCHORS.md)."""
+that consults the culture before every move (the greedy ceiling of docs/design.md)."""
 
 from __future__ import annotations
 

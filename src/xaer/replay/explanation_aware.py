@@ -1,4 +1,4 @@
-"""Explanation-aware experience replay (XAER, SPEC §2-§3): one cluster per explanation,
+"""Explanation-aware experience replay (XAER, docs/design.md): one cluster per explanation,
 cluster sizes kept within the ξ bounds, cluster-then-transition sampling, joint IS weights."""
 
 from __future__ import annotations
