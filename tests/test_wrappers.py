@@ -10,7 +10,8 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 from xaer.envs.labels import decode_masks
-from xaer.experiments.train import env_state, explanation_labels, restore_envs
+from xaer.experiments.env_state import env_state, load_env_state
+from xaer.experiments.train import explanation_labels
 from xaer.replay import XAReplayBuffer
 from xaer.wrappers import Explain, ExplainVector, ExplanationError
 
@@ -233,8 +234,8 @@ def test_vector_checkpoint_restores_the_same_steps():
     vec = Explain(same_step_vec(2), side, labels=LABELS)
     vec.reset(seed=3)
     vec.step(np.array([0, 1]))
-    copy = restore_envs(env_state(vec), None)
-    assert vec.unwrapped.env_fns is not None  # left in place after the pickle
+    copy = Explain(same_step_vec(2), side, labels=LABELS)
+    load_env_state(copy, env_state(vec))
     for actions in actions_for(30, 2):
         a, b = vec.step(actions), copy.step(actions)
         assert np.array_equal(a[0], b[0])

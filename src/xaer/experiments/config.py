@@ -8,6 +8,7 @@ that depend on the algorithm (ξ, the agent's hyperparameters) are filled in by
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import logging
 import math
 from collections.abc import Mapping
@@ -98,6 +99,11 @@ FIELD_HELP: dict[str, str] = {
                        "preset's",
     "timeouts": "whether a time limit bootstraps (bootstrap) or is stored as terminal "
                 "(terminal); null takes the preset's",
+    "replay_buffer_class": "a replay buffer class built instead of the one replay names, with "
+                           "the same arguments plus replay_buffer_kwargs: an import path "
+                           "package.module:Class in YAML, or the class itself in Python; "
+                           "null for xaer's own",
+    "replay_buffer_kwargs": "more keyword arguments of replay_buffer_class, e.g. my_option=3",
     "agent": "agent hyperparameters over xaer.agents.DEFAULTS, e.g. learning_rate=1e-3",
     "log_interval": "environment steps between rows of metrics.csv and clusters.csv and "
                     "TensorBoard scalars",
@@ -158,6 +164,8 @@ class TrainConfig:
     how_mean: str | None = None
     insert_priority: str | None = None
     timeouts: str | None = None
+    replay_buffer_class: str | type | None = None
+    replay_buffer_kwargs: dict[str, Any] = field(default_factory=dict)
     agent: dict[str, Any] = field(default_factory=dict)
     log_interval: int = 10_000
     checkpoint_interval: int = 1_000_000
@@ -171,6 +179,7 @@ class TrainConfig:
         # YAML has no tuples: keep only plain lists so config.yaml reads back equal.
         self.agent = _plain(self.agent)
         self.env_kwargs = _plain(self.env_kwargs)
+        self.replay_buffer_kwargs = _plain(self.replay_buffer_kwargs)
 
     # -- validation -------------------------------------------------------------------------
 
@@ -231,7 +240,8 @@ class TrainConfig:
         _number("eps", self.eps)
         if self.eps <= 0:
             raise ConfigError(f"eps must be > 0, got {self.eps}")
-        for name in ("env_kwargs", "agent"):
+        _buffer_class_path(self.replay_buffer_class)
+        for name in ("env_kwargs", "agent", "replay_buffer_kwargs"):
             value = getattr(self, name)
             if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
                 raise ConfigError(f"{name} must be a mapping of names to values, got {value!r}")
@@ -347,8 +357,10 @@ class TrainConfig:
     # -- (de)serialisation ------------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain data (for YAML): field name -> value."""
-        return dataclasses.asdict(self)
+        """Plain data (for YAML): field name -> value (a buffer class as its import path)."""
+        values = dataclasses.asdict(self)
+        values["replay_buffer_class"] = _buffer_class_path(self.replay_buffer_class)
+        return values
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "config") -> TrainConfig:
@@ -382,6 +394,52 @@ class TrainConfig:
         if not isinstance(data, Mapping):
             raise ConfigError(f"{path}: expected a mapping of fields, got {type(data).__name__}")
         return cls.from_dict({**data, **overrides}, source=str(path))
+
+
+def import_class(path: str | type, name: str = "replay_buffer_class") -> type:
+    """The class an import path names (``package.module:Class`` or ``package.module.Class``),
+    or ``path`` itself when it already is a class; a :class:`ConfigError` says what is wrong."""
+    if isinstance(path, type):
+        return path
+    module_name, _, qualname = path.partition(":") if ":" in path else path.rpartition(".")
+    try:
+        value: Any = importlib.import_module(module_name)
+        for part in qualname.split("."):
+            value = getattr(value, part)
+    except ImportError as exc:
+        raise ConfigError(f"{name} {path!r}: cannot import module {module_name!r}: {exc}"
+                          ) from None
+    except AttributeError:
+        raise ConfigError(f"{name} {path!r}: module {module_name!r} has no {qualname!r}"
+                          ) from None
+    if not isinstance(value, type):
+        raise ConfigError(f"{name} {path!r} is a {type(value).__name__}, not a class")
+    return value
+
+
+def parse_value(text: str, name: str) -> Any:
+    """A value typed on the command line, read as YAML (``2e6``, ``true``, ``null``, ``[16]``);
+    numbers YAML 1.1 reads as text (``1e-3``) come back as numbers."""
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise ConfigError(f"cannot read the value {text!r} of {name}") from None
+    if isinstance(value, str):
+        try:
+            number = float(value.replace("_", ""))
+        except ValueError:
+            return value
+        return int(number) if number.is_integer() and "." not in value else number
+    return value
+
+
+def parse_key_value(item: str, option: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of a repeatable command-line option (``--agent``, ``--set``) as a
+    ``(key, value)`` pair, the value read by :func:`parse_value`."""
+    key, sep, value = item.partition("=")
+    if not sep or not key:
+        raise ConfigError(f"--{option.replace('_', '-')} expects KEY=VALUE, got {item!r}")
+    return key, parse_value(value, key)
 
 
 def variant_name(replay: str, cluster_priority: str | None) -> str:
@@ -441,6 +499,24 @@ def _plain(value: Any) -> Any:
         return {k: _plain(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [_plain(v) for v in value]
+    return value
+
+
+def _buffer_class_path(value: Any) -> str | None:
+    """The import path of a ``replay_buffer_class`` value (checked for form, not imported:
+    reading a run folder's config runs no code)."""
+    if value is None:
+        return None
+    if isinstance(value, type):
+        return f"{value.__module__}:{value.__qualname__}"
+    if not isinstance(value, str):
+        raise ConfigError("replay_buffer_class must be a class or an import path "
+                          f"'package.module:Class', got {value!r}")
+    module, sep, qualname = value.partition(":") if ":" in value else value.rpartition(".")
+    if not sep or not module or not qualname or not all(
+            part.isidentifier() for part in (*module.split("."), *qualname.split("."))):
+        raise ConfigError(f"replay_buffer_class {value!r} is not an import path like "
+                          "'package.module:Class' or 'package.module.Class'")
     return value
 
 

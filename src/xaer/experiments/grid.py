@@ -22,7 +22,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from xaer.experiments import runs
-from xaer.experiments.config import ALGOS, VARIANTS, ConfigError, TrainConfig
+from xaer.experiments.config import (
+    ALGOS,
+    VARIANTS,
+    ConfigError,
+    TrainConfig,
+    parse_key_value,
+)
 
 if TYPE_CHECKING:
     from xaer.experiments.train import Callback
@@ -203,7 +209,6 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
     """``xaer grid --tasks ... --steps S [--algos ...] [--variants ...] [--seeds N] ...``."""
     import yaml
 
-    from xaer.experiments.train import _key_value
 
     args = build_parser(prog).parse_args(argv)
     try:
@@ -214,7 +219,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
         base: dict[str, Any] = {}
         if args.config:
             base.update(yaml.safe_load(Path(args.config).read_text()) or {})
-        base.update(dict(_key_value(item, "set") for item in args.set))
+        base.update(dict(parse_key_value(item, "set") for item in args.set))
         base.setdefault("progress", False)
         if ray_options is None:
             base.setdefault("threads", max(1, (os.cpu_count() or 1) // (workers or 1)))

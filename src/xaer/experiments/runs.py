@@ -20,6 +20,7 @@ import csv
 import io
 import json
 import os
+import pickle
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -45,7 +46,9 @@ METRIC_COLUMNS = ("step", "gradient_steps", "loss", "q_mean", "td_error_mean", "
                   "episode_length", "steps_per_second")
 _METRIC_INTS = ("step", "gradient_steps", "clusters")
 CHECKPOINT_FORMAT = "xaer-checkpoint"
-CHECKPOINT_VERSION = 1
+# 2: only tensors, arrays and plain values (read with torch's weights_only), env state as
+# arrays; 1 pickled the vector env.
+CHECKPOINT_VERSION = 2
 
 
 class CheckpointError(RuntimeError):
@@ -238,7 +241,12 @@ def has_checkpoint(run_dir: str | Path) -> bool:
 
 
 def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
-    """Write ``state`` as the run's latest checkpoint, atomically (old one kept until done)."""
+    """Write ``state`` as the run's latest checkpoint, atomically (old one kept until done).
+
+    ``state`` may hold only what :func:`load_checkpoint` reads back without running code:
+    tensors, NumPy arrays and scalars, and containers of plain Python values; anything else
+    is a :class:`CheckpointError` here, before a file is written.
+    """
     import torch
 
     path = checkpoint_path(run_dir)
@@ -246,22 +254,38 @@ def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
     payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **state}
     buffer = io.BytesIO()
     torch.save(payload, buffer)
-    _atomic_write_bytes(path, buffer.getvalue())
+    data = buffer.getvalue()
+    try:
+        _safe_load(io.BytesIO(data))
+    except Exception as exc:  # the unpickler names the type it refused
+        raise CheckpointError(
+            f"cannot checkpoint {run_dir}: the state holds something other than tensors, "
+            f"arrays and plain values ({exc}); agents, buffers and envs must return those "
+            "from state_dict()") from None
+    _atomic_write_bytes(path, data)
     return path
 
 
 def load_checkpoint(run_dir: str | Path, config: TrainConfig | None = None) -> dict[str, Any]:
     """Read the run's latest checkpoint; raise :class:`CheckpointError` if it is unusable.
 
-    With ``config``, the checkpoint must have been written by a run of that same config.
+    The file is read with torch's ``weights_only`` unpickler, NumPy's array and scalar
+    reconstructors allowed besides: tensors, arrays and plain values only, so that opening
+    someone else's run folder cannot run code. With ``config``, the checkpoint must have been
+    written by a run of that same config.
     """
-    import torch
-
     path = checkpoint_path(run_dir)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}; nothing to resume")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
+        payload = _safe_load(path)
+    except pickle.UnpicklingError as exc:
+        if "weights_only" in str(exc):
+            raise CheckpointError(
+                f"{path} holds objects beyond tensors, arrays and plain values; it is not "
+                "loaded, since reading it could run code (a checkpoint of an older xaer, or "
+                f"not an xaer checkpoint): {exc}") from None
+        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {exc}") from None
     except Exception as exc:  # a truncated or overwritten file raises many kinds of errors
         raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {exc}") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
@@ -277,6 +301,23 @@ def load_checkpoint(run_dir: str | Path, config: TrainConfig | None = None) -> d
             f"{Path(run_dir) / CONFIG}; refusing to mix them"
         )
     return payload
+
+
+def _safe_load(source: Any) -> Any:
+    """``torch.load`` of tensors, NumPy arrays and scalars, and plain Python values only."""
+    import torch
+
+    with torch.serialization.safe_globals(_numpy_globals()):
+        return torch.load(source, map_location="cpu", weights_only=True)
+
+
+def _numpy_globals() -> list[Any]:
+    """What pickles of NumPy arrays, dtypes and scalars name: their reconstructors, which
+    build arrays of plain numbers from bytes (an object array's items need other globals,
+    which stay refused), and ``bytes``, which pickle calls for an empty array's data."""
+    multiarray = np._core.multiarray if hasattr(np, "_core") else np.core.multiarray
+    dtypes = [type(np.dtype(code)) for code in "?bBhHiIlLqQefdgFDGSU"]
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtypes, bytes]
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:

@@ -1,0 +1,94 @@
+"""The learning pieces of a run: its algorithm, its agent and its replay buffer."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+
+from xaer.experiments.config import ConfigError, TrainConfig, import_class
+
+
+class TrainError(RuntimeError):
+    """A run that cannot start: algorithm and task do not fit, a folder already in use, ..."""
+
+
+def pick_algo(algo: str | None, action_space: gym.Space, env_id: str) -> str:
+    """The algorithm of a run: ``algo`` checked against the action space, or chosen by it."""
+    discrete = isinstance(action_space, gym.spaces.Discrete)
+    continuous = isinstance(action_space, gym.spaces.Box)
+    if algo is None:
+        if discrete:
+            return "dqn"
+        if continuous:
+            return "sac"
+        raise TrainError(f"{env_id} has action space {action_space}; no algorithm fits it")
+    if algo == "dqn" and not discrete:
+        raise TrainError(
+            f"algo 'dqn' needs a Discrete action space, but {env_id} has {action_space}; "
+            "use td3 or sac"
+        )
+    if algo in ("td3", "sac") and not continuous:
+        raise TrainError(
+            f"algo {algo!r} needs a continuous (Box) action space, but {env_id} has "
+            f"{action_space}; use dqn"
+        )
+    return algo
+
+
+def buffer_arguments(config: TrainConfig, labels: Sequence[str]) -> tuple[type, dict[str, Any]]:
+    """The xaer buffer class a resolved config's ``replay`` names (uniform, per, or XAER) and
+    the keyword arguments it is built with, besides the two spaces."""
+    import xaer.replay
+
+    common = {"capacity": config.buffer_size, "seed": config.seed}
+    if config.replay == "uniform":
+        return xaer.replay.ReplayBuffer, common
+    prioritised = {"alpha": config.alpha, "beta": config.beta, "eps": config.eps}
+    if config.replay == "per":
+        return xaer.replay.PrioritizedReplayBuffer, {**prioritised, **common}
+    return xaer.replay.XAReplayBuffer, {
+        "scheme": config.replay, "xi": config.xi, **prioritised,
+        "cluster_priority": config.cluster_priority, "cluster_choice": config.cluster_choice,
+        "how_window": config.how_window, "drop": config.drop, "eviction": config.eviction,
+        "how_mean": config.how_mean, "labels": tuple(labels) if labels else None, **common,
+    }
+
+
+def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space: gym.Space,
+                labels: Sequence[str]) -> Any:
+    """The replay buffer a resolved config asks for: xaer's for its ``replay``, or
+    ``replay_buffer_class`` built with the same arguments plus ``replay_buffer_kwargs``."""
+    cls, kwargs = buffer_arguments(config, labels)
+    if config.replay_buffer_class is None:
+        if config.replay_buffer_kwargs:
+            raise ConfigError("replay_buffer_kwargs needs a replay_buffer_class; xaer's own "
+                              "buffers take their options as config fields")
+        return cls(observation_space, action_space, **kwargs)
+    custom = import_class(config.replay_buffer_class)
+    twice = sorted(set(kwargs) & set(config.replay_buffer_kwargs))
+    if twice:
+        raise ConfigError(f"replay_buffer_kwargs sets {twice}, which the config sets already; "
+                          "set them once, as config fields")
+    try:
+        return custom(observation_space, action_space, **kwargs, **config.replay_buffer_kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"replay_buffer_class {custom.__qualname__} does not take the "
+                          f"arguments of replay {config.replay!r} ({cls.__name__}'s): {exc}"
+                          ) from None
+
+
+def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Sequence[str]
+                  ) -> tuple[Any, Any]:
+    """The agent and the replay buffer of a resolved config (errors before any file)."""
+    import torch
+
+    from xaer.agents import make_agent
+
+    if config.threads is not None:
+        torch.set_num_threads(config.threads)
+    obs_space, act_space = envs.single_observation_space, envs.single_action_space
+    agent = make_agent(config.algo, obs_space, act_space, seed=config.seed,
+                       device=config.device, **config.agent)
+    return agent, make_buffer(config, obs_space, act_space, labels)

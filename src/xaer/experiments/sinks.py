@@ -1,0 +1,156 @@
+"""Where a run's figures go: episodes.csv, clusters.csv, metrics.csv, TensorBoard and the
+progress bar (the file formats themselves live in ``runs``)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from xaer.experiments import runs
+from xaer.experiments.config import TrainConfig
+
+if TYPE_CHECKING:
+    from xaer.experiments.loop import LoopState
+
+_log = logging.getLogger("xaer.train")
+
+
+class RunLogs:
+    """The run folder's CSV logs, TensorBoard and the progress bar, opened together.
+
+    ``offsets`` (from :meth:`flush`, stored in a checkpoint) reopens the CSV files of a
+    resumed run cut back to where that checkpoint left them.
+    """
+
+    def __init__(self, run_dir: Path, config: TrainConfig, labels: Sequence[str],
+                 steps_done: int, offsets: dict[str, int] | None = None) -> None:
+        cut = offsets or {}
+        self.episodes = runs.CsvLog(run_dir / runs.EPISODES, (*runs.EPISODE_COLUMNS, *labels),
+                                    truncate_to=cut.get("episodes"))
+        self.clusters = runs.CsvLog(run_dir / runs.CLUSTERS, runs.CLUSTER_COLUMNS,
+                                    truncate_to=cut.get("clusters"))
+        self.metrics = runs.CsvLog(run_dir / runs.METRICS, runs.METRIC_COLUMNS,
+                                   truncate_to=cut.get("metrics"))
+        self.total_steps = config.total_steps
+        self.tensorboard = _tensorboard(run_dir, config,
+                                        purge_step=steps_done if offsets else None)
+        self.bar = _progress(config, steps_done)
+        self._clock, self._steps_at_clock = time.perf_counter(), steps_done
+
+    def write_episodes(self, step: int, returns: np.ndarray, lengths: np.ndarray,
+                       label_counts: np.ndarray) -> None:
+        """Rows of episodes.csv for the episodes that ended at env step ``step``."""
+        self.episodes.write_text(runs.format_episode_rows(step, returns, lengths, label_counts))
+
+    def write_snapshot(self, state: LoopState, buffer: Any, agent: Any) -> None:
+        """One row of metrics.csv, the clusters' rows of clusters.csv, the TensorBoard
+        scalars and the progress bar's figures, at ``state.steps_done``."""
+        step = state.steps_done
+        stats = cluster_stats(buffer)
+        self.clusters.write_text(runs.format_cluster_rows(step, stats))
+        now = time.perf_counter()
+        rate = (step - self._steps_at_clock) / max(now - self._clock, 1e-9)
+        self._clock, self._steps_at_clock = now, step
+        self.metrics.write_text(runs.format_metrics_row(metrics_row(state, buffer, stats, rate)))
+        if self.tensorboard is not None:
+            _log_scalars(self.tensorboard, state, stats, agent, rate)
+        if self.bar is not None:
+            self.bar.set_postfix(_postfix(state.recent, len(stats)), refresh=False)
+
+    def advance(self, steps: int) -> None:
+        """Move the progress bar on by ``steps`` env steps."""
+        if self.bar is not None:
+            self.bar.update(min(steps, self.total_steps - self.bar.n))
+
+    def flush(self) -> dict[str, int]:
+        """Flush the CSV files to disk; their byte lengths, for a checkpoint."""
+        return {"episodes": self.episodes.flush(), "clusters": self.clusters.flush(),
+                "metrics": self.metrics.flush()}
+
+    def close(self) -> None:
+        """Close every sink."""
+        for log in (self.episodes, self.clusters, self.metrics):
+            log.close()
+        if self.tensorboard is not None:
+            self.tensorboard.close()
+        if self.bar is not None:
+            self.bar.close()
+
+
+def cluster_stats(buffer: Any) -> dict[str, dict[str, Any]]:
+    """Per-cluster figures of ``buffer.cluster_stats()`` under the clusters.csv names."""
+    clusters = buffer.cluster_stats()["clusters"]
+    return {
+        str(name): {"size": s["size"], "priority_mass": s["priority_mass"],
+                    "p_cluster": s["probability"], "samples": s["times_sampled"]}
+        for name, s in clusters.items()
+    }
+
+
+def metrics_row(state: LoopState, buffer: Any, stats: dict[str, dict[str, Any]],
+                rate: float) -> dict[str, float | int | None]:
+    """One ``metrics.csv`` row (``runs.METRIC_COLUMNS``): the last gradient step's loss, Q
+    mean, |TD error| and importance weights, the buffer's fill and non-empty clusters, the
+    episodes since the last row, and the steps per second."""
+    row: dict[str, float | int | None] = {
+        "step": state.steps_done, "gradient_steps": state.updates_done,
+        "buffer_fill": len(buffer) / buffer.capacity,
+        "clusters": sum(1 for s in stats.values() if s["size"] > 0),
+        "steps_per_second": rate,
+    }
+    if state.learned is not None:
+        metrics, weights, td = state.learned
+        row["loss"] = metrics.get("loss", metrics.get("critic_loss"))
+        row["q_mean"] = metrics.get("q_mean")
+        row["td_error_mean"], row["td_error_max"] = float(np.mean(td)), float(np.max(td))
+        row["importance_weight_mean"] = float(np.mean(weights))
+    if state.since_log_returns:
+        row["episode_return"] = float(np.mean(state.since_log_returns))
+        row["episode_length"] = float(np.mean(state.since_log_lengths))
+    return row
+
+
+def _postfix(recent: np.ndarray, n_clusters: int) -> dict[str, Any]:
+    mean = float(np.nanmean(recent)) if np.isfinite(recent).any() else float("nan")
+    return {"return": f"{mean:.3g}", "clusters": n_clusters}
+
+
+def _log_scalars(tb: Any, state: LoopState, stats: dict[str, dict[str, Any]], agent: Any,
+                 rate: float) -> None:
+    step = state.steps_done
+    tb.add_scalar("charts/steps_per_second", rate, step)
+    tb.add_scalar("charts/gradient_steps", state.updates_done, step)
+    if state.since_log_returns:
+        tb.add_scalar("charts/episode_return", float(np.mean(state.since_log_returns)), step)
+        tb.add_scalar("charts/episode_length", float(np.mean(state.since_log_lengths)), step)
+    tb.add_scalar("replay/clusters", len(stats), step)
+    for name, value in getattr(agent, "metrics", {}).items():
+        if isinstance(value, int | float | np.floating | np.integer):
+            tb.add_scalar(f"agent/{name}", float(value), step)
+
+
+def _tensorboard(run_dir: Path, config: TrainConfig, purge_step: int | None) -> Any:
+    if not config.tensorboard:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        _log.warning("tensorboard is not installed, so %s gets no TensorBoard scalars "
+                     "(metrics.csv has the same figures); pip install tensorboard to get "
+                     "them, or set tensorboard: false to silence this", run_dir)
+        return None
+    return SummaryWriter(str(run_dir / runs.TENSORBOARD), purge_step=purge_step)
+
+
+def _progress(config: TrainConfig, steps_done: int) -> Any:
+    if not config.progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=config.total_steps, initial=steps_done, unit="step", unit_scale=True,
+                dynamic_ncols=True, mininterval=0.5)
