@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from xaer.agents import DEFAULTS
-from xaer.experiments import runs
+from xaer.experiments import builders, runs
 from xaer.experiments import train as train_module
 from xaer.experiments.config import ConfigError, TrainConfig
 from xaer.experiments.train import main, resume, train
@@ -94,13 +94,13 @@ def _small(**fields):
 
 def _captured_buffer(monkeypatch):
     captured = []
-    original = train_module.make_buffer
+    original = builders.make_buffer
 
     def capture(*args, **kwargs):
         captured.append(original(*args, **kwargs))
         return captured[-1]
 
-    monkeypatch.setattr(train_module, "make_buffer", capture)
+    monkeypatch.setattr(builders, "make_buffer", capture)
     return captured
 
 
@@ -135,13 +135,13 @@ def test_insert_priority_of_new_transitions(tmp_path, monkeypatch, insert):
 
 def test_computed_priorities_are_the_agents_td_errors(tmp_path, monkeypatch):
     built = []
-    original = train_module._build
+    original = train_module.build_learner
 
     def build(*args, **kwargs):
         built.append(original(*args, **kwargs))
         return built[-1]
 
-    monkeypatch.setattr(train_module, "_build", build)
+    monkeypatch.setattr(train_module, "build_learner", build)
     config = _small(replay="how", insert_priority="computed", total_steps=40,
                     learning_starts=64)
     train(config, tmp_path / "run")
@@ -174,7 +174,7 @@ def test_command_line_preset(tmp_path):
 
 def test_one_env_stores_a_fragment_at_a_time_and_resumes_exactly(tmp_path, monkeypatch):
     sizes = []
-    original = train_module._build
+    original = train_module.build_learner
 
     def build(*args, **kwargs):
         agent, buffer = original(*args, **kwargs)
@@ -187,7 +187,7 @@ def test_one_env_stores_a_fragment_at_a_time_and_resumes_exactly(tmp_path, monke
         buffer.add = spy
         return agent, buffer
 
-    monkeypatch.setattr(train_module, "_build", build)
+    monkeypatch.setattr(train_module, "build_learner", build)
     fields = dict(env_id="xaer/GridDrive-Medium-v0", algo="dqn", preset="paper",
                   variant="how+why", num_envs=1, total_steps=640, buffer_size=256,
                   learning_starts=128, batch_size=32, train_every=64, log_interval=64,

@@ -62,9 +62,6 @@ def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
     ``replay_buffer_class`` built with the same arguments plus ``replay_buffer_kwargs``."""
     cls, kwargs = buffer_arguments(config, labels)
     if config.replay_buffer_class is None:
-        if config.replay_buffer_kwargs:
-            raise ConfigError("replay_buffer_kwargs needs a replay_buffer_class; xaer's own "
-                              "buffers take their options as config fields")
         return cls(observation_space, action_space, **kwargs)
     custom = import_class(config.replay_buffer_class)
     twice = sorted(set(kwargs) & set(config.replay_buffer_kwargs))

@@ -241,6 +241,9 @@ class TrainConfig:
         if self.eps <= 0:
             raise ConfigError(f"eps must be > 0, got {self.eps}")
         _buffer_class_path(self.replay_buffer_class)
+        if self.replay_buffer_kwargs and self.replay_buffer_class is None:
+            raise ConfigError("replay_buffer_kwargs needs a replay_buffer_class; xaer's own "
+                              "buffers take their options as config fields")
         for name in ("env_kwargs", "agent", "replay_buffer_kwargs"):
             value = getattr(self, name)
             if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):

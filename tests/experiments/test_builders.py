@@ -1,0 +1,97 @@
+"""The learning pieces of a run, and a user's own replay buffer class."""
+
+import pytest
+
+from xaer.experiments import runs
+from xaer.experiments.config import ConfigError, TrainConfig
+from xaer.experiments.train import main, resume, train
+from xaer.replay import PrioritizedReplayBuffer
+
+from .test_train import cartpole
+
+BUILT = []
+
+
+class CountingBuffer(PrioritizedReplayBuffer):
+    """xaer's PER buffer that counts the transitions added to it."""
+
+    def __init__(self, *args, note="", **kwargs):
+        super().__init__(*args, **kwargs)
+        self.note, self.added = note, 0
+        BUILT.append(self)
+
+    def add(self, obs, action, reward, *args, **kwargs):
+        self.added += len(reward)
+        return super().add(obs, action, reward, *args, **kwargs)
+
+
+PATH = f"{CountingBuffer.__module__}:{CountingBuffer.__qualname__}"
+
+
+@pytest.fixture(autouse=True)
+def forget_buffers():
+    BUILT.clear()
+
+
+def test_own_buffer_class_gets_the_same_arguments_and_its_kwargs(tmp_path):
+    plain = train(cartpole(), tmp_path / "plain")
+    own = train(cartpole(replay_buffer_class=CountingBuffer,
+                         replay_buffer_kwargs={"note": "mine"}), tmp_path / "own")
+    [buffer] = BUILT
+    assert (buffer.note, buffer.added, buffer.capacity, buffer.alpha) == ("mine", 1200, 1024, 0.6)
+    assert (own / runs.EPISODES).read_text() == (plain / runs.EPISODES).read_text()
+    config = runs.read_config(own)
+    assert (config.replay_buffer_class, config.replay_buffer_kwargs) == (PATH, {"note": "mine"})
+
+
+def test_own_buffer_class_by_import_path_resumes(tmp_path):
+    full = train(cartpole(replay_buffer_class=PATH), tmp_path / "full")
+    part = train(cartpole(replay_buffer_class=PATH), tmp_path / "part", stop_at=600)
+    resume(part)
+    assert [type(b) for b in BUILT] == [CountingBuffer] * 3
+    # stored per fragment of 16 env steps: the 8 steps pending at 600 come with the checkpoint
+    assert [b.added for b in BUILT] == [1200, 592, 608]
+    assert (part / runs.EPISODES).read_text() == (full / runs.EPISODES).read_text()
+
+
+def test_own_buffer_class_on_the_command_line(tmp_path):
+    argv = ["--env", "CartPole-v1", "--algo", "dqn", "--replay", "per", "--steps", "200",
+            "--num-envs", "4", "--buffer-size", "256", "--learning-starts", "64",
+            "--batch-size", "32", "--agent", "hidden_sizes=[16]", "--tensorboard", "false",
+            "--progress", "false", "--replay-buffer-class", PATH,
+            "--replay-buffer-kwargs", "note=7", "--run-dir", str(tmp_path / "run")]
+    assert main(argv) == 0
+    assert [(b.note, b.added) for b in BUILT] == [(7, 192)]  # 3 fragments of 64 steps
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [({"replay_buffer_class": "no_such_module:Buffer"},
+      "cannot import module 'no_such_module'"),
+     ({"replay_buffer_class": "xaer.replay:NoSuchBuffer"},
+      "module 'xaer.replay' has no 'NoSuchBuffer'"),
+     ({"replay_buffer_class": "xaer.experiments.builders:make_buffer"},
+      "is a function, not a class"),
+     ({"replay_buffer_class": PATH, "replay_buffer_kwargs": {"alpha": 1.0}},
+      r"replay_buffer_kwargs sets \['alpha'\]"),
+     ({"replay_buffer_class": PATH, "replay_buffer_kwargs": {"colour": 1}},
+      "does not take the arguments of replay 'per'")],
+)
+def test_bad_buffer_classes_are_named(tmp_path, fields, message):
+    with pytest.raises(ConfigError, match=message):
+        train(cartpole(**fields), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("value", ["Buffer", "a.b:", "1x.y:Z", 3])
+def test_malformed_buffer_class_paths(value):
+    with pytest.raises(ConfigError, match="replay_buffer_class"):
+        TrainConfig(env_id="CartPole-v1", replay_buffer_class=value)
+    with pytest.raises(ConfigError, match="replay_buffer_kwargs needs a replay_buffer_class"):
+        TrainConfig(env_id="CartPole-v1", replay_buffer_kwargs={"note": 1})
+
+
+def test_reading_a_config_imports_nothing(tmp_path):
+    config = TrainConfig(env_id="CartPole-v1", replay_buffer_class="no_such_module:Buffer")
+    runs.write_config(tmp_path, config)
+    assert runs.read_config(tmp_path).replay_buffer_class == "no_such_module:Buffer"
