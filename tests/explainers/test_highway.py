@@ -103,9 +103,15 @@ def test_train_clusters_by_highway_labels(tmp_path):
 
 
 @pytest.mark.slow
-def test_interrupted_highway_run_resumes_exactly(tmp_path):
+def test_interrupted_highway_run_resumes_with_new_episodes(tmp_path):
+    # highway-env's state is not arrays: checkpoints hold none, and resume resets the envs
     whole = train(TrainConfig.from_dict(TINY), tmp_path / "whole")
     part = train(TrainConfig.from_dict(TINY), tmp_path / "part", stop_at=100)
+    assert runs.load_checkpoint(part)["envs"] is None
     resume(part)
-    for name in (runs.EPISODES, runs.CLUSTERS):
-        assert (whole / name).read_text() == (part / name).read_text()
+    assert runs.read_status(part)["complete"]
+    a, b = runs.read_episodes(whole), runs.read_episodes(part)
+    before = a["step"] <= 100
+    assert b["step"][b["step"] <= 100].tolist() == a["step"][before].tolist()
+    after = b["step"] > 100
+    assert np.all(b["length"][after] <= (b["step"][after] - 100) // 2)

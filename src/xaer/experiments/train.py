@@ -24,6 +24,9 @@ Python API::
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
 
 from xaer.experiments import runs
 from xaer.experiments.builders import TrainError, build_learner, make_buffer, pick_algo
@@ -115,8 +118,8 @@ def resume(run_dir: str | Path, stop_at: int | None = None,
         return run_dir
 
 
-def _run(config: TrainConfig, run_dir: Path, envs: object, agent: object, buffer: object,
-         state: LoopState, offsets: dict[str, int] | None, stop_at: int | None,
+def _run(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv, agent: Any,
+         buffer: Any, state: LoopState, offsets: dict[str, int] | None, stop_at: int | None,
          callback: Callback | None) -> None:
     """Open the run's logs and run the loop; close everything however it ends."""
     labels = explanation_labels(envs)
