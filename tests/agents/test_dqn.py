@@ -10,6 +10,7 @@ from gymnasium import spaces
 from torch.nn import functional as F
 
 from xaer.agents import DQNAgent, make_agent, project_distribution
+from xaer.agents.dqn_fused import unsupported
 from xaer.agents.networks import QNetwork
 
 OBS = spaces.Box(-1.0, 1.0, (4,), np.float32)
@@ -388,7 +389,7 @@ def test_fused_and_autograd_learners_agree(hidden_sizes, dueling, double_q, dist
 )
 def test_auto_learner_is_fused_only_where_it_applies(options, learner, covered) -> None:
     agent = small(**options)
-    assert agent.learner == learner and agent.q_net.fused_supported is covered
+    assert agent.learner == learner and (unsupported(agent.q_net) is None) is covered
     td = agent.learn(batch(8), step=0)
     assert td.shape == (8,) and np.isfinite(td).all()
     assert agent.act(np.zeros((5, 4), np.float32), step=10**6).shape == (5,)

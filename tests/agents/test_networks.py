@@ -94,7 +94,7 @@ def test_gaussian_actor_log_prob_matches_torch_distributions() -> None:
 
 
 @pytest.mark.parametrize("dueling", [False, True])
-def test_folded_head_equals_the_two_streams(dueling: bool) -> None:
+def test_forward_is_value_plus_centred_advantage_per_atom(dueling: bool) -> None:
     torch.manual_seed(0)
     net = QNetwork(5, 4, (16,), dueling=dueling, num_atoms=7)
     obs = torch.randn(12, 5)
@@ -104,28 +104,6 @@ def test_folded_head_equals_the_two_streams(dueling: bool) -> None:
     if dueling:
         expected = net.value(features)[:, None] + advantage - advantage.mean(1, keepdim=True)
     torch.testing.assert_close(net(obs), expected, rtol=1e-6, atol=1e-6)
-
-
-@pytest.mark.parametrize("dueling", [False, True])
-def test_head_gradient_is_the_chain_rule_of_the_fold(dueling: bool) -> None:
-    torch.manual_seed(0)
-    net = QNetwork(5, 4, (16,), dueling=dueling, num_atoms=7)
-    weight, bias = net.head()
-    weight_grad, bias_grad = torch.randn_like(weight), torch.randn_like(bias)
-    ((weight * weight_grad).sum() + (bias * bias_grad).sum()).backward()
-    expected = [p.grad for p in (net.advantage, net.value)[: 1 + dueling] for p in p.parameters()]
-    got = net.head_gradient(weight_grad, bias_grad)
-    for g, e in zip(got, expected, strict=True):
-        torch.testing.assert_close(g, e)
-
-
-def test_streams_at_other_weights_equal_a_network_holding_them() -> None:
-    torch.manual_seed(0)
-    a = QNetwork(5, 4, (16, 8), dueling=True, num_atoms=3)
-    b = QNetwork(5, 4, (16, 8), dueling=True, num_atoms=3)
-    obs = torch.randn(6, 5)
-    with torch.no_grad():
-        torch.testing.assert_close(a.streams(obs, b.compute_weights())[1], b(obs))
 
 
 def test_activation_is_taken_from_the_option() -> None:
@@ -174,23 +152,3 @@ def test_head_hidden_layers_are_per_stream_relu_layers(dueling: bool) -> None:
     out = net(obs)
     (out * torch.randn_like(out)).sum().backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in net.parameters())
-
-
-@pytest.mark.parametrize(
-    ("options", "supported"),
-    [({}, True), ({"activation": "tanh"}, False), ({"head_hidden": (8,)}, False),
-     ({"activation": "tanh", "head_hidden": (8,)}, False)],
-)
-def test_fused_helpers_refuse_the_networks_they_do_not_cover(options, supported) -> None:
-    torch.manual_seed(0)
-    net = QNetwork(5, 4, (16,), dueling=True, num_atoms=3, **options)
-    assert net.fused_supported is supported
-    obs = torch.randn(3, 5)
-    if supported:
-        torch.testing.assert_close(net.streams(obs)[1], net(obs), rtol=1e-6, atol=1e-6)
-        return
-    weight = torch.zeros(12, 16)
-    for call in (lambda: net.streams(obs), net.head, net.compute_weights,
-                 lambda: net.head_gradient(weight, torch.zeros(12))):
-        with pytest.raises(ValueError, match="covers ReLU torsos with linear heads only"):
-            call()

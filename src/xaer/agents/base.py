@@ -82,15 +82,19 @@ def require(condition: bool, message: str) -> None:
 
 
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """Polyak averaging ``target ← (1 − τ)·target + τ·source``, all parameters in one fused call."""
+    """Polyak averaging ``target ← (1 − τ)·target + τ·source`` of every parameter."""
     with torch.no_grad():
-        torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+        for target_param, source_param in zip(target.parameters(), source.parameters(),
+                                              strict=True):
+            target_param.lerp_(source_param, tau)
 
 
 def hard_update(target: nn.Module, source: nn.Module) -> None:
     """Copy every parameter of ``source`` into ``target``."""
     with torch.no_grad():
-        torch._foreach_copy_(list(target.parameters()), list(source.parameters()))
+        for target_param, source_param in zip(target.parameters(), source.parameters(),
+                                              strict=True):
+            target_param.copy_(source_param)
 
 
 @contextlib.contextmanager

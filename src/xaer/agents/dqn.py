@@ -13,7 +13,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from xaer.agents.base import PRECISIONS, Agent, hard_update, require
-from xaer.agents.networks import ACTIVATIONS, QNetwork, fused_supported
+from xaer.agents.dqn_fused import FusedLearner, unsupported
+from xaer.agents.networks import ACTIVATIONS, QNetwork
 
 DQN_DEFAULTS = MappingProxyType(
     {
@@ -84,13 +85,16 @@ class DQNAgent(Agent):
     The network: a torso of ``hidden_sizes`` with ``activation`` ("relu" or "tanh"), then
     ReLU layers of widths ``head_hidden`` in each head stream (none by default).
 
-    ``learner`` picks how the gradient is computed: "fused" (hand-written passes, covers ReLU
-    torsos with linear heads), "autograd" (the modules' forward and ``loss.backward()``, any
-    network), or "auto" (fused where it applies, else autograd); ``self.learner`` is the one in
-    use. ``precision="bf16"`` runs the learner's matrix products in bfloat16 with float32
-    accumulation (fused: on bfloat16 copies of the weights; autograd: under ``torch.autocast``;
-    about 1.4× more env steps/s on a CPU with AMX); the weights, gradients, Adam's state, the
-    losses, the TD errors and ``act`` stay float32.
+    ``learner`` picks how the gradient is computed: "autograd" (the modules' forward and
+    ``loss.backward()``, any network), "fused" (``xaer.agents.dqn_fused``: the same gradient
+    written out by hand, faster, for the networks it covers: a ReLU torso with linear heads;
+    any other network is refused at construction), or "auto" (fused where it covers the
+    network, else autograd); ``self.learner`` is the one in use. Acting and ``q_values``
+    always run the network's forward. ``precision="bf16"`` runs the learner's matrix
+    products in bfloat16 with float32 accumulation (fused: on bfloat16 copies of the
+    weights; autograd: under ``torch.autocast``; about 1.4× more env steps/s on a CPU with
+    AMX); the weights, gradients, Adam's state, the losses, the TD errors and ``act`` stay
+    float32.
     """
 
     algo = "dqn"
@@ -117,11 +121,6 @@ class DQNAgent(Agent):
                 f"{', '.join(ACTIVATIONS)}, got {config['activation']!r}")
         require(config["learner"] in LEARNERS, f"dqn learner must be one of "
                 f"{', '.join(LEARNERS)}, got {config['learner']!r}")
-        require(config["learner"] != "fused"
-                or fused_supported(config["activation"], config["head_hidden"]),
-                "dqn learner 'fused' covers ReLU torsos with linear heads only, got "
-                f"activation={config['activation']!r}, head_hidden={list(config['head_hidden'])}; "
-                "use learner 'autograd' or 'auto'")
         for name in ("epsilon_start", "epsilon_end"):
             require(0.0 <= config[name] <= 1.0, f"dqn {name} must be in [0, 1]")
 
@@ -137,8 +136,16 @@ class DQNAgent(Agent):
         self.target_net.requires_grad_(False)
         self._target_period = 0
         self._compute_dtype = torch.bfloat16 if c["precision"] == "bf16" else torch.float32
-        fused = c["learner"] == "fused" or (c["learner"] == "auto" and self.q_net.fused_supported)
-        self.learner = "fused" if fused else "autograd"
+        gap = unsupported(self.q_net)
+        require(c["learner"] != "fused" or gap is None,
+                "dqn learner 'fused' covers ReLU torsos with linear heads only, got "
+                f"activation={c['activation']!r}, head_hidden={list(c['head_hidden'])}; "
+                f"use learner 'autograd' or 'auto' ({gap})")
+        self._fused = None
+        if c["learner"] != "autograd" and gap is None:
+            self._fused = FusedLearner(self.q_net, self.target_net, double_q=c["double_q"],
+                                       dtype=self._compute_dtype)
+        self.learner = "autograd" if self._fused is None else "fused"
 
     def _optimizers_built(self) -> None:
         c = self.config
@@ -146,8 +153,6 @@ class DQNAgent(Agent):
         self.optimizer = torch.optim.Adam(
             self.q_net.parameters(), lr=c["learning_rate"], fused=True
         )
-        self._compute: dict[tuple[QNetwork, torch.dtype],
-                            tuple[tuple[int, ...], list[torch.Tensor]]] = {}
 
     def _modules(self) -> dict[str, nn.Module]:
         return {"q_net": self.q_net, "target_net": self.target_net}
@@ -176,26 +181,19 @@ class DQNAgent(Agent):
             return out.squeeze(-1)
         return torch.softmax(out, dim=-1) @ self.support
 
-    def _q_values(self, obs: torch.Tensor) -> torch.Tensor:
-        """Expected action values (B, n_actions) of the online network, in float32 whatever
-        the learner's precision: a bfloat16 logit near 5 is only good to ±0.02, enough to
-        flip the greedy choice between close action values. Through the cached folded
-        weights where the network allows them, else through ``forward``."""
-        if not self.q_net.fused_supported:
-            return self._expected(self.q_net(obs))
-        weights = self._compute_weights(self.q_net, torch.float32)
-        return self._expected(self.q_net.streams(obs, weights)[1])
-
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Expected Q values (N, n_actions) of the online network, for inspection and logging."""
         with torch.no_grad():
-            return self._q_values(self._obs_tensor(obs)).cpu().numpy()
+            return self._expected(self.q_net(self._obs_tensor(obs))).cpu().numpy()
 
     def act(self, obs: np.ndarray, step: int, deterministic: bool = False) -> np.ndarray:
         """ε-greedy actions (N,) int64; ``deterministic`` is greedy and draws no random numbers.
 
-        Exploration draws the same random numbers every call (a coin and a random action per
-        environment), whatever ε is, so a resumed run continues the same random sequence.
+        Greedy actions come from the online network's forward in float32 whatever the
+        learner's precision: a bfloat16 logit near 5 is only good to ±0.02, enough to flip the
+        choice between close action values. Exploration draws the same random numbers every
+        call (a coin and a random action per environment), whatever ε is, so a resumed run
+        continues the same random sequence.
         """
         obs_t = self._obs_tensor(obs)
         n = obs_t.shape[0]
@@ -207,7 +205,7 @@ class DQNAgent(Agent):
         if explore.all():
             return random_actions
         with torch.no_grad():
-            greedy = self._q_values(obs_t).argmax(dim=1).cpu().numpy()
+            greedy = self._expected(self.q_net(obs_t)).argmax(dim=1).cpu().numpy()
         if random_actions is None:
             return greedy
         return np.where(explore, random_actions, greedy)
@@ -228,23 +226,23 @@ class DQNAgent(Agent):
     def learn(self, batch: Any, step: int) -> np.ndarray:
         """One gradient step; returns |TD error| (or the cross-entropy if distributional).
 
-        The gradient comes from ``_fused_step`` (passes and gradient written out by hand: the
-        online network sees ``obs`` and ``next_obs`` in one batched pass, and only the ``obs``
-        half is back-propagated) or ``_autograd_step``, as ``self.learner`` says; tests pin
-        the two to each other and to autograd.
+        The gradient of the importance-weighted loss comes from ``_autograd_step`` or, as
+        ``self.learner`` says, ``_fused_step`` (the same loss, its gradient written out); then
+        the gradient norm is clipped, Adam steps, and the target network is copied when the
+        global ``step`` crosses a multiple of ``target_update_interval``.
         """
         c = self.config
         tensors = self._batch_tensors(batch)
-        if self.learner == "fused":
+        if self._fused is None:
+            loss, td_error, q_taken = self._autograd_step(*tensors)
+        else:
             with torch.no_grad():
                 loss, td_error, q_taken = self._fused_step(*tensors)
-        else:
-            loss, td_error, q_taken = self._autograd_step(*tensors)
         if c["max_grad_norm"] > 0:
             nn.utils.clip_grad_norm_(self.q_net.parameters(), c["max_grad_norm"], foreach=True)
         self.optimizer.step()
-        for key in [key for key in self._compute if key[0] is self.q_net]:
-            del self._compute[key]
+        if self._fused is not None:
+            self._fused.optimizer_stepped()
         self.gradient_steps += 1
 
         period = int(step) // c["target_update_interval"]
@@ -265,16 +263,19 @@ class DQNAgent(Agent):
         distributional), through the same passes of the same learner, without a gradient or
         an optimiser step; DQN draws no random numbers here."""
         obs, action, reward, next_obs, discount, _ = self._batch_tensors(batch)
+        rows = torch.arange(obs.shape[0], device=obs.device)
         with torch.no_grad():
-            if self.learner == "fused":
-                _, logits, chooser, target_logits = self._fused_passes(obs, next_obs)
+            if self._fused is None:
+                target = self._target(next_obs, reward, discount)
+                with self._autocast():
+                    out = self.q_net(obs)[rows, action].float()
             else:
-                logits, chooser, target_logits = self._plain_passes(obs, next_obs)
-            target = self._bootstrap(chooser, target_logits, reward, discount)
-            out = logits[torch.arange(obs.shape[0], device=obs.device), action].float()
+                passes = self._fused.passes(obs, next_obs)
+                target = self._bootstrap(passes.chooser, passes.target_logits, reward, discount)
+                out = passes.logits[rows, action].float()
             return self._td_errors(self._losses(out, target)[1])
 
-    # ---- shared by both learners ------------------------------------------------------------
+    # ---- the loss, shared by both learners --------------------------------------------------
     def _bootstrap(
         self,
         chooser: torch.Tensor,
@@ -306,23 +307,20 @@ class DQNAgent(Agent):
         td = out.squeeze(-1) - target
         return F.smooth_l1_loss(td, torch.zeros_like(td), reduction="none"), td.abs()
 
-    # ---- the autograd learner ---------------------------------------------------------------
+    # ---- the autograd learner: any network --------------------------------------------------
     def _autocast(self) -> torch.autocast:
         """bfloat16 matrix products with float32 accumulation under ``precision="bf16"``."""
         return torch.autocast(self.device.type, dtype=torch.bfloat16,
                               enabled=self._compute_dtype == torch.bfloat16)
 
-    def _plain_passes(
-        self, obs: torch.Tensor, next_obs: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Through the modules' ``forward``: the online logits of ``obs`` (differentiable when
-        grad is on), and without grad the next action's chooser and the target logits."""
+    def _target(
+        self, next_obs: torch.Tensor, reward: torch.Tensor, discount: torch.Tensor
+    ) -> torch.Tensor:
+        """The bootstrap target through the networks' forward (call under ``no_grad``)."""
         with self._autocast():
-            logits = self.q_net(obs)
-            with torch.no_grad():
-                target_logits = self.target_net(next_obs)
-                chooser = self.q_net(next_obs) if self.config["double_q"] else target_logits
-        return logits, chooser, target_logits
+            target_logits = self.target_net(next_obs)
+            chooser = self.q_net(next_obs) if self.config["double_q"] else target_logits
+        return self._bootstrap(chooser, target_logits, reward, discount)
 
     def _autograd_step(
         self,
@@ -334,10 +332,11 @@ class DQNAgent(Agent):
         weights: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Set the online network's ``.grad`` by ``loss.backward()``; return the loss, the
-        per-sample TD errors and the taken actions' expected values. Any network."""
-        logits, chooser, target_logits = self._plain_passes(obs, next_obs)
+        per-sample TD errors and the taken actions' expected values."""
         with torch.no_grad():
-            target = self._bootstrap(chooser, target_logits, reward, discount)
+            target = self._target(next_obs, reward, discount)
+        with self._autocast():
+            logits = self.q_net(obs)
         out = logits[torch.arange(obs.shape[0], device=obs.device), action].float()
         per_sample, td_error = self._losses(out, target)
         loss = (weights * per_sample).mean()
@@ -345,37 +344,7 @@ class DQNAgent(Agent):
         loss.backward()
         return loss.detach(), td_error.detach(), self._expected(out.detach())
 
-    # ---- the fused learner ------------------------------------------------------------------
-    def _compute_weights(
-        self, net: QNetwork, dtype: torch.dtype | None = None
-    ) -> list[torch.Tensor]:
-        """``net``'s weights with the head folded, in ``dtype`` (default the learner's
-        precision), cached until a parameter changes: in-place writes (target copies,
-        ``load_state_dict``, edits by hand) bump the version counters; the fused Adam step
-        does not, so ``learn`` drops the online network's entries itself."""
-        key = (net, dtype or self._compute_dtype)
-        versions = tuple(p._version for p in net.parameters())
-        cached = self._compute.get(key)
-        if cached is None or cached[0] != versions:
-            cached = (versions, net.compute_weights(key[1]))
-            self._compute[key] = cached
-        return cached[1]
-
-    def _fused_passes(
-        self, obs: torch.Tensor, next_obs: torch.Tensor
-    ) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The online network's activations (``obs`` and, under double Q, ``next_obs`` in one
-        batched pass), the logits of ``obs``, the next action's chooser and the target
-        network's logits of ``next_obs``, on the cached folded weights."""
-        size, dtype = obs.shape[0], self._compute_dtype
-        both = torch.cat([obs, next_obs]) if self.config["double_q"] else obs
-        activations, logits = self.q_net.streams(both.to(dtype), self._compute_weights(self.q_net))
-        _, target_logits = self.target_net.streams(
-            next_obs.to(dtype), self._compute_weights(self.target_net)
-        )
-        chooser = logits[size:] if self.config["double_q"] else target_logits
-        return activations, logits[:size], chooser, target_logits
-
+    # ---- the fused learner: the same loss, its gradient written out (dqn_fused) -------------
     def _fused_step(
         self,
         obs: torch.Tensor,
@@ -385,13 +354,12 @@ class DQNAgent(Agent):
         discount: torch.Tensor,
         weights: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Set the online network's ``.grad`` to the gradient of the weighted loss by the
-        hand-written backward pass; return the loss, the per-sample TD errors and the taken
-        actions' expected values. ReLU torsos with linear heads only."""
+        """What ``_autograd_step`` does, with the passes and the backward pass of
+        ``self._fused``; the loss gradient of the taken actions' logits is written out."""
         size = obs.shape[0]
-        activations, logits, chooser, target_logits = self._fused_passes(obs, next_obs)
-        target = self._bootstrap(chooser, target_logits, reward, discount)
-        out = logits[torch.arange(size, device=obs.device), action].float()
+        passes = self._fused.passes(obs, next_obs)
+        target = self._bootstrap(passes.chooser, passes.target_logits, reward, discount)
+        out = passes.logits[torch.arange(size, device=obs.device), action].float()
         per_sample, td_error = self._losses(out, target)
         loss = (weights * per_sample).mean()
         if self.config["distributional"]:
@@ -402,33 +370,7 @@ class DQNAgent(Agent):
             grad_out *= (weights / size)[:, None]
         else:
             q_taken = out.squeeze(-1)
+            # d/dq of the Huber loss of q − target = (q − target) clipped to [−1, 1]
             grad_out = ((q_taken - target).clamp(-1.0, 1.0) * weights / size)[:, None]
-        self._backward(self._compute_weights(self.q_net), activations, grad_out, action)
+        self._fused.backward(passes, grad_out, action)
         return loss, td_error, q_taken
-
-    def _backward(
-        self,
-        weights: list[torch.Tensor],
-        activations: list[torch.Tensor],
-        grad_out: torch.Tensor,
-        action: torch.Tensor,
-    ) -> None:
-        """Back-propagate ``grad_out`` (B, K), the loss gradient of the taken actions' logits,
-        through the first B rows of ``activations`` into the online parameters' ``.grad``."""
-        size, dtype = grad_out.shape[0], self._compute_dtype
-        grad_logits = grad_out.new_zeros(size, self.n_actions, grad_out.shape[1], dtype=dtype)
-        grad_logits[torch.arange(size, device=grad_out.device), action] = grad_out.to(dtype)
-        grad = grad_logits.view(size, -1)
-        head_bias = grad_out.new_zeros(self.n_actions, grad_out.shape[1])
-        head_bias.index_add_(0, action, grad_out)
-        head = [grad.t() @ activations[-1][:size], head_bias.view(-1)]
-        grad = grad @ weights[-2]
-        torso: list[torch.Tensor] = []
-        for i in reversed(range(len(activations) - 1)):
-            grad = torch.ops.aten.threshold_backward(grad, activations[i + 1][:size], 0)
-            torso[:0] = [grad.t() @ activations[i][:size], grad.sum(dim=0, dtype=torch.float32)]
-            if i > 0:
-                grad = grad @ weights[2 * i]
-        head = self.q_net.head_gradient(*head)
-        for param, value in zip(self.q_net.parameters(), torso + head, strict=True):
-            param.grad = value.float()

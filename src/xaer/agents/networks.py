@@ -27,20 +27,6 @@ def mlp(in_dim: int, hidden_sizes: Sequence[int], activation: str = "relu") -> n
     return nn.Sequential(*layers)
 
 
-def fused_supported(activation: str, head_hidden: Sequence[int]) -> bool:
-    """Whether a ``QNetwork`` of this torso activation and head can run through the fused
-    helpers (``head``, ``streams``, …): a ReLU torso with linear heads, where the dueling
-    combination is one linear map of the last hidden layer."""
-    return activation == "relu" and not tuple(head_hidden)
-
-
-def _fold(advantage: torch.Tensor, value: torch.Tensor, n_actions: int) -> torch.Tensor:
-    """``A_a + V − mean_b A_b`` for one head parameter: ``advantage`` (n_actions·K, …) and
-    ``value`` (K, …)."""
-    per_action = advantage.view(n_actions, *value.shape)
-    return (per_action + (value - per_action.mean(dim=0)).unsqueeze(0)).view(advantage.shape)
-
-
 class QNetwork(nn.Module):
     """Action values for a discrete action space, as logits of shape (B, n_actions, num_atoms).
 
@@ -51,11 +37,9 @@ class QNetwork(nn.Module):
     ``head_hidden`` (none by default) and a linear output; the streams are combined as
     ``V + A - mean_a A`` per atom, which identifies V and A.
 
-    ``forward`` evaluates exactly these modules. For a ReLU torso with linear heads
-    (``fused_supported``) the fused helpers evaluate the same network faster outside autograd:
-    A and V are then linear in the last hidden layer, so the combination is one linear head
-    with folded weights (``head``), one matrix product instead of two plus a reduction and a
-    broadcast. On any other network they raise rather than compute a different one.
+    ``forward`` evaluates exactly these modules, and is what acting, evaluation and the
+    autograd learner run. ``xaer.agents.dqn_fused`` evaluates the same weights faster on the
+    networks it covers, which it checks on these modules.
     """
 
     def __init__(
@@ -85,71 +69,6 @@ class QNetwork(nn.Module):
         self.advantage = nn.Linear(stream_width, n_actions * num_atoms)
         self.value_hidden = mlp(width, self.head_hidden) if dueling else None
         self.value = nn.Linear(stream_width, num_atoms) if dueling else None
-
-    @property
-    def fused_supported(self) -> bool:
-        """Whether the fused helpers (``head``, ``head_gradient``, ``compute_weights``,
-        ``streams``) cover this network: a ReLU torso with linear heads."""
-        return fused_supported(self.activation, self.head_hidden)
-
-    def _require_fused(self, what: str) -> None:
-        if not self.fused_supported:
-            raise ValueError(
-                f"QNetwork.{what} covers ReLU torsos with linear heads only; this network has "
-                f"activation={self.activation!r}, head_hidden={list(self.head_hidden)}: "
-                "evaluate it with forward (and learn it with the autograd learner)"
-            )
-
-    def head(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Weight (n_actions·num_atoms, width) and bias of the logits as one linear map of the
-        last hidden layer: ``A_a + V − mean_b A_b`` folded into the weights (dueling) or ``A``."""
-        self._require_fused("head")
-        weight, bias = self.advantage.weight, self.advantage.bias
-        if self.value is None:
-            return weight, bias
-        return (_fold(weight, self.value.weight, self.n_actions),
-                _fold(bias, self.value.bias, self.n_actions))
-
-    def head_gradient(
-        self, weight_grad: torch.Tensor, bias_grad: torch.Tensor
-    ) -> list[torch.Tensor]:
-        """The gradients of the advantage (and value) parameters, float32, from those of
-        ``head()``'s folded weight and bias: the fold's chain rule, for a hand-written backward
-        pass (the value's gradient is the sum over actions, the advantage's the deviation)."""
-        self._require_fused("head_gradient")
-        if self.value is None:
-            return [weight_grad.float(), bias_grad.float()]
-        grads = []
-        for grad in (weight_grad, bias_grad):
-            per_action = grad.float().view(self.n_actions, self.num_atoms, *grad.shape[1:])
-            total = per_action.sum(dim=0)
-            grads.append((per_action - total / self.n_actions).view(grad.shape))
-            grads.append(total)
-        return [grads[0], grads[2], grads[1], grads[3]]
-
-    def compute_weights(self, dtype: torch.dtype = torch.float32) -> list[torch.Tensor]:
-        """The torso's weights and biases and the folded head, detached, in ``dtype``: what
-        ``streams`` needs to evaluate the network outside autograd."""
-        self._require_fused("compute_weights")
-        with torch.no_grad():
-            return [p.detach().to(dtype) for p in (*self.torso.parameters(), *self.head())]
-
-    def streams(
-        self, x: torch.Tensor, weights: Sequence[torch.Tensor] | None = None
-    ) -> tuple[list[torch.Tensor], torch.Tensor]:
-        """The torso's activations ``[x, h1, …]`` and the logits (N, n_actions, num_atoms),
-        computed with ``weights`` as ``compute_weights`` lays them out (default: this
-        network's own parameters, differentiable)."""
-        self._require_fused("streams")
-        if weights is None:
-            weights = [*self.torso.parameters(), *self.head()]
-        activations = [x]
-        for i in range(len(self.torso) // 2):
-            w, b = weights[2 * i], weights[2 * i + 1]
-            activations.append(torch.addmm(b, activations[-1], w.t()).relu_())
-        w, b = weights[-2], weights[-1]
-        logits = torch.addmm(b, activations[-1], w.t())
-        return activations, logits.view(len(x), self.n_actions, self.num_atoms)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Logits (B, n_actions, num_atoms): torso, each stream's hidden layers and output,
