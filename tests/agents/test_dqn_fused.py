@@ -104,7 +104,8 @@ def swapped(edit) -> QNetwork:
         (lambda: relu_net(), None),
         (lambda: relu_net(dueling=False), None),
         (lambda: relu_net(activation="tanh"), r"torso\.1 is Tanh, not ReLU"),
-        (lambda: relu_net(head_hidden=(8,)), r"the advantage stream has hidden layers"),
+        (lambda: relu_net(head_hidden=(8,)),
+         r"the advantage stream has hidden layers \(advantage_hidden holds 2\)"),
         # The option still says "relu"; the module that runs does not.
         (lambda: swapped(lambda n: n.torso.__setitem__(3, nn.Tanh())),
          r"torso\.3 is Tanh, not ReLU"),
@@ -117,7 +118,9 @@ def swapped(edit) -> QNetwork:
         (lambda: swapped(lambda n: n.torso.__setitem__(2, nn.Linear(12, 8))),
          r"torso\.2 takes 12 features, the layer before gives 16"),
         (lambda: swapped(lambda n: n.value_hidden.append(nn.Linear(8, 8))),
-         r"the value stream has hidden layers"),
+         r"the value stream has hidden layers \(value_hidden holds 1\)"),
+        (lambda: swapped(lambda n: setattr(n, "value_hidden", None)),
+         r"value_hidden is NoneType, not an empty Sequential"),
         (lambda: swapped(lambda n: setattr(n, "value", nn.Linear(8, 5))),
          r"value maps 8 → 5 features, not 8 → 3"),
         (lambda: swapped(lambda n: setattr(n, "advantage", nn.Identity())),
@@ -150,6 +153,11 @@ def test_fused_agent_refuses_a_module_swapped_after_construction() -> None:
     agent.q_net.torso[1] = nn.Tanh()
     with pytest.raises(ValueError, match=r"torso\.1 is Tanh, not ReLU"):
         agent.learn(fixed_batch(), step=1)
+    agent.q_net.torso[1] = nn.ReLU()
+    agent.learn(fixed_batch(), step=1)
+    agent.target_net.torso[3] = nn.Tanh()  # its folded weights are cached: checked all the same
+    with pytest.raises(ValueError, match=r"torso\.3 is Tanh, not ReLU"):
+        agent.td_errors(fixed_batch())
 
 
 def test_fused_refusal_names_the_module() -> None:

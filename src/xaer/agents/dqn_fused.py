@@ -53,8 +53,10 @@ def unsupported(net: nn.Module) -> str | None:
         streams.append(("value", net.num_atoms))
     for name, out_features in streams:
         hidden, output = getattr(net, f"{name}_hidden"), getattr(net, name)
-        if hidden is None or len(hidden) > 0:
-            return f"the {name} stream has hidden layers ({name}_hidden={hidden!r})"
+        if not isinstance(hidden, nn.Sequential):
+            return f"{name}_hidden is {type(hidden).__name__}, not an empty Sequential"
+        if len(hidden) > 0:
+            return f"the {name} stream has hidden layers ({name}_hidden holds {len(hidden)})"
         if type(output) is not nn.Linear or output.bias is None:
             return f"{name} is {output!r}, not a Linear layer with a bias"
         if (output.in_features, output.out_features) != (width, out_features):
@@ -178,8 +180,10 @@ class FusedLearner:
         a write is ``Tensor._version``, a private counter but the one autograd itself checks
         to detect in-place writes: every in-place op bumps it (target copies,
         ``load_state_dict``, edits by hand; ``tests/agents/test_dqn_fused.py`` fails if that
-        stops). The fused Adam step does not bump it, hence ``optimizer_stepped``.
+        stops). The fused Adam step does not bump it, hence ``optimizer_stepped``. The modules
+        are checked on every call, so one swapped under a running agent raises.
         """
+        _require_supported(net)
         versions = tuple(p._version for p in net.parameters())
         cached = self._folded.get(net)
         if cached is None or cached[0] != versions:
