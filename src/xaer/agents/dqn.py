@@ -181,19 +181,28 @@ class DQNAgent(Agent):
             return out.squeeze(-1)
         return torch.softmax(out, dim=-1) @ self.support
 
+    def _q_values(self, obs: torch.Tensor) -> torch.Tensor:
+        """Expected action values (B, n_actions) of the online network, in float32 whatever
+        the learner's precision: a bfloat16 logit near 5 is only good to ±0.02, enough to flip
+        the greedy choice between close action values. Under the fused learner through its
+        cached float32 folded weights (the network's forward up to rounding, checked on the
+        same modules; it keeps runs bit-identical across versions), else through ``forward``.
+        """
+        if self._fused is None:
+            return self._expected(self.q_net(obs))
+        return self._expected(self._fused.folded(self.q_net, torch.float32).forward(obs)[1])
+
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Expected Q values (N, n_actions) of the online network, for inspection and logging."""
         with torch.no_grad():
-            return self._expected(self.q_net(self._obs_tensor(obs))).cpu().numpy()
+            return self._q_values(self._obs_tensor(obs)).cpu().numpy()
 
     def act(self, obs: np.ndarray, step: int, deterministic: bool = False) -> np.ndarray:
         """ε-greedy actions (N,) int64; ``deterministic`` is greedy and draws no random numbers.
 
-        Greedy actions come from the online network's forward in float32 whatever the
-        learner's precision: a bfloat16 logit near 5 is only good to ±0.02, enough to flip the
-        choice between close action values. Exploration draws the same random numbers every
-        call (a coin and a random action per environment), whatever ε is, so a resumed run
-        continues the same random sequence.
+        Greedy actions come from :meth:`_q_values`. Exploration draws the same random numbers
+        every call (a coin and a random action per environment), whatever ε is, so a resumed
+        run continues the same random sequence.
         """
         obs_t = self._obs_tensor(obs)
         n = obs_t.shape[0]
@@ -205,7 +214,7 @@ class DQNAgent(Agent):
         if explore.all():
             return random_actions
         with torch.no_grad():
-            greedy = self._expected(self.q_net(obs_t)).argmax(dim=1).cpu().numpy()
+            greedy = self._q_values(obs_t).argmax(dim=1).cpu().numpy()
         if random_actions is None:
             return greedy
         return np.where(explore, random_actions, greedy)

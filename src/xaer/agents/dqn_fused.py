@@ -170,10 +170,12 @@ class FusedLearner:
         self.q_net, self.target_net = q_net, target_net
         self.double_q = double_q
         self.dtype = dtype
-        self._folded: dict[QNetwork, tuple[tuple[int, ...], FoldedWeights]] = {}
+        self._folded: dict[tuple[QNetwork, torch.dtype],
+                           tuple[tuple[int, ...], FoldedWeights]] = {}
 
-    def folded(self, net: QNetwork) -> FoldedWeights:
-        """``net``'s folded weights, cached until one of its parameters is written in place.
+    def folded(self, net: QNetwork, dtype: torch.dtype | None = None) -> FoldedWeights:
+        """``net``'s folded weights in ``dtype`` (default: the learner's), cached until one of
+        its parameters is written in place.
 
         Folding costs about 4% of an fp32 step and 9% of a bf16 one, and the target network
         changes only every ``target_update_interval`` steps, so the fold is kept. What tells
@@ -185,16 +187,18 @@ class FusedLearner:
         """
         _require_supported(net)
         versions = tuple(p._version for p in net.parameters())
-        cached = self._folded.get(net)
+        key = (net, self.dtype if dtype is None else dtype)
+        cached = self._folded.get(key)
         if cached is None or cached[0] != versions:
-            cached = (versions, FoldedWeights.of(net, self.dtype))
-            self._folded[net] = cached
+            cached = (versions, FoldedWeights.of(net, key[1]))
+            self._folded[key] = cached
         return cached[1]
 
     def optimizer_stepped(self) -> None:
         """Forget the online network's folded weights: the optimiser has just written them
         (a fused Adam step leaves the version counters as they were)."""
-        self._folded.pop(self.q_net, None)
+        for key in [key for key in self._folded if key[0] is self.q_net]:
+            del self._folded[key]
 
     def passes(self, obs: torch.Tensor, next_obs: torch.Tensor) -> FusedPasses:
         """Both networks' logits on their current weights: the online network over ``obs``
