@@ -93,7 +93,7 @@ def test_records_graphdrive(tmp_path: Path) -> None:
 
 def test_policy_resolution() -> None:
     assert callable(resolve_policy("random"))
-    assert resolve_policy("xaer.experiments.policies:rule_aware_policy").__name__ == (
+    assert resolve_policy("xaer.envs.policies:rule_aware_policy").__name__ == (
         "rule_aware_policy"
     )
     with pytest.raises(ValueError, match="unknown policy"):

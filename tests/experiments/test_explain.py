@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import xaer  # noqa: F401
+from xaer.envs.policies import random_policy, rule_aware_policy
 from xaer.experiments.explain import roll_out, run_explain
-from xaer.experiments.policies import random_policy, rule_aware_policy
 
 
 @pytest.mark.parametrize(("level", "ceiling"), [("Easy", 23.4), ("Medium", 17.3), ("Hard", 14.0)])

@@ -1,7 +1,7 @@
 """Recording episodes of any ``rgb_array`` environment as an animated GIF or PNG frames,
 and the ``xaer render`` command.
 
-A policy is a name (``"random"``, ``"rule-aware"``: ``xaer.experiments.policies``), an
+A policy is a name (``"random"``, ``"rule-aware"``: ``xaer.envs.policies``), an
 import path ``"module:attribute"``, or a callable ``policy(env, obs, rng) -> action``.
 """
 
@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 from PIL import Image
 
-import xaer  # noqa: F401  (registers the xaer/ ids)
+from xaer.envs.policies import POLICIES
 
 Policy = Callable[[gym.Env, Any, np.random.Generator], Any]
 NO_DITHER = Image.Dither.NONE
@@ -49,8 +49,6 @@ def resolve_policy(policy: str | Policy) -> Policy:
         if not callable(found):
             raise ValueError(f"policy {policy!r} is not callable")
         return found
-    from xaer.experiments.policies import POLICIES
-
     if policy not in POLICIES:
         raise ValueError(
             f"unknown policy {policy!r}; known: {sorted(POLICIES)} or 'module:attribute'"

@@ -6,7 +6,7 @@ buffer, the same replay ratio, batch size, learning start and hyperparameters as
 entry; both agents are then scored by the same deterministic evaluation (mean return of 10
 episodes on fixed evaluation seeds). Needs the dev extras (stable-baselines3).
 
-    python -m xaer.agents.evidence --tasks dqn-cartpole,sac-pendulum,td3-pendulum --seeds 0
+    python -m xaer.bench.evidence --tasks dqn-cartpole,sac-pendulum,td3-pendulum --seeds 0
 
 prints a markdown table, one row per task and seed, and exits non-zero if one of our runs
 misses its target (CartPole ≥ 475, Pendulum ≥ −200). With ``--speed`` it instead times
@@ -276,7 +276,7 @@ def learner_speed(steps: int = 50, repeats: int = 3, threads: int = 1) -> list[d
     return [{"case": k, "steps_per_s": float(np.median(v))} for k, v in timings.items()]
 
 
-def main(argv: Sequence[str] | None = None, prog: str = "python -m xaer.agents.evidence") -> int:
+def main(argv: Sequence[str] | None = None, prog: str = "python -m xaer.bench.evidence") -> int:
     """Run the checks, print the table; exit status 1 if one of our runs misses its target."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", default=",".join(TASKS),
