@@ -11,17 +11,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from xaer.cultures.culture import (
-    MAX_ARGUMENTS,
-    MAX_LIMIT_SPEEDS,
-    MAX_TABLE_BITS,
-    MIN_LIMIT_SPEEDS,
-)
-
-LIMIT_SPEEDS = np.asarray(MAX_LIMIT_SPEEDS, dtype=np.int64)
-
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # for annotations only: culture.py imports this module, not the reverse
     from xaer.cultures.culture import Culture, Verdict
+
+MAX_TABLE_BITS = 24  # compiled tables hold 2**bits x intervals entries
+MAX_ARGUMENTS = 63  # holding sets are int64 bit masks
+MIN_LIMIT_SPEEDS = tuple(range(0, 50, 10))  # where a road's minimum legal speed is looked for
+MAX_LIMIT_SPEEDS = tuple(range(0, 130, 10))  # where its maximum legal speed is looked for
+LIMIT_SPEEDS = np.asarray(MAX_LIMIT_SPEEDS, dtype=np.int64)
 
 
 class CompiledCulture:

@@ -7,19 +7,18 @@ from bisect import bisect_left
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
+from xaer.cultures.compiled import (
+    MAX_ARGUMENTS,
+    MAX_LIMIT_SPEEDS,
+    MAX_TABLE_BITS,
+    MIN_LIMIT_SPEEDS,
+    CompiledCulture,
+)
 from xaer.rng import draw_property_codes
-
-MAX_TABLE_BITS = 24  # compiled tables hold 2**bits x intervals entries
-MAX_ARGUMENTS = 63  # holding sets are int64 bit masks
-MIN_LIMIT_SPEEDS = tuple(range(0, 50, 10))  # where a road's minimum legal speed is looked for
-MAX_LIMIT_SPEEDS = tuple(range(0, 130, 10))  # where its maximum legal speed is looked for
-
-if TYPE_CHECKING:
-    from xaer.cultures.compiled import CompiledCulture
 
 PRO: Literal["PRO"] = "PRO"
 CON: Literal["CON"] = "CON"
@@ -316,6 +315,4 @@ class Culture:
     @cached_property
     def compiled(self) -> CompiledCulture:
         """Lookup tables giving the same verdicts as ``judge`` for whole arrays at once."""
-        from xaer.cultures.compiled import CompiledCulture
-
         return CompiledCulture(self)
