@@ -15,7 +15,8 @@ import numpy as np
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MUL1 = np.uint64(0xBF58476D1CE4E5B9)
 _MUL2 = np.uint64(0x94D049BB133111EB)
-_STREAM = np.uint64(0xD1B54A32D192ED03)
+#: The stream's multiplier in the counter ``stream * STREAM_STRIDE + index`` that is hashed.
+STREAM_STRIDE = np.uint64(0xD1B54A32D192ED03)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 _TO_UNIT = 2.0**-53
 
@@ -30,9 +31,16 @@ def mix64(x: np.uint64) -> np.uint64:
 
 
 @nb.njit(cache=True, inline="always")
+def counter_hash(stream: int, index: int) -> np.uint64:
+    """The key-independent half of ``draw_bits``: the hash of the (stream, index) counter.
+    Kernels that draw the same indices for many keys tabulate it once."""
+    return mix64(np.uint64(stream) * STREAM_STRIDE + np.uint64(index))
+
+
+@nb.njit(cache=True, inline="always")
 def draw_bits(key: np.uint64, stream: int, index: int) -> np.uint64:
     """64 random bits for (episode ``key``, ``stream``, ``index``)."""
-    return mix64(key ^ mix64(np.uint64(stream) * _STREAM + np.uint64(index)))
+    return mix64(key ^ counter_hash(stream, index))
 
 
 @nb.njit(cache=True, inline="always")
