@@ -19,6 +19,7 @@ from xaer.envs.griddrive import (
     episode_key,
     observation_layout,
 )
+from xaer.envs.griddrive_layout import MOVING_FORWARD_MASK, NOT_VISITING_NEW_ROADS_MASK
 from xaer.envs.griddrive_render import IMPASSABLE, LEGAL, VEHICLE, speed_limit_table
 from xaer.envs.labels import MOVING_FORWARD, NOT_VISITING_NEW_ROADS, ticket_label
 from xaer.rng import draw_property_code, seed_key
@@ -340,3 +341,34 @@ def test_speeds_must_be_action_speeds() -> None:
             env.is_legal(0, 0, bad)
     with pytest.raises(RuntimeError, match="reset"):
         GridDriveEnv("easy").road_code(0, 0)
+
+
+def test_placing_the_vehicle_keeps_the_observation_consistent() -> None:
+    env = GridDriveEnv("hard")
+    env.reset(seed=6)
+    env.position = (14, 0)
+    layout, obs = env.layout, env.step(0)[0]  # north of (14, 0) is (14, 1)
+    assert env.position == (14, 1)
+    roads = obs[layout["roads"]].reshape(4, env.n_road)
+    for d in range(4):
+        np.testing.assert_array_equal(roads[d], env.roads[env.neighbour(d)])
+    here = obs[layout["map"]].reshape(SIZE, SIZE, 2)[..., 1]
+    assert here.sum() == 1 and here[14, 1] == 1
+    np.testing.assert_allclose(obs[layout["position"]], [1.0, 1 / 14])
+
+
+@pytest.mark.parametrize("culture", CULTURES)
+def test_label_masks_are_the_bits_of_the_label_order(culture: str) -> None:
+    labels = GridDriveEnv(culture).explanation_labels
+    assert 1 << labels.index(MOVING_FORWARD) == MOVING_FORWARD_MASK
+    assert 1 << labels.index(NOT_VISITING_NEW_ROADS) == NOT_VISITING_NEW_ROADS_MASK
+
+
+def test_visited_is_a_read_only_view_of_the_episode() -> None:
+    env = GridDriveEnv("easy")
+    env.reset(seed=0)
+    visited = env.visited
+    with pytest.raises(ValueError, match="read-only"):
+        visited[0, 0] = True
+    env.step(0)
+    assert visited.sum() == 2 and visited[env.position]

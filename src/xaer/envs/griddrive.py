@@ -2,8 +2,9 @@
 
 Every cell is a road drawn by a culture (docs/cultures.md); each step moves one cell in one of
 4 directions at one of 12 speeds, and the culture judges the destination. The map, the
-vehicle and the start cell are pure functions of the episode key (``xaer.rng``), so the
-vectorised version (``xaer.envs.griddrive_vector``) draws exactly the same episodes.
+vehicle and the start cell are pure functions of the episode key (``xaer.rng``); the
+dynamics run in compiled kernels (``xaer.envs.griddrive_kernels``) shared with the vectorised
+version (``xaer.envs.griddrive_vector``), so both produce identical episodes.
 """
 
 from __future__ import annotations
@@ -12,77 +13,48 @@ from functools import cached_property
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
-import numba as nb
 import numpy as np
 from gymnasium import spaces
 
 from xaer.cultures import Culture, Verdict, load_culture
+from xaer.envs import griddrive_kernels as K
 from xaer.envs.episodes import next_episode
-from xaer.envs.labels import MOVING_FORWARD, NOT_VISITING_NEW_ROADS, ticket_label
-from xaer.rng import (
-    draw_property_code,
-    draw_property_codes,
-    draw_uniform,
-    episode_keys,
-    mix64,
+from xaer.envs.griddrive_layout import (
+    DIRECTIONS,
+    MAX_SPEED,
+    MAX_STEPS,
+    MOVES,
+    N_ACTIONS,
+    N_CELLS,
+    N_DIRECTIONS,
+    N_SPEEDS,
+    OBS_MODES,
+    SIZE,
+    SPEED_STEP,
+    STREAM_ROADS,
+    STREAM_START,
+    STREAM_VEHICLE,
+    action_to_move,
+    cell_index,
+    explanation_labels,
+    observation_layout,
 )
+from xaer.envs.griddrive_render import GridDriveRenderer
+from xaer.envs.labels import decode
+from xaer.rng import draw_property_codes, episode_keys
 
-SIZE = 15
-N_CELLS = SIZE * SIZE
-N_DIRECTIONS = 4
-N_SPEEDS = 12
-N_ACTIONS = N_DIRECTIONS * N_SPEEDS
-SPEED_STEP = 10
-MAX_SPEED = 120.0
-MAX_STEPS = 32
-DIRECTIONS = ("N", "S", "E", "W")
-#: (dx, dy) of each direction: N y+1, S y-1, E x+1, W x-1.
-MOVES = np.array([(0, 1), (0, -1), (1, 0), (-1, 0)], dtype=np.int64)
-#: Counter streams of ``xaer.rng`` for the parts of an episode.
-STREAM_ROADS = 1
-STREAM_VEHICLE = 2
-STREAM_START = 3
-OBS_MODES = ("flat", "dict")
-
-
-def cell_index(x: int, y: int) -> int:
-    """The index of cell (x, y) in row-major ``[x, y]`` order (the ``xaer.rng`` counter)."""
-    return x * SIZE + y
+__all__ = [  # the layout's names are part of this module's API too
+    "DIRECTIONS", "MAX_SPEED", "MAX_STEPS", "MOVES", "N_ACTIONS", "N_CELLS", "N_DIRECTIONS",
+    "N_SPEEDS", "OBS_MODES", "SIZE", "SPEED_STEP", "STREAM_ROADS", "STREAM_START",
+    "STREAM_VEHICLE", "GridDriveEnv", "action_to_move", "cell_index", "episode_key",
+    "explanation_labels", "observation_layout",
+]
 
 
 def episode_key(seed_key_: np.uint64, episode: int) -> np.uint64:
     """The key of episode number ``episode`` of a seed key."""
     keys = episode_keys(np.array([seed_key_], dtype=np.uint64), np.array([episode], np.int64))
     return np.uint64(keys[0])
-
-
-def observation_layout(n_road: int, n_vehicle: int) -> dict[str, slice]:
-    """Where each part lies in the flat observation: ``vehicle`` (properties, then speed /
-    120), ``roads`` (the N, S, E, W neighbours' road properties), ``map`` (15x15x2 visited and
-    current position, C order over ``[x, y, channel]``) and ``position`` (x / 14, y / 14)."""
-    sizes = {
-        "vehicle": n_vehicle + 1,
-        "roads": N_DIRECTIONS * n_road,
-        "map": N_CELLS * 2,
-        "position": 2,
-    }
-    layout, start = {}, 0
-    for name, size in sizes.items():
-        layout[name] = slice(start, start + size)
-        start += size
-    return layout
-
-
-def explanation_labels(culture: Culture) -> tuple[str, ...]:
-    """Every label a GridDrive task with this culture can emit, in a fixed order."""
-    tickets = tuple(ticket_label(k) for k in culture.compiled.ticket_arguments)
-    return (MOVING_FORWARD, NOT_VISITING_NEW_ROADS, *tickets)
-
-
-
-def action_to_move(action: int) -> tuple[int, int]:
-    """(direction index, speed on the culture scale) of an action."""
-    return action // N_SPEEDS, SPEED_STEP * (action % N_SPEEDS)
 
 
 class GridDriveEnv(gym.Env):
@@ -97,11 +69,12 @@ class GridDriveEnv(gym.Env):
     ``info["explanation"]`` is a tuple of labels in ``explanation_labels`` order. Public
     state for rule-aware policies and tests (valid after ``reset``): ``vehicle`` (bool
     vector over ``culture.vehicle_properties``), ``position`` ((x, y)), ``speed``,
-    ``visited`` (15x15 bool, ``[x, y]``), ``roads`` (15x15xn_road bool), ``steps``.
+    ``visited`` (15x15 bool, ``[x, y]``, read-only), ``roads`` (15x15xn_road bool),
+    ``steps``.
 
-    Cells are drawn when first needed (the map is a pure function of the episode key), and
-    the flat observation is updated in place where it changes, so a reset costs a few cells
-    rather than 225.
+    The episode lives in the arrays of a one-env ``griddrive_kernels.GridDriveState``,
+    stepped by the same compiled kernel as the vector env; the kernel draws only the cells
+    next to the vehicle, and the whole map is drawn when first asked for.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -122,41 +95,32 @@ class GridDriveEnv(gym.Env):
         self.culture = load_culture(culture)
         self.obs_mode = obs_mode
         self.render_mode = render_mode
-        compiled = self.culture.compiled
-        self.n_road = compiled.n_road
-        self.n_vehicle = compiled.n_vehicle
-        self.explanation_labels: tuple[str, ...] = explanation_labels(self.culture)
-        self.layout = observation_layout(self.n_road, self.n_vehicle)
+        self.tables = K.GridDriveTables(self.culture)
+        t = self.tables
+        self.n_road, self.n_vehicle = t.n_road, t.n_vehicle
+        self.explanation_labels: tuple[str, ...] = t.labels
+        self.layout = t.layout
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = self._make_observation_space()
 
-        self._road_tables = self.culture.road_draw_tables
-        self._vehicle_tables = self.culture.vehicle_draw_tables
-        levels = compiled.speed_intervals(SPEED_STEP * np.arange(N_SPEEDS))
-        # verdict[combo, speed level]: -1 when legal, else the compact explanation id
-        self._verdict = np.where(
-            compiled.ok[:, levels], -1, compiled.explanation_id[:, levels]
-        ).astype(np.int64)
-        # ticket labels in ``explanation_labels`` order, so a tuple equals its decoded mask
-        order = {label: i for i, label in enumerate(self.explanation_labels)}
-        self._tickets = tuple(
-            tuple(sorted((ticket_label(k) for k in e), key=lambda x: order.get(x, len(order))))
-            for e in compiled.explanations
+        self._state = K.GridDriveState(1, t.obs_size)
+        self._arrays = self._state.arrays()
+        self._obs = self._state.obs[0]
+        self._visited = self._state.visited[0].reshape(SIZE, SIZE)  # a view of the kernel's
+        self._visited.flags.writeable = False
+        self._reset_args = (*t.draw, t.road_bits, t.neighbours, *t.offsets)
+        self._step_args = (t.verdict_id, t.id_masks, *self._reset_args)
+        self._legal = t.verdict_id < 0  # [combo, speed level]
+        self._vehicle_bits = (
+            (np.arange(1 << self.n_vehicle)[:, None] >> np.arange(self.n_vehicle)) & 1 == 1
         )
-        self._road_bits = (
-            (np.arange(1 << self.n_road)[:, None] >> np.arange(self.n_road)) & 1
-        ).astype(np.float32)
-        vehicle_codes = np.arange(1 << self.n_vehicle)[:, None]
-        self._vehicle_bits = (vehicle_codes >> np.arange(self.n_vehicle)) & 1 == 1
-        self._vehicle_floats = self._vehicle_bits.astype(np.float32)
-        self._obs = np.zeros(self.layout["position"].stop, dtype=np.float32)
-        self._roads_at = self.layout["roads"].start
-        self._map_at = self.layout["map"].start
-        self._pos_at = self.layout["position"].start
+        self._explanations: dict[int, tuple[str, ...]] = {}
+        self._renderer = GridDriveRenderer(self.culture) if render_mode else None
 
         self._seed_key: np.uint64 | None = None
         self.episode = -1
         self._key: np.uint64 | None = None
+        self._map: np.ndarray | None = None
         self._done = True
 
     def _make_observation_space(self) -> spaces.Space:
@@ -172,7 +136,7 @@ class GridDriveEnv(gym.Env):
             }
         )
 
-    # -- episode state -------------------------------------------------------------------
+    # -- Gymnasium API -------------------------------------------------------------------
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -183,90 +147,13 @@ class GridDriveEnv(gym.Env):
         super().reset(seed=seed)
         self._seed_key, self.episode = next_episode(seed, self._seed_key, self.episode,
                                                     self.np_random)
-        key, start, vcode, *around = _episode_start(
-            self._seed_key, self.episode, *self._road_tables, *self._vehicle_tables
+        self._key = np.uint64(
+            K.reset_one(self._seed_key, self.episode, *self._arrays, *self._reset_args)
         )
-        self._key = np.uint64(key)
-        self._start = start
-        self._codes: list[int] = [-1] * N_CELLS
-        self._codes[start] = 0
-        x, y = divmod(start, SIZE)
-        for (dx, dy), code in zip(_MOVES, around, strict=True):
-            self._codes[((x + dx) % SIZE) * SIZE + (y + dy) % SIZE] = code
-        self._vehicle_code = vcode
-        self.vehicle = self._vehicle_bits[vcode].copy()
-        self._combo_base = vcode << self.n_road
-        self.position: tuple[int, int] = (x, y)
-        self.visited = np.zeros((SIZE, SIZE), dtype=bool)
-        self.visited[x, y] = True
-        self.speed = 0
-        self.steps = 0
+        self._map = None
         self._done = False
         self.__dict__.pop("roads", None)
-
-        obs = self._obs
-        obs.fill(0.0)
-        obs[: self.n_vehicle] = self._vehicle_floats[vcode]
-        self._write_cell(start, visited=True, here=True)
-        self._write_surroundings()
         return self._observation(), {}
-
-    def _code(self, cell: int) -> int:
-        code = self._codes[cell]
-        if code < 0:
-            code = int(draw_property_code(self._key, STREAM_ROADS, cell, *self._road_tables))
-            self._codes[cell] = code
-        return code
-
-    def road_codes(self) -> np.ndarray:
-        """Packed road properties (bit j = ``culture.road_properties[j]``) of every cell,
-        indexed ``x * 15 + y``; draws the cells not drawn yet."""
-        if self._key is None:
-            raise RuntimeError("call reset() before reading the map")
-        codes = np.asarray(self._codes, dtype=np.int64)
-        missing = codes < 0
-        if missing.any():
-            drawn = draw_property_codes(self._key, STREAM_ROADS, 0, N_CELLS, *self._road_tables)
-            codes[missing] = drawn[missing]
-            self._codes = codes.tolist()
-        return codes
-
-    @cached_property
-    def roads(self) -> np.ndarray:
-        """The whole map: road properties of every cell, bool array ``[x, y, property]``."""
-        bits = (self.road_codes()[:, None] >> np.arange(self.n_road)) & 1
-        return bits.astype(bool).reshape(SIZE, SIZE, self.n_road)
-
-    def road_code(self, x: int, y: int) -> int:
-        """The packed road properties (bit j = ``culture.road_properties[j]``) of cell (x, y)."""
-        if self._key is None:
-            raise RuntimeError("call reset() before reading the map")
-        return self._code(cell_index(x % SIZE, y % SIZE))
-
-    def neighbour(self, direction: int) -> tuple[int, int]:
-        """The cell one step away from the vehicle in ``direction`` (0 N, 1 S, 2 E, 3 W)."""
-        dx, dy = _MOVES[direction]
-        x, y = self.position
-        return (x + dx) % SIZE, (y + dy) % SIZE
-
-    # -- the culture on this map ---------------------------------------------------------
-
-    def is_legal(self, x: int, y: int, speed: int) -> bool:
-        """Whether entering cell (x, y) at ``speed`` (0, 10, ..., 110) gets no ticket."""
-        level = _speed_level(speed)
-        return self._verdict.item(self.road_code(x, y) | self._combo_base, level) < 0
-
-    def legal_speeds(self, x: int, y: int) -> tuple[int, ...]:
-        """The action speeds (0, 10, ..., 110) at which entering cell (x, y) is legal."""
-        row = self._verdict[self.road_code(x, y) | self._combo_base]
-        return tuple(SPEED_STEP * s for s in range(N_SPEEDS) if row[s] < 0)
-
-    def judge(self, x: int, y: int, speed: float) -> Verdict:
-        """The culture's full verdict (with dialogue) on entering cell (x, y) at ``speed``."""
-        road = self.culture.road_dict(self.roads[x % SIZE, y % SIZE])
-        return self.culture.judge(road, self.culture.vehicle_dict(self.vehicle), speed)
-
-    # -- stepping ------------------------------------------------------------------------
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Move one cell; reward and ``info["explanation"]`` as docs/design.md section 4."""
@@ -275,44 +162,25 @@ class GridDriveEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode is over (terminated or truncated); call reset()")
-        direction, speed = action_to_move(a)
-        level = a % N_SPEEDS
-        self._write_cell(cell_index(*self.position), here=False)
-        x, y = self.neighbour(direction)
-        cell = cell_index(x, y)
-        self.position = (x, y)
-        self.speed = speed
-        self.steps += 1
-        verdict = self._verdict.item(self._code(cell) | self._combo_base, level)
-        terminated = False
-        if verdict >= 0:
-            reward, terminated = -1.0, True
-            explanation = self._tickets[verdict]
-        elif self.visited[x, y]:
-            reward, explanation = 0.0, (NOT_VISITING_NEW_ROADS,)
-        else:
-            reward, explanation = (speed + 1) / MAX_SPEED, (MOVING_FORWARD,)
-        self.visited[x, y] = True
-        self._write_cell(cell, visited=True, here=True)
-        self._write_surroundings()
-        truncated = not terminated and self.steps >= MAX_STEPS
+        reward, terminated, truncated, mask = K.step_one(a, *self._arrays, *self._step_args)
         self._done = terminated or truncated
+        explanation = self._explanations.get(mask)
+        if explanation is None:
+            explanation = self._explanations[mask] = decode(mask, self.explanation_labels)
         return self._observation(), reward, terminated, truncated, {"explanation": explanation}
 
-    def _write_cell(self, cell: int, here: bool, visited: bool | None = None) -> None:
-        at = self._map_at + 2 * cell
-        if visited is not None:
-            self._obs[at] = visited
-        self._obs[at + 1] = here
-
-    def _write_surroundings(self) -> None:
-        x, y = self.position
-        cells = [((x + dx) % SIZE) * SIZE + (y + dy) % SIZE for dx, dy in _MOVES]
-        _write_roads(self._obs, self._roads_at, self._road_bits, *[self._code(c) for c in cells])
-        obs = self._obs
-        obs[self.n_vehicle] = self.speed / MAX_SPEED
-        obs[self._pos_at] = x / (SIZE - 1)
-        obs[self._pos_at + 1] = y / (SIZE - 1)
+    def render(self) -> np.ndarray | None:
+        """An RGB frame (``render_mode="rgb_array"``): cells coloured by legality for this
+        vehicle with their legal speed range, visited cells, and the vehicle."""
+        if self._renderer is None:
+            gym.logger.warn("render() called without a render_mode; returning None")
+            return None
+        if self._key is None:
+            raise RuntimeError("call reset() before render()")
+        return self._renderer.frame(
+            (self._seed_key, self.episode), self.road_codes(), self._vehicle_code,
+            self.visited, self.position, self.steps, self.speed,
+        )
 
     def _observation(self) -> Any:
         obs = self._obs
@@ -326,19 +194,107 @@ class GridDriveEnv(gym.Env):
             "position": obs[lay["position"]].copy(),
         }
 
-    # -- rendering -----------------------------------------------------------------------
+    # -- the current situation -----------------------------------------------------------
 
-    def render(self) -> np.ndarray | None:
-        """An RGB frame (``render_mode="rgb_array"``): cells coloured by legality for this
-        vehicle with their legal speed range, visited cells, and the vehicle."""
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; returning None")
-            return None
+    @property
+    def position(self) -> tuple[int, int]:
+        """(x, y) of the vehicle's cell."""
+        return divmod(int(self._state.state[0, K.POSITION]), SIZE)
+
+    @position.setter
+    def position(self, xy: tuple[int, int]) -> None:
+        """Put the vehicle on cell (x, y) without a step (tests, demos): the observation
+        follows; visited cells, speed and steps stay as they are."""
+        x, y = xy
+        cell = cell_index(x % SIZE, y % SIZE)
+        codes, row, t = self._road_map(), self._state.state[0], self.tables
+        _, _, roads_at, map_at, position_at = t.offsets
+        self._obs[map_at + 2 * row[K.POSITION] + 1] = 0.0
+        self._obs[map_at + 2 * cell + 1] = 1.0
+        row[K.POSITION], row[K.CELL_CODE] = cell, codes[cell]
+        around = self._state.nb_codes[0]
+        around[:] = codes[t.neighbours[cell]]
+        self._obs[roads_at : roads_at + N_DIRECTIONS * self.n_road] = t.road_bits[around].ravel()
+        self._obs[position_at : position_at + 2] = np.array(divmod(cell, SIZE)) / (SIZE - 1)
+
+    @property
+    def speed(self) -> int:
+        """The speed of the last move (0, 10, ..., 110; 0 after a reset)."""
+        return SPEED_STEP * int(self._state.state[0, K.LEVEL])
+
+    @property
+    def steps(self) -> int:
+        """Steps taken in this episode."""
+        return int(self._state.state[0, K.STEPS])
+
+    @property
+    def visited(self) -> np.ndarray:
+        """15x15 bool, ``[x, y]``: the cells this episode went through (a read-only view)."""
+        return self._visited
+
+    @property
+    def vehicle(self) -> np.ndarray:
+        """The vehicle's properties (bool over ``culture.vehicle_properties``)."""
+        return self._vehicle_bits[self._vehicle_code].copy()
+
+    @property
+    def _vehicle_code(self) -> int:
+        return int(self._state.state[0, K.COMBO]) >> self.n_road
+
+    # -- the map -------------------------------------------------------------------------
+
+    def _road_map(self) -> np.ndarray:
+        """Packed road codes of every cell, ``x * 15 + y``, drawn once per episode (the
+        start cell is plain)."""
         if self._key is None:
-            raise RuntimeError("call reset() before render()")
-        from xaer.envs.griddrive_render import render_frame
+            raise RuntimeError("call reset() before reading the map")
+        if self._map is None:
+            codes = draw_property_codes(self._key, STREAM_ROADS, 0, N_CELLS,
+                                        *self.culture.road_draw_tables)
+            codes[self._state.state[0, K.START]] = 0
+            self._map = codes
+        return self._map
 
-        return render_frame(self)
+    def road_codes(self) -> np.ndarray:
+        """Packed road properties (bit j = ``culture.road_properties[j]``) of every cell,
+        indexed ``x * 15 + y``."""
+        return self._road_map().copy()
+
+    @cached_property
+    def roads(self) -> np.ndarray:
+        """The whole map: road properties of every cell, bool array ``[x, y, property]``."""
+        bits = (self._road_map()[:, None] >> np.arange(self.n_road)) & 1
+        return bits.astype(bool).reshape(SIZE, SIZE, self.n_road)
+
+    def road_code(self, x: int, y: int) -> int:
+        """The packed road properties (bit j = ``culture.road_properties[j]``) of cell (x, y)."""
+        return int(self._road_map()[cell_index(x % SIZE, y % SIZE)])
+
+    def neighbour(self, direction: int) -> tuple[int, int]:
+        """The cell one step away from the vehicle in ``direction`` (0 N, 1 S, 2 E, 3 W)."""
+        dx, dy = _MOVES[direction]
+        x, y = self.position
+        return (x + dx) % SIZE, (y + dy) % SIZE
+
+    # -- the culture on this map ---------------------------------------------------------
+
+    def _combo(self, x: int, y: int) -> int:
+        return self.road_code(x, y) | int(self._state.state[0, K.COMBO])
+
+    def is_legal(self, x: int, y: int, speed: int) -> bool:
+        """Whether entering cell (x, y) at ``speed`` (0, 10, ..., 110) gets no ticket."""
+        level = _speed_level(speed)
+        return bool(self._legal[self._combo(x, y), level])
+
+    def legal_speeds(self, x: int, y: int) -> tuple[int, ...]:
+        """The action speeds (0, 10, ..., 110) at which entering cell (x, y) is legal."""
+        row = self._legal[self._combo(x, y)]
+        return tuple(SPEED_STEP * s for s in range(N_SPEEDS) if row[s])
+
+    def judge(self, x: int, y: int, speed: float) -> Verdict:
+        """The culture's full verdict (with dialogue) on entering cell (x, y) at ``speed``."""
+        road = self.culture.road_dict(self.roads[x % SIZE, y % SIZE])
+        return self.culture.judge(road, self.culture.vehicle_dict(self.vehicle), speed)
 
 
 _MOVES = tuple((int(dx), int(dy)) for dx, dy in MOVES)
@@ -350,35 +306,6 @@ def _speed_level(speed: int) -> int:
     if rest or not 0 <= level < N_SPEEDS:
         raise ValueError(f"speed must be one of 0, 10, ..., 110, got {speed}")
     return level
-
-
-@nb.njit(cache=True)
-def _episode_start(
-    seed_key_: np.uint64, episode: int, road_probs: np.ndarray, road_unless: np.ndarray,
-    vehicle_probs: np.ndarray, vehicle_unless: np.ndarray,
-) -> tuple[np.uint64, int, int, int, int, int, int]:
-    """(key, start cell, vehicle code, codes of the start's N, S, E, W neighbours) of an
-    episode, drawn with ``xaer.rng`` in one compiled call."""
-    key = mix64(seed_key_ ^ mix64(np.uint64(episode)))  # as xaer.rng.episode_keys
-    start = min(int(draw_uniform(key, STREAM_START, 0) * N_CELLS), N_CELLS - 1)
-    vcode = draw_property_code(key, STREAM_VEHICLE, 0, vehicle_probs, vehicle_unless)
-    x, y = start // SIZE, start % SIZE
-    n = draw_property_code(key, STREAM_ROADS, x * SIZE + (y + 1) % SIZE, road_probs, road_unless)
-    s = draw_property_code(key, STREAM_ROADS, x * SIZE + (y - 1) % SIZE, road_probs, road_unless)
-    e = draw_property_code(key, STREAM_ROADS, ((x + 1) % SIZE) * SIZE + y, road_probs, road_unless)
-    w = draw_property_code(key, STREAM_ROADS, ((x - 1) % SIZE) * SIZE + y, road_probs, road_unless)
-    return key, start, vcode, n, s, e, w
-
-
-@nb.njit(cache=True)
-def _write_roads(obs: np.ndarray, at: int, bits: np.ndarray, n: int, s: int, e: int, w: int):
-    """Write the road properties of the N, S, E, W neighbours (codes) at ``obs[at:]``."""
-    size = bits.shape[1]
-    for j in range(size):
-        obs[at + j] = bits[n, j]
-        obs[at + size + j] = bits[s, j]
-        obs[at + 2 * size + j] = bits[e, j]
-        obs[at + 3 * size + j] = bits[w, j]
 
 
 def _check_action(action: Any) -> int:

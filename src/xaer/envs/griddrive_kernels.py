@@ -1,5 +1,5 @@
-"""Compiled kernels of the vectorised GridDrive: step and reset every environment in one
-call, drawing road cells lazily and updating the observation rows incrementally.
+"""Compiled kernels of GridDrive: step and reset N environments in one call (N = 1 for
+``GridDriveEnv``), drawing road cells lazily and updating the observation rows incrementally.
 
 A map is a pure function of its episode key, so a kernel draws only the cells it needs:
 the 4 neighbours of the vehicle (what the observation shows and where the next step can
@@ -8,8 +8,8 @@ and draws at most 3. The 450 map floats of an observation row are touched only w
 change: the visited and position channels of the cells the episode went through.
 
 Draws give exactly ``xaer.rng.draw_property_code``'s bits with half its hashing:
-``draw_bits(key, stream, i) = mix64(key ^ mix64(stream * C + i))`` and the inner hash does
-not depend on the key, so it is tabulated once per index (``DrawTables``), and
+``draw_bits(key, stream, i) = mix64(key ^ counter_hash(stream, i))`` and the counter hash
+does not depend on the key, so it is tabulated once per index (``DrawTables``), and
 ``uniform < p`` is tested as the integer comparison ``bits >> 11 < ceil(p * 2**53)``.
 """
 
@@ -18,18 +18,25 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from xaer.envs.griddrive import (
+from xaer.cultures import Culture
+from xaer.envs.griddrive_layout import (
     MAX_SPEED,
     MAX_STEPS,
+    MOVING_FORWARD_MASK,
     N_CELLS,
+    N_DIRECTIONS,
     N_SPEEDS,
+    NOT_VISITING_NEW_ROADS_MASK,
     SIZE,
     SPEED_STEP,
     STREAM_ROADS,
     STREAM_START,
     STREAM_VEHICLE,
+    explanation_labels,
+    observation_layout,
 )
-from xaer.rng import _STREAM, mix64
+from xaer.envs.labels import ticket_label
+from xaer.rng import counter_hash, mix64
 
 _S11 = np.uint64(11)
 _TO_UNIT = 2.0**-53
@@ -54,7 +61,8 @@ def episode_key_of(seed_key: np.uint64, episode: np.int64) -> np.uint64:
 
 
 def inner_hashes(stream: int, count: int) -> np.ndarray:
-    """``mix64(stream * C + i)`` for i < count: the key-independent half of ``draw_bits``."""
+    """``xaer.rng.counter_hash(stream, i)`` for i < count: the key-independent half of
+    ``draw_bits``."""
     return _inner_hashes(np.uint64(stream), count)
 
 
@@ -62,7 +70,7 @@ def inner_hashes(stream: int, count: int) -> np.ndarray:
 def _inner_hashes(stream, count):
     out = np.empty(count, dtype=np.uint64)
     for i in range(count):
-        out[i] = mix64(stream * _STREAM + np.uint64(i))
+        out[i] = counter_hash(stream, np.uint64(i))
     return out
 
 
@@ -90,6 +98,70 @@ class DrawTables:
             self.road_inner, self.road_thresholds, self.road_unless, self.vehicle_inner,
             self.vehicle_thresholds, self.vehicle_unless, self.start_inner,
         )
+
+
+#: Columns of the int64 ``state`` rows: the vehicle's cell, its speed level (action speed /
+#: 10), steps taken, cells in the trail, vehicle bits shifted above the road bits (the high
+#: part of a culture combo), the road code of the vehicle's cell, and the start cell.
+POSITION, LEVEL, STEPS, TRAIL, COMBO, CELL_CODE, START = range(7)
+N_STATE = 7
+
+
+class GridDriveTables:
+    """What the kernels need to know about one culture, built once per environment.
+
+    ``verdict_id[combo, speed level]`` is -1 where the move is legal, else the compact
+    explanation id whose label mask (bits of ``labels``) is ``id_masks[id]``.
+    """
+
+    def __init__(self, culture: Culture) -> None:
+        compiled = culture.compiled
+        self.n_road, self.n_vehicle = compiled.n_road, compiled.n_vehicle
+        self.labels: tuple[str, ...] = explanation_labels(culture)
+        self.layout = observation_layout(self.n_road, self.n_vehicle)
+        levels = compiled.speed_intervals(SPEED_STEP * np.arange(N_SPEEDS))
+        ok = compiled.ok[:, levels]
+        self.verdict_id = np.where(ok, -1, compiled.explanation_id[:, levels]).astype(np.int32)
+        bit = {label: i for i, label in enumerate(self.labels)}
+        tickets = [tuple(ticket_label(a) for a in e) for e in compiled.explanations]
+        self.id_masks = np.array(
+            [sum(1 << bit[x] for x in e) if set(e) <= bit.keys() else 0 for e in tickets],
+            dtype=np.uint64,
+        )
+        self.draw = DrawTables(*culture.road_draw_tables, *culture.vehicle_draw_tables).arrays()
+        self.road_bits = (
+            (np.arange(1 << self.n_road)[:, None] >> np.arange(self.n_road)) & 1
+        ).astype(np.float32)
+        self.neighbours = neighbour_table()
+        lay = self.layout
+        #: (n_road, n_vehicle, roads offset, map offset, position offset) of the kernels
+        self.offsets = (self.n_road, self.n_vehicle, lay["roads"].start, lay["map"].start,
+                        lay["position"].start)
+
+    @property
+    def obs_size(self) -> int:
+        """Length of the flat observation."""
+        return self.layout["position"].stop
+
+
+class GridDriveState:
+    """The arrays holding N GridDrive environments: seed keys and episode numbers, ``state``
+    rows (columns ``POSITION`` ... ``START``), visited cells, the trail of visited cells (to
+    clear them at the next reset), the road codes of the 4 neighbours, observation rows."""
+
+    def __init__(self, n: int, obs_size: int) -> None:
+        self.seed_keys = np.zeros(n, dtype=np.uint64)
+        self.episodes = np.zeros(n, dtype=np.int64)
+        self.state = np.zeros((n, N_STATE), dtype=np.int64)
+        self.visited = np.zeros((n, N_CELLS), dtype=np.bool_)
+        self.trail = np.zeros((n, MAX_STEPS + 1), dtype=np.int64)
+        self.nb_codes = np.zeros((n, N_DIRECTIONS), dtype=np.int64)
+        self.obs = np.zeros((n, obs_size), dtype=np.float32)
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays in the order the kernels take them."""
+        return (self.seed_keys, self.episodes, self.state, self.visited, self.trail,
+                self.nb_codes, self.obs)
 
 
 @nb.njit(cache=True, inline="always")
@@ -131,13 +203,9 @@ def reset_env(
     n_road, n_vehicle, roads_off, map_off, pos_off,
 ):
     """Start episode ``episodes[i]`` of env ``i``: clear the last episode's map floats, draw
-    vehicle, start cell and its 4 neighbours, and write the observation row.
-
-    ``state[i]`` = (position cell, speed level, steps, trail length, vehicle combo bits,
-    current cell code, start cell).
-    """
-    pos = state[i, 0]
-    for k in range(state[i, 3]):
+    vehicle, start cell and its 4 neighbours, and write the observation row."""
+    pos = state[i, POSITION]
+    for k in range(state[i, TRAIL]):
         c = trail[i, k]
         visited[i, c] = False
         obs[i, map_off + 2 * c] = 0.0
@@ -149,13 +217,13 @@ def reset_env(
     start = np.int64(uniform * N_CELLS)
     if start >= N_CELLS:
         start = N_CELLS - 1
-    state[i, 0] = start
-    state[i, 1] = 0
-    state[i, 2] = 0
-    state[i, 3] = 1
-    state[i, 4] = vcode << n_road
-    state[i, 5] = 0
-    state[i, 6] = start
+    state[i, POSITION] = start
+    state[i, LEVEL] = 0
+    state[i, STEPS] = 0
+    state[i, TRAIL] = 1
+    state[i, COMBO] = vcode << n_road
+    state[i, CELL_CODE] = 0
+    state[i, START] = start
     trail[i, 0] = start
     visited[i, start] = True
     obs[i, map_off + 2 * start] = 1.0
@@ -188,6 +256,87 @@ def reset_all(
         )
 
 
+@nb.njit(cache=True, inline="always")
+def step_env(
+    i, a, seed_keys, episodes, state, visited, trail, nb_codes, obs, verdict_id, id_masks,
+    road_inner, road_limits, road_unless, road_bits, neighbours, n_road, n_vehicle, roads_off,
+    map_off, pos_off,
+):
+    """Move env ``i`` by action ``a`` (already validated) and write its observation row;
+    returns (reward, terminated, truncated, label mask). It does not reset a finished env."""
+    direction = a // N_SPEEDS
+    level = a % N_SPEEDS
+    prev = state[i, POSITION]
+    cell = neighbours[prev, direction]
+    code = nb_codes[i, direction]
+    v = verdict_id[code | state[i, COMBO], level]
+    obs[i, map_off + 2 * prev + 1] = 0.0
+    steps = state[i, STEPS] + 1
+    state[i, POSITION] = cell
+    state[i, LEVEL] = level
+    state[i, STEPS] = steps
+    if v >= 0:
+        reward, terminated, mask = -1.0, True, id_masks[v]
+    elif visited[i, cell]:
+        reward, terminated, mask = 0.0, False, NOT_VISITING_NEW_ROADS_MASK
+    else:
+        reward, terminated, mask = (SPEED_STEP * level + 1) / MAX_SPEED, False, MOVING_FORWARD_MASK
+    if not visited[i, cell]:
+        visited[i, cell] = True
+        trail[i, state[i, TRAIL]] = cell
+        state[i, TRAIL] += 1
+        obs[i, map_off + 2 * cell] = 1.0
+    obs[i, map_off + 2 * cell + 1] = 1.0
+    truncated = (not terminated) and steps >= MAX_STEPS
+
+    prev_code = state[i, CELL_CODE]
+    state[i, CELL_CODE] = code
+    key = episode_key_of(seed_keys[i], episodes[i])
+    start = state[i, START]
+    for d in range(4):
+        other = neighbours[cell, d]
+        if other == prev:
+            nb_codes[i, d] = prev_code
+        else:
+            nb_codes[i, d] = _cell_code(key, other, start, road_inner, road_limits, road_unless)
+    _write_roads(obs, i, roads_off, n_road, nb_codes[i], road_bits)
+    obs[i, n_vehicle] = np.float32(SPEED_STEP * level / MAX_SPEED)
+    obs[i, pos_off] = np.float32((cell // SIZE) / (SIZE - 1))
+    obs[i, pos_off + 1] = np.float32((cell % SIZE) / (SIZE - 1))
+    return reward, terminated, truncated, mask
+
+
+@nb.njit(cache=True)
+def reset_one(
+    seed_key, episode, seed_keys, episodes, state, visited, trail, nb_codes, obs,
+    road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
+    start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
+):
+    """Start episode ``episode`` of ``seed_key`` in env 0; returns the episode key."""
+    seed_keys[0] = seed_key
+    episodes[0] = episode
+    reset_env(
+        0, seed_keys, episodes, state, visited, trail, nb_codes, obs,
+        road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
+        start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
+    )
+    return episode_key_of(seed_key, episode)
+
+
+@nb.njit(cache=True)
+def step_one(
+    a, seed_keys, episodes, state, visited, trail, nb_codes, obs, verdict_id, id_masks,
+    road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
+    start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
+):
+    """Step env 0 (no autoreset); returns (reward, terminated, truncated, label mask)."""
+    return step_env(
+        0, a, seed_keys, episodes, state, visited, trail, nb_codes, obs, verdict_id, id_masks,
+        road_inner, road_limits, road_unless, road_bits, neighbours, n_road, n_vehicle,
+        roads_off, map_off, pos_off,
+    )
+
+
 @nb.njit(cache=True)
 def step_all(
     actions, same_step, seed_keys, episodes, state, visited, trail, nb_codes, obs,
@@ -198,10 +347,9 @@ def step_all(
 ):
     """Step every env once (actions already validated).
 
-    ``verdict_id[combo, speed level]`` is -1 when legal, else the compact explanation id
-    whose label mask is ``id_masks[id]``. With ``same_step`` a finished env's last
-    observation goes to ``final_obs`` and it resets at once; otherwise it is flagged in
-    ``needs_reset`` and resets at its next step (which then ignores its action).
+    With ``same_step`` a finished env's last observation goes to ``final_obs`` and it resets
+    at once; otherwise it is flagged in ``needs_reset`` and resets at its next step (which
+    then ignores its action).
     """
     n_obs = obs.shape[1]
     for i in range(actions.shape[0]):
@@ -210,9 +358,9 @@ def step_all(
             episodes[i] += 1
             reset_env(
                 i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-                road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
-    start_inner, road_bits, neighbours,
-                n_road, n_vehicle, roads_off, map_off, pos_off,
+                road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits,
+                vehicle_unless, start_inner, road_bits, neighbours, n_road, n_vehicle,
+                roads_off, map_off, pos_off,
             )
             rewards[i] = 0.0
             terminated[i] = False
@@ -220,54 +368,12 @@ def step_all(
             masks[i] = 0
             has_explanation[i] = False
             continue
-        a = actions[i]
-        direction = a // N_SPEEDS
-        level = a % N_SPEEDS
-        prev = state[i, 0]
-        cell = neighbours[prev, direction]
-        code = nb_codes[i, direction]
-        v = verdict_id[code | state[i, 4], level]
-        obs[i, map_off + 2 * prev + 1] = 0.0
-        steps = state[i, 2] + 1
-        state[i, 0] = cell
-        state[i, 1] = level
-        state[i, 2] = steps
-        if v >= 0:
-            rewards[i] = -1.0
-            terminated[i] = True
-            masks[i] = id_masks[v]
-        elif visited[i, cell]:
-            rewards[i] = 0.0
-            terminated[i] = False
-            masks[i] = 2
-        else:
-            rewards[i] = (SPEED_STEP * level + 1) / MAX_SPEED
-            terminated[i] = False
-            masks[i] = 1
+        rewards[i], terminated[i], truncated[i], masks[i] = step_env(
+            i, actions[i], seed_keys, episodes, state, visited, trail, nb_codes, obs,
+            verdict_id, id_masks, road_inner, road_limits, road_unless, road_bits, neighbours,
+            n_road, n_vehicle, roads_off, map_off, pos_off,
+        )
         has_explanation[i] = True
-        if not visited[i, cell]:
-            visited[i, cell] = True
-            trail[i, state[i, 3]] = cell
-            state[i, 3] += 1
-            obs[i, map_off + 2 * cell] = 1.0
-        obs[i, map_off + 2 * cell + 1] = 1.0
-        truncated[i] = (not terminated[i]) and steps >= MAX_STEPS
-
-        prev_code = state[i, 5]
-        state[i, 5] = code
-        key = episode_key_of(seed_keys[i], episodes[i])
-        start = state[i, 6]
-        for d in range(4):
-            other = neighbours[cell, d]
-            if other == prev:
-                nb_codes[i, d] = prev_code
-            else:
-                nb_codes[i, d] = _cell_code(key, other, start, road_inner, road_limits, road_unless)
-        _write_roads(obs, i, roads_off, n_road, nb_codes[i], road_bits)
-        obs[i, n_vehicle] = np.float32(SPEED_STEP * level / MAX_SPEED)
-        obs[i, pos_off] = np.float32((cell // SIZE) / (SIZE - 1))
-        obs[i, pos_off + 1] = np.float32((cell % SIZE) / (SIZE - 1))
-
         if terminated[i] or truncated[i]:
             if same_step:
                 for k in range(n_obs):

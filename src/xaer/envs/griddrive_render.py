@@ -3,15 +3,13 @@ legal speed range of every cell, visited cells and the vehicle."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Hashable
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from xaer.cultures import Culture
-
-if TYPE_CHECKING:
-    from xaer.envs.griddrive import GridDriveEnv
+from xaer.envs.griddrive_layout import N_SPEEDS, SIZE, SPEED_STEP
 
 CELL = 40
 FOOTER = 18
@@ -40,8 +38,6 @@ class _Tables:
     """What a frame needs about one vehicle: legality and speed range per road code."""
 
     def __init__(self, culture: Culture, vehicle_code: int) -> None:
-        from xaer.envs.griddrive import N_SPEEDS, SPEED_STEP
-
         self.lowest, self.highest = speed_limit_table(culture, vehicle_code)
         compiled = culture.compiled
         combos = np.arange(1 << compiled.n_road) | (vehicle_code << compiled.n_road)
@@ -65,42 +61,49 @@ def _draw_cell(
     draw.text((left + CELL / 2, top + CELL - 9), label, fill=ink, font=font, anchor="mm")
 
 
-def render_frame(env: GridDriveEnv) -> np.ndarray:
-    """The current state of a GridDrive env as an RGB array (H, W, 3) uint8.
+class GridDriveRenderer:
+    """Draws the frames of one GridDrive env, keeping the map layer of the current episode,
+    so a frame redraws only the visited cells and the vehicle."""
 
-    Rows of the picture are y (north up), columns x. A cell is green when some action
-    speed is legal on it for this vehicle, dark red when none is; its text is the legal
-    speed range ``min-max`` (``Culture.speed_limits``, ``x`` when impassable); visited
-    cells are tinted blue; the vehicle is a yellow disc. The map layer is drawn once per
-    episode and reused, so a frame redraws only the visited cells.
-    """
-    from xaer.envs.griddrive import SIZE
+    def __init__(self, culture: Culture) -> None:
+        self.culture = culture
+        self._cache: tuple[Hashable, Image.Image, _Tables] | None = None
 
-    font = ImageFont.load_default()
-    codes = env.road_codes()
-    token = (env._seed_key, env.episode, env._vehicle_code)
-    cache = env.__dict__.get("_render_cache")
-    if cache is None or cache[0] != token:
-        tables = _Tables(env.culture, env._vehicle_code)
-        base = Image.new("RGB", (SIZE * CELL, SIZE * CELL + FOOTER), (255, 255, 255))
-        draw = ImageDraw.Draw(base)
-        for x in range(SIZE):
-            for y in range(SIZE):
-                _draw_cell(draw, font, x, y, int(codes[x * SIZE + y]), False, tables, SIZE)
-        cache = (token, base, tables)
-        env.__dict__["_render_cache"] = cache
-    _, base, tables = cache
-    image = base.copy()
-    draw = ImageDraw.Draw(image)
-    for x, y in np.argwhere(env.visited).tolist():
-        _draw_cell(draw, font, x, y, int(codes[x * SIZE + y]), True, tables, SIZE)
-    vx, vy = env.position
-    cx, cy = vx * CELL + CELL / 2, (SIZE - 1 - vy) * CELL + CELL / 2 - 5
-    r = CELL / 4
-    draw.ellipse((cx - r, cy - r, cx + r, cy + r), fill=VEHICLE, outline=(0, 0, 0), width=2)
-    footer = (
-        f"{env.culture.name}  step {env.steps}  speed {env.speed}  "
-        f"visited {int(env.visited.sum())}"
-    )
-    draw.text((4, SIZE * CELL + 3), footer, fill=TEXT, font=font)
-    return np.asarray(image, dtype=np.uint8)
+    def frame(
+        self, episode: Hashable, road_codes: np.ndarray, vehicle_code: int,
+        visited: np.ndarray, position: tuple[int, int], steps: int, speed: int,
+    ) -> np.ndarray:
+        """The state of an episode as an RGB array (H, W, 3) uint8.
+
+        ``episode`` identifies the episode (its map layer is drawn once); ``road_codes`` are
+        the packed road properties of every cell (``x * 15 + y``) and ``visited`` the 15x15
+        ``[x, y]`` visited cells. Rows of the picture are y (north up), columns x. A cell is
+        green when some action speed is legal on it for this vehicle, dark red when none is;
+        its text is the legal speed range ``min-max`` (``Culture.speed_limits``, ``x`` when
+        impassable); visited cells are tinted blue; the vehicle is a yellow disc.
+        """
+        font = ImageFont.load_default()
+        token = (episode, vehicle_code)
+        if self._cache is None or self._cache[0] != token:
+            tables = _Tables(self.culture, vehicle_code)
+            base = Image.new("RGB", (SIZE * CELL, SIZE * CELL + FOOTER), (255, 255, 255))
+            draw = ImageDraw.Draw(base)
+            for x in range(SIZE):
+                for y in range(SIZE):
+                    code = int(road_codes[x * SIZE + y])
+                    _draw_cell(draw, font, x, y, code, False, tables, SIZE)
+            self._cache = (token, base, tables)
+        _, base, tables = self._cache
+        image = base.copy()
+        draw = ImageDraw.Draw(image)
+        for x, y in np.argwhere(visited).tolist():
+            _draw_cell(draw, font, x, y, int(road_codes[x * SIZE + y]), True, tables, SIZE)
+        vx, vy = position
+        cx, cy = vx * CELL + CELL / 2, (SIZE - 1 - vy) * CELL + CELL / 2 - 5
+        r = CELL / 4
+        draw.ellipse((cx - r, cy - r, cx + r, cy + r), fill=VEHICLE, outline=(0, 0, 0), width=2)
+        footer = (
+            f"{self.culture.name}  step {steps}  speed {speed}  visited {int(visited.sum())}"
+        )
+        draw.text((4, SIZE * CELL + 3), footer, fill=TEXT, font=font)
+        return np.asarray(image, dtype=np.uint8)

@@ -22,18 +22,9 @@ from xaer.envs.episodes import (
     start_episodes,
     step_outputs,
 )
-from xaer.envs.griddrive import (
-    N_ACTIONS,
-    N_CELLS,
-    N_DIRECTIONS,
-    OBS_MODES,
-    SIZE,
-    GridDriveEnv,
-    explanation_labels,
-)
-from xaer.envs.labels import MAX_LABELS, ticket_label
-
-N_STATE = 7
+from xaer.envs.griddrive import GridDriveEnv
+from xaer.envs.griddrive_layout import N_ACTIONS, N_DIRECTIONS, OBS_MODES, SIZE
+from xaer.envs.labels import MAX_LABELS
 
 
 class GridDriveVectorEnv(VectorEnv):
@@ -78,7 +69,7 @@ class GridDriveVectorEnv(VectorEnv):
         self.copy = bool(copy)
         self.metadata = {"autoreset_mode": autoreset_mode}
         single = GridDriveEnv(self.culture, obs_mode=obs_mode)
-        self.explanation_labels: tuple[str, ...] = explanation_labels(self.culture)
+        self.explanation_labels: tuple[str, ...] = single.explanation_labels
         if len(self.explanation_labels) > MAX_LABELS:
             raise ValueError(f"culture {self.culture.name!r} has more than {MAX_LABELS} labels")
         self.layout = single.layout
@@ -87,43 +78,17 @@ class GridDriveVectorEnv(VectorEnv):
         self.single_action_space = single.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._build_tables()
+        self._build_tables(single.tables)
         self._allocate()
 
-    def _build_tables(self) -> None:
-        compiled = self.culture.compiled
-        levels = compiled.speed_intervals(k.SPEED_STEP * np.arange(k.N_SPEEDS))
-        ok = compiled.ok[:, levels]
-        self._verdict_id = np.where(ok, -1, compiled.explanation_id[:, levels]).astype(np.int32)
-        bit = {label: i for i, label in enumerate(self.explanation_labels)}
-        labels = [tuple(ticket_label(a) for a in e) for e in compiled.explanations]
-        self._id_masks = np.array(
-            [sum(1 << bit[x] for x in e) if set(e) <= bit.keys() else 0 for e in labels],
-            dtype=np.uint64,
-        )
-        self._draw = k.DrawTables(
-            *self.culture.road_draw_tables, *self.culture.vehicle_draw_tables
-        ).arrays()
-        self._road_bits = (
-            (np.arange(1 << self.n_road)[:, None] >> np.arange(self.n_road)) & 1
-        ).astype(np.float32)
-        self._neighbours = k.neighbour_table()
-        lay = self.layout
-        self._offsets = (
-            self.n_road, self.n_vehicle, lay["roads"].start, lay["map"].start,
-            lay["position"].start,
-        )
+    def _build_tables(self, t: k.GridDriveTables) -> None:
+        self._verdict_id, self._id_masks, self._draw = t.verdict_id, t.id_masks, t.draw
+        self._road_bits, self._neighbours, self._offsets = t.road_bits, t.neighbours, t.offsets
 
     def _allocate(self) -> None:
         n = self.num_envs
-        size = self.layout["position"].stop
-        self._seed_keys = np.zeros(n, dtype=np.uint64)
-        self._episodes = np.zeros(n, dtype=np.int64)
-        self._state = np.zeros((n, N_STATE), dtype=np.int64)
-        self._visited = np.zeros((n, N_CELLS), dtype=np.bool_)
-        self._trail = np.zeros((n, k.MAX_STEPS + 1), dtype=np.int64)
-        self._nb_codes = np.zeros((n, N_DIRECTIONS), dtype=np.int64)
-        self._obs = np.zeros((n, size), dtype=np.float32)
+        (self._seed_keys, self._episodes, self._state, self._visited, self._trail,
+         self._nb_codes, self._obs) = k.GridDriveState(n, self.layout["position"].stop).arrays()
         self._needs_reset = np.zeros(n, dtype=np.bool_)
         self._started = False
 
