@@ -1,0 +1,216 @@
+"""One-way imports: the modules of ``xaer`` form layers, and a module imports only from its
+own layer or below, with no import cycles.
+
+Layers, lowest first:
+
+0. ``xaer.rng``, ``xaer.cultures``: randomness and rulesets, no environment.
+1. ``xaer.envs`` and the ``xaer`` package itself (whose ``__init__`` imports ``xaer.envs`` to
+   register the task ids).
+2. ``xaer.replay``, ``xaer.agents``, ``xaer.wrappers`` and ``xaer.explainers``: replay and
+   learning, and the wrappers that attach labels to other libraries' environments
+   (``wrappers`` imports ``xaer.envs.labels``; ``explainers`` imports ``wrappers``).
+3. ``xaer.experiments`` and ``xaer.integrations`` (``integrations.sb3`` builds on
+   ``xaer.replay``): runs, scoring, bridges to other libraries.
+4. ``xaer.bench``, ``xaer.cli``, ``xaer.__main__``: benchmarks and the command line.
+
+Every import counts, at the top of a module or inside a function (imported on demand is
+still a dependency). Imports under ``if TYPE_CHECKING:`` count for the layers (a module does
+not name a higher layer's types either) but not for cycles: they never run, and they are
+Python's way to annotate with a type of a module that imports this one (as
+``cultures.compiled`` names ``cultures.culture.Culture``). Importing a module runs its
+parent packages' ``__init__`` first; that is not counted as an import of the parent.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("xaer.rng", "xaer.cultures"),
+    ("xaer", "xaer.envs"),
+    ("xaer.replay", "xaer.agents", "xaer.wrappers", "xaer.explainers"),
+    ("xaer.experiments", "xaer.integrations"),
+    ("xaer.bench", "xaer.cli", "xaer.__main__"),
+)
+
+# Known import cycles (importer, imported) left to their owners, each of whose edges is
+# skipped by the cycle check. Remove an entry when its cycle is broken: the test fails
+# while an entry names an import that no longer exists.
+ALLOWED_CYCLE_EDGES: frozenset[tuple[str, str]] = frozenset({
+    # grid imports ray_backend on demand (--backend ray), ray_backend imports grid.run_one
+    ("xaer.experiments.ray_backend", "xaer.experiments.grid"),
+    # table imports stats on demand (--ci), stats imports table's formatting at the top
+    ("xaer.experiments.table", "xaer.experiments.stats"),
+})
+
+
+def _modules() -> dict[str, tuple[Path, bool]]:
+    """Dotted name -> (file, is a package ``__init__``) of every module under src/xaer."""
+    modules = {}
+    for path in sorted((SRC / "xaer").rglob("*.py")):
+        parts = list(path.relative_to(SRC).with_suffix("").parts)
+        is_package = parts[-1] == "__init__"
+        if is_package:
+            parts.pop()
+        modules[".".join(parts)] = (path, is_package)
+    return modules
+
+
+MODULES = _modules()
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def _imports(tree: ast.AST, package: str) -> list[tuple[str, bool]]:
+    """(imported dotted name, only under ``if TYPE_CHECKING:``) of every import in ``tree``;
+    ``from a import b`` gives ``a.b`` when that is a module, else ``a``."""
+    found: list[tuple[str, bool]] = []
+
+    def visit(node: ast.AST, typing_only: bool) -> None:
+        if isinstance(node, ast.If) and _is_type_checking(node.test):
+            for child in node.body:
+                visit(child, True)
+            for child in node.orelse:
+                visit(child, typing_only)
+            return
+        if isinstance(node, ast.Import):
+            found.extend((alias.name, typing_only) for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module or ""
+            for alias in node.names:
+                full = f"{name}.{alias.name}"
+                found.append((full if full in MODULES else name, typing_only))
+        for child in ast.iter_child_nodes(node):
+            visit(child, typing_only)
+
+    visit(tree, False)
+    return found
+
+
+def _owner(name: str) -> str | None:
+    """The module of ``MODULES`` an imported name runs (its longest known prefix)."""
+    while name and name not in MODULES:
+        name = name.rpartition(".")[0]
+    return name or None
+
+
+def _graph() -> dict[str, dict[str, bool]]:
+    """importer -> {imported module: only for type checking} over xaer's own modules."""
+    graph: dict[str, dict[str, bool]] = {}
+    for module, (path, is_package) in MODULES.items():
+        package = module if is_package else module.rpartition(".")[0]
+        edges: dict[str, bool] = {}
+        for name, typing_only in _imports(ast.parse(path.read_text()), package):
+            if name.split(".")[0] != "xaer":
+                continue
+            target = _owner(name)
+            if target is not None and target != module:
+                edges[target] = edges.get(target, True) and typing_only
+        graph[module] = edges
+    return graph
+
+
+GRAPH = _graph()
+
+
+def layer_of(module: str) -> int:
+    """The layer of a module: that of the longest layer entry it is, or is inside of."""
+    best, best_len = -1, -1
+    for level, names in enumerate(LAYERS):
+        for name in names:
+            inside = module == name or (name != "xaer" and module.startswith(name + "."))
+            if inside and len(name) > best_len:
+                best, best_len = level, len(name)
+    return best
+
+
+def test_the_import_graph_is_found() -> None:
+    # guards the parser: a few imports that must be seen, top-level, lazy and typing-only
+    assert "xaer.envs.griddrive_kernels" in GRAPH["xaer.envs.griddrive"]
+    assert "xaer.envs.policies" in GRAPH["xaer.envs.recording"]
+    assert GRAPH["xaer.cultures.compiled"]["xaer.cultures.culture"] is True
+    assert GRAPH["xaer.experiments.grid"]["xaer.experiments.ray_backend"] is False
+    assert "xaer.wrappers" in GRAPH["xaer.explainers"]
+
+
+def test_every_module_has_a_layer() -> None:
+    missing = sorted(m for m in MODULES if layer_of(m) < 0)
+    assert not missing, f"place these modules in LAYERS: {missing}"
+
+
+def test_no_module_imports_from_a_higher_layer() -> None:
+    upward = [
+        f"{module} (layer {layer_of(module)}) imports {target} (layer {layer_of(target)})"
+        for module, edges in GRAPH.items()
+        for target in edges
+        if layer_of(target) > layer_of(module)
+    ]
+    assert not upward, "\n".join(upward)
+
+
+def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+
+    def connect(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(edges.get(v, ())):
+            if w not in index:
+                connect(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(edges):
+        if v not in index:
+            connect(v)
+    return found
+
+
+def test_no_import_cycles() -> None:
+    runtime = {
+        module: {t for t, typing_only in targets.items()
+                 if not typing_only and (module, t) not in ALLOWED_CYCLE_EDGES}
+        for module, targets in GRAPH.items()
+    }
+    assert not _cycles(runtime), _cycles(runtime)
+
+
+@pytest.mark.parametrize("edge", sorted(ALLOWED_CYCLE_EDGES))
+def test_allowed_cycle_edges_still_exist(edge: tuple[str, str]) -> None:
+    importer, imported = edge
+    assert GRAPH[importer].get(imported) is False, f"{edge} is gone: remove it from the list"
+
+
+def test_the_cycle_finder_finds_cycles() -> None:
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
