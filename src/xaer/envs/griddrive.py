@@ -106,7 +106,7 @@ class GridDriveEnv(gym.Env):
         self._state = K.GridDriveState(1, t.obs_size)
         self._arrays = self._state.arrays()
         self._obs = self._state.obs[0]
-        self._visited = self._state.visited[0].reshape(SIZE, SIZE)  # a view of the kernel's
+        self._visited = self._state.visited[0].reshape(SIZE, SIZE)  # live view of the row
         self._visited.flags.writeable = False
         self._reset_args = (*t.draw, t.road_bits, t.neighbours, *t.offsets)
         self._step_args = (t.verdict_id, t.id_masks, *self._reset_args)
