@@ -11,7 +11,7 @@ from collections.abc import Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "explain": ("xaer.experiments.explain", "roll out random and rule-aware policies per task"),
     "render": ("xaer.envs.recording", "save an episode of a task as a GIF or PNG frames"),
-    "train": ("xaer.experiments.train", "train one agent on one task (or resume a run)"),
+    "train": ("xaer.experiments.train_cli", "train one agent on one task (or resume a run)"),
     "score": ("xaer.experiments.scoring", "score runs with the paper's protocol"),
     "table": ("xaer.experiments.table", "print the Table I layout for a folder of runs"),
     "plot": ("xaer.experiments.plot", "plot learning curves for a folder of runs"),

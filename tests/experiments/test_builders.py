@@ -4,7 +4,8 @@ import pytest
 
 from xaer.experiments import runs
 from xaer.experiments.config import ConfigError, TrainConfig
-from xaer.experiments.train import main, resume, train
+from xaer.experiments.train import resume, train
+from xaer.experiments.train_cli import main
 from xaer.replay import PrioritizedReplayBuffer
 
 from .test_train import cartpole

@@ -3,7 +3,7 @@
 import pytest
 
 from xaer.experiments.config import ConfigError, TrainConfig, variant_name
-from xaer.experiments.train import build_parser, config_from_args
+from xaer.experiments.train_cli import build_parser, config_from_args
 
 AGENT_DEFAULTS = {"learning_rate": 5e-4, "gamma": 0.99, "batch_size": 256, "dueling": True}
 

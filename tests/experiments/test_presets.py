@@ -10,7 +10,8 @@ from xaer.agents import DEFAULTS
 from xaer.experiments import builders, runs
 from xaer.experiments import train as train_module
 from xaer.experiments.config import ConfigError, TrainConfig
-from xaer.experiments.train import main, resume, train
+from xaer.experiments.train import resume, train
+from xaer.experiments.train_cli import main
 
 PAPER_TOP = {"num_envs": 1, "eviction": "reference", "how_mean": "decay",
              "timeouts": "terminal"}

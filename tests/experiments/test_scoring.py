@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from xaer import cli
-from xaer.experiments import plot, scoring, table
+from xaer.experiments import cells, plot, scoring, table
 from xaer.experiments.results import find_runs, load_run
 from xaer.experiments.scoring import score_returns, score_runs
 
@@ -87,8 +87,8 @@ def test_pooled_seeds_and_table(tmp_path: Path, capsys):
 
 
 def test_task_titles():
-    assert table.task_title("dqn", "xaer/GridDrive-Easy-v0") == "DQN Grid Easy"
-    title = table.task_title("td3", "xaer/GraphDrive-Medium-Sparse-v0")
+    assert cells.task_title("dqn", "xaer/GridDrive-Easy-v0") == "DQN Grid Easy"
+    title = cells.task_title("td3", "xaer/GraphDrive-Medium-Sparse-v0")
     assert title == "TD3 Graph Medium (sparse)"
 
 

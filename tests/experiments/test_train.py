@@ -10,14 +10,8 @@ import pytest
 
 from xaer.experiments import runs
 from xaer.experiments.config import FIELD_HELP, ConfigError, TrainConfig
-from xaer.experiments.train import (
-    TrainError,
-    build_parser,
-    denormals_flushed,
-    main,
-    resume,
-    train,
-)
+from xaer.experiments.train import TrainError, denormals_flushed, resume, train
+from xaer.experiments.train_cli import build_parser, main
 
 SMALL = {"hidden_sizes": [32, 32]}
 

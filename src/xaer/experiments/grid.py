@@ -14,12 +14,11 @@ import argparse
 import concurrent.futures as futures
 import multiprocessing
 import os
-import shutil
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from xaer.experiments import runs
 from xaer.experiments.config import (
@@ -29,9 +28,7 @@ from xaer.experiments.config import (
     TrainConfig,
     parse_key_value,
 )
-
-if TYPE_CHECKING:
-    from xaer.experiments.train import Callback
+from xaer.experiments.train import run_one
 
 BACKENDS = ("local", "ray")
 # The ray backend's own options (None when not given) and their defaults.
@@ -86,30 +83,6 @@ def plan(tasks: Sequence[str], algos: Sequence[str] | str, variants: Sequence[st
         raise ConfigError("the grid names the same run twice; remove duplicate tasks, "
                           "algorithms, variants or seeds")
     return out
-
-
-def run_one(config: TrainConfig, run_dir: Path, callback: Callback | None = None) -> str:
-    """Bring one run to completion: skip it if complete, resume it, or start it afresh.
-
-    ``callback`` as for ``train``: returning True stops the run with a checkpoint (the Ray
-    backend's stop request).
-    """
-    from xaer.experiments.train import resume, train
-
-    if runs.is_complete(run_dir):
-        return "skipped (complete)"
-    if runs.has_checkpoint(run_dir):
-        resume(run_dir, callback=callback)
-        how = "resumed"
-    else:
-        if run_dir.exists():  # started but stopped before its first checkpoint
-            shutil.rmtree(run_dir)
-        train(config, run_dir, callback=callback)
-        how = "trained"
-    status = runs.read_status(run_dir)
-    if status["complete"]:
-        return f"{how}, complete"
-    return f"{how}, stopped at step {status['steps_done']}"
 
 
 def _worker(config_dict: dict[str, Any], run_dir: str) -> str:

@@ -17,16 +17,16 @@ from typing import Any
 
 import numpy as np
 
-from xaer.experiments.results import BinStats, Result, RunCurve, load_results
-from xaer.experiments.scoring import bin_stats
-from xaer.experiments.summary import CURVE_BINS, ClusterShares, read_cluster_shares
-from xaer.experiments.table import (
+from xaer.experiments.cells import (
     LABEL_AUTO,
     cell_title,
     group_runs,
     ordered_cells,
     ordered_tasks,
 )
+from xaer.experiments.results import BinStats, Result, RunCurve, load_results
+from xaer.experiments.scoring import bin_stats
+from xaer.experiments.summary import CURVE_BINS, ClusterShares, read_cluster_shares
 
 TOP_CLUSTERS = 7  # clusters drawn by name; the rest are stacked as "other"
 OTHER = "other"

@@ -1,6 +1,6 @@
 """``xaer grid --backend ray``: every cell of a grid as one Ray Tune trial.
 
-Each trial runs :func:`xaer.experiments.grid.run_one` on its run folder (an absolute path
+Each trial runs :func:`xaer.experiments.train.run_one` on its run folder (an absolute path
 under ``--root``, which several nodes must share), so a complete run is skipped, a
 checkpointed one resumed and a new one trained, exactly as with the local process pool. A
 trial whose worker dies is restarted by Tune (``retries`` times) and resumes from the run's
@@ -140,8 +140,7 @@ def _trial(params: dict[str, Any], stop_flag: Any) -> None:
 
     from xaer.experiments import runs
     from xaer.experiments.config import TrainConfig
-    from xaer.experiments.grid import run_one
-    from xaer.experiments.train import TrainError
+    from xaer.experiments.train import TrainError, run_one
 
     run_dir = Path(params["cell"]["run_dir"])
     poll = _StopPoll(stop_flag)

@@ -39,6 +39,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from xaer.experiments.cells import (
+    LABEL_AUTO,
+    Cell,
+    arm_label,
+    flat_config,
+    group_runs,
+    ordered_cells,
+    ordered_tasks,
+)
 from xaer.experiments.results import BinStats, Result
 from xaer.experiments.scoring import (
     REGIONS,
@@ -48,15 +57,6 @@ from xaer.experiments.scoring import (
     best_region,
     pooled_region_stats,
     result_region_stats,
-)
-from xaer.experiments.table import (
-    LABEL_AUTO,
-    Cell,
-    arm_label,
-    flat_config,
-    group_runs,
-    ordered_cells,
-    ordered_tasks,
 )
 
 BASELINE = "baseline"

@@ -10,7 +10,7 @@ This module starts and resumes runs; the work is split by job:
 * ``env_state``: a vector env's state as arrays, so that checkpoints hold no code;
 * ``sinks``: episodes.csv, clusters.csv, metrics.csv, TensorBoard, the progress bar;
 * ``runs``: the run folder's files and the checkpoint file format;
-* ``train_cli``: the ``xaer train`` command line.
+* ``train_cli``: the ``xaer train`` command line (it imports this module, not the reverse).
 
 Python API::
 
@@ -23,6 +23,7 @@ Python API::
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -43,13 +44,12 @@ from xaer.experiments.loop import (
     seed_everything,
 )
 from xaer.experiments.sinks import RunLogs
-from xaer.experiments.train_cli import build_parser, config_from_args, main
 from xaer.experiments.vector_envs import explanation_labels, make_envs
 
 __all__ = [
-    "RECENT_EPISODES", "Callback", "TrainError", "build_parser", "config_from_args",
-    "denormals_flushed", "explanation_labels", "flush_denormals", "main", "make_buffer",
-    "make_envs", "pick_algo", "resume", "run_name", "train",
+    "RECENT_EPISODES", "Callback", "TrainError", "denormals_flushed", "explanation_labels",
+    "flush_denormals", "make_buffer", "make_envs", "pick_algo", "resume", "run_name",
+    "run_one", "train",
 ]
 
 
@@ -151,3 +151,26 @@ def run_name(config: TrainConfig) -> str:
     resolved = config.with_variant()
     task = resolved.env_id.split("/")[-1]
     return f"{task}__{resolved.algo or 'auto'}__{resolved.variant}__seed{resolved.seed}"
+
+
+def run_one(config: TrainConfig, run_dir: Path, callback: Callback | None = None) -> str:
+    """Bring one run to completion: skip it if complete, resume it, or start it afresh (what
+    each cell of ``xaer grid`` runs, on either backend).
+
+    ``callback`` as for ``train``: returning True stops the run with a checkpoint (the Ray
+    backend's stop request).
+    """
+    if runs.is_complete(run_dir):
+        return "skipped (complete)"
+    if runs.has_checkpoint(run_dir):
+        resume(run_dir, callback=callback)
+        how = "resumed"
+    else:
+        if run_dir.exists():  # started but stopped before its first checkpoint
+            shutil.rmtree(run_dir)
+        train(config, run_dir, callback=callback)
+        how = "trained"
+    status = runs.read_status(run_dir)
+    if status["complete"]:
+        return f"{how}, complete"
+    return f"{how}, stopped at step {status['steps_done']}"
