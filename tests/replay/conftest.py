@@ -29,8 +29,13 @@ def spec_bounds(n, c, xi):
 def check_invariants(buf):
     """Assert every structural invariant of a prioritised/XAER buffer."""
     n_slots = buf.capacity
-    size, cap, off, head = buf._size, buf._cap, buf._off, buf._head
-    arena = buf._pos_slot.shape[0]
+    state = buf._state
+    ctr = state.counters[0]
+    clusters = state.clusters
+    slot_cluster, slot_pos = state.slots["cluster"], state.slots["position"]
+    size, cap, off, head = (clusters[k] for k in ("size", "positions", "offset", "head"))
+    pos_slot = state.position_slot
+    arena = pos_slot.shape[0]
     regions = sorted((int(off[c]), int(cap[c])) for c in range(size.shape[0]) if cap[c] > 0)
     for (o1, c1), (o2, _) in zip(regions, regions[1:], strict=False):
         assert o1 + c1 <= o2, "cluster regions overlap"
@@ -43,7 +48,7 @@ def check_invariants(buf):
         if cp == 0:
             continue
         base = 2 * o
-        st, mt = buf._sum_t, buf._min_t
+        st, mt = state.sum_tree, state.min_tree
         ring = [(h + k) % cp for k in range(n)]
         if buf.drop == "lowest_priority":
             assert ring == list(range(n)), "lowest-priority rings stay packed"
@@ -51,15 +56,15 @@ def check_invariants(buf):
         for k in range(cp):
             leaf, mn = st[base + cp + k], mt[base + cp + k]
             if k in ring:
-                slot = int(buf._pos_slot[o + k])
+                slot = int(pos_slot[o + k])
                 assert leaf > 0 and mn == leaf
-                assert buf._slot_cluster[slot] == c and buf._slot_pos[slot] == k
+                assert slot_cluster[slot] == c and slot_pos[slot] == k
                 assert buf._stamp[slot] >= 0 and slot not in seen
                 seen.add(slot)
             else:
                 assert leaf == 0.0 and mn == np.inf
         for k in ring:
-            stamps.append(int(buf._stamp[buf._pos_slot[o + k]]))
+            stamps.append(int(buf._stamp[pos_slot[o + k]]))
         if buf.drop == "oldest":
             assert stamps == sorted(stamps), "ring not in insertion order"
         for j in range(1, cp):
@@ -67,18 +72,21 @@ def check_invariants(buf):
             assert mt[base + j] == min(mt[base + 2 * j], mt[base + 2 * j + 1])
         total += n
     assert total == len(buf) == len(seen)
-    words = int(buf._ctr[5])
-    n_sum = buf._free.shape[0] - words
-    bits = np.unpackbits(buf._free[n_sum:].view(np.uint8), bitorder="little").astype(bool)
-    summary = np.unpackbits(buf._free[:n_sum].view(np.uint8), bitorder="little").astype(bool)
+    assert state.stamp is buf._stamp
+    free_bits = state.free_bits
+    words = int(ctr["free_words"])
+    n_sum = free_bits.shape[0] - words
+    bits = np.unpackbits(free_bits[n_sum:].view(np.uint8), bitorder="little").astype(bool)
+    summary = np.unpackbits(free_bits[:n_sum].view(np.uint8), bitorder="little").astype(bool)
     free = np.nonzero(bits)[0]
-    assert int(buf._ctr[1]) == len(free) and len(free) + total == n_slots
+    assert int(ctr["free_count"]) == len(free) and len(free) + total == n_slots
     assert set(free.tolist()) == set(np.nonzero(buf._stamp < 0)[0].tolist())
-    assert (summary[:words] == (buf._free[n_sum:] != 0)).all() and not summary[words:].any()
-    assert buf._ctr[3] == int((size > 0).sum())
+    assert (summary[:words] == (free_bits[n_sum:] != 0)).all() and not summary[words:].any()
+    assert ctr["nonempty"] == int((size > 0).sum())
     if buf.scheme != "none" and buf.eviction == "reference":
         stats = buf.cluster_stats()
-        assert (stats["S_min"], stats["S_max"]) == (int(buf._ctr[6]), int(buf._ctr[7]))
+        assert (stats["S_min"], stats["S_max"]) == (int(ctr["reference_s_min"]),
+                                                    int(ctr["reference_s_max"]))
     elif buf.scheme != "none":
         s_min, s_max = spec_bounds(n_slots, int((size > 0).sum()), buf.xi)
         assert size.max(initial=0) <= s_max

@@ -24,9 +24,9 @@ def test_cluster_sizes_stay_within_bounds(h, xi, drop):
     for step in range(60):
         b = int(rng.integers(1, 9))
         labels = zipf_labels(rng, b)
-        before = buf._size.copy()
+        before = buf._state.clusters["size"].copy()
         buf.add(*h.transitions(rng, b), explanations=[(f"l{x}",) for x in labels])
-        size = buf._size
+        size = buf._state.clusters["size"]
         c = int((size > 0).sum())
         s_min, s_max = h.spec_bounds(n, c, xi)
         assert size.max() <= s_max

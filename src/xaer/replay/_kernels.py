@@ -1,27 +1,28 @@
-"""Compiled kernels of the prioritised buffers: per-cluster sum and min trees in one arena,
+"""Compiled kernels of the clustered engine: per-cluster sum and min trees in one arena,
 batched cluster-aware insertion with the S_min/S_max bounds, batched sampling with importance
-weights, and batched priority updates.
+weights, and batched priority updates. They take the engine's state, a ``ClusteredState``
+of named arrays (``_state.py``), and change it in place.
 
-Layout. Every cluster ``c`` owns ``cap[c]`` *positions* in a shared arena starting at
-``off[c]``: ``pos_slot[off[c] + k]`` is the storage slot held at position ``k``, and the
-cluster's sum and min trees live in ``sum_t``/``min_t`` at ``2 * off[c] + j`` for node
-``j`` in ``[1, 2 * cap[c])``, leaves at ``j = cap[c] + k``. The tree needs no power-of-two
-size: node ``j < cap`` has children ``2j`` and ``2j + 1``, so every leaf descends from the root
-and a root-to-leaf descent picks a leaf in proportion to its value. Positions form a FIFO ring
-(``head[c]``, ``size[c]``) so the oldest transition of a cluster sits at ``head[c]``; with the
-lowest-priority drop the ring stays packed at ``head = 0`` and removals fill the hole with the
-last position. Empty leaves hold 0 in the sum tree and +inf in the min tree.
+Layout. Every cluster ``c`` owns ``positions`` ring positions in a shared arena starting at
+its ``offset``: ``position_slot[offset + k]`` is the storage slot held at position ``k``, and
+the cluster's sum and min trees live in ``sum_tree``/``min_tree`` at ``2 * offset + j`` for
+node ``j`` in ``[1, 2 * positions)``, leaves at ``j = positions + k``. The tree needs no
+power-of-two size: node ``j < positions`` has children ``2j`` and ``2j + 1``, so every leaf
+descends from the root and a root-to-leaf descent picks a leaf in proportion to its value.
+Positions form a FIFO ring (``head``, ``size``) so the oldest transition of a cluster sits at
+``head``; with the lowest-priority drop the ring stays packed at ``head = 0`` and removals
+fill the hole with the last position. Empty leaves hold 0 in the sum tree and +inf in the
+min tree.
 
-Counters (``ctr``): the free-slot cursor, free slots, stored transitions, non-empty
-clusters, next stamp, words of the free bitset, and the (S_min, S_max) in force under the
-reference eviction rule (which recomputes them only when a cluster appears or empties).
 Free slots form a two-level bitset (summary words, then one bit per slot); an insertion
-takes the first free slot at or after the cursor, so insertions sweep the storage forward:
-the slots ahead of the cursor hold the oldest transitions, mostly evicted already, and the
-storage writes stay nearly sequential.
-Every stored slot carries the stamp (insertion number) of its transition, -1 when free; a
-sampled index is ``stamp * capacity + slot``, so an update whose stamp no longer matches
-refers to an evicted transition and is ignored.
+takes the first free slot at or after ``free_cursor``, so insertions sweep the storage
+forward: the slots ahead of the cursor hold the oldest transitions, mostly evicted already,
+and the storage writes stay nearly sequential. Every stored slot carries the stamp
+(insertion number) of its transition, -1 when free; a sampled index is
+``stamp * capacity + slot``, so an update whose stamp no longer matches refers to an evicted
+transition and is ignored. Under ``eviction="reference"`` the bounds in force are the
+counters ``reference_s_min``/``reference_s_max``, recomputed only when a cluster appears or
+empties.
 """
 
 from __future__ import annotations
@@ -32,12 +33,23 @@ import numba as nb
 import numpy as np
 from numba.cpython.unsafe.numbers import trailing_zeros
 
-FREE_HEAD, FREE_COUNT, TOTAL, NONEMPTY, NEXT_STAMP, FREE_WORDS, REF_SMIN, REF_SMAX = range(8)
-N_COUNTERS = 8
-CHOICE_MIN, CHOICE_MAX, CHOICE_RANDOM = 0, 1, 2
-DROP_OLDEST, DROP_LOWEST = 0, 1
-PRIO_SUM, PRIO_AVG, PRIO_WEIGHTED_AVG, PRIO_UNIFORM = 0, 1, 2, 3
+from xaer.replay._state import (
+    CHOICE_MAX,
+    CHOICE_MIN,
+    CHOICE_RANDOM,
+    DROP_OLDEST,
+    PRIO_AVG,
+    PRIO_SUM,
+    PRIO_WEIGHTED_AVG,
+    cluster_id,
+)
+
 INF = np.inf
+MIN_POSITIONS = 16
+"""Fewest positions a growing cluster gets; a cluster holding far fewer transitions than
+its positions (more than ``2 * size + SLACK``) is shrunk."""
+SLACK = 4 * MIN_POSITIONS
+UPDATE_OK, UPDATE_NOT_FINITE, UPDATE_NEGATIVE, UPDATE_NEVER_STORED = 0, 1, 2, 3
 _NO_INT = np.zeros(0, dtype=np.int64)
 
 
@@ -104,20 +116,20 @@ def _argmin(min_t, base, cap):
 @nb.njit(cache=True, inline="always")
 def _push_free(free, ctr, slot):
     """Mark ``slot`` free in the two-level bitset ``free`` (summary words first)."""
-    n_sum = free.shape[0] - ctr[FREE_WORDS]
+    n_sum = free.shape[0] - ctr.free_words
     w = slot >> 6
     free[n_sum + w] |= np.uint64(1) << np.uint64(slot & 63)
     free[w >> 6] |= np.uint64(1) << np.uint64(w & 63)
-    ctr[FREE_COUNT] += 1
+    ctr.free_count += 1
 
 
 @nb.njit(cache=True, inline="always")
 def _pop_free(free, ctr):
     """Take the first free slot at or after the cursor (wrapping), so that consecutive
     insertions sweep the storage forward."""
-    n_words = ctr[FREE_WORDS]
+    n_words = ctr.free_words
     n_sum = free.shape[0] - n_words
-    g = ctr[FREE_HEAD]
+    g = ctr.free_cursor
     w = g >> 6
     bits = free[n_sum + w] & ~((np.uint64(1) << np.uint64(g & 63)) - np.uint64(1))
     if bits == 0:
@@ -144,8 +156,8 @@ def _pop_free(free, ctr):
     free[n_sum + w] = word
     if word == 0:
         free[w >> 6] &= ~(np.uint64(1) << np.uint64(w & 63))
-    ctr[FREE_COUNT] -= 1
-    ctr[FREE_HEAD] = slot + 1 if slot + 1 < ctr[FREE_WORDS] * 64 else 0
+    ctr.free_count -= 1
+    ctr.free_cursor = slot + 1 if slot + 1 < ctr.free_words * 64 else 0
     return slot
 
 
@@ -160,62 +172,76 @@ def bounds(n_clusters, capacity, xi, bounded):
     return s_min, s_max
 
 
+@nb.njit(cache=True)
+def current_bounds(state, xi):
+    """The (S_min, S_max) in force: stored under the reference rule, else from the number of
+    non-empty clusters (PER: one cluster, unbounded)."""
+    rules = state.rules[0]
+    ctr = state.counters[0]
+    if rules.reference:
+        return ctr.reference_s_min, ctr.reference_s_max
+    return bounds(ctr.nonempty if rules.bounded else 1, rules.capacity, xi, rules.bounded)
+
+
 @nb.njit(cache=True, inline="always")
-def _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
-           slot_pos, free_stack, ctr, clear):
+def _evict(state, c, drop, clear):
     """Remove one transition of cluster ``c`` (its oldest, or its lowest-priority one).
     ``clear=False`` leaves the vacated leaf's value for the insertion that is about to
     overwrite that very position (the ring's next position, or the packed last one)."""
-    base = 2 * off[c]
-    cp = cap[c]
-    o = off[c]
+    cl = state.clusters[c]
+    o = cl.offset
+    base = 2 * o
+    cp = cl.positions
     if drop == DROP_OLDEST:
-        k = head[c]
-        slot = pos_slot[o + k]
+        k = cl.head
+        slot = state.position_slot[o + k]
         if clear:
-            _set_leaf(sum_t, min_t, base, cp, k, 0.0, INF)
-        head[c] = (k + 1) % cp
+            _set_leaf(state.sum_tree, state.min_tree, base, cp, k, 0.0, INF)
+        cl.head = (k + 1) % cp
     else:
-        k = _argmin(min_t, base, cp)
-        last = size[c] - 1
-        slot = pos_slot[o + k]
+        k = _argmin(state.min_tree, base, cp)
+        last = cl.size - 1
+        slot = state.position_slot[o + k]
         if k != last:
-            moved = pos_slot[o + last]
-            pos_slot[o + k] = moved
-            slot_pos[moved] = k
-            v = sum_t[base + cp + last]
-            _set_leaf(sum_t, min_t, base, cp, k, v, v)
+            moved = state.position_slot[o + last]
+            state.position_slot[o + k] = moved
+            state.slots[moved].position = k
+            v = state.sum_tree[base + cp + last]
+            _set_leaf(state.sum_tree, state.min_tree, base, cp, k, v, v)
         if clear:
-            _set_leaf(sum_t, min_t, base, cp, last, 0.0, INF)
-    size[c] -= 1
-    stamp[slot] = -1
-    slot_cluster[slot] = -1
-    _push_free(free_stack, ctr, slot)
-    ctr[TOTAL] -= 1
+            _set_leaf(state.sum_tree, state.min_tree, base, cp, last, 0.0, INF)
+    cl.size -= 1
+    state.stamp[slot] = -1
+    state.slots[slot].cluster = -1
+    ctr = state.counters[0]
+    _push_free(state.free_bits, ctr, slot)
+    ctr.stored -= 1
 
 
 @nb.njit(cache=True)
-def _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
-          slot_pos, free_stack, ctr):
+def _trim(state, s_max, drop):
     """Evict from every cluster above ``s_max`` until it holds ``s_max``."""
-    for d in range(size.shape[0]):
-        while size[d] > s_max:
-            _evict(d, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                   slot_cluster, slot_pos, free_stack, ctr, True)
+    clusters = state.clusters
+    for d in range(clusters.shape[0]):
+        while clusters[d].size > s_max:
+            _evict(state, d, drop, True)
 
 
 @nb.njit(cache=True, inline="always")
-def _least_important(min_size, drop, min_t, pos_slot, off, head, size, stamp):
+def _least_important(state, min_size, drop):
     """The cluster holding the oldest (or lowest-priority) transition among the non-empty
     clusters of at least ``min_size`` transitions: where a full buffer evicts."""
     victim = -1
     best = INF
-    for d in range(size.shape[0]):
-        if size[d] >= min_size and size[d] > 0:
+    clusters = state.clusters
+    for d in range(clusters.shape[0]):
+        n = clusters[d].size
+        if n >= min_size and n > 0:
+            o = clusters[d].offset
             if drop == DROP_OLDEST:
-                key = float(stamp[pos_slot[off[d] + head[d]]])
+                key = float(state.stamp[state.position_slot[o + clusters[d].head]])
             else:
-                key = min_t[2 * off[d] + 1]
+                key = state.min_tree[2 * o + 1]
             if key < best:
                 best = key
                 victim = d
@@ -223,47 +249,48 @@ def _least_important(min_size, drop, min_t, pos_slot, off, head, size, stamp):
 
 
 @nb.njit(cache=True, inline="always")
-def _append(c, p, i, capacity, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-            slot_cluster, slot_pos, free_stack, ctr, out_slot, out_index, lazy, d_base, d_node,
-            nd):
+def _append(state, c, p, i, out_slot, out_index, lazy, d_base, d_node, nd):
     """Store transition ``i`` of a batch with priority ``p`` at the end of cluster ``c``'s
     ring, in the first free slot (room must exist); returns the recorded-leaf count."""
-    slot = _pop_free(free_stack, ctr)
-    cp = cap[c]
-    k = (head[c] + size[c]) % cp
-    pos_slot[off[c] + k] = slot
-    slot_pos[slot] = k
-    slot_cluster[slot] = c
-    stamp[slot] = ctr[NEXT_STAMP]
-    out_index[i] = ctr[NEXT_STAMP] * capacity + slot
-    ctr[NEXT_STAMP] += 1
-    nd = _put_leaf(sum_t, min_t, 2 * off[c], cp, k, p, p, lazy, d_base, d_node, nd)
-    size[c] += 1
-    ctr[TOTAL] += 1
+    ctr = state.counters[0]
+    cl = state.clusters[c]
+    slot = _pop_free(state.free_bits, ctr)
+    cp = cl.positions
+    k = (cl.head + cl.size) % cp
+    state.position_slot[cl.offset + k] = slot
+    state.slots[slot].position = k
+    state.slots[slot].cluster = c
+    state.stamp[slot] = ctr.next_stamp
+    out_index[i] = ctr.next_stamp * state.rules[0].capacity + slot
+    ctr.next_stamp += 1
+    nd = _put_leaf(state.sum_tree, state.min_tree, 2 * cl.offset, cp, k, p, p, lazy, d_base,
+                   d_node, nd)
+    cl.size += 1
+    ctr.stored += 1
     out_slot[i] = slot
     return nd
 
 
 @nb.njit(cache=True)
-def _choose(cands, u, choice, size):
+def _choose(cands, u, choice, clusters):
     """The cluster of one transition among its candidate clusters."""
     n = cands.shape[0]
     if n == 1:
         return cands[0]
     if choice == CHOICE_RANDOM:
         return cands[min(int(u * n), n - 1)]
-    best = size[cands[0]]
+    best = clusters[cands[0]].size
     for t in range(1, n):
-        s = size[cands[t]]
+        s = clusters[cands[t]].size
         if (choice == CHOICE_MIN and s < best) or (choice == CHOICE_MAX and s > best):
             best = s
     ties = 0
     for t in range(n):
-        if size[cands[t]] == best:
+        if clusters[cands[t]].size == best:
             ties += 1
     pick = min(int(u * ties), ties - 1)
     for t in range(n):
-        if size[cands[t]] == best:
+        if clusters[cands[t]].size == best:
             if pick == 0:
                 return cands[t]
             pick -= 1
@@ -271,19 +298,50 @@ def _choose(cands, u, choice, size):
 
 
 @nb.njit(cache=True)
-def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, bounded, xi,
-               capacity, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
-               slot_pos, free_stack, ctr, out_slot, out_index, out_keep):
+def _needs_room(state, ids):
+    """Whether some cluster could receive more insertions than it has free positions."""
+    clusters = state.clusters
+    capacity = state.rules[0].capacity
+    count = np.zeros(clusters.shape[0], dtype=np.int64)
+    for i in range(ids.shape[0]):
+        count[ids[i]] += 1
+    for c in range(clusters.shape[0]):
+        if count[c] > 0 and min(clusters[c].size + count[c], capacity) > clusters[c].positions:
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def _has_slack(clusters):
+    """Whether some cluster holds far fewer transitions than its positions."""
+    found = False
+    for c in range(clusters.shape[0]):
+        found |= clusters[c].positions > 2 * clusters[c].size + SLACK
+    return found
+
+
+@nb.njit(cache=True)
+def _add_bounded(state, cand_ptr, cand_ids, choice_u, prio, default_p, xi, out_slot,
+                 out_index):
     """Insert a batch, one transition after another, keeping the cluster-size bounds.
 
     Before each insertion: a cluster that becomes non-empty changes C, and clusters above
     the new S_max are trimmed; a target cluster at S_max loses its oldest (or lowest)
     transition; otherwise a full buffer loses the oldest (or lowest) transition among the
-    clusters holding at least S_min. Requires ``cap[c] > size[c]`` room for every insertion
-    (the caller grows clusters beforehand). ``prio`` gives each new priority, or is empty
-    for ``default_p``. Outputs: slots, indices, and whether each transition survived its
-    own batch."""
-    s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
+    clusters holding at least S_min."""
+    rules = state.rules[0]
+    ctr = state.counters[0]
+    clusters = state.clusters
+    slots = state.slots
+    stamp = state.stamp
+    free = state.free_bits
+    position_slot = state.position_slot
+    sum_t = state.sum_tree
+    min_t = state.min_tree
+    capacity = rules.capacity
+    bounded = rules.bounded
+    drop = rules.drop
+    s_min, s_max = bounds(ctr.nonempty, capacity, xi, bounded)
     given = prio.shape[0] > 0
     b = out_slot.shape[0]
     # oldest drop never reads the trees while inserting: refresh ancestors once at the end
@@ -297,132 +355,148 @@ def add_kernel(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, boun
         if cand_ptr[i + 1] - lo == 1:
             c = cand_ids[lo]
         else:
-            c = _choose(cand_ids[lo:cand_ptr[i + 1]], choice_u[i], choice, size)
-        if size[c] == 0:
-            ctr[NONEMPTY] += 1
-            s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
-            _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                  slot_cluster, slot_pos, free_stack, ctr)
-        if drop == DROP_OLDEST and size[c] >= s_max:
+            c = _choose(cand_ids[lo:cand_ptr[i + 1]], choice_u[i], rules.choice, clusters)
+        cl = clusters[c]
+        if cl.size == 0:
+            ctr.nonempty += 1
+            s_min, s_max = bounds(ctr.nonempty, capacity, xi, bounded)
+            _trim(state, s_max, drop)
+        if drop == DROP_OLDEST and cl.size >= s_max:
             # the new transition takes over the slot of the cluster's oldest, at the ring's
             # next position (the same position when the ring is full)
-            cp = cap[c]
-            o = off[c]
-            k = head[c]
-            slot = pos_slot[o + k]
-            n = size[c]
-            head[c] = k + 1 if k + 1 < cp else 0
-            if ctr[FREE_COUNT] > 0:
+            cp = cl.positions
+            o = cl.offset
+            k = cl.head
+            slot = position_slot[o + k]
+            n = cl.size
+            cl.head = k + 1 if k + 1 < cp else 0
+            if ctr.free_count > 0:
                 # the oldest's slot joins the free queue; take the queue's first instead
                 stamp[slot] = -1
-                slot_cluster[slot] = -1
-                _push_free(free_stack, ctr, slot)
-                slot = _pop_free(free_stack, ctr)
-                slot_cluster[slot] = c
+                slots[slot].cluster = -1
+                _push_free(free, ctr, slot)
+                slot = _pop_free(free, ctr)
+                slots[slot].cluster = c
             if n != cp:
                 nd = _put_leaf(sum_t, min_t, 2 * o, cp, k, 0.0, INF, lazy, d_base, d_node, nd)
                 k = (k + n) % cp
-            pos_slot[o + k] = slot
-            slot_pos[slot] = k
-            stamp[slot] = ctr[NEXT_STAMP]
-            out_index[i] = ctr[NEXT_STAMP] * capacity + slot
-            ctr[NEXT_STAMP] += 1
+            position_slot[o + k] = slot
+            slots[slot].position = k
+            stamp[slot] = ctr.next_stamp
+            out_index[i] = ctr.next_stamp * capacity + slot
+            ctr.next_stamp += 1
             nd = _put_leaf(sum_t, min_t, 2 * o, cp, k, p, p, lazy, d_base, d_node, nd)
             out_slot[i] = slot
             continue
         while True:
-            if size[c] >= s_max:
+            if cl.size >= s_max:
                 # (reached when the bounds just changed) the insertion reuses the vacated
                 # position when the ring is full, or always for the lowest-priority drop
-                clear = drop == DROP_OLDEST and size[c] != cap[c]
-                _evict(c, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                       slot_cluster, slot_pos, free_stack, ctr, clear)
+                _evict(state, c, drop, drop == DROP_OLDEST and cl.size != cl.positions)
                 break
-            if ctr[TOTAL] < capacity:
+            if ctr.stored < capacity:
                 break
-            victim = _least_important(s_min, drop, min_t, pos_slot, off, head, size, stamp)
-            _evict(victim, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                   slot_cluster, slot_pos, free_stack, ctr, True)
-            if size[victim] == 0 and victim != c:
-                ctr[NONEMPTY] -= 1
-                s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, bounded)
-                _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                      slot_cluster, slot_pos, free_stack, ctr)
-        nd = _append(c, p, i, capacity, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                     slot_cluster, slot_pos, free_stack, ctr, out_slot, out_index, lazy, d_base,
-                     d_node, nd)
+            victim = _least_important(state, s_min, drop)
+            _evict(state, victim, drop, True)
+            if clusters[victim].size == 0 and victim != c:
+                ctr.nonempty -= 1
+                s_min, s_max = bounds(ctr.nonempty, capacity, xi, bounded)
+                _trim(state, s_max, drop)
+        nd = _append(state, c, p, i, out_slot, out_index, lazy, d_base, d_node, nd)
     if lazy:
         _refresh(sum_t, min_t, d_base, d_node, nd)
-    for i in range(b):
-        out_keep[i] = stamp[out_slot[i]] * capacity + out_slot[i] == out_index[i]
 
 
 @nb.njit(cache=True)
-def _resize_reference(capacity, xi, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                      slot_cluster, slot_pos, free_stack, ctr):
+def _resize_reference(state, xi):
     """The reference rule's bounds update, run when a cluster appears or empties: new bounds
     over the non-empty clusters; only if S_max changed, clusters above it are trimmed and
     both bounds stored (an unchanged S_max keeps the old S_min too, as the authors' code)."""
-    s_min, s_max = bounds(ctr[NONEMPTY], capacity, xi, True)
-    if s_max == ctr[REF_SMAX]:
+    ctr = state.counters[0]
+    rules = state.rules[0]
+    s_min, s_max = bounds(ctr.nonempty, rules.capacity, xi, True)
+    if s_max == ctr.reference_s_max:
         return
-    _trim(s_max, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp, slot_cluster,
-          slot_pos, free_stack, ctr)
-    ctr[REF_SMIN] = s_min
-    ctr[REF_SMAX] = s_max
+    _trim(state, s_max, rules.drop)
+    ctr.reference_s_min = s_min
+    ctr.reference_s_max = s_max
 
 
 @nb.njit(cache=True)
-def add_kernel_reference(cand_ptr, cand_ids, choice_u, prio, default_p, choice, drop, xi,
-                         capacity, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                         slot_cluster, slot_pos, free_stack, ctr, out_slot, out_index, out_keep):
+def _add_reference(state, cand_ptr, cand_ids, choice_u, prio, default_p, xi, out_slot,
+                   out_index):
     """Insert a batch under the paper's reference eviction rule, one transition at a time.
 
     If the target cluster holds the stored S_max, or the buffer is full, the oldest (or
     lowest-priority) transition among the clusters holding at least the stored S_min leaves,
     whichever cluster it is in (so the target may overshoot S_max); then the transition joins
     its cluster. The bounds are recomputed (``_resize_reference``) only when a cluster empties
-    or appears. Same room requirement and outputs as ``add_kernel``."""
+    or appears."""
+    ctr = state.counters[0]
+    capacity = state.rules[0].capacity
+    drop = state.rules[0].drop
+    choice = state.rules[0].choice
     given = prio.shape[0] > 0
-    b = out_slot.shape[0]
-    for i in range(b):
+    for i in range(out_slot.shape[0]):
         p = prio[i] if given else default_p
         lo = cand_ptr[i]
         if cand_ptr[i + 1] - lo == 1:
             c = cand_ids[lo]
         else:
-            c = _choose(cand_ids[lo:cand_ptr[i + 1]], choice_u[i], choice, size)
-        if size[c] >= ctr[REF_SMAX] or ctr[TOTAL] >= capacity:
-            victim = _least_important(ctr[REF_SMIN], drop, min_t, pos_slot, off, head, size,
-                                      stamp)
-            _evict(victim, drop, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                   slot_cluster, slot_pos, free_stack, ctr, True)
-            if size[victim] == 0:
-                ctr[NONEMPTY] -= 1
-                _resize_reference(capacity, xi, drop, sum_t, min_t, pos_slot, off, cap, head,
-                                  size, stamp, slot_cluster, slot_pos, free_stack, ctr)
-        _append(c, p, i, capacity, sum_t, min_t, pos_slot, off, cap, head, size, stamp,
-                slot_cluster, slot_pos, free_stack, ctr, out_slot, out_index, False, _NO_INT,
-                _NO_INT, 0)
-        if size[c] == 1:
-            ctr[NONEMPTY] += 1
-            _resize_reference(capacity, xi, drop, sum_t, min_t, pos_slot, off, cap, head,
-                              size, stamp, slot_cluster, slot_pos, free_stack, ctr)
-    for i in range(b):
-        out_keep[i] = stamp[out_slot[i]] * capacity + out_slot[i] == out_index[i]
+            c = _choose(cand_ids[lo:cand_ptr[i + 1]], choice_u[i], choice, state.clusters)
+        if state.clusters[c].size >= ctr.reference_s_max or ctr.stored >= capacity:
+            victim = _least_important(state, ctr.reference_s_min, drop)
+            _evict(state, victim, drop, True)
+            if state.clusters[victim].size == 0:
+                ctr.nonempty -= 1
+                _resize_reference(state, xi)
+        _append(state, c, p, i, out_slot, out_index, False, _NO_INT, _NO_INT, 0)
+        if state.clusters[c].size == 1:
+            ctr.nonempty += 1
+            _resize_reference(state, xi)
 
 
 @nb.njit(cache=True)
-def cluster_weights(sum_t, min_t, off, size, mode, s_min, w):
+def add_kernel(state, cand_ptr, cand_ids, choice_u, prio, default_p, xi, out_slot, out_index,
+               out_keep):
+    """Insert a batch whose transition ``i`` may join the clusters
+    ``cand_ids[cand_ptr[i]:cand_ptr[i + 1]]`` (one picked by the rules' cluster choice, with
+    ``choice_u[i]`` breaking ties), with priorities ``prio`` (empty: ``default_p``).
+
+    Returns (stored, slack). ``stored`` is False, and nothing has changed, when some cluster
+    lacks the positions the batch may need (the caller grows clusters and calls again).
+    Outputs: each transition's slot and index, and whether it survived its own batch;
+    ``slack``: whether some cluster now holds far fewer transitions than its positions."""
+    rules = state.rules[0]
+    if rules.bounded and _needs_room(state, cand_ids):
+        return False, False
+    if rules.reference:
+        _add_reference(state, cand_ptr, cand_ids, choice_u, prio, default_p, xi, out_slot,
+                       out_index)
+    else:
+        _add_bounded(state, cand_ptr, cand_ids, choice_u, prio, default_p, xi, out_slot,
+                     out_index)
+    capacity = rules.capacity
+    for i in range(out_slot.shape[0]):
+        out_keep[i] = state.stamp[out_slot[i]] * capacity + out_slot[i] == out_index[i]
+    return True, rules.bounded and _has_slack(state.clusters)
+
+
+@nb.njit(cache=True)
+def cluster_weights(state, s_min, w):
     """Unnormalised cluster weights ``w_c`` into ``w``; returns (their sum, P_min), P_min
     being the smallest joint probability P(c)·P(τ|c) over all stored transitions."""
+    mode = state.rules[0].cluster_priority
+    clusters = state.clusters
+    sum_t = state.sum_tree
+    min_t = state.min_tree
     total = 0.0
-    for c in range(size.shape[0]):
-        n = size[c]
+    for c in range(clusters.shape[0]):
+        n = clusters[c].size
         if n == 0:
             w[c] = 0.0
             continue
-        mass = sum_t[2 * off[c] + 1]
+        mass = sum_t[2 * clusters[c].offset + 1]
         if mode == PRIO_SUM:
             v = mass
         elif mode == PRIO_AVG:
@@ -434,9 +508,9 @@ def cluster_weights(sum_t, min_t, off, size, mode, s_min, w):
         w[c] = v
         total += v
     p_min = INF
-    for c in range(size.shape[0]):
-        if size[c] > 0:
-            base = 2 * off[c]
+    for c in range(clusters.shape[0]):
+        if clusters[c].size > 0:
+            base = 2 * clusters[c].offset
             q = (w[c] / total) * (min_t[base + 1] / sum_t[base + 1])
             if q < p_min:
                 p_min = q
@@ -444,16 +518,19 @@ def cluster_weights(sum_t, min_t, off, size, mode, s_min, w):
 
 
 @nb.njit(cache=True)
-def sample_kernel(u, mode, s_min, beta, sum_t, min_t, pos_slot, off, cap, size, times_sampled,
-                  out_slot, out_cluster, out_weight):
+def sample_kernel(state, u, xi, beta, out_slot, out_cluster, out_weight):
     """Draw a batch: each element picks its cluster (P(c)), then a transition inside it
-    (P(τ|c)), and gets the weight (P_min / (P(c)·P(τ|c)))^β."""
-    n_clusters = size.shape[0]
+    (P(τ|c)), and gets the weight (P_min / (P(c)·P(τ|c)))^β. ``u`` holds the uniform draws:
+    one per element with one cluster, else two (cluster, then transition)."""
+    s_min = current_bounds(state, xi)[0]
+    clusters = state.clusters
+    sum_t = state.sum_tree
+    n_clusters = clusters.shape[0]
     w = np.empty(n_clusters)
-    total, p_min = cluster_weights(sum_t, min_t, off, size, mode, s_min, w)
+    total, p_min = cluster_weights(state, s_min, w)
     cum = np.cumsum(w)
     last = n_clusters - 1
-    while size[last] == 0:
+    while clusters[last].size == 0:
         last -= 1
     b = out_slot.shape[0]
     base = np.empty(b, dtype=np.int64)
@@ -467,7 +544,7 @@ def sample_kernel(u, mode, s_min, beta, sum_t, min_t, pos_slot, off, cap, size, 
             c = min(np.searchsorted(cum, u[2 * i] * total, side="right"), last)
             v = u[2 * i + 1]
         out_cluster[i] = c
-        base[i] = 2 * off[c]
+        base[i] = 2 * clusters[c].offset
         x[i] = v * sum_t[base[i] + 1]
     # descend all elements level by level: their independent memory loads overlap
     active = True
@@ -475,7 +552,7 @@ def sample_kernel(u, mode, s_min, beta, sum_t, min_t, pos_slot, off, cap, size, 
         active = False
         for i in range(b):
             j = node[i]
-            cp = cap[out_cluster[i]]
+            cp = clusters[out_cluster[i]].positions
             if j >= cp:
                 continue
             active = True
@@ -493,76 +570,108 @@ def sample_kernel(u, mode, s_min, beta, sum_t, min_t, pos_slot, off, cap, size, 
         mass = sum_t[base[i] + 1]
         joint = (w[c] / total) * (sum_t[base[i] + node[i]] / mass)
         out_weight[i] = (p_min / joint) ** beta
-        out_slot[i] = pos_slot[off[c] + node[i] - cap[c]]
-        times_sampled[c] += 1
+        out_slot[i] = state.position_slot[clusters[c].offset + node[i]
+                                                 - clusters[c].positions]
+        clusters[c].times_sampled += 1
 
 
 @nb.njit(cache=True)
-def update_kernel(indices, td, alpha, eps, capacity, sum_t, min_t, off, cap, stamp,
-                  slot_cluster, slot_pos, ctr):
+def update_kernel(state, indices, td, alpha, eps):
     """Set ``p = (|δ| + eps) ** alpha`` for each index still stored. Checks everything
-    first: returns (error code, its position, largest applied priority) with code 1 for a
-    non-finite TD error, 2 for a malformed index, 3 for a never-stored one, and then changes
-    nothing."""
+    first: returns (code, its position, largest applied priority), the code UPDATE_OK or
+    the first problem (UPDATE_NOT_FINITE TD error, UPDATE_NEGATIVE index, UPDATE_NEVER_STORED
+    index), in which case nothing changed."""
+    capacity = state.rules[0].capacity
+    next_stamp = state.counters[0].next_stamp
     n = indices.shape[0]
     for i in range(n):
         if not math.isfinite(td[i]):
-            return 1, i, 0.0
+            return UPDATE_NOT_FINITE, i, 0.0
         if indices[i] < 0:
-            return 2, i, 0.0
-        if indices[i] // capacity >= ctr[NEXT_STAMP]:
-            return 3, i, 0.0
+            return UPDATE_NEGATIVE, i, 0.0
+        if indices[i] // capacity >= next_stamp:
+            return UPDATE_NEVER_STORED, i, 0.0
+    sum_t = state.sum_tree
+    min_t = state.min_tree
     top = 0.0
     base = np.zeros(n, dtype=np.int64)
     node = np.zeros(n, dtype=np.int64)  # stale indices keep node 0: nothing to refresh
     for i in range(n):
         s = indices[i] % capacity
-        if stamp[s] != indices[i] // capacity:
+        if state.stamp[s] != indices[i] // capacity:
             continue
         p = (abs(td[i]) + eps) ** alpha
         if p > top:
             top = p
-        c = slot_cluster[s]
-        base[i] = 2 * off[c]
-        leaf = cap[c] + slot_pos[s]
+        slot = state.slots[s]
+        cl = state.clusters[slot.cluster]
+        base[i] = 2 * cl.offset
+        leaf = cl.positions + slot.position
         sum_t[base[i] + leaf] = p
         min_t[base[i] + leaf] = p
         node[i] = leaf >> 1
     _refresh(sum_t, min_t, base, node, n)
-    return 0, -1, top
+    return UPDATE_OK, -1, top
 
 
 @nb.njit(cache=True)
-def relocate(src_sum, src_min, src_pos, dst_sum, dst_min, dst_pos, slot_pos, o_off, o_cap,
-             head, n, n_off, n_cap):
-    """Copy one cluster's ring (``n`` positions from ``head``) to a fresh region of
-    ``n_cap`` positions at ``n_off`` (packed from position 0) and rebuild its trees."""
-    dbase = 2 * n_off
-    for k in range(n_cap):
-        dst_sum[dbase + n_cap + k] = 0.0
-        dst_min[dbase + n_cap + k] = INF
+def relocate(src, dst, slots, clusters, c, src_positions, offset, positions):
+    """Copy cluster ``c``'s ring (``size`` positions from ``head``, in its region of
+    ``src_positions`` positions at ``offset`` in arena ``src``) to a fresh region of
+    ``positions`` at ``offset`` in arena ``dst``, packed from position 0; rebuild its trees
+    there and point the cluster at it."""
+    cl = clusters[c]
+    dbase = 2 * offset
+    for k in range(positions):
+        dst.sum_tree[dbase + positions + k] = 0.0
+        dst.min_tree[dbase + positions + k] = INF
+    o_off = cl.offset
     sbase = 2 * o_off
-    for k in range(n):
-        src = (head + k) % o_cap
-        v = src_sum[sbase + o_cap + src]
-        dst_sum[dbase + n_cap + k] = v
-        dst_min[dbase + n_cap + k] = v
-        s = src_pos[o_off + src]
-        dst_pos[n_off + k] = s
-        slot_pos[s] = k
-    for j in range(n_cap - 1, 0, -1):
+    for k in range(cl.size):
+        at = (cl.head + k) % src_positions
+        v = src.sum_tree[sbase + src_positions + at]
+        dst.sum_tree[dbase + positions + k] = v
+        dst.min_tree[dbase + positions + k] = v
+        s = src.position_slot[o_off + at]
+        dst.position_slot[offset + k] = s
+        slots[s].position = k
+    for j in range(positions - 1, 0, -1):
         left = dbase + 2 * j
-        dst_sum[dbase + j] = dst_sum[left] + dst_sum[left + 1]
-        a = dst_min[left]
-        b = dst_min[left + 1]
-        dst_min[dbase + j] = a if a < b else b
+        dst.sum_tree[dbase + j] = dst.sum_tree[left] + dst.sum_tree[left + 1]
+        a = dst.min_tree[left]
+        b = dst.min_tree[left + 1]
+        dst.min_tree[dbase + j] = a if a < b else b
+    cl.offset = offset
+    cl.positions = positions
+    cl.head = 0
+
+
+@nb.njit(cache=True)
+def compact(arena, clusters, order):
+    """Slide every cluster's region (in ``order`` of increasing offset) down to close the
+    gaps left by relocated clusters, keeping positions, heads and slot maps as they are;
+    returns the new top of the arena."""
+    top = 0
+    for t in range(order.shape[0]):
+        cl = clusters[order[t]]
+        o = cl.offset
+        cp = cl.positions
+        if o != top:
+            for k in range(cp):
+                arena.position_slot[top + k] = arena.position_slot[o + k]
+            for j in range(2 * cp):
+                arena.sum_tree[2 * top + j] = arena.sum_tree[2 * o + j]
+                arena.min_tree[2 * top + j] = arena.min_tree[2 * o + j]
+            cl.offset = top
+        top += cp
+    return top
 
 
 @nb.njit(cache=True)
 def mask_candidates(masks, n_labels, how, with_how):
     """Candidate clusters of bit-mask explanations as (ptr, ids) and an error (code, row):
     code 1 for bits beyond ``n_labels``, 2 for an empty mask. With ``with_how`` the cluster
-    of label ``l`` is ``2 * l + how[i]`` (HOW+WHY), else ``l``."""
+    of label ``l`` is ``cluster_id(l, how[i])`` (HOW+WHY), else ``l``."""
     b = masks.shape[0]
     ptr = np.zeros(b + 1, dtype=np.int64)
     ids = np.empty(b * n_labels, dtype=np.int64)
@@ -576,31 +685,10 @@ def mask_candidates(masks, n_labels, how, with_how):
             return ptr, ids[:0], 2, i
         for label in range(n_labels):
             if (m >> np.uint64(label)) & one:
-                ids[n] = 2 * label + how[i] if with_how else label
+                ids[n] = cluster_id(label, how[i]) if with_how else label
                 n += 1
         ptr[i + 1] = n
     return ptr, ids[:n], 0, -1
-
-
-@nb.njit(cache=True)
-def needs_room(ids, size, cap, capacity):
-    """Whether some cluster could receive more insertions than it has free positions."""
-    count = np.zeros(size.shape[0], dtype=np.int64)
-    for i in range(ids.shape[0]):
-        count[ids[i]] += 1
-    for c in range(size.shape[0]):
-        if count[c] > 0 and min(size[c] + count[c], capacity) > cap[c]:
-            return True
-    return False
-
-
-@nb.njit(cache=True)
-def has_slack(size, cap, slack):
-    """Whether some cluster holds far fewer transitions than its positions."""
-    found = False
-    for c in range(size.shape[0]):
-        found |= cap[c] > 2 * size[c] + slack
-    return found
 
 
 @nb.njit(cache=True)
@@ -648,14 +736,16 @@ def how_labels(hist, hist_len, reward):
 
 
 @nb.njit(cache=True)
-def how_labels_decay(stats, window, reward):
-    """HOW cluster of each reward under the reference's decaying mean, updating ``stats``
-    (count, mean) in place: once ``window`` values are in, the count shrinks by
-    (window-1)/window before each push; the reward is pushed, then compared with the mean."""
+def how_labels_decay(how_mean, window, reward):
+    """HOW cluster of each reward under the reference's decaying mean, updating ``how_mean``
+    (a ``HOW_MEAN`` record array) in place: once ``window`` values are in, the count shrinks
+    by (window-1)/window before each push; the reward is pushed, then compared with the
+    mean."""
     b = reward.shape[0]
     out = np.empty(b, dtype=np.int64)
-    n = stats[0]
-    mean = stats[1]
+    state = how_mean[0]
+    n = state.count
+    mean = state.mean
     shrink = (window - 1) / window
     for i in range(b):
         if int(n) >= window:
@@ -664,8 +754,8 @@ def how_labels_decay(stats, window, reward):
         mean += (r - mean) / (n + 1.0)
         n += 1.0
         out[i] = 0 if r > mean else 1
-    stats[0] = n
-    stats[1] = mean
+    state.count = n
+    state.mean = mean
     return out
 
 
@@ -681,24 +771,3 @@ def how_push(hist, hist_len, reward):
     hist[:keep] = hist[hist_len - keep:hist_len].copy()
     hist[keep:keep + b] = reward
     return keep + b
-
-
-@nb.njit(cache=True)
-def compact(sum_t, min_t, pos_slot, off, cap, order):
-    """Slide every cluster's region (in ``order`` of increasing offset) down to close the
-    gaps left by relocated clusters, keeping positions, heads and slot maps as they are;
-    returns the new top of the arena."""
-    top = 0
-    for t in range(order.shape[0]):
-        c = order[t]
-        o = off[c]
-        cp = cap[c]
-        if o != top:
-            for k in range(cp):
-                pos_slot[top + k] = pos_slot[o + k]
-            for j in range(2 * cp):
-                sum_t[2 * top + j] = sum_t[2 * o + j]
-                min_t[2 * top + j] = min_t[2 * o + j]
-            off[c] = top
-        top += cp
-    return top

@@ -58,6 +58,7 @@ class BaseBuffer:
     Subclasses decide which slot each transition goes to (``_place``) and how to sample."""
 
     _STORED = ("obs", "action", "reward", "next_obs", "terminated")
+    _SAVED = ("obs", "next_obs", "action", "reward", "terminated", "_stamp")
 
     def __init__(
         self,
@@ -94,7 +95,7 @@ class BaseBuffer:
 
     def nbytes(self) -> int:
         """Bytes of every array the buffer holds (storage plus bookkeeping)."""
-        return sum(v.nbytes for v in vars(self).values() if isinstance(v, np.ndarray))
+        return sum(v.nbytes for v in self._arrays().values())
 
     def _check_array(self, value: Any, name: str, shape: tuple[int, ...], dtype: np.dtype,
                      batch: int | None) -> np.ndarray:
@@ -176,8 +177,13 @@ class BaseBuffer:
         }
 
     def _arrays(self) -> dict[str, np.ndarray]:
-        """Every array of the buffer's state, by attribute name."""
-        return {k: v for k, v in vars(self).items() if isinstance(v, np.ndarray)}
+        """Every array of the buffer's state, by its saved name (subclasses add theirs)."""
+        return {k: getattr(self, k) for k in self._SAVED}
+
+    def _set_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        """Take copies of ``arrays`` (checked against ``_arrays``) as the buffer's arrays."""
+        for k in self._SAVED:
+            setattr(self, k, np.array(arrays[k], copy=True))
 
     def _scalars(self) -> dict[str, Any]:
         return {}
@@ -213,8 +219,7 @@ class BaseBuffer:
                                  f"expected {current[k].dtype}")
         bit_gen = type(self.rng.bit_generator)()
         bit_gen.state = rng
-        for k, v in arrays.items():
-            setattr(self, k, np.array(v, copy=True))
+        self._set_arrays(arrays)
         self._set_scalars(scalars)
         self.rng = np.random.Generator(bit_gen)
 

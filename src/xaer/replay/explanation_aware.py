@@ -1,5 +1,6 @@
-"""Explanation-aware experience replay (XAER, docs/design.md): one cluster per explanation,
-cluster sizes kept within the ξ bounds, cluster-then-transition sampling, joint IS weights."""
+"""Explanation-aware experience replay (XAER, docs/replay.md): one cluster per explanation,
+cluster sizes kept within the ξ bounds, cluster-then-transition sampling, joint IS weights;
+the clustered engine (``clustered.py``) with all its options."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from collections.abc import Sequence
 
 import gymnasium as gym
 
+from xaer.replay.clustered import ClusteredReplay
 from xaer.replay.prioritized import PrioritizedReplayBuffer
 
 
@@ -66,7 +68,9 @@ class XAReplayBuffer(PrioritizedReplayBuffer):
         eviction: str = "bounded",
         how_mean: str = "window",
     ) -> None:
-        self._setup(observation_space, action_space, capacity, seed, scheme=scheme, xi=xi,
-                    alpha=alpha, beta=beta, eps=eps, cluster_priority=cluster_priority,
-                    cluster_choice=cluster_choice, how_window=how_window, drop=drop,
-                    labels=labels, eviction=eviction, how_mean=how_mean)
+        # the engine's constructor, not PER's: XAER is PER over clusters, with every option
+        ClusteredReplay.__init__(
+            self, observation_space, action_space, capacity, scheme=scheme, xi=xi,
+            alpha=alpha, beta=beta, eps=eps, cluster_priority=cluster_priority,
+            cluster_choice=cluster_choice, how_window=how_window, drop=drop, labels=labels,
+            seed=seed, eviction=eviction, how_mean=how_mean)

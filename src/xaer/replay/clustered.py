@@ -1,0 +1,491 @@
+"""The clustered replay engine behind ``PrioritizedReplayBuffer`` and ``XAReplayBuffer``.
+
+Every transition belongs to one cluster; each cluster keeps its transitions in a FIFO ring
+with its own sum and min trees of priorities, sampling picks a cluster by P(c) and then a
+transition by P(τ|c), and (XAER) cluster sizes are kept within the ξ bounds. PER is the
+one-cluster, unbounded case, so both public buffers are this class with different
+constructors. The state lives in named arrays (``_state.ClusteredState``) that the compiled
+kernels (``_kernels``) change in place; this class validates input, turns explanations into
+candidate clusters, draws the random numbers, and grows or shrinks clusters' regions.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from xaer.replay import _kernels as K
+from xaer.replay import _state as S
+from xaer.replay.base import BaseBuffer, ReplayBatch, check_positive_int
+
+SCHEMES = ("none", "how", "why", "how+why")
+CLUSTER_PRIORITIES = {"sum": S.PRIO_SUM, "avg": S.PRIO_AVG,
+                      "weighted_avg": S.PRIO_WEIGHTED_AVG, None: S.PRIO_UNIFORM}
+CLUSTER_CHOICES = {"min": S.CHOICE_MIN, "max": S.CHOICE_MAX, "random": S.CHOICE_RANDOM}
+DROPS = {"oldest": S.DROP_OLDEST, "lowest_priority": S.DROP_LOWEST}
+EVICTIONS = ("bounded", "reference")
+HOW_MEANS = ("window", "decay")
+HOW_NAMES = S.HOW_NAMES
+_FIRST_ARENA = 1024  # positions of a clustered buffer's first arena (at most the capacity)
+_NO_HOW = np.zeros(0, dtype=np.int64)
+_NO_PRIO = np.zeros(0, dtype=np.float64)  # also: no choice draws
+
+
+def _check_real(value: Any, name: str, low: float, strict: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or v < low or (strict and v == low):
+        rel = ">" if strict else ">="
+        raise ValueError(f"{name} must be finite and {rel} {low}, got {value!r}")
+    return v
+
+
+def _choose_option(value: Any, options: Sequence | dict, name: str) -> Any:
+    if value not in options:
+        raise ValueError(f"unknown {name} {value!r}; choose one of {list(options)}")
+    return value
+
+
+class ClusteredReplay(BaseBuffer):
+    """Prioritised replay over clusters of transitions (see ``XAReplayBuffer`` for the
+    options; ``scheme="none"`` is plain PER)."""
+
+    def __init__(
+        self,
+        observation_space: gym.Space,
+        action_space: gym.Space,
+        capacity: int,
+        *,
+        scheme: str,
+        xi: float,
+        alpha: float,
+        beta: float,
+        eps: float,
+        cluster_priority: str | None,
+        cluster_choice: str,
+        how_window: int,
+        drop: str,
+        labels: Sequence[str] | None,
+        seed: int | None,
+        eviction: str,
+        how_mean: str,
+    ) -> None:
+        self.scheme = _choose_option(scheme, SCHEMES, "scheme")
+        self.xi = _check_real(xi, "xi", 1.0)
+        self.alpha = _check_real(alpha, "alpha", 0.0)
+        self.beta = beta
+        self.eps = _check_real(eps, "eps", 0.0, strict=True)
+        self.cluster_priority = _choose_option(cluster_priority, CLUSTER_PRIORITIES,
+                                               "cluster_priority")
+        self.cluster_choice = _choose_option(cluster_choice, CLUSTER_CHOICES, "cluster_choice")
+        self.how_window = check_positive_int(how_window, "how_window")
+        self.drop = _choose_option(drop, DROPS, "drop")
+        self.eviction = _choose_option(eviction, EVICTIONS, "eviction")
+        self.how_mean = _choose_option(how_mean, HOW_MEANS, "how_mean")
+        self.labels = self._check_labels(labels)
+        super().__init__(observation_space, action_space, capacity, seed)
+        n = self.capacity
+        self._bounded = self.scheme != "none"
+        self._how_on = self.scheme in ("how", "how+why")
+        self._why_on = self.scheme in ("why", "how+why")
+        rules = np.zeros(1, dtype=S.RULES)
+        rules[0] = (n, self._bounded, self._bounded and self.eviction == "reference",
+                    CLUSTER_CHOICES[self.cluster_choice], DROPS[self.drop],
+                    CLUSTER_PRIORITIES[self.cluster_priority])
+        self._how_rewards = np.zeros(self.how_window, dtype=np.float32)
+        self._how_decay = np.zeros(1, dtype=S.HOW_MEAN)
+        self._how_len = 0
+        self._max_priority = 1.0
+        self._label_names: list[str] = []
+        self._label_ids: dict[str, int] = {}
+        if self.scheme == "none":
+            self._cluster_names = ["all"]
+            self._state = S.new_state(rules, self._stamp, 1, n)
+            self._state.clusters["positions"][0] = n  # one cluster owns every position
+        else:
+            self._cluster_names = list(HOW_NAMES) if self.scheme == "how" else []
+            self._state = S.new_state(rules, self._stamp, len(self._cluster_names),
+                                      min(n, _FIRST_ARENA))
+        self._arena_top = int(self._state.clusters["positions"].sum())
+        if self.labels is not None and self._why_on:
+            self._register(list(self.labels))
+
+    @staticmethod
+    def _check_labels(labels: Any) -> tuple[str, ...] | None:
+        if labels is None:
+            return None
+        if isinstance(labels, str) or not isinstance(labels, Sequence):
+            raise ValueError(f"labels must be a tuple of label strings, got {labels!r}")
+        labels = tuple(labels)
+        if not all(isinstance(x, str) and x for x in labels):
+            raise ValueError("labels must be non-empty strings")
+        if len(set(labels)) != len(labels):
+            raise ValueError("labels must be distinct")
+        if len(labels) > 64:
+            raise ValueError(f"at most 64 labels fit a uint64 mask, got {len(labels)}")
+        return labels
+
+    @property
+    def beta(self) -> float:
+        """Importance-sampling exponent β (may be annealed between samples)."""
+        return self._beta
+
+    @beta.setter
+    def beta(self, value: float) -> None:
+        self._beta = _check_real(value, "beta", 0.0)
+
+    # ------------------------------------------------------------------ clusters
+    def _register(self, new_labels: list[str]) -> None:
+        """Add clusters for labels not seen before (WHY and HOW+WHY)."""
+        for label in new_labels:
+            number = len(self._label_names)
+            self._label_ids[label] = number
+            self._label_names.append(label)
+            if self.scheme == "why":
+                self._cluster_names.append(label)
+            else:
+                ids = [int(S.cluster_id(number, how)) for how in range(len(HOW_NAMES))]
+                self._cluster_names.extend([""] * (max(ids) + 1 - len(self._cluster_names)))
+                for how, c in enumerate(ids):
+                    self._cluster_names[c] = S.cluster_name(label, how)
+        extra = len(self._cluster_names) - self._state.clusters.shape[0]
+        if extra > 0:
+            clusters = np.concatenate([self._state.clusters, np.zeros(extra, dtype=S.CLUSTER)])
+            self._state = self._state._replace(clusters=clusters)
+
+    @property
+    def cluster_names(self) -> tuple[str, ...]:
+        """Name of each cluster id (``batch.clusters`` holds ids)."""
+        return tuple(self._cluster_names)
+
+    def _label_candidates(self, explanations: Any, b: int, how: np.ndarray | None
+                          ) -> tuple[np.ndarray, np.ndarray, list[str], bool]:
+        """(ptr, ids, labels to register, whether ids are cluster ids already) of a batch's
+        explanations, validated; bit masks give cluster ids directly (HOW folded in)."""
+        if explanations is None:
+            raise ValueError(f"scheme {self.scheme!r} needs explanations: a sequence of {b} "
+                             "tuples of label strings (or uint64 masks with labels=)")
+        if isinstance(explanations, np.ndarray) and explanations.dtype.kind in "iu":
+            if self.labels is None:
+                raise ValueError("bit-mask explanations need the buffer built with labels=")
+            masks = explanations
+            if masks.shape != (b,):
+                raise ValueError(f"explanations masks must have shape ({b},), got {masks.shape}")
+            if masks.dtype.kind == "i" and masks.size and masks.min() < 0:
+                raise ValueError("explanation masks must be non-negative")
+            n_labels = len(self.labels)
+            with_how = how is not None
+            ptr, ids, code, row = K.mask_candidates(masks.astype(np.uint64, copy=False),
+                                                    n_labels, how if with_how else _NO_HOW,
+                                                    with_how)
+            if code == 1:
+                raise ValueError(f"explanation mask {int(masks[row]):#x} (transition {row}) "
+                                 f"has bits beyond the {n_labels} labels given to the buffer")
+            if code == 2:
+                raise ValueError(f"transition {row} has an empty explanation (mask 0)")
+            return ptr, ids, [], True
+        if isinstance(explanations, str | bytes) or not isinstance(explanations, Sequence):
+            raise ValueError("explanations must be a sequence of tuples of label strings")
+        if len(explanations) != b:
+            raise ValueError(f"explanations has {len(explanations)} entries, expected {b}")
+        known = dict(self._label_ids)
+        fresh: list[str] = []
+        cache: dict[Any, list[int]] = {}
+        ptr = np.zeros(b + 1, dtype=np.int64)
+        ids: list[int] = []
+        for i, expl in enumerate(explanations):
+            if isinstance(expl, str):
+                expl = (expl,)
+            key = tuple(expl)
+            row = cache.get(key)
+            if row is None:
+                row = []
+                for label in key:
+                    if not isinstance(label, str):
+                        raise ValueError(f"explanation {i} holds {label!r}, not a label string")
+                    if label not in known:
+                        if self.labels is not None:
+                            raise ValueError(f"unknown explanation label {label!r}; known: "
+                                             f"{list(self.labels)}")
+                        known[label] = len(known)
+                        fresh.append(label)
+                    if known[label] not in row:
+                        row.append(known[label])
+                if not row:
+                    raise ValueError(f"transition {i} has an empty explanation")
+                cache[key] = row
+            ids.extend(row)
+            ptr[i + 1] = len(ids)
+        return ptr, np.asarray(ids, dtype=np.int64), fresh, False
+
+    def _how(self, reward: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """HOW cluster (0 better, 1 worse) of each reward, and the decaying mean's state
+        after them (``how_mean="decay"``; committed by ``add`` once the batch is stored).
+
+        ``"window"``: the running mean of a transition covers the last ``how_window`` rewards
+        added, its own included, so "better" means above the mean of the previous
+        ``how_window - 1``; float32 rewards summed in float64 make the comparison exact.
+        ``"decay"``: the reference code's running mean, whose count shrinks by
+        (w-1)/w per reward once w = ``how_window`` rewards are in (an exponential average
+        with rate 1/w from then on), the reward's own value included."""
+        if self.how_mean == "decay":
+            after = self._how_decay.copy()
+            return K.how_labels_decay(after, self.how_window, reward), after
+        return K.how_labels(self._how_rewards, self._how_len, reward), None
+
+    # ------------------------------------------------------------------ arena
+    def _resize(self, new_positions: np.ndarray) -> None:
+        """Give clusters new position counts, relocating their rings and trees to the
+        arena's top. Without room there, the changing clusters are parked in a scratch
+        arena, the others slide down in place (positions, heads and slot maps unchanged),
+        the arena is grown or shrunk if needed, and the parked clusters come back."""
+        state = self._state
+        clusters = state.clusters
+        positions = clusters["positions"]
+        changed = np.nonzero(new_positions != positions)[0]
+        if changed.size == 0:
+            return
+        need = int(new_positions[changed].sum())
+        if self._arena_top + need <= state.position_slot.shape[0]:
+            for c in changed.tolist():
+                self._move_to_top(state.arena, c, int(positions[c]), int(new_positions[c]))
+            return
+        old_positions = positions[changed].copy()
+        scratch = S.new_arena(int(old_positions.sum()) + 1)
+        at = 0
+        for c, cp in zip(changed.tolist(), old_positions.tolist(), strict=True):
+            K.relocate(state.arena, scratch, state.slots, clusters, c, cp, at, cp)
+            at += cp
+        positions[changed] = 0
+        live = np.nonzero(positions > 0)[0]
+        order = live[np.argsort(clusters["offset"][live], kind="stable")]
+        top = int(K.compact(state.arena, clusters, order))
+        want, arena_size = top + need, state.position_slot.shape[0]
+        if want > arena_size or arena_size > 2 * want + 1024:
+            size = min(want + want // 4 + 64, max(want, 2 * self.capacity))
+            arena = S.Arena(np.empty(2 * size), np.empty(2 * size),
+                            np.empty(size, dtype=np.int32))
+            arena.sum_tree[: 2 * top] = state.sum_tree[: 2 * top]
+            arena.min_tree[: 2 * top] = state.min_tree[: 2 * top]
+            arena.position_slot[:top] = state.position_slot[:top]
+            self._state = state = state._replace(**arena._asdict())
+        # a deterministic free tail, so equal histories give equal states
+        state.sum_tree[2 * top:] = 0.0
+        state.min_tree[2 * top:] = np.inf
+        state.position_slot[top:] = 0
+        self._arena_top = top
+        for c, cp in zip(changed.tolist(), old_positions.tolist(), strict=True):
+            self._move_to_top(scratch, c, cp, int(new_positions[c]))
+
+    def _move_to_top(self, src: S.Arena, c: int, old_positions: int, positions: int) -> None:
+        """Move cluster ``c``'s ring from its region in ``src`` to the arena's top."""
+        state = self._state
+        K.relocate(src, state.arena, state.slots, state.clusters, c, old_positions,
+                   self._arena_top, positions)
+        self._arena_top += positions
+
+    def _make_room(self, cluster_ids: np.ndarray) -> None:
+        """Grow clusters so that every insertion of the batch finds a free position."""
+        clusters = self._state.clusters
+        positions = clusters["positions"]
+        need = np.minimum(clusters["size"] + np.bincount(cluster_ids,
+                                                         minlength=clusters.shape[0]),
+                          self.capacity)
+        grow = need > positions
+        if grow.any():
+            new_positions = positions.copy()
+            new_positions[grow] = np.minimum(
+                self.capacity,
+                np.maximum(np.maximum(need[grow], positions[grow] * 3 // 2), K.MIN_POSITIONS))
+            self._resize(new_positions)
+
+    def _release_room(self) -> None:
+        """Shrink clusters holding far fewer transitions than positions (after trims)."""
+        clusters = self._state.clusters
+        size = clusters["size"]
+        shrink = clusters["positions"] > 2 * size + K.SLACK
+        if shrink.any():
+            new_positions = clusters["positions"].copy()
+            new_positions[shrink] = size[shrink] + size[shrink] // 4 + K.MIN_POSITIONS
+            self._resize(new_positions)
+
+    # ------------------------------------------------------------------ add
+    def __len__(self) -> int:
+        return int(self._state.counters["stored"][0])
+
+    def add(self, obs, action, reward, next_obs, terminated, explanations=None,
+            priorities=None) -> np.ndarray:
+        """Store a batch (leading dimension B) and return the new transitions' indices.
+
+        ``explanations``: B tuples of label strings, or (buffer built with ``labels=``) a
+        uint64 array of B bit masks; needed by the WHY schemes, ignored otherwise.
+        ``priorities``: optional positive priorities p (already ``(|δ|+eps)**alpha``);
+        by default new transitions get the largest priority set so far."""
+        arrays = self._check_transitions(obs, action, reward, next_obs, terminated)
+        b = arrays[0].shape[0]
+        if priorities is None:
+            prio = _NO_PRIO
+        else:
+            prio = np.asarray(priorities, dtype=np.float64)
+            if prio.shape != (b,):
+                raise ValueError(f"priorities must have shape ({b},), got {prio.shape}")
+            if not np.all(np.isfinite(prio)) or np.any(prio <= 0):
+                raise ValueError("priorities must be finite and positive")
+        fresh: list[str] = []
+        how = how_after = None
+        if self._how_on:
+            how, how_after = self._how(arrays[2])
+        if self._why_on:
+            ptr, ids, fresh, done = self._label_candidates(explanations, b, how)
+            if how is not None and not done:
+                ids = S.cluster_id(ids, np.repeat(how, np.diff(ptr)))
+        else:
+            ptr = np.arange(b + 1, dtype=np.int64)
+            ids = how if how is not None else np.zeros(b, dtype=np.int64)
+        # everything validated: from here on the buffer changes
+        if fresh:
+            self._register(fresh)
+        if b == 0:
+            return np.zeros(0, dtype=np.int64)
+        choice_u = self.rng.random(b) if self._why_on else _NO_PRIO
+        slots = np.empty(b, dtype=np.int64)
+        indices = np.empty(b, dtype=np.int64)
+        keep = np.empty(b, dtype=np.bool_)
+        stored, slack = K.add_kernel(self._state, ptr, ids, choice_u, prio, self._max_priority,
+                                     self.xi, slots, indices, keep)
+        if not stored:
+            self._make_room(ids)
+            stored, slack = K.add_kernel(self._state, ptr, ids, choice_u, prio,
+                                         self._max_priority, self.xi, slots, indices, keep)
+        self._write(slots, keep, *arrays)
+        if how_after is not None:
+            self._how_decay[:] = how_after
+        elif how is not None:
+            self._how_len = K.how_push(self._how_rewards, self._how_len, arrays[2])
+        if priorities is not None:
+            self._max_priority = max(self._max_priority, float(prio.max()))
+        if slack:
+            self._release_room()
+        return indices
+
+    # ------------------------------------------------------------------ sample / update
+    def _bounds(self) -> tuple[int, int]:
+        return K.current_bounds(self._state, self.xi)
+
+    def sample(self, batch_size: int) -> ReplayBatch:
+        """``batch_size`` transitions, each picking its cluster by P(c) and then a transition
+        by P(τ|c), with weights ``(P_min / (P(c)·P(τ|c))) ** beta``."""
+        b = self._check_batch_size(batch_size)
+        state = self._state
+        u = self.rng.random(b if state.clusters.shape[0] == 1 else 2 * b)
+        slots = np.empty(b, dtype=np.int64)
+        clusters = np.empty(b, dtype=np.int32)
+        weights = np.empty(b, dtype=np.float32)
+        K.sample_kernel(state, u, self.xi, self._beta, slots, clusters, weights)
+        obs, action, reward, next_obs, term = self._gather(slots)
+        return ReplayBatch(obs, action, reward, next_obs, term, weights, self._encode(slots),
+                           clusters if self.scheme != "none" else None)
+
+    def update_priorities(self, indices, td_errors) -> None:
+        """Set ``p = (|δ| + eps) ** alpha`` for sampled transitions still stored; updates
+        for transitions evicted since they were sampled are ignored."""
+        td = np.asarray(td_errors)
+        idx = np.asarray(indices)
+        if td.ndim != 1 or td.dtype.kind not in "biuf":
+            raise ValueError(f"td_errors must be a 1-D real array, got {td.dtype} {td.shape}")
+        if idx.ndim != 1 or idx.dtype.kind not in "iu":
+            raise ValueError(f"indices must be a 1-D integer array, got {idx.dtype} {idx.shape}")
+        if idx.shape != td.shape:
+            raise ValueError(f"indices has {idx.shape[0]} entries but td_errors has "
+                             f"{td.shape[0]}")
+        code, at, top = K.update_kernel(self._state, idx.astype(np.int64, copy=False),
+                                        td.astype(np.float64, copy=False), self.alpha, self.eps)
+        if code == K.UPDATE_NOT_FINITE:
+            raise ValueError(f"td_errors contains NaN or infinite values (first at {at})")
+        if code == K.UPDATE_NEGATIVE:
+            raise ValueError(f"indices must be non-negative (as returned by sample); "
+                             f"got {idx[at]} at {at}")
+        if code == K.UPDATE_NEVER_STORED:
+            raise ValueError(f"index {idx[at]} at {at} refers to a transition never stored")
+        if top > self._max_priority:
+            self._max_priority = top
+
+    def priorities(self, indices) -> np.ndarray:
+        """Current priority of each given (still stored) transition; NaN for evicted ones."""
+        slots, stamps = self._decode(indices)
+        state = self._state
+        c = state.slots["cluster"][slots]
+        leaf = (2 * state.clusters["offset"][c] + state.clusters["positions"][c]
+                + state.slots["position"][slots])
+        live = (self._stamp[slots] == stamps) & (c >= 0)
+        return np.where(live, state.sum_tree[np.where(live, leaf, 0)], np.nan)
+
+    def cluster_of(self, indices) -> np.ndarray:
+        """Cluster id of each given transition (-1 for evicted ones); names in
+        ``cluster_names``."""
+        slots, stamps = self._decode(indices)
+        return np.where(self._stamp[slots] == stamps, self._state.slots["cluster"][slots], -1)
+
+    # ------------------------------------------------------------------ statistics
+    def cluster_stats(self) -> dict[str, Any]:
+        """Per cluster: ``size``, ``priority_mass`` (Σp), ``probability`` (P(c)) and
+        ``times_sampled``; plus the ``S_min``/``S_max`` now in force and ``P_min``."""
+        s_min, s_max = self._bounds()
+        state = self._state
+        table = state.clusters
+        w = np.zeros(table.shape[0])
+        total, p_min = K.cluster_weights(state, s_min, w)
+        clusters = {}
+        for c, name in enumerate(self._cluster_names):
+            n = int(table[c]["size"])
+            root = 2 * int(table[c]["offset"]) + 1
+            clusters[name] = {
+                "size": n,
+                "priority_mass": float(state.sum_tree[root]) if n else 0.0,
+                "probability": float(w[c] / total) if n else 0.0,
+                "times_sampled": int(table[c]["times_sampled"]),
+            }
+        return {"S_min": int(s_min), "S_max": int(s_max),
+                "P_min": float(p_min) if len(self) else None, "clusters": clusters}
+
+    # ------------------------------------------------------------------ persistence
+    def _config(self) -> dict[str, Any]:
+        return {**super()._config(), "scheme": self.scheme, "xi": self.xi, "alpha": self.alpha,
+                "eps": self.eps, "cluster_priority": self.cluster_priority,
+                "cluster_choice": self.cluster_choice, "how_window": self.how_window,
+                "drop": self.drop, "eviction": self.eviction, "how_mean": self.how_mean,
+                "labels": None if self.labels is None else list(self.labels)}
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        """Storage and stamps, then the engine's arrays under their saved names (the
+        layout of earlier versions, so their checkpoints load)."""
+        saved = S.saved_arrays(self._state)
+        engine = {k: saved.pop(k) for k in ("_slot_cluster", "_slot_pos", "_free", "_ctr")}
+        engine["_how_rewards"] = self._how_rewards
+        engine["_how_stats"] = self._how_decay.view(np.float64)
+        return {**super()._arrays(), **engine, **saved}
+
+    def _set_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        super()._set_arrays(arrays)
+        self._how_rewards = np.array(arrays["_how_rewards"], copy=True)
+        self._how_decay = np.array(arrays["_how_stats"], dtype=np.float64,
+                                   copy=True).view(S.HOW_MEAN)
+        self._state = S.state_from_saved(self._state.rules, self._stamp, arrays)
+
+    def _scalars(self) -> dict[str, Any]:
+        return {"beta": self._beta, "how_len": self._how_len, "max_priority": self._max_priority,
+                "arena_top": self._arena_top, "label_names": list(self._label_names)}
+
+    def _set_scalars(self, scalars: dict[str, Any]) -> None:
+        self._beta = float(scalars["beta"])
+        self._how_len = int(scalars["how_len"])
+        self._max_priority = float(scalars["max_priority"])
+        self._arena_top = int(scalars["arena_top"])
+        self._label_names, self._label_ids = [], {}
+        self._cluster_names = {"none": ["all"], "how": list(HOW_NAMES)}.get(self.scheme, [])
+        self._register(list(scalars["label_names"]))
