@@ -1,0 +1,61 @@
+"""Every buffer satisfies ``ReplayBufferProtocol``, and its saved state holds only NumPy
+arrays and plain Python values (storable without pickle, e.g. torch weights_only)."""
+
+import numpy as np
+import pytest
+
+from xaer.replay import (
+    PrioritizedReplayBuffer,
+    ReplayBuffer,
+    ReplayBufferProtocol,
+    XAReplayBuffer,
+)
+
+PLAIN = (bool, int, float, str, type(None))
+
+
+def buffers(h):
+    yield ReplayBuffer(h.OBS, h.ACT, 40, seed=0), None
+    yield PrioritizedReplayBuffer(h.OBS, h.ACT, 40, seed=0), None
+    for scheme in ("none", "how", "why", "how+why"):
+        for eviction in ("bounded", "reference"):
+            yield XAReplayBuffer(h.OBS, h.ACT, 40, scheme=scheme, xi=2.0, eviction=eviction,
+                                 how_mean="decay", cluster_priority=None, seed=0), scheme
+
+
+def assert_plain(value, where):
+    """``value`` is arrays of non-object dtype and plain values, in dicts/lists/tuples."""
+    if isinstance(value, np.ndarray):
+        assert value.dtype != object and value.dtype.names is None, where
+    elif isinstance(value, dict):
+        for k, v in value.items():
+            assert isinstance(k, str), where
+            assert_plain(v, f"{where}.{k}")
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            assert_plain(v, f"{where}[{i}]")
+    else:
+        assert type(value) in PLAIN, f"{where} is a {type(value).__name__}"
+
+
+@pytest.mark.parametrize("cls", [ReplayBuffer, PrioritizedReplayBuffer, XAReplayBuffer])
+def test_every_buffer_satisfies_the_protocol(h, cls):
+    assert isinstance(cls(h.OBS, h.ACT, 10, seed=0), ReplayBufferProtocol)
+
+
+def test_saved_state_is_arrays_and_plain_values(h):
+    rng = np.random.default_rng(0)
+    for buf, scheme in buffers(h):
+        for _ in range(12):
+            labels = [(f"l{int(x)}",) for x in rng.integers(0, 4, 6)]
+            buf.add(*h.transitions(rng, 6), explanations=labels)
+        batch = buf.sample(8)
+        buf.update_priorities(batch.indices, rng.normal(size=8))
+        state = buf.state_dict()
+        assert_plain(state, f"{type(buf).__name__}({scheme})")
+        clone = type(buf)(h.OBS, h.ACT, 40, **({} if scheme is None else dict(
+            scheme=scheme, xi=2.0, eviction=buf.eviction, how_mean="decay",
+            cluster_priority=None)))
+        clone.load_state_dict(state)
+        assert h.state_equal(clone.state_dict(), state)
+        np.testing.assert_array_equal(clone.sample(8).indices, buf.sample(8).indices)
