@@ -351,6 +351,7 @@ def _add_bounded(state, cand_ptr, cand_ids, choice_u, prio, default_p, xi, out_s
     nd = 0
     for i in range(b):
         p = prio[i] if given else default_p
+        # (written out, not an inlined helper: as one, it made this loop about 2x slower)
         lo = cand_ptr[i]
         if cand_ptr[i + 1] - lo == 1:
             c = cand_ids[lo]

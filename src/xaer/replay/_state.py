@@ -6,9 +6,11 @@ of NumPy arrays. Scalars that kernels update in place (the counters) cannot live
 so they are one record of a structured array (``COUNTERS``), whose fields numba reads and
 writes by name; per-cluster and per-slot values are structured arrays too (one row per
 cluster, one per storage slot), so the whole state is nine named arrays, one tuple level
-deep (each array in a tuple costs numba a little at every call). A numba ``jitclass`` would
-also name everything, but functions taking one cannot be cached, and every process would
-recompile the kernels.
+deep (each array in a tuple costs numba a little at every call: the whole tuple about a
+microsecond more than passing its arrays one by one, so the engine makes one kernel call per
+``add``, ``sample`` and ``update_priorities``). A numba ``jitclass`` would also name
+everything, but functions taking one cannot be cached, and every process would recompile
+the kernels.
 
 The arrays saved by ``state_dict`` keep the names and layouts of earlier versions
 (``_ctr``, ``_off``, ``_sum_t``, ...; see ``SAVED_NAMES``), so checkpoints stay loadable.
