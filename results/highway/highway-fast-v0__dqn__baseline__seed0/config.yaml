@@ -1,0 +1,55 @@
+env_id: highway-fast-v0
+algo: dqn
+replay: none
+variant: baseline
+seed: 0
+total_steps: 20000
+preset: modern
+num_envs: 1
+env_kwargs: {}
+explainer: highway
+buffer_size: 15000
+learning_starts: 200
+batch_size: 32
+train_every: 1
+gradient_steps: 1
+xi: 1.0
+alpha: 0.6
+beta: 0.4
+eps: 1.0e-06
+cluster_priority: sum
+cluster_choice: min
+how_window: 256
+drop: oldest
+eviction: bounded
+how_mean: window
+insert_priority: max
+timeouts: bootstrap
+agent:
+  hidden_sizes:
+  - 256
+  - 256
+  activation: relu
+  head_hidden: []
+  dueling: false
+  double_q: false
+  distributional: false
+  num_atoms: 21
+  v_min: -1.0
+  v_max: 32.0
+  gamma: 0.8
+  learning_rate: 0.0005
+  max_grad_norm: 10
+  target_update_interval: 50
+  epsilon_start: 1.0
+  epsilon_end: 0.05
+  epsilon_decay_steps: 2000
+  batch_size: 32
+  precision: fp32
+  learner: auto
+log_interval: 1000
+checkpoint_interval: 5000
+threads: 1
+device: cpu
+tensorboard: true
+progress: false
