@@ -7,12 +7,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from gymnasium.envs.classic_control import CartPoleEnv
 
 from xaer.experiments import runs
 from xaer.experiments.config import TrainConfig
 from xaer.experiments.train import resume, train
 
+from .test_env_state import DequeCartPole
 from .test_train import cartpole
 
 
@@ -74,18 +74,6 @@ def test_checkpoints_hold_numpy_arrays_and_scalars(tmp_path):
     assert back["a"].dtype == np.uint64 and back["a"].tolist() == [0, 1, 2]
     assert back["s"] == np.float32(0.5) and back["e"].shape == (0, 2)
     assert back["rng"] == state["rng"] and back["t"].equal(state["t"])
-
-
-class DequeCartPole(CartPoleEnv):
-    """CartPole keeping its last actions in a deque, so its state is not plain data."""
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.last_actions = collections.deque(maxlen=4)
-
-    def step(self, action):
-        self.last_actions.append(int(action))
-        return super().step(action)
 
 
 gym.register("xaer-tests/DequeCartPole-v0", entry_point=DequeCartPole, max_episode_steps=500)

@@ -18,6 +18,7 @@ from gymnasium.vector.utils import batch_space
 
 from xaer.cultures import Culture, load_culture
 from xaer.envs import graphdrive_kernels as K
+from xaer.envs.array_state import ArrayStateMixin
 from xaer.envs.episodes import (
     check_vector_options,
     expand_seeds,
@@ -28,7 +29,7 @@ from xaer.envs.graphdrive import observation_layout
 from xaer.envs.graphdrive_render import render_frame
 
 
-class GraphDriveVectorEnv(VectorEnv):
+class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
     """``num_envs`` GraphDrive environments with Gymnasium's vector API.
 
     Args:
@@ -191,39 +192,6 @@ class GraphDriveVectorEnv(VectorEnv):
         return self.state.car[:, [K.X, K.Y, K.HEADING]].copy()
 
     # -- checkpoints -----------------------------------------------------------------------
-
-    def state_dict(self) -> dict[str, Any]:
-        """Every copy's episode state and the env's RNG as arrays and plain values, for
-        checkpoints that hold no code; :meth:`load_state_dict` puts it into an env built with
-        the same arguments."""
-        return {
-            "arrays": {name: array.copy() for name, array in self._state_arrays().items()},
-            "started": self._started,
-            "np_random": None if self._np_random is None else self._np_random.bit_generator.state,
-            "np_random_seed": self._np_random_seed,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Continue exactly where the env that gave ``state`` (:meth:`state_dict`) was."""
-        own = self._state_arrays()
-        names = tuple(own)
-        arrays = state["arrays"]
-        if set(arrays) != set(names):
-            raise ValueError(f"state arrays {sorted(arrays)} are not {sorted(names)}")
-        for name in names:
-            target, value = own[name], np.asarray(arrays[name])
-            if value.shape != target.shape or value.dtype != target.dtype:
-                raise ValueError(f"state array {name} is {value.dtype}{list(value.shape)}, "
-                                 f"this env's is {target.dtype}{list(target.shape)}")
-            target[...] = value
-        self._started = bool(state["started"])
-        if state["np_random"] is None:
-            self._np_random = None
-        else:
-            rng = np.random.Generator(np.random.PCG64())
-            rng.bit_generator.state = state["np_random"]
-            self._np_random = rng
-        self._np_random_seed = state["np_random_seed"]
 
     def _state_arrays(self) -> dict[str, np.ndarray]:
         """The arrays that change as the envs step (the kernels' state and this env's own)."""

@@ -16,6 +16,7 @@ from gymnasium.vector.utils import batch_space
 
 from xaer.cultures import Culture, load_culture
 from xaer.envs import griddrive_kernels as k
+from xaer.envs.array_state import ArrayStateMixin
 from xaer.envs.episodes import (
     check_vector_options,
     expand_seeds,
@@ -27,7 +28,7 @@ from xaer.envs.griddrive_layout import N_ACTIONS, N_DIRECTIONS, OBS_MODES, SIZE
 from xaer.envs.labels import MAX_LABELS
 
 
-class GridDriveVectorEnv(VectorEnv):
+class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
     """``num_envs`` GridDrive environments with Gymnasium's vector API.
 
     Args:
@@ -183,37 +184,8 @@ class GridDriveVectorEnv(VectorEnv):
 
     # -- checkpoints -----------------------------------------------------------------------
 
-    def state_dict(self) -> dict[str, Any]:
-        """Every copy's episode state and the env's RNG as arrays and plain values, for
-        checkpoints that hold no code; :meth:`load_state_dict` puts it into an env built with
-        the same arguments."""
-        return {
-            "arrays": {name: getattr(self, name).copy() for name in (
-                "_seed_keys", "_episodes", "_state", "_visited", "_trail", "_nb_codes", "_obs",
-                "_needs_reset")},
-            "started": self._started,
-            "np_random": None if self._np_random is None else self._np_random.bit_generator.state,
-            "np_random_seed": self._np_random_seed,
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Continue exactly where the env that gave ``state`` (:meth:`state_dict`) was."""
-        names = ("_seed_keys", "_episodes", "_state", "_visited", "_trail", "_nb_codes",
-                 "_obs", "_needs_reset")
-        arrays = state["arrays"]
-        if set(arrays) != set(names):
-            raise ValueError(f"state arrays {sorted(arrays)} are not {sorted(names)}")
-        for name in names:
-            target, value = getattr(self, name), np.asarray(arrays[name])
-            if value.shape != target.shape or value.dtype != target.dtype:
-                raise ValueError(f"state array {name} is {value.dtype}{list(value.shape)}, "
-                                 f"this env's is {target.dtype}{list(target.shape)}")
-            target[...] = value
-        self._started = bool(state["started"])
-        if state["np_random"] is None:
-            self._np_random = None
-        else:
-            rng = np.random.Generator(np.random.PCG64())
-            rng.bit_generator.state = state["np_random"]
-            self._np_random = rng
-        self._np_random_seed = state["np_random_seed"]
+    def _state_arrays(self) -> dict[str, np.ndarray]:
+        """The arrays that change as the envs step (for :class:`ArrayStateMixin`)."""
+        return {name: getattr(self, name) for name in (
+            "_seed_keys", "_episodes", "_state", "_visited", "_trail", "_nb_codes", "_obs",
+            "_needs_reset")}
