@@ -22,8 +22,8 @@ import numpy as np
 
 import xaer  # noqa: F401  (registers the xaer/ ids)
 from xaer.cultures import CultureError
+from xaer.envs.policies import POLICIES
 from xaer.envs.registration import LEVELS
-from xaer.experiments.policies import POLICIES
 
 Policy = Callable[[gym.Env, Any, np.random.Generator], Any]
 GRID_TASKS = tuple(f"xaer/GridDrive-{level}-v0" for level in LEVELS)
