@@ -256,56 +256,6 @@ def reset_all(
         )
 
 
-@nb.njit(cache=True, inline="always")
-def step_env(
-    i, a, seed_keys, episodes, state, visited, trail, nb_codes, obs, verdict_id, id_masks,
-    road_inner, road_limits, road_unless, road_bits, neighbours, n_road, n_vehicle, roads_off,
-    map_off, pos_off,
-):
-    """Move env ``i`` by action ``a`` (already validated) and write its observation row;
-    returns (reward, terminated, truncated, label mask). It does not reset a finished env."""
-    direction = a // N_SPEEDS
-    level = a % N_SPEEDS
-    prev = state[i, POSITION]
-    cell = neighbours[prev, direction]
-    code = nb_codes[i, direction]
-    v = verdict_id[code | state[i, COMBO], level]
-    obs[i, map_off + 2 * prev + 1] = 0.0
-    steps = state[i, STEPS] + 1
-    state[i, POSITION] = cell
-    state[i, LEVEL] = level
-    state[i, STEPS] = steps
-    if v >= 0:
-        reward, terminated, mask = -1.0, True, id_masks[v]
-    elif visited[i, cell]:
-        reward, terminated, mask = 0.0, False, NOT_VISITING_NEW_ROADS_MASK
-    else:
-        reward, terminated, mask = (SPEED_STEP * level + 1) / MAX_SPEED, False, MOVING_FORWARD_MASK
-    if not visited[i, cell]:
-        visited[i, cell] = True
-        trail[i, state[i, TRAIL]] = cell
-        state[i, TRAIL] += 1
-        obs[i, map_off + 2 * cell] = 1.0
-    obs[i, map_off + 2 * cell + 1] = 1.0
-    truncated = (not terminated) and steps >= MAX_STEPS
-
-    prev_code = state[i, CELL_CODE]
-    state[i, CELL_CODE] = code
-    key = episode_key_of(seed_keys[i], episodes[i])
-    start = state[i, START]
-    for d in range(4):
-        other = neighbours[cell, d]
-        if other == prev:
-            nb_codes[i, d] = prev_code
-        else:
-            nb_codes[i, d] = _cell_code(key, other, start, road_inner, road_limits, road_unless)
-    _write_roads(obs, i, roads_off, n_road, nb_codes[i], road_bits)
-    obs[i, n_vehicle] = np.float32(SPEED_STEP * level / MAX_SPEED)
-    obs[i, pos_off] = np.float32((cell // SIZE) / (SIZE - 1))
-    obs[i, pos_off + 1] = np.float32((cell % SIZE) / (SIZE - 1))
-    return reward, terminated, truncated, mask
-
-
 @nb.njit(cache=True)
 def reset_one(
     seed_key, episode, seed_keys, episodes, state, visited, trail, nb_codes, obs,
@@ -329,12 +279,22 @@ def step_one(
     road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
     start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
 ):
-    """Step env 0 (no autoreset); returns (reward, terminated, truncated, label mask)."""
-    return step_env(
-        0, a, seed_keys, episodes, state, visited, trail, nb_codes, obs, verdict_id, id_masks,
-        road_inner, road_limits, road_unless, road_bits, neighbours, n_road, n_vehicle,
+    """Step env 0 (no autoreset): :func:`step_all` with N = 1; returns (reward, terminated,
+    truncated, label mask)."""
+    rewards = np.zeros(1)
+    terminated = np.zeros(1, dtype=np.bool_)
+    truncated = np.zeros(1, dtype=np.bool_)
+    masks = np.zeros(1, dtype=np.uint64)
+    no_final = np.zeros((1, 0), dtype=obs.dtype)
+    flags = np.zeros(3, dtype=np.bool_)  # needs_reset, has_explanation, has_final
+    step_all(
+        np.array([a]), False, seed_keys, episodes, state, visited, trail, nb_codes, obs,
+        flags[0:1], rewards, terminated, truncated, masks, flags[1:2], no_final, flags[2:3],
+        verdict_id, id_masks, road_inner, road_limits, road_unless, vehicle_inner,
+        vehicle_limits, vehicle_unless, start_inner, road_bits, neighbours, n_road, n_vehicle,
         roads_off, map_off, pos_off,
     )
+    return rewards[0], terminated[0], truncated[0], masks[0]
 
 
 @nb.njit(cache=True)
@@ -368,11 +328,52 @@ def step_all(
             masks[i] = 0
             has_explanation[i] = False
             continue
-        rewards[i], terminated[i], truncated[i], masks[i] = step_env(
-            i, actions[i], seed_keys, episodes, state, visited, trail, nb_codes, obs,
-            verdict_id, id_masks, road_inner, road_limits, road_unless, road_bits, neighbours,
-            n_road, n_vehicle, roads_off, map_off, pos_off,
-        )
+        a = actions[i]
+        direction = a // N_SPEEDS
+        level = a % N_SPEEDS
+        prev = state[i, POSITION]
+        cell = neighbours[prev, direction]
+        code = nb_codes[i, direction]
+        v = verdict_id[code | state[i, COMBO], level]
+        obs[i, map_off + 2 * prev + 1] = 0.0
+        steps = state[i, STEPS] + 1
+        state[i, POSITION] = cell
+        state[i, LEVEL] = level
+        state[i, STEPS] = steps
+        if v >= 0:
+            rewards[i] = -1.0
+            terminated[i] = True
+            masks[i] = id_masks[v]
+        elif visited[i, cell]:
+            rewards[i] = 0.0
+            terminated[i] = False
+            masks[i] = NOT_VISITING_NEW_ROADS_MASK
+        else:
+            rewards[i] = (SPEED_STEP * level + 1) / MAX_SPEED
+            terminated[i] = False
+            masks[i] = MOVING_FORWARD_MASK
+        if not visited[i, cell]:
+            visited[i, cell] = True
+            trail[i, state[i, TRAIL]] = cell
+            state[i, TRAIL] += 1
+            obs[i, map_off + 2 * cell] = 1.0
+        obs[i, map_off + 2 * cell + 1] = 1.0
+        truncated[i] = (not terminated[i]) and steps >= MAX_STEPS
+
+        prev_code = state[i, CELL_CODE]
+        state[i, CELL_CODE] = code
+        key = episode_key_of(seed_keys[i], episodes[i])
+        start = state[i, START]
+        for d in range(4):
+            other = neighbours[cell, d]
+            if other == prev:
+                nb_codes[i, d] = prev_code
+            else:
+                nb_codes[i, d] = _cell_code(key, other, start, road_inner, road_limits, road_unless)
+        _write_roads(obs, i, roads_off, n_road, nb_codes[i], road_bits)
+        obs[i, n_vehicle] = np.float32(SPEED_STEP * level / MAX_SPEED)
+        obs[i, pos_off] = np.float32((cell // SIZE) / (SIZE - 1))
+        obs[i, pos_off + 1] = np.float32((cell % SIZE) / (SIZE - 1))
         has_explanation[i] = True
         if terminated[i] or truncated[i]:
             if same_step:
