@@ -57,3 +57,7 @@ report: $(VENV)/.runtime
 		--out docs/figures/study-clusters.png
 	$(VENV)/bin/xaer plot $(STUDY)/modern $(ABLATION) --label-by xi,eviction,insert_priority,num_envs \
 		--out docs/figures/ablation-curves.png
+	$(VENV)/bin/xaer table $(STUDY)/hard --stats --mean --label-by preset
+	$(VENV)/bin/xaer plot $(STUDY)/hard --label-by preset --out docs/figures/hard-curves.png
+	$(VENV)/bin/xaer plot $(STUDY)/hard --label-by preset --clusters \
+		--out docs/figures/hard-clusters.png
