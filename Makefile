@@ -47,6 +47,7 @@ bench: $(VENV)/.dev
 STUDY := results/study
 ABLATION := $(wildcard $(STUDY)/xi3 $(STUDY)/xi100 $(STUDY)/eviction-reference \
 	$(STUDY)/insert-computed $(STUDY)/one-env)
+HARD := $(STUDY)/hard $(wildcard $(STUDY)/hard-paper)
 report: $(VENV)/.runtime
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/paper --stats --mean --label-by preset
 	$(VENV)/bin/xaer table $(STUDY)/modern $(ABLATION) --stats --mean \
@@ -57,7 +58,7 @@ report: $(VENV)/.runtime
 		--out docs/figures/study-clusters.png
 	$(VENV)/bin/xaer plot $(STUDY)/modern $(ABLATION) --label-by xi,eviction,insert_priority,num_envs \
 		--out docs/figures/ablation-curves.png
-	$(VENV)/bin/xaer table $(STUDY)/hard --stats --mean --label-by preset
-	$(VENV)/bin/xaer plot $(STUDY)/hard --label-by preset --out docs/figures/hard-curves.png
-	$(VENV)/bin/xaer plot $(STUDY)/hard --label-by preset --clusters \
+	$(VENV)/bin/xaer table $(HARD) --stats --mean --label-by preset
+	$(VENV)/bin/xaer plot $(HARD) --label-by preset --out docs/figures/hard-curves.png
+	$(VENV)/bin/xaer plot $(HARD) --label-by preset --clusters \
 		--out docs/figures/hard-clusters.png
