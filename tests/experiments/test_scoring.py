@@ -165,6 +165,36 @@ def test_plot_accepts_summaries(tmp_path: Path):
                                               + (1 - w) * other.curve.median)[both])
 
 
+def test_mean_curve_pools_episodes_and_spans_seed_means(tmp_path: Path):
+    from xaer.experiments.results import load_result
+
+    runs, results = _summaries(tmp_path)
+    pair = [load_run(runs / f"grid-medium-how+why-{seed}") for seed in range(2)]
+    x, mean, low, high = plot.binned_mean_curve(pair, 10)
+    steps = np.concatenate([r.steps for r in pair])
+    returns = np.concatenate([r.returns for r in pair])
+    in_bin = np.minimum(steps * 10 // 1000, 9) == 3
+    assert mean[3] == pytest.approx(returns[in_bin].mean())
+    seed_means = [r.returns[np.minimum(r.steps * 10 // 1000, 9) == 3].mean() for r in pair]
+    assert (low[3], high[3]) == pytest.approx((min(seed_means), max(seed_means)))
+    np.testing.assert_allclose(x, (np.arange(10) + 0.5) * 100)
+    # from summaries: the same pooled mean on their 100 bins, exact
+    summaries = [load_result(results / f"grid-medium-how+why-{seed}") for seed in range(2)]
+    _, from_summaries, _, _ = plot.binned_mean_curve(summaries, 10)
+    _, from_runs, _, _ = plot.binned_mean_curve(pair, 100)
+    np.testing.assert_allclose(from_summaries, from_runs, equal_nan=True)
+    # a sparse run: empty bins are gaps, not zeros
+    _, sparse, lo, _ = plot.binned_mean_curve([load_run(runs / "sparse")], 10)
+    assert sparse[0] == 0.5 and np.isnan(sparse[1]) and np.isnan(lo[1]) and sparse[9] == 1.5
+    out = tmp_path / "means.png"
+    assert plot.main([str(results), "--mean", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit):
+        plot.main([str(results), "--mean", "--clusters", "--out", str(out)])
+    with pytest.raises(ValueError, match="measure must be one of"):
+        plot.plot_runs(pair, out, measure="mode")
+
+
 def test_cluster_share_plot(tmp_path: Path):
     runs, results = _summaries(tmp_path)
     clusters = ["step,cluster,size,priority_mass,p_cluster,samples"]

@@ -1,5 +1,6 @@
-"""Learning curves per task (one line per variant, median return with its IQR band), and each
-cluster's share of the buffer and of the sampled batches over training.
+"""Learning curves per task (one line per variant, median return with its IQR band, or mean
+return with the range of the seeds' means), and each cluster's share of the buffer and of the
+sampled batches over training.
 
 Run folders are binned from their episodes; summary folders plot their ``curve.csv`` (100
 bins, which a plot holding summaries then uses for run folders too). A line pooling several
@@ -51,6 +52,37 @@ def binned_curve(
     return centres, stats.median, stats.q25, stats.q75
 
 
+def binned_mean_curve(
+    runs: Sequence[Result], bins: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(bin centres, mean, lowest seed mean, highest seed mean) of episode returns per step bin.
+
+    The mean pools every episode of the runs in the bin (exact from summaries too: their bin
+    means weighted by episode counts); the band spans the runs' own bin means, so it shows how
+    far seeds disagree where a median is pinned (say at a -1 violation). Empty bins are NaN.
+    """
+    if not all(isinstance(r, RunCurve) for r in runs):
+        bins = CURVE_BINS
+    parts = [r.curve if not isinstance(r, RunCurve) else
+             bin_stats(r.steps, r.returns, r.total_steps, bins) for r in runs]
+    if len({(p.total_steps, p.bins) for p in parts}) != 1:
+        raise ValueError("runs pooled into one mean curve must share total_steps and bins, got "
+                         f"{sorted({(p.total_steps, p.bins) for p in parts})}")
+    means = np.stack([p.mean for p in parts])
+    counts = np.stack([p.episodes for p in parts]).astype(np.float64)
+    total = counts.sum(axis=0)
+    with np.errstate(invalid="ignore"):
+        pooled = np.where(total > 0, np.nansum(means * counts, axis=0) / np.maximum(total, 1),
+                          np.nan)
+    seen = np.isfinite(means).any(axis=0)
+    low = np.full(parts[0].bins, np.nan)
+    high = np.full(parts[0].bins, np.nan)
+    low[seen] = np.nanmin(means[:, seen], axis=0)
+    high[seen] = np.nanmax(means[:, seen], axis=0)
+    centres = (np.arange(parts[0].bins) + 0.5) * parts[0].total_steps / parts[0].bins
+    return centres, pooled, low, high
+
+
 def _pooled_curve(runs: Sequence[Result]) -> BinStats:
     """Bin statistics of runs that include summaries: count-weighted averages of quantiles."""
     totals = {r.total_steps for r in runs}
@@ -98,12 +130,19 @@ def _save(fig: Any, out: str | Path) -> Path:
 LONG_LABEL = 45  # legend entries longer than this go below the panel
 
 
+CURVE_MEASURES = ("median", "mean")
+
+
 def plot_runs(runs: Sequence[Result], out: str | Path, bins: int = 40,
-              label_by: str = LABEL_AUTO) -> Path:
-    """Write one panel of learning curves per task to ``out`` (PNG, SVG or PDF, by suffix);
-    where summaries are among ``runs``, every line has their bins, for comparable lines."""
+              label_by: str = LABEL_AUTO, measure: str = "median") -> Path:
+    """Write one panel of learning curves per task to ``out`` (PNG, SVG or PDF, by suffix):
+    ``measure`` "median" (with the IQR band) or "mean" (with the range of the seeds' means).
+    Where summaries are among ``runs``, every line has their bins, for comparable lines."""
     if not runs:
         raise ValueError("no runs to plot")
+    if measure not in CURVE_MEASURES:
+        raise ValueError(f"measure must be one of {CURVE_MEASURES}, got {measure!r}")
+    curve = binned_curve if measure == "median" else binned_mean_curve
     if not all(isinstance(r, RunCurve) for r in runs):
         bins = CURVE_BINS
     groups = group_runs(runs, label_by)
@@ -112,14 +151,14 @@ def plot_runs(runs: Sequence[Result], out: str | Path, bins: int = 40,
     fig, axes = _figure(math.ceil(len(tasks) / cols), cols, 5.2, 3.6)
     for ax, task in zip(axes.flat, tasks, strict=False):
         for cell in ordered_cells(groups[task]):
-            x, median, q25, q75 = binned_curve(groups[task][cell], bins)
+            x, centre, low, high = curve(groups[task][cell], bins)
             seeds = len(groups[task][cell])
-            (line,) = ax.plot(x, median,
+            (line,) = ax.plot(x, centre,
                               label=f"{cell_title(cell)} ({seeds} seed{'s' * (seeds > 1)})")
-            ax.fill_between(x, q25, q75, color=line.get_color(), alpha=0.2, linewidth=0)
+            ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
         ax.set_title(task)
         ax.set_xlabel("environment steps")
-        ax.set_ylabel("episode return")
+        ax.set_ylabel(f"{measure} episode return")
         ax.grid(alpha=0.3)
         labels = ax.get_legend_handles_labels()[1]
         if max(len(label) for label in labels) > LONG_LABEL:  # below the panel, not over it
@@ -207,20 +246,23 @@ def plot_cluster_shares(runs: Sequence[Result], out: str | Path,
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer plot") -> int:
-    """``xaer plot ROOT... --out FILE.png [--clusters]``."""
+    """``xaer plot ROOT... --out FILE.png [--mean | --clusters]``."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("roots", nargs="+", metavar="ROOT",
                         help="folders holding run or summary folders (searched recursively)")
     parser.add_argument("--out", required=True, help="image file to write (.png, .svg, .pdf)")
     parser.add_argument("--bins", type=int, help="step bins along the x axis of learning curves "
                         "from run folders (default 40)")
+    parser.add_argument("--mean", action="store_true",
+                        help="plot the mean episode return per bin (band: the lowest and highest "
+                             "seed's mean) instead of the median and its IQR")
     parser.add_argument("--clusters", action="store_true",
                         help="plot cluster shares of the buffer and of sampled batches instead")
     parser.add_argument("--label-by", default=LABEL_AUTO, metavar="auto|FIELD[,FIELD]",
                         help="config fields that tell runs of one variant apart (see xaer table)")
     args = parser.parse_args(argv)
-    if args.clusters and args.bins is not None:
-        parser.error("--bins goes with learning curves, not --clusters")
+    if args.clusters and (args.bins is not None or args.mean):
+        parser.error("--bins and --mean go with learning curves, not --clusters")
     bins = 40 if args.bins is None else args.bins
     if bins < 1:
         parser.error("--bins must be at least 1")
@@ -230,5 +272,6 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer plot") -> int:
     if args.clusters:
         print(plot_cluster_shares(runs, args.out, args.label_by))
     else:
-        print(plot_runs(runs, args.out, bins, args.label_by))
+        print(plot_runs(runs, args.out, bins, args.label_by,
+                        "mean" if args.mean else "median"))
     return 0
