@@ -151,3 +151,36 @@ def test_a_run_without_episodes_is_named(tmp_path: Path):
     (tmp_path / "how+why-0" / "episodes.csv").write_text("step,return,length\n")
     with pytest.raises(ValueError, match="how\\+why-0: no finished episodes"):
         stats.study_stats(load_results([tmp_path]), reps=REPS)
+
+
+def test_area_under_the_curve_rewards_learning_early(tmp_path: Path, capsys):
+    """A late peak wins the paper's score, an early plateau wins the AUC; both from summaries."""
+    for seed in range(3):
+        steps = np.arange(0, 1000, 2)
+        late = np.where(steps >= 900, 10.0, 0.0) + 0.01 * seed
+        early = np.full(len(steps), 5.0) + 0.01 * seed
+        for variant, returns in (("baseline", late), ("how+why", early)):
+            folder = write_run(tmp_path / "runs" / f"{variant}-{seed}", variant, seed, 0.0)
+            lines = ["step,return,length"] + [f"{s},{r:.7g},5" for s, r in zip(
+                steps, returns, strict=True)]
+            (folder / "episodes.csv").write_text("\n".join(lines) + "\n")
+            summarize(folder, tmp_path / "results")
+    for root in ("runs", "results"):
+        cells = stats.study_stats(load_results([tmp_path / root]), reps=REPS, auc=True)
+        base, xa = cells
+        assert base.auc == pytest.approx(1.01) and xa.auc == pytest.approx(5.01)  # 2/20 at 10
+        assert base.auc_iqm.estimate == pytest.approx(1.01)
+        assert xa.improvement == stats.Interval(0.0, 0.0, 0.0)  # by the paper's score
+        assert xa.auc_improvement == stats.Interval(1.0, 1.0, 1.0)  # by the AUC
+        assert base.auc_improvement is None and xa.best_mean is None
+    md = stats.stats_table(cells)
+    assert md.splitlines()[0].endswith(
+        "| AUC | IQM of AUCs [95% CI] | P(> baseline) by AUC [95% CI] |")
+    assert md.splitlines()[3].endswith("| 5.01 | 5.01 [5.00, 5.02] | 1.00 [1.00, 1.00] |")
+    assert cli.main(["table", str(tmp_path / "results"), "--stats", "--mean", "--auc",
+                     "--reps", "50"]) == 0
+    head = capsys.readouterr().out.splitlines()[0]
+    assert "IQM of means" in head and "IQM of AUCs" in head
+    with pytest.raises(SystemExit):
+        cli.main(["table", str(tmp_path / "results"), "--auc"])
+    assert "--auc, --baseline-variant and --reps go with --stats" in capsys.readouterr().err

@@ -13,7 +13,9 @@ Design:
 * **Per-seed score.** Each run is scored on its own with the paper's protocol: the median
   return of its best 5% region (:func:`xaer.experiments.scoring.best_region`). With ``mean``,
   a second measure too: the run's highest region mean (``best_mean``), which moves where the
-  median is pinned (e.g. at -1 while most episodes end in a violation).
+  median is pinned (e.g. at -1 while most episodes end in a violation). With ``auc``, a
+  third: the area under the run's learning curve, the average of its region mean returns
+  (each region is an equal span of steps), which rewards learning early, not only the peak.
 * **Per cell.** The paper's score pooled over seeds (as ``xaer table``); the interquartile
   mean (IQM: the mean of the middle 50% of the per-seed scores, ``scipy.stats.trim_mean(x,
   0.25)``) with a 95% stratified bootstrap confidence interval; and the probability of
@@ -79,7 +81,8 @@ class Interval:
 
 @dataclass(frozen=True)
 class CellStats:
-    """One cell's figures over its seeds (``mean_*`` only when the mean measure was asked)."""
+    """One cell's figures over its seeds (``mean_*`` and ``auc*`` only when those measures
+    were asked; ``auc`` is the AUC of the seeds' pooled episodes)."""
 
     task: str
     variant: str
@@ -91,6 +94,9 @@ class CellStats:
     best_mean: MeanScore | None = None
     mean_iqm: Interval | None = None
     mean_improvement: Interval | None = None
+    auc: float | None = None
+    auc_iqm: Interval | None = None
+    auc_improvement: Interval | None = None
 
     @property
     def title(self) -> str:
@@ -162,6 +168,15 @@ def mean_measure(stats: BinStats) -> float:
     return best_mean(stats).mean
 
 
+def auc_measure(stats: BinStats) -> float:
+    """The area under a run's learning curve per step: the average of its region mean returns
+    (regions no episode ended in are left out)."""
+    means = stats.mean[np.isfinite(stats.mean)]
+    if not len(means):
+        raise ValueError("no episodes to average")
+    return float(means.mean())
+
+
 def _intervals(members: Sequence[Result], baseline: Sequence[Result] | None,
                measure: Callable[[BinStats], float], regions: int, reps: int
                ) -> tuple[Interval, Interval | None]:
@@ -180,8 +195,10 @@ def study_stats(
     regions: int = REGIONS,
     reps: int = REPS,
     mean: bool = False,
+    auc: bool = False,
 ) -> list[CellStats]:
-    """Every cell's pooled score, IQM [CI] and P(> baseline) [CI], in table order."""
+    """Every cell's pooled score, IQM [CI] and P(> baseline) [CI], in table order; with
+    ``mean`` and ``auc`` the same by the best region mean and by the area under the curve."""
     groups = group_runs(runs, label_by)
     if not any(cell[0] == baseline_variant for cells in groups.values() for cell in cells):
         found = sorted({cell[0] for cells in groups.values() for cell in cells})
@@ -202,9 +219,13 @@ def study_stats(
             mean_iqm, mean_improvement = (
                 _intervals(members, base_runs, mean_measure, regions, reps) if mean
                 else (None, None))
+            auc_iqm, auc_improvement = (
+                _intervals(members, base_runs, auc_measure, regions, reps) if auc
+                else (None, None))
             out.append(CellStats(
                 task, cell[0], arm_label(cell[1]), len(members), best_region(pooled), iqm,
-                improvement, best_mean(pooled) if mean else None, mean_iqm, mean_improvement))
+                improvement, best_mean(pooled) if mean else None, mean_iqm, mean_improvement,
+                auc_measure(pooled) if auc else None, auc_iqm, auc_improvement))
     return out
 
 
@@ -224,8 +245,10 @@ def _matching_baseline(members: Sequence[Result], baselines: Sequence[Cell],
 
 def stats_table(cells: Sequence[CellStats], baseline_variant: str = BASELINE) -> str:
     """Markdown table of :func:`study_stats`: task, variant, seeds, paper score, IQM [CI],
-    P(> baseline) [CI]; then the same by the best region mean where it was computed."""
+    P(> baseline) [CI]; then the same by the best region mean and by the area under the
+    curve where they were computed."""
     mean = any(c.best_mean is not None for c in cells)
+    auc = any(c.auc is not None for c in cells)
     pct = f"{CONFIDENCE:.0%}"
     head = (f"| task | variant | seeds | paper score | IQM [{pct} CI] | "
             f"P(> {baseline_variant}) [{pct} CI] |")
@@ -234,11 +257,18 @@ def stats_table(cells: Sequence[CellStats], baseline_variant: str = BASELINE) ->
         head += (f" best mean | IQM of means [{pct} CI] | "
                  f"P(> {baseline_variant}) by mean [{pct} CI] |")
         rule += "---|---|---|"
+    if auc:
+        head += (f" AUC | IQM of AUCs [{pct} CI] | "
+                 f"P(> {baseline_variant}) by AUC [{pct} CI] |")
+        rule += "---|---|---|"
     lines = [head, rule]
     for c in cells:
         row = [c.task, c.title, str(c.seeds), str(c.score), str(c.iqm), _or_dash(c.improvement)]
         if mean:
             row += [_or_dash(c.best_mean), _or_dash(c.mean_iqm), _or_dash(c.mean_improvement)]
+        if auc:
+            row += ["—" if c.auc is None else f"{c.auc:.2f}", _or_dash(c.auc_iqm),
+                    _or_dash(c.auc_improvement)]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 

@@ -73,14 +73,18 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     parser.add_argument("--stats", action="store_true",
                         help="per cell over seeds: IQM and P(> baseline) with 95%% stratified "
                              "bootstrap CIs (rliable)")
+    parser.add_argument("--auc", action="store_true",
+                        help="with --stats: also by the area under each run's learning curve "
+                             "(the average of its region mean returns: learning early counts)")
     parser.add_argument("--baseline-variant", metavar="VARIANT",
                         help="with --stats: the variant others are compared with "
                              "(default baseline)")
     parser.add_argument("--reps", type=int, metavar="N",
                         help="with --stats: bootstrap resamples (default 2000)")
     args = parser.parse_args(argv)
-    if not args.stats and (args.baseline_variant is not None or args.reps is not None):
-        parser.error("--baseline-variant and --reps go with --stats")
+    if not args.stats and (args.baseline_variant is not None or args.reps is not None
+                           or args.auc):
+        parser.error("--auc, --baseline-variant and --reps go with --stats")
     if args.reps is not None and args.reps < 1:
         parser.error("--reps must be at least 1")
     runs = load_results(args.roots)
@@ -92,7 +96,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
         cells = stats.study_stats(
             runs, baseline_variant=args.baseline_variant or stats.BASELINE,
             label_by=args.label_by, regions=args.regions, reps=args.reps or stats.REPS,
-            mean=args.mean)
+            mean=args.mean, auc=args.auc)
         table = stats.stats_table(cells, args.baseline_variant or stats.BASELINE)
     else:
         table = results_table(runs, args.regions, mean=args.mean, label_by=args.label_by)
