@@ -77,8 +77,8 @@ def test_summary_folder_holds_compact_files_and_scores_exactly(tmp_path: Path, c
     out = summarize(run, tmp_path / "results")
     assert out == tmp_path / "results" / "medium-seed0"
     assert sorted(p.name for p in out.iterdir()) == [
-        "clusters.csv", "config.yaml", "curve.csv", "quantiles.csv", "regions.csv",
-        "status.json"]
+        "clusters.csv", "config.yaml", "curve.csv", "labels.csv", "quantiles.csv",
+        "regions.csv", "status.json"]
     assert (out / "config.yaml").read_bytes() == (run / "config.yaml").read_bytes()
     assert (out / "status.json").read_bytes() == (run / "status.json").read_bytes()
     sizes = {p.name: p.stat().st_size for p in out.iterdir()}

@@ -22,6 +22,7 @@ REGIONS_FILE = "regions.csv"
 QUANTILES_FILE = "quantiles.csv"
 CURVE_FILE = "curve.csv"
 CLUSTERS_FILE = "clusters.csv"
+LABELS_FILE = "labels.csv"
 REGION_COLUMNS = ("region", "start_step", "end_step", "episodes", "median", "q25", "q75", "mean")
 CURVE_COLUMNS = ("end_step", "median", "q25", "q75", "mean", "count")
 QUANTILE_POINTS = 101  # order statistics kept per region, so that summaries can be pooled

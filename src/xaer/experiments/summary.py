@@ -17,6 +17,9 @@
                     100) each cluster's share of the buffer (size / total size) and of the
                     batches sampled since the previous kept step (its increase in ``samples``
                     / the total increase); rows where both are 0 are left out
+``labels.csv``      end_step,steps,<label>...: per 100 step bins, the environment steps of the
+                    episodes that ended in the bin and how many carried each explanation label
+                    (raw sums, for :mod:`xaer.experiments.labels`); only where the run logs labels
 
 No checkpoints and no per-episode rows, so a summary is tens of KB, whatever the run's length.
 """
@@ -33,11 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
+from xaer.experiments.labels import labels_csv, run_label_counts
 from xaer.experiments.results import (
     CLUSTERS_FILE,
     CONFIG_FILE,
     CURVE_COLUMNS,
     CURVE_FILE,
+    LABELS_FILE,
     QUANTILE_POINTS,
     QUANTILES_FILE,
     REGION_COLUMNS,
@@ -145,6 +150,11 @@ def summarize(run_dir: str | Path, out_dir: str | Path) -> Path:
     (target / QUANTILES_FILE).write_text(_quantiles_csv(regions))
     curve = bin_stats(run.steps, run.returns, run.total_steps, CURVE_BINS)
     (target / CURVE_FILE).write_text(_curve_csv(curve))
+    counts = run_label_counts(run_dir, run.total_steps)
+    if counts is not None:
+        (target / LABELS_FILE).write_text(labels_csv(counts))
+    elif (target / LABELS_FILE).is_file():
+        (target / LABELS_FILE).unlink()
     shares = read_cluster_shares(run_dir)
     if shares is not None:
         (target / CLUSTERS_FILE).write_text(_shares_csv(shares))

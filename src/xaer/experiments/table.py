@@ -73,6 +73,12 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     parser.add_argument("--stats", action="store_true",
                         help="per cell over seeds: IQM and P(> baseline) with 95%% stratified "
                              "bootstrap CIs (rliable)")
+    parser.add_argument("--labels", action="store_true",
+                        help="instead: how often each explanation label occurs, per 1,000 "
+                             "environment steps, per cell (seeds pooled)")
+    parser.add_argument("--last", type=float, metavar="FRACTION",
+                        help="with --labels: only episodes that ended in this last fraction "
+                             "of each run's steps (default 1: all of training)")
     parser.add_argument("--auc", action="store_true",
                         help="with --stats: also by the area under each run's learning curve "
                              "(the average of its region mean returns: learning early counts)")
@@ -85,12 +91,22 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     if not args.stats and (args.baseline_variant is not None or args.reps is not None
                            or args.auc):
         parser.error("--auc, --baseline-variant and --reps go with --stats")
+    if args.last is not None and not args.labels:
+        parser.error("--last goes with --labels")
+    if args.labels and (args.stats or args.mean):
+        parser.error("--labels is a table of its own; leave out --stats and --mean")
+    if args.last is not None and not 0 < args.last <= 1:
+        parser.error(f"--last must be a fraction in (0, 1], got {args.last}")
     if args.reps is not None and args.reps < 1:
         parser.error("--reps must be at least 1")
     runs = load_results(args.roots)
     if not runs:
         parser.error(f"no run or summary folders under {args.roots}")
-    if args.stats:
+    if args.labels:
+        from xaer.experiments.labels import labels_table
+
+        table = labels_table(runs, 1.0 if args.last is None else args.last, args.label_by)
+    elif args.stats:
         from xaer.experiments import stats
 
         cells = stats.study_stats(
