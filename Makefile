@@ -17,17 +17,23 @@ $(VENV)/.dev: pyproject.toml
 	$(PY) -m pip install -q -e ".[dev]"
 	touch $(VENV)/.runtime $@
 
-# The main job: what the explainer says (xaer explain), then DQN-PER against XADQN HOW+WHY
-# on GridDrive-Medium (3 seeds each, two runs at a time, about 4 minutes here), scored side
-# by side and plotted. Complete runs under runs/main are kept: delete it to train afresh.
-MAIN_STEPS ?= 3e5
+# The main job: what the explainer says (xaer explain), then SAC-PER against XASAC HOW+WHY on
+# GraphDrive-Medium (3 seeds each, two runs at a time, about 6 minutes here), scored side by
+# side and plotted: the setting where the study of docs/reproduction.md finds XAER ahead.
+# `make run MAIN_TASK=xaer/GridDrive-Medium-v0 MAIN_ALGO=dqn MAIN_STEPS=3e5` runs the DQN
+# comparison on GridDrive instead. Complete runs under runs/main are kept: delete it to train
+# afresh.
+MAIN_TASK ?= xaer/GraphDrive-Medium-v0
+MAIN_ALGO ?= sac
+MAIN_STEPS ?= 6e5
 MAIN_SEEDS ?= 3
 run: $(VENV)/.runtime
 	$(VENV)/bin/xaer explain --episodes 100
-	$(VENV)/bin/xaer grid --tasks xaer/GridDrive-Medium-v0 --algos dqn \
+	$(VENV)/bin/xaer grid --tasks $(MAIN_TASK) --algos $(MAIN_ALGO) \
 		--variants baseline,how+why --seeds $(MAIN_SEEDS) --steps $(MAIN_STEPS) --workers 2 --root runs/main
-	$(VENV)/bin/xaer table runs/main
-	$(VENV)/bin/xaer plot runs/main --out runs/main/curves.png
+	$(VENV)/bin/xaer table runs/main --mean
+	$(VENV)/bin/xaer table runs/main --stats --mean --auc
+	$(VENV)/bin/xaer plot runs/main --mean --out runs/main/curves.png
 
 test: $(VENV)/.dev
 	$(VENV)/bin/ruff check src tests
@@ -43,22 +49,30 @@ bench: $(VENV)/.dev
 	$(VENV)/bin/xaer bench train
 
 # The study of docs/reproduction.md, regenerated from the run summaries under results/ (no
-# training): the tables with IQM, bootstrap CIs and probability of improvement, and figures.
+# training): the tables with IQM, bootstrap CIs and probability of improvement (by the paper's
+# score, the best region mean and the area under the curve), the label rates, and figures.
 STUDY := results/study
+STATS := --stats --mean --auc
 ABLATION := $(wildcard $(STUDY)/xi3 $(STUDY)/xi100 $(STUDY)/eviction-reference \
 	$(STUDY)/insert-computed $(STUDY)/one-env)
 HARD := $(STUDY)/hard $(wildcard $(STUDY)/hard-paper)
+SAC := $(STUDY)/sac $(wildcard $(STUDY)/sac-xi100)
 report: $(VENV)/.runtime
-	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/paper --stats --mean --label-by preset
-	$(VENV)/bin/xaer table $(STUDY)/modern $(ABLATION) --stats --mean \
+	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/paper $(STATS) --label-by preset
+	$(VENV)/bin/xaer table $(STUDY)/modern $(ABLATION) $(STATS) \
 		--label-by xi,eviction,insert_priority,num_envs
+	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/paper --labels --last 0.2 --label-by preset
 	$(VENV)/bin/xaer plot $(STUDY)/modern $(STUDY)/paper --label-by preset \
 		--out docs/figures/study-curves.png
 	$(VENV)/bin/xaer plot $(STUDY)/modern $(STUDY)/paper --label-by preset --clusters \
 		--out docs/figures/study-clusters.png
 	$(VENV)/bin/xaer plot $(STUDY)/modern $(ABLATION) --label-by xi,eviction,insert_priority,num_envs \
 		--out docs/figures/ablation-curves.png
-	$(VENV)/bin/xaer table $(HARD) --stats --mean --label-by preset
+	$(VENV)/bin/xaer table $(HARD) $(STATS) --label-by preset
 	$(VENV)/bin/xaer plot $(HARD) --label-by preset --out docs/figures/hard-curves.png
 	$(VENV)/bin/xaer plot $(HARD) --label-by preset --clusters \
 		--out docs/figures/hard-clusters.png
+	$(VENV)/bin/xaer table $(SAC) $(STATS)
+	$(VENV)/bin/xaer table $(SAC) --labels --last 0.2
+	$(VENV)/bin/xaer plot $(SAC) --mean --out docs/figures/sac-curves.png
+	$(VENV)/bin/xaer plot $(SAC) --clusters --out docs/figures/sac-clusters.png
