@@ -11,7 +11,6 @@ pooled, per 1,000 steps.
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from xaer.experiments.cells import LABEL_AUTO, cell_title, group_runs, ordered_cells, ordered_tasks
-from xaer.experiments.results import EPISODES_FILE, LABELS_FILE, Result, RunCurve
+from xaer.experiments.results import EPISODES_FILE, LABELS_FILE, Result, RunCurve, read_csv
 
 LABEL_BINS = 100
 PER_STEPS = 1000  # rates are given per this many environment steps
@@ -45,10 +44,7 @@ def run_label_counts(run_dir: str | Path, total_steps: int,
                      bins: int = LABEL_BINS) -> LabelCounts | None:
     """A run folder's label counts per step bin, from its episodes (None if it logs no labels)."""
     path = Path(run_dir) / EPISODES_FILE
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None) or []
-        rows = [r for r in reader if r]
+    header, rows = read_csv(path)
     labels = tuple(header[3:])
     if not labels:
         return None
@@ -77,10 +73,7 @@ def read_label_counts(result: Result) -> LabelCounts | None:
     path = Path(result.path) / LABELS_FILE
     if not path.is_file():
         return None
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None) or []
-        rows = [r for r in reader if r]
+    header, rows = read_csv(path)
     if header[:2] != ["end_step", "steps"]:
         raise ValueError(f"{path}: header must start with end_step,steps")
     table = np.array(rows, dtype=np.int64).reshape(-1, len(header))

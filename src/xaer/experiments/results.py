@@ -238,12 +238,17 @@ def load_results(roots: Iterable[str | Path]) -> list[Result]:
     return results
 
 
-def read_csv_columns(path: Path, columns: Iterable[str]) -> dict[str, np.ndarray]:
-    """Float columns of a CSV file by name (an empty cell is NaN); every name must be there."""
+def read_csv(path: str | Path) -> tuple[list[str], list[list[str]]]:
+    """A CSV file's header and its non-empty rows, as text."""
     with open(path, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None) or []
-        rows = [r for r in reader if r]
+        return header, [r for r in reader if r]
+
+
+def read_csv_columns(path: Path, columns: Iterable[str]) -> dict[str, np.ndarray]:
+    """Float columns of a CSV file by name (an empty cell is NaN); every name must be there."""
+    header, rows = read_csv(path)
     missing = [c for c in columns if c not in header]
     if missing:
         raise ValueError(f"{path}: missing columns {missing}")

@@ -53,6 +53,7 @@ from xaer.experiments.results import (
     is_run_dir,
     is_summary_dir,
     load_run,
+    read_csv,
 )
 from xaer.experiments.scoring import REGIONS, bin_stats, region_stats
 
@@ -103,10 +104,7 @@ def read_cluster_shares(folder: str | Path) -> ClusterShares | None:
     path = folder / CLUSTERS_FILE
     if not path.is_file():
         return None
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None) or []
-        rows = [r for r in reader if r]
+    header, rows = read_csv(path)
     text = np.array(rows, dtype=str).reshape(-1, len(header))
     if is_run_dir(folder):
         need = RAW_CLUSTER_COLUMNS

@@ -57,8 +57,9 @@ def results_table(
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
-    """``xaer table ROOT...``: print the Table I layout, or with ``--stats`` the IQM and
-    probability-of-improvement table, for every run and summary under the folders."""
+    """``xaer table ROOT...``: print the Table I layout, with ``--stats`` the IQM and
+    probability-of-improvement table, or with ``--labels`` the label rates, for every run and
+    summary under the folders."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__)
     parser.add_argument("roots", nargs="+", metavar="ROOT",
                         help="folders holding run or summary folders (searched recursively)")
