@@ -19,6 +19,7 @@ import numpy as np
 
 from xaer.experiments.cells import LABEL_AUTO, cell_title, group_runs, ordered_cells, ordered_tasks
 from xaer.experiments.results import EPISODES_FILE, LABELS_FILE, Result, RunCurve, read_csv
+from xaer.experiments.scoring import step_bins
 
 LABEL_BINS = 100
 PER_STEPS = 1000  # rates are given per this many environment steps
@@ -49,7 +50,7 @@ def run_label_counts(run_dir: str | Path, total_steps: int,
     if not labels:
         return None
     table = np.array(rows, dtype=np.float64).reshape(-1, len(header))
-    which = np.minimum((table[:, 0] * bins // total_steps).astype(np.int64), bins - 1)
+    which = step_bins(table[:, 0], total_steps, bins)
     steps = np.bincount(which, weights=table[:, 2], minlength=bins)
     counts = np.stack([np.bincount(which, weights=table[:, 3 + j], minlength=bins)
                        for j in range(len(labels))], axis=1)
@@ -113,7 +114,8 @@ def labels_table(results: Sequence[Result], last: float = 1.0,
         labels = sorted({k for r in rates for k in r},
                         key=lambda k: -max(r.get(k, 0.0) for r in rates))
         head = "| task | label | " + " | ".join(
-            f"{cell_title(c)} ({len(groups[task][c])} seeds)" for c in cells) + " |"
+            f"{cell_title(c)} ({len(groups[task][c])} seed{'s' * (len(groups[task][c]) > 1)})"
+            for c in cells) + " |"
         lines = [head, "|---|---|" + "---|" * len(cells)]
         for label in labels:
             row = [f"{r[label]:.2f}" if label in r else "—" for r in rates]

@@ -59,6 +59,12 @@ class MeanScore:
         return f"{self.mean:.2f}"
 
 
+def step_bins(steps: np.ndarray, total_steps: int, bins: int) -> np.ndarray:
+    """The bin of each episode end step: ``bins`` equal spans, the last also taking
+    ``total_steps`` itself."""
+    return np.minimum((np.asarray(steps) * bins // total_steps).astype(np.int64), bins - 1)
+
+
 def bin_stats(steps: np.ndarray, returns: np.ndarray, total_steps: int, bins: int) -> BinStats:
     """Split the curve into ``bins`` equal spans of training steps (the last span also takes
     step ``total_steps``) and describe each span's episode returns."""
@@ -71,7 +77,7 @@ def bin_stats(steps: np.ndarray, returns: np.ndarray, total_steps: int, bins: in
         raise ValueError(f"total_steps must be positive, got {total_steps}")
     if bins < 1:
         raise ValueError(f"bins must be at least 1, got {bins}")
-    which = np.minimum((steps * bins // total_steps).astype(np.int64), bins - 1)
+    which = step_bins(steps, total_steps, bins)
     counts = np.bincount(which, minlength=bins)
     grouped = np.split(returns[np.argsort(which, kind="stable")], np.cumsum(counts)[:-1])
     stats = np.full((4, bins), np.nan)
