@@ -64,6 +64,8 @@ def test_unknown_algorithm_and_option() -> None:
         make_agent("dqn", *SPACES["dqn"], v_min=3.0, v_max=1.0)
     with pytest.raises(ValueError, match="unknown device 'gpu0'"):
         make_agent("dqn", *SPACES["dqn"], device="gpu0")
+    with pytest.raises(ValueError, match="xaer's agents run on cpu or cuda"):
+        make_agent("dqn", *SPACES["dqn"], device="meta")
     with pytest.raises(ValueError, match="seed"):
         make_agent("dqn", *SPACES["dqn"], seed=-1)
     with pytest.raises(TypeError, match="target_entropy"):
@@ -249,3 +251,12 @@ def test_building_an_agent_leaves_global_torch_rng_alone() -> None:
     a, b = small("td3", seed=5), small("td3", seed=5)
     for p, q in zip(a.actor.parameters(), b.actor.parameters(), strict=True):
         assert torch.equal(p, q)
+
+
+def test_cuda_without_cuda_is_one_clear_error() -> None:
+    """On a machine or torch without CUDA, ``device="cuda"`` names what is missing."""
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA GPU is visible here")
+    match = "built without CUDA" if torch.version.cuda is None else "no CUDA GPU is visible"
+    with pytest.raises(ValueError, match=rf"device 'cuda:0': .*{match}"):
+        make_agent("sac", *SPACES["sac"], device="cuda:0")

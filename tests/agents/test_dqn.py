@@ -360,13 +360,18 @@ def perturb_target(agent: DQNAgent) -> None:
             p.add_(0.1 * torch.randn(p.shape, generator=gen))
 
 
-@pytest.mark.parametrize("hidden_sizes", [(16,), (32, 16, 8)])
+@pytest.mark.parametrize(("hidden_sizes", "activation", "head_hidden"),
+                         [((16,), "relu", ()), ((32, 16, 8), "relu", ()),
+                          ((16, 8), "tanh", ()), ((16, 8), "tanh", (12,)),
+                          ((16,), "relu", (8, 6))])
 @pytest.mark.parametrize("dueling", [False, True])
 @pytest.mark.parametrize("double_q", [False, True])
 @pytest.mark.parametrize("distributional", [False, True])
-def test_fused_and_autograd_learners_agree(hidden_sizes, dueling, double_q, distributional):
+def test_fused_and_autograd_learners_agree(hidden_sizes, activation, head_hidden, dueling,
+                                           double_q, distributional):
     kw = {"dueling": dueling, "double_q": double_q, "distributional": distributional,
-          "hidden_sizes": hidden_sizes, "max_grad_norm": 0.0, "v_min": -3.0, "v_max": 3.0}
+          "hidden_sizes": hidden_sizes, "activation": activation, "head_hidden": head_hidden,
+          "max_grad_norm": 0.0, "v_min": -3.0, "v_max": 3.0}
     fused, plain = small(learner="fused", **kw), small(learner="autograd", **kw)
     assert (fused.learner, plain.learner) == ("fused", "autograd")
     for agent in (fused, plain):
@@ -381,27 +386,30 @@ def test_fused_and_autograd_learners_agree(hidden_sizes, dueling, double_q, dist
 
 
 @pytest.mark.parametrize(
-    ("options", "learner", "covered"),
-    [({}, "fused", True), ({"learner": "autograd"}, "autograd", True),
-     ({"activation": "tanh"}, "autograd", False), ({"head_hidden": [8]}, "autograd", False),
-     ({"activation": "tanh", "head_hidden": (8,)}, "autograd", False),
-     ({"activation": "tanh", "learner": "autograd"}, "autograd", False)],
+    ("options", "learner"),
+    [({}, "fused"), ({"learner": "autograd"}, "autograd"),
+     ({"activation": "tanh"}, "fused"), ({"head_hidden": [8]}, "fused"),
+     ({"activation": "tanh", "head_hidden": (8,)}, "fused"),
+     ({"activation": "tanh", "learner": "autograd"}, "autograd")],
 )
-def test_auto_learner_is_fused_only_where_it_applies(options, learner, covered) -> None:
+def test_auto_learner_is_fused_where_it_applies(options, learner) -> None:
     agent = small(**options)
-    assert agent.learner == learner and (unsupported(agent.q_net) is None) is covered
+    assert agent.learner == learner and unsupported(agent.q_net) is None
     td = agent.learn(batch(8), step=0)
     assert td.shape == (8,) and np.isfinite(td).all()
     assert agent.act(np.zeros((5, 4), np.float32), step=10**6).shape == (5,)
     assert agent.q_values(np.zeros((5, 4), np.float32)).shape == (5, 3)
 
 
-@pytest.mark.parametrize("options", [{"activation": "tanh"}, {"head_hidden": (8,)}])
-def test_fused_learner_refuses_networks_it_does_not_cover(options: dict) -> None:
-    with pytest.raises(ValueError, match=r"dqn learner 'fused' covers ReLU torsos with linear "
-                       r"heads only, got activation='(relu|tanh)', head_hidden=\[.*\]; use "
-                       r"learner 'autograd' or 'auto'"):
-        small(learner="fused", **options)
+def test_fused_learner_refuses_networks_it_does_not_cover() -> None:
+    agent = small()
+    agent.q_net.torso[1] = torch.nn.SiLU()
+    assert agent.learner == "fused"
+    with pytest.raises(ValueError, match=r"torso\.1 is SiLU, not ReLU or Tanh"):
+        agent.learn(batch(8), step=0)
+    agent = small(learner="autograd")
+    agent.q_net.torso[1] = torch.nn.SiLU()
+    agent.learn(batch(8), step=0)  # autograd runs any network
 
 
 @pytest.mark.parametrize(
@@ -442,17 +450,18 @@ def authors_logits(net: QNetwork, x: torch.Tensor) -> torch.Tensor:
     return v[:, None, :] + a - a.mean(dim=1, keepdim=True)
 
 
+@pytest.mark.parametrize("learner_name", ["autograd", "fused"])
 @pytest.mark.parametrize("dueling", [False, True])
 @pytest.mark.parametrize("double_q", [False, True])
 @pytest.mark.parametrize("distributional", [False, True])
-def test_autograd_learner_on_the_authors_network_equals_a_reference(
-    dueling, double_q, distributional
+def test_learners_on_the_authors_network_equal_a_reference(
+    learner_name, dueling, double_q, distributional
 ) -> None:
     kw = {"dueling": dueling, "double_q": double_q, "distributional": distributional,
           "hidden_sizes": (32, 32), "activation": "tanh", "head_hidden": [256],
           "max_grad_norm": 0.0, "v_min": -3.0, "v_max": 3.0}
-    learner, reference = small(**kw), small(**kw)
-    assert learner.learner == "autograd"
+    learner, reference = small(learner=learner_name, **kw), small(learner="autograd", **kw)
+    assert learner.learner == learner_name
     for agent in (learner, reference):
         perturb_target(agent)
     b = gradient_case()
@@ -480,13 +489,15 @@ def test_authors_network_defaults_shape() -> None:
     assert isinstance(agent.q_net.value_hidden[1], torch.nn.ReLU)
 
 
-def test_bf16_autograd_learner_is_close_to_fp32() -> None:
-    """bf16 with the autograd learner: matrix products under torch.autocast, everything the
-    agent keeps in float32."""
-    kw = {"activation": "tanh", "head_hidden": (16,), "max_grad_norm": 0.0}
+@pytest.mark.parametrize("learner_name", ["autograd", "fused"])
+def test_bf16_learners_are_close_to_fp32(learner_name: str) -> None:
+    """bf16 on the authors' network shape: matrix products under torch.autocast (autograd) or
+    on bfloat16 weight copies (fused), everything the agent keeps in float32."""
+    kw = {"activation": "tanh", "head_hidden": (16,), "max_grad_norm": 0.0,
+          "learner": learner_name}
     b = batch(256, seed=7, terminated=np.arange(256) % 7 == 0)
     fp32, bf16 = small(**kw), small(precision="bf16", **kw)
-    assert bf16.learner == "autograd"
+    assert bf16.learner == learner_name
     td32, td16 = fp32.learn(b, step=0), bf16.learn(b, step=0)
     assert td16.dtype == np.float64 and np.isfinite(td16).all()
     np.testing.assert_allclose(td16, td32, rtol=0.03, atol=0.01)

@@ -44,16 +44,30 @@ def fixed_batch(n: int = 64, seed: int = 5) -> dict:
 # ---- the folded passes ---------------------------------------------------------------------
 @pytest.mark.parametrize("dueling", [False, True])
 @pytest.mark.parametrize("atoms", [1, 7])
-@pytest.mark.parametrize("hidden_sizes", [(16,), (16, 8)])
-def test_folded_forward_equals_the_network_forward(dueling, atoms, hidden_sizes) -> None:
+@pytest.mark.parametrize(("hidden_sizes", "activation", "head_hidden"),
+                         [((16,), "relu", ()), ((16, 8), "relu", ()), ((16, 8), "tanh", ()),
+                          ((16, 8), "tanh", (12,)), ((16,), "relu", (8, 6))])
+def test_folded_forward_equals_the_network_forward(dueling, atoms, hidden_sizes, activation,
+                                                   head_hidden) -> None:
     torch.manual_seed(0)
-    net = QNetwork(5, 4, hidden_sizes, dueling=dueling, num_atoms=atoms)
+    net = QNetwork(5, 4, hidden_sizes, dueling=dueling, num_atoms=atoms, activation=activation,
+                   head_hidden=head_hidden)
     obs = torch.randn(12, 5)
     activations, logits = FoldedWeights.of(net).forward(obs)
     with torch.no_grad():
         torch.testing.assert_close(logits, net(obs), rtol=1e-6, atol=1e-6)
-        assert len(activations) == len(hidden_sizes) + 1
-        torch.testing.assert_close(activations[-1], net.torso(obs), rtol=0, atol=0)
+        assert len(activations.torso) == len(hidden_sizes) + 1
+        torch.testing.assert_close(activations.torso[-1], net.torso(obs), rtol=0, atol=0)
+        if head_hidden:
+            features = net.torso(obs)
+            width = head_hidden[0]
+            torch.testing.assert_close(activations.first[:, :width],
+                                       net.advantage_hidden[:2](features))
+            torch.testing.assert_close(activations.streams[0][-1] if len(head_hidden) > 1
+                                       else activations.first[:, :width],
+                                       net.advantage_hidden(features))
+        else:
+            assert activations.first is None
 
 
 def test_folded_weights_of_another_network_equal_that_network() -> None:
@@ -69,14 +83,16 @@ def test_folded_weights_of_another_network_equal_that_network() -> None:
 
 
 @pytest.mark.parametrize("dueling", [False, True])
-def test_head_gradient_is_the_chain_rule_of_the_fold(dueling: bool) -> None:
+@pytest.mark.parametrize("head_hidden", [(), (8,)])
+def test_head_gradient_is_the_chain_rule_of_the_fold(dueling: bool, head_hidden) -> None:
     torch.manual_seed(0)
-    net = QNetwork(5, 4, (16,), dueling=dueling, num_atoms=7)
+    net = QNetwork(5, 4, (16,), dueling=dueling, num_atoms=7, head_hidden=head_hidden)
     weight, bias = fold_head(net)
     weight_grad, bias_grad = torch.randn_like(weight), torch.randn_like(bias)
     ((weight * weight_grad).sum() + (bias * bias_grad).sum()).backward()
     pairs = head_gradient(net, weight_grad, bias_grad)
-    heads = [net.advantage, net.value] if dueling else [net.advantage]
+    # With stream hidden layers V is not folded in: it has a layer of its own.
+    heads = [net.advantage, net.value] if dueling and not head_hidden else [net.advantage]
     assert {id(param) for param, _ in pairs} == {id(p) for m in heads for p in m.parameters()}
     for param, grad in pairs:
         torch.testing.assert_close(grad, param.grad)
@@ -103,24 +119,28 @@ def swapped(edit) -> QNetwork:
     [
         (lambda: relu_net(), None),
         (lambda: relu_net(dueling=False), None),
-        (lambda: relu_net(activation="tanh"), r"torso\.1 is Tanh, not ReLU"),
-        (lambda: relu_net(head_hidden=(8,)),
-         r"the advantage stream has hidden layers \(advantage_hidden holds 2\)"),
+        (lambda: relu_net(activation="tanh"), None),
+        (lambda: relu_net(head_hidden=(8,)), None),
+        (lambda: relu_net(activation="tanh", head_hidden=(8, 4)), None),
         # The option still says "relu"; the module that runs does not.
         (lambda: swapped(lambda n: n.torso.__setitem__(3, nn.Tanh())),
-         r"torso\.3 is Tanh, not ReLU"),
+         r"torso\.3 is Tanh, the layers before use ReLU"),
         (lambda: swapped(lambda n: n.torso.__setitem__(1, nn.LeakyReLU())),
-         r"torso\.1 is LeakyReLU, not ReLU"),
+         r"torso\.1 is LeakyReLU, not ReLU or Tanh"),
         (lambda: swapped(lambda n: n.torso.append(nn.Dropout())),
-         r"the torso has 5 modules, not pairs of Linear and ReLU"),
+         r"the torso has 5 modules, not pairs of Linear and ReLU/Tanh"),
         (lambda: swapped(lambda n: n.torso.__setitem__(2, nn.Linear(16, 8, bias=False))),
          r"torso\.2 is Linear\(in_features=16, out_features=8, bias=False\), not a Linear"),
         (lambda: swapped(lambda n: n.torso.__setitem__(2, nn.Linear(12, 8))),
          r"torso\.2 takes 12 features, the layer before gives 16"),
         (lambda: swapped(lambda n: n.value_hidden.append(nn.Linear(8, 8))),
-         r"the value stream has hidden layers \(value_hidden holds 1\)"),
+         r"the value_hidden has 1 modules, not pairs of Linear and ReLU"),
+        (lambda: swapped(lambda n: n.value_hidden.extend([nn.Linear(8, 8), nn.ReLU()])),
+         r"one stream has hidden layers and the other has none"),
+        (lambda: swapped(lambda n: n.value_hidden.extend([nn.Linear(8, 8), nn.Tanh()])),
+         r"value_hidden\.1 is Tanh, not ReLU"),
         (lambda: swapped(lambda n: setattr(n, "value_hidden", None)),
-         r"value_hidden is NoneType, not an empty Sequential"),
+         r"value_hidden is NoneType, not a Sequential"),
         (lambda: swapped(lambda n: setattr(n, "value", nn.Linear(8, 5))),
          r"value maps 8 → 5 features, not 8 → 3"),
         (lambda: swapped(lambda n: setattr(n, "advantage", nn.Identity())),
@@ -150,34 +170,30 @@ def test_fused_agent_refuses_a_module_swapped_after_construction() -> None:
     changed under a running agent stops the fused learner instead of being ignored."""
     agent = small(learner="fused")
     agent.learn(fixed_batch(), step=0)
-    agent.q_net.torso[1] = nn.Tanh()
-    with pytest.raises(ValueError, match=r"torso\.1 is Tanh, not ReLU"):
+    agent.q_net.torso[1] = nn.SiLU()
+    with pytest.raises(ValueError, match=r"torso\.1 is SiLU, not ReLU or Tanh"):
         agent.learn(fixed_batch(), step=1)
     agent.q_net.torso[1] = nn.ReLU()
     agent.learn(fixed_batch(), step=1)
     agent.target_net.torso[3] = nn.Tanh()  # its folded weights are cached: checked all the same
-    with pytest.raises(ValueError, match=r"torso\.3 is Tanh, not ReLU"):
+    with pytest.raises(ValueError, match=r"torso\.3 is Tanh, the layers before use ReLU"):
         agent.td_errors(fixed_batch())
 
 
-def test_fused_refusal_names_the_module() -> None:
-    with pytest.raises(ValueError, match=r"use learner 'autograd' or 'auto' \(torso\.1 is Tanh, "
-                       r"not ReLU\)"):
-        small(learner="fused", activation="tanh")
-
-
 # ---- the fused learner against the autograd learner ----------------------------------------
-@pytest.mark.parametrize("hidden_sizes", [(16,), (32, 16, 8)])
+@pytest.mark.parametrize(("hidden_sizes", "activation", "head_hidden"),
+                         [((16,), "relu", ()), ((32, 16, 8), "relu", ()),
+                          ((32, 16), "tanh", (12,)), ((16,), "tanh", (8, 6))])
 @pytest.mark.parametrize("dueling", [False, True])
 @pytest.mark.parametrize("double_q", [False, True])
 @pytest.mark.parametrize("distributional", [False, True])
-def test_several_steps_equal_the_autograd_learner(hidden_sizes, dueling, double_q,
-                                                  distributional) -> None:
+def test_several_steps_equal_the_autograd_learner(hidden_sizes, activation, head_hidden,
+                                                  dueling, double_q, distributional) -> None:
     """Losses, TD errors and the parameters after each step (gradient clipping and target
     copies included) of the two learners agree to float32 rounding."""
     kw = {"dueling": dueling, "double_q": double_q, "distributional": distributional,
-          "hidden_sizes": hidden_sizes, "v_min": -3.0, "v_max": 3.0, "max_grad_norm": 1.0,
-          "target_update_interval": 3}
+          "hidden_sizes": hidden_sizes, "activation": activation, "head_hidden": head_hidden,
+          "v_min": -3.0, "v_max": 3.0, "max_grad_norm": 1.0, "target_update_interval": 3}
     fused, plain = small(learner="fused", **kw), small(learner="autograd", **kw)
     assert (fused.learner, plain.learner) == ("fused", "autograd")
     for step in range(6):

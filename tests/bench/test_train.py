@@ -1,28 +1,91 @@
-"""xaer bench train: a smoke run with tiny budgets (no timing asserted) and its report."""
+"""xaer bench train: the FLOP count of each learner's step, a smoke run with tiny budgets (no
+timing asserted), its table and JSON."""
 
+import json
+
+import numpy as np
 import pytest
+from gymnasium import spaces
 
-from xaer.bench.train import Measurement, main, report
+from xaer.agents import make_agent
+from xaer.bench.roofline import Product, backward, forward, gflop_per_step, step_products
+from xaer.bench.train import Measurement, cases_of, main, report
+
+BOX = spaces.Box(-1, 1, (10,), np.float32)
 
 
-def test_report_ratios_and_projection():
-    ms = [Measurement("XADQN HOW+WHY", "dqn", "xaer/GridDrive-Hard-v0", 30_000, 1.0, 40_000.0),
-          Measurement("SB3 DQN", "dqn", "xaer/GridDrive-Hard-v0", 1_000, 1.0)]
+def test_products_of_linear_layers():
+    layers = [(10, 8), (8, 4)]
+    assert forward(layers, 32) == [Product(32, 10, 8), Product(32, 8, 4)]
+    # weight gradients (out × rows @ rows × in), then input gradients past the first layer
+    assert backward(layers, 32) == [Product(8, 32, 10), Product(4, 32, 8), Product(32, 4, 8)]
+    assert backward(layers, 32, weights=False, first_input=True) == [
+        Product(32, 8, 10), Product(32, 4, 8)]
+    assert Product(2, 3, 4, 0.5).flop == 24.0
+
+
+def test_dqn_step_flops_counted_from_its_layers():
+    agent = make_agent("dqn", BOX, spaces.Discrete(3), hidden_sizes=(8,), num_atoms=5,
+                       batch_size=4)
+    # torso 10→8, advantage 8→15, value 8→5; double Q: online over 8 rows, target over 4
+    macs = 10 * 8 + 8 * 15 + 8 * 5
+    expected = 2 * (8 * macs + 4 * macs + 4 * macs + 4 * (macs - 10 * 8))
+    assert gflop_per_step(step_products(agent)) * 1e9 == pytest.approx(expected)
+    single = make_agent("dqn", BOX, spaces.Discrete(3), hidden_sizes=(8,), num_atoms=5,
+                        batch_size=4, double_q=False)
+    assert gflop_per_step(step_products(single)) * 1e9 == pytest.approx(expected - 2 * 4 * macs)
+
+
+def test_td3_actor_products_are_shared_by_the_policy_delay():
+    kw = {"hidden_sizes": (8,), "batch_size": 4}
+    every, delayed = (make_agent("td3", BOX, spaces.Box(-1, 1, (2,)), policy_delay=d, **kw)
+                      for d in (1, 2))
+    flops = [gflop_per_step(step_products(a)) for a in (every, delayed)]
+    sac = gflop_per_step(step_products(make_agent("sac", BOX, spaces.Box(-1, 1, (2,)), **kw)))
+    assert flops[0] > flops[1] > 0 and sac > 0
+
+
+def test_report_and_projection():
+    ms = [Measurement("XADQN HOW+WHY, modern", "dqn", "modern", "xaer/GridDrive-Medium-v0", 1,
+                      4000.0, 62.5, 70.0, 1.0, 70.0, 140.0, 0.5, 2.0),
+          Measurement("SB3 DQN", "dqn", None, "xaer/GridDrive-Medium-v0", 1, 2000.0, 31.25,
+                      vs_sb3=1.0)]
     lines = report(ms).splitlines()
-    assert lines[2] == "| GridDrive-Hard-v0 | XADQN HOW+WHY | 30,000 | 30.0x | 40,000 | 0.4 h |"
-    assert lines[3] == "| GridDrive-Hard-v0 | SB3 DQN | 1,000 | 1.0x | - | 11.1 h |"
+    assert lines[2] == ("| GridDrive-Medium-v0 | XADQN HOW+WHY, modern | 1 | 4,000 | 62.5 | 70.0 "
+                        "| 1.000 | 70.0 | 140.0 | 50% | 2.00× | 2.8 h |")
+    assert lines[3] == ("| GridDrive-Medium-v0 | SB3 DQN | 1 | 2,000 | 31.2 | - | - | - | - | - "
+                        "| 1.00× | 5.6 h |")
+    assert ms[0].as_dict()["hours_per_4e7"] == pytest.approx(40_000_000 / 4000 / 3600)
+
+
+def test_cases():
+    names = [c.name for c in cases_of(["dqn", "sac"], ["modern", "paper"], ["bf16"])]
+    assert names == ["XADQN HOW+WHY, modern", "XADQN HOW+WHY, modern, bf16",
+                     "XADQN HOW+WHY, paper", "XADQN HOW+WHY, paper, bf16",
+                     "XASAC HOW+WHY, modern", "XASAC HOW+WHY, paper"]
+    config = cases_of(["dqn"], ["paper"], [])[0].config(1000, 256, None, 1)
+    assert config.num_envs == 1 and config.agent["activation"] == "tanh"
 
 
 def test_smoke(capsys):
     pytest.importorskip("stable_baselines3")
-    argv = ["--algos", "dqn", "--xaer-steps", "256", "--sb3-steps", "128",
-            "--learning-starts", "256", "--num-envs", "64", "--threads", "1", "--repeats", "2"]
+    argv = ["--algos", "dqn,td3", "--preset", "modern", "--xaer-steps", "256",
+            "--sb3-steps", "128", "--learning-starts", "256", "--threads", "1", "--json"]
     assert main(argv) == 0
-    out = capsys.readouterr().out
-    for name in ("XADQN HOW+WHY", "XADQN HOW+WHY, expected-value head", "SB3 DQN"):
-        assert f"| GridDrive-Hard-v0 | {name} |" in out
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["name"] for r in rows] == ["XADQN HOW+WHY, modern", "XATD3 HOW+WHY, modern",
+                                         "SB3 DQN", "SB3 TD3"]
+    for row in rows[:2]:
+        assert row["gflop_per_grad_step"] > 0 and row["efficiency"] > 0
+        assert row["efficiency"] == pytest.approx(row["learner_gflops"] / row["matmul_gflops"])
+        assert row["vs_sb3"] > 0 and row["hours_per_4e7"] > 0
+    assert main(["--algos", "sac", "--preset", "paper", "--xaer-steps", "128",
+                 "--learning-starts", "256", "--threads", "1", "--no-sb3"]) == 0
+    assert "| GraphDrive-Medium-v0 | XASAC HOW+WHY, paper | 1 |" in capsys.readouterr().out
 
 
-def test_bad_algos():
+@pytest.mark.parametrize("argv", [["--algos", "ppo"], ["--preset", "old"], ["--extra", "fp8"],
+                                  ["--threads", "0"], ["--repeats", "0"]])
+def test_bad_arguments(argv):
     with pytest.raises(SystemExit):
-        main(["--algos", "ppo"])
+        main(argv)

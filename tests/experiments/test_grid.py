@@ -7,7 +7,16 @@ import pytest
 
 from xaer.experiments import runs
 from xaer.experiments.config import ConfigError
-from xaer.experiments.grid import auto_algos, main, parse_seeds, plan, run_grid
+from xaer.experiments.grid import (
+    REFERENCE_RATES,
+    auto_algos,
+    machine_plan,
+    main,
+    parse_seeds,
+    plan,
+    projected_hours,
+    run_grid,
+)
 from xaer.experiments.train import train
 
 TINY = {"num_envs": 16, "buffer_size": 512, "learning_starts": 128, "batch_size": 32,
@@ -98,3 +107,46 @@ def test_ray_backend_options_are_checked_before_anything_runs(tmp_path, capsys, 
     err = capsys.readouterr().err
     assert "needs Ray Tune, which is not installed" in err and 'pip install "xaer[ray]"' in err
     assert not root.exists()
+
+
+@pytest.mark.parametrize(("runs_left", "cores", "expected"),
+                         [(10, 2, (2, 1)), (1, 2, (1, 2)), (3, 8, (3, 2)), (0, 4, (1, 4)),
+                          (5, 1, (1, 1))])
+def test_machine_plan_fills_the_cores_without_oversubscription(runs_left, cores, expected):
+    workers, threads = machine_plan(runs_left, cores)
+    assert (workers, threads) == expected and workers * threads <= max(cores, 1)
+
+
+def test_workers_auto_prints_the_plan_and_a_projection(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("os.cpu_count", lambda: 4)
+    root = tmp_path / "g"
+    argv = ["--tasks", "xaer/GraphDrive-Easy-v0", "--algos", "sac", "--variants", "baseline",
+            "--seeds", "3", "--steps", "1e6", "--workers", "auto", "--root", str(root),
+            "--dry-run"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "plan: 3 run(s) to do, 3 worker(s) × 1 torch thread(s) on 4 core(s)" in out
+    rate = REFERENCE_RATES[("sac", "modern")]
+    assert f"projected wall time: about {1e6 / rate / 3600:.1f} h" in out
+    assert main([*argv[:-3], "--root", str(root), "--workers", "auto", "--set", "threads=2",
+                 "--dry-run"]) == 0
+    assert "2 worker(s) × 2 torch thread(s)" in capsys.readouterr().out
+
+
+def test_projection_counts_the_steps_left(tmp_path):
+    grid = plan(["xaer/GridDrive-Easy-v0"], ["dqn"], ["baseline"], [0, 1], 2_000_000, tmp_path)
+    rate = REFERENCE_RATES[("dqn", "modern")]
+    assert projected_hours(grid, 2) == pytest.approx(2e6 / rate / 3600)
+    assert projected_hours(grid, 1) == pytest.approx(4e6 / rate / 3600)
+    grid[0].run_dir.mkdir(parents=True)
+    runs.write_status(grid[0].run_dir, 1_500_000, 2_000_000, complete=False)
+    assert projected_hours(grid, 1) == pytest.approx(2.5e6 / rate / 3600)
+
+
+@pytest.mark.parametrize(("value", "message"), [("0", "--workers must be >= 1"),
+                                                ("many", "--workers takes a positive count")])
+def test_bad_workers(tmp_path, capsys, value, message):
+    argv = ["--tasks", "xaer/GridDrive-Easy-v0", "--steps", "1e3", "--workers", value,
+            "--root", str(tmp_path)]
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err

@@ -75,6 +75,27 @@ def _all_finite(array: np.ndarray) -> bool:
     return bool(np.isfinite(array.sum())) or bool(np.isfinite(array).all())
 
 
+def check_device(device: str | torch.device) -> torch.device:
+    """``device`` as a ``torch.device`` this process can use: an unknown name, or CUDA on a
+    torch built without it or on a machine without a GPU, is a one-line ``ValueError``."""
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"unknown device {device!r}: {error}") from None
+    if parsed.type == "cuda":
+        if torch.version.cuda is None:
+            raise ValueError(f"device {str(device)!r}: this torch ({torch.__version__}) is "
+                             "built without CUDA; install a CUDA build of torch, or use cpu")
+        if not torch.cuda.is_available():
+            raise ValueError(f"device {str(device)!r}: no CUDA GPU is visible to torch")
+        if parsed.index is not None and parsed.index >= torch.cuda.device_count():
+            raise ValueError(f"device {str(device)!r}: only {torch.cuda.device_count()} "
+                             "CUDA device(s) visible")
+    elif parsed.type != "cpu":
+        raise ValueError(f"device {str(device)!r}: xaer's agents run on cpu or cuda")
+    return parsed
+
+
 def require(condition: bool, message: str) -> None:
     """Raise ``ValueError(message)`` unless ``condition``."""
     if not condition:
@@ -152,10 +173,7 @@ class Agent(abc.ABC):
         self.obs_shape: tuple[int, ...] = tuple(observation_space.shape)
         self.obs_dim = int(np.prod(self.obs_shape, dtype=np.int64))
         self.seed = int(seed)
-        try:
-            self.device = torch.device(device)
-        except (RuntimeError, TypeError) as error:
-            raise ValueError(f"unknown device {device!r}: {error}") from None
+        self.device = check_device(device)
         if num_threads is not None:  # only once every argument is known to be good
             torch.set_num_threads(num_threads)
         self.np_random = np.random.default_rng(self.seed)

@@ -14,6 +14,7 @@ from torch.nn import functional as F
 
 from xaer.agents.base import PRECISIONS, Agent, hard_update, require
 from xaer.agents.dqn_fused import FusedLearner, unsupported
+from xaer.agents.greedy import GreedyWeights, covers
 from xaer.agents.networks import ACTIVATIONS, QNetwork
 
 DQN_DEFAULTS = MappingProxyType(
@@ -87,10 +88,11 @@ class DQNAgent(Agent):
 
     ``learner`` picks how the gradient is computed: "autograd" (the modules' forward and
     ``loss.backward()``, any network), "fused" (``xaer.agents.dqn_fused``: the same gradient
-    written out by hand, faster, for the networks it covers: a ReLU torso with linear heads;
-    any other network is refused at construction), or "auto" (fused where it covers the
-    network, else autograd); ``self.learner`` is the one in use. Acting and ``q_values``
-    always run the network's forward. ``precision="bf16"`` runs the learner's matrix
+    written out by hand, faster, for the networks it covers: a ReLU or tanh torso, ReLU
+    stream layers; any other network is refused at construction), or "auto" (fused where it
+    covers the network, else autograd); ``self.learner`` is the one in use. Acting and
+    ``q_values`` run through the fused learner's float32 folded weights where it is in use,
+    else through the network's forward. ``precision="bf16"`` runs the learner's matrix
     products in bfloat16 with float32 accumulation (fused: on bfloat16 copies of the
     weights; autograd: under ``torch.autocast``; about 1.4× more env steps/s on a CPU with
     AMX); the weights, gradients, Adam's state, the losses, the TD errors and ``act`` stay
@@ -138,14 +140,15 @@ class DQNAgent(Agent):
         self._compute_dtype = torch.bfloat16 if c["precision"] == "bf16" else torch.float32
         gap = unsupported(self.q_net)
         require(c["learner"] != "fused" or gap is None,
-                "dqn learner 'fused' covers ReLU torsos with linear heads only, got "
-                f"activation={c['activation']!r}, head_hidden={list(c['head_hidden'])}; "
-                f"use learner 'autograd' or 'auto' ({gap})")
+                "dqn learner 'fused' does not cover this network; use learner 'autograd' "
+                f"or 'auto' ({gap})")
         self._fused = None
         if c["learner"] != "autograd" and gap is None:
             self._fused = FusedLearner(self.q_net, self.target_net, double_q=c["double_q"],
                                        dtype=self._compute_dtype)
         self.learner = "autograd" if self._fused is None else "fused"
+        self._greedy: tuple[list[int], GreedyWeights] | None = None
+        self._act_params = list(self.q_net.parameters())
 
     def _optimizers_built(self) -> None:
         c = self.config
@@ -197,13 +200,34 @@ class DQNAgent(Agent):
         with torch.no_grad():
             return self._q_values(self._obs_tensor(obs)).cpu().numpy()
 
+    def _greedy_weights(self) -> GreedyWeights | None:
+        """The compiled batch-of-one kernel's weights (``xaer.agents.greedy``), under the
+        fused learner on the CPU where the kernel covers the network, else None. Rebuilt after
+        each gradient step and whenever a parameter is written in place (its ``_version``);
+        a module swapped under the agent is caught at its next gradient step."""
+        if self._fused is None or self.device.type != "cpu":
+            return None
+        versions = [p._version for p in self._act_params]
+        if self._greedy is None or self._greedy[0] != versions:
+            folded = self._fused.folded(self.q_net, torch.float32)
+            if not covers(folded):
+                return None
+            support = self.support if self.config["distributional"] else None
+            self._greedy = (versions, GreedyWeights.of(folded, support))
+        return self._greedy[1]
+
     def act(self, obs: np.ndarray, step: int, deterministic: bool = False) -> np.ndarray:
         """ε-greedy actions (N,) int64; ``deterministic`` is greedy and draws no random numbers.
 
-        Greedy actions come from :meth:`_q_values`. Exploration draws the same random numbers
+        Greedy actions come from :meth:`_q_values`, or for a batch of one observation under
+        the fused learner from the compiled kernel of ``xaer.agents.greedy`` (the same values
+        to float32 rounding, several times faster). Exploration draws the same random numbers
         every call (a coin and a random action per environment), whatever ε is, so a resumed
         run continues the same random sequence.
         """
+        greedy_one = self._greedy_weights() if len(obs) == 1 else None
+        if greedy_one is not None:
+            return self._act_one(greedy_one, obs, step, deterministic)
         obs_t = self._obs_tensor(obs)
         n = obs_t.shape[0]
         if deterministic:
@@ -218,6 +242,19 @@ class DQNAgent(Agent):
         if random_actions is None:
             return greedy
         return np.where(explore, random_actions, greedy)
+
+    def _act_one(self, kernel: GreedyWeights, obs: np.ndarray, step: int,
+                 deterministic: bool) -> np.ndarray:
+        """``act`` on one observation through the compiled kernel: the same random draws."""
+        array = np.asarray(obs)
+        if array.shape[1:] != self.obs_shape:
+            self._obs_tensor(obs)  # raises the shape error act gives
+        if not deterministic:
+            explore = self.np_random.random(1)[0] < self.epsilon(step)
+            random_action = self.np_random.integers(self.n_actions, size=1)
+            if explore:
+                return random_action
+        return np.array([kernel.greedy(array)], dtype=np.int64)
 
     def _batch_tensors(self, batch: Any) -> tuple[torch.Tensor, ...]:
         """obs, action (int64), reward, next_obs, discount γ·(1 − terminated), weights."""
@@ -252,6 +289,7 @@ class DQNAgent(Agent):
         self.optimizer.step()
         if self._fused is not None:
             self._fused.optimizer_stepped()
+        self._greedy = None
         self.gradient_steps += 1
 
         period = int(step) // c["target_update_interval"]

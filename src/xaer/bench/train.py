@@ -1,130 +1,177 @@
-"""``xaer bench train``: end-to-end training throughput against Stable-Baselines3.
+"""``xaer bench train``: training throughput, the learners against the matmul roofline, and
+Stable-Baselines3 at the same replay ratio.
 
-Environment steps per second of a whole training loop (collection, inference, buffer,
-gradient updates) at the paper's replay ratio — one gradient step of batch 256 per 64 env
-steps — for XADQN HOW+WHY on GridDrive-Hard and XASAC HOW+WHY on GraphDrive-Hard, against
-Stable-Baselines3's DQN and SAC on the same environments (one env, ``train_freq=64,
-gradient_steps=1, batch_size=256``), in the same run. Both start learning early
-(``--learning-starts``) and are timed over a fixed number of steps after learning started.
+Per case (algorithm × preset, HOW+WHY on GridDrive-Medium for DQN, GraphDrive-Medium for SAC
+and TD3), in one run: the environment steps per second of a whole ``xaer train`` loop
+(collection, inference, buffer, gradient steps) once learning has started; the gradient
+steps per second of the learner alone on a fixed batch; the FLOPs of one gradient step,
+counted from the networks' shapes (``xaer.bench.roofline``); the rate of bare matrix
+products of exactly those shapes in the same thread count; their ratio, the learner's
+efficiency; a paper-budget (4·10⁷ steps) run's projected wall time; and the ratio to
+Stable-Baselines3's DQN, SAC or TD3 at one gradient step of 256 per 64 env steps.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import json
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 PAPER_STEPS = 40_000_000
-TASKS = {"dqn": "xaer/GridDrive-Hard-v0", "sac": "xaer/GraphDrive-Hard-v0"}
-# (name, algo, agent hyperparameters over the paper's defaults)
-XAER_CASES = {
-    "dqn": [("XADQN HOW+WHY", {}),
-            ("XADQN HOW+WHY, bf16", {"precision": "bf16"}),
-            ("XADQN HOW+WHY, expected-value head", {"distributional": False}),
-            ("XADQN HOW+WHY, SB3's network (plain 256-256)",
-             {"dueling": False, "double_q": False, "distributional": False})],
-    "sac": [("XASAC HOW+WHY", {})],
-}
-SB3_NAMES = {"dqn": "SB3 DQN", "sac": "SB3 SAC"}
+TASKS = {"dqn": "xaer/GridDrive-Medium-v0", "sac": "xaer/GraphDrive-Medium-v0",
+         "td3": "xaer/GraphDrive-Medium-v0"}
+NAMES = {"dqn": "XADQN", "sac": "XASAC", "td3": "XATD3"}
+SB3_NAMES = {"dqn": "SB3 DQN", "sac": "SB3 SAC", "td3": "SB3 TD3"}
+PRESETS = ("modern", "paper")
+# Further DQN cases over a preset's network, by --extra name: (label, agent options).
+EXTRAS = {"bf16": ("bf16", {"precision": "bf16"}),
+          "expected": ("expected-value head", {"distributional": False})}
+
+
+@dataclass(frozen=True)
+class Case:
+    """One xaer case: ``algo`` under ``preset``, with ``agent`` options over the preset's."""
+
+    algo: str
+    preset: str
+    label: str = ""
+    agent: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def name(self) -> str:
+        extra = f", {self.label}" if self.label else ""
+        return f"{NAMES[self.algo]} HOW+WHY, {self.preset}{extra}"
+
+    def config(self, steps: int, learning_starts: int, num_envs: int | None,
+               threads: int | None, seed: int = 0) -> Any:
+        """The resolved ``TrainConfig`` of a run of this case."""
+        from xaer.agents import DEFAULTS
+        from xaer.experiments.config import TrainConfig
+
+        return TrainConfig(
+            env_id=TASKS[self.algo], algo=self.algo, variant="how+why", seed=seed,
+            preset=self.preset, num_envs=num_envs, total_steps=steps,
+            learning_starts=learning_starts, threads=threads, tensorboard=False,
+            progress=False, agent=dict(self.agent), checkpoint_interval=10 * steps,
+        ).resolved(self.algo, DEFAULTS[self.algo], warn=False)
 
 
 @dataclass(frozen=True)
 class Measurement:
-    """One timed stretch of training: ``steps`` env steps in ``seconds``; ``learner_cap`` is
-    the env steps/s the gradient steps alone would allow (None for the peer)."""
+    """One case's figures (the peer's have no learner or roofline figures: None)."""
 
     name: str
     algo: str
+    preset: str | None
     env_id: str
-    steps: int
-    seconds: float
-    learner_cap: float | None = None
+    threads: int | None
+    env_steps_per_s: float
+    grad_steps_per_s: float
+    learner_grad_steps_per_s: float | None = None
+    gflop_per_grad_step: float | None = None
+    learner_gflops: float | None = None
+    matmul_gflops: float | None = None
+    efficiency: float | None = None
+    vs_sb3: float | None = None
 
     @property
-    def rate(self) -> float:
-        """Environment steps per second."""
-        return self.steps / self.seconds
+    def hours_per_4e7(self) -> float:
+        """A paper-budget run's projected wall time at ``env_steps_per_s``."""
+        return PAPER_STEPS / self.env_steps_per_s / 3600
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "hours_per_4e7": self.hours_per_4e7}
 
 
-def time_xaer(name: str, algo: str, env_id: str, steps: int, learning_starts: int,
-              num_envs: int, threads: int | None, agent: dict | None = None,
-              seed: int = 0) -> Measurement:
-    """Time ``steps`` env steps of ``xaer train`` (HOW+WHY) once learning has started.
-
-    The clock starts after the first vector step at or past ``learning_starts`` and stops
-    after the last one, so start-up and the final checkpoint are not timed.
-    """
-    from xaer.experiments.config import TrainConfig
+def time_loop(config: Any) -> tuple[int, float]:
+    """Env steps and seconds of ``xaer train`` on ``config`` once learning has started: the
+    clock runs from the first loop step at or past ``learning_starts`` to the last, so
+    start-up and the final checkpoint are not timed."""
     from xaer.experiments.train import train
 
-    config = TrainConfig(
-        env_id=env_id, algo=algo, variant="how+why", seed=seed, num_envs=num_envs,
-        total_steps=learning_starts + num_envs + steps, learning_starts=learning_starts,
-        threads=threads, tensorboard=False, progress=False, agent=dict(agent or {}),
-        checkpoint_interval=10 * (learning_starts + num_envs + steps),
-    )
     marks: list[tuple[int, float]] = []
 
     def clock(steps_done: int) -> None:
-        if steps_done >= learning_starts:
+        if steps_done >= config.learning_starts:
             marks.append((steps_done, time.perf_counter()))
 
     with tempfile.TemporaryDirectory() as tmp:
         train(config, Path(tmp) / "run", callback=clock)
     (s0, t0), (s1, t1) = marks[0], marks[-1]
-    return Measurement(name, algo, env_id, s1 - s0, t1 - t0,
-                       learner_cap(algo, env_id, threads, agent))
+    return s1 - s0, t1 - t0
 
 
-def learner_cap(algo: str, env_id: str, threads: int | None, agent: dict | None = None,
-                repeats: int = 30, train_every: int = 64, batch_size: int = 256) -> float:
-    """Env steps/s allowed by the gradient steps alone at one step per ``train_every``."""
+def learner_figures(config: Any, repeats: int = 30) -> tuple[float, float, float, float]:
+    """Gradient steps/s of the learner alone on a fixed batch (the loop's flush of denormals
+    on), GFLOP of one step, and the GFLOP/s of bare products of its shapes in the same
+    precision and threads."""
     import gymnasium as gym
     import numpy as np
     import torch
 
     import xaer  # noqa: F401 - registers the xaer/ ids
     from xaer.agents import make_agent
-    from xaer.experiments.train import flush_denormals
+    from xaer.bench.roofline import gflop_per_step, matmul_rate, step_products
+    from xaer.experiments.loop import flush_denormals
 
-    if threads is not None:
-        torch.set_num_threads(threads)
-    env = gym.make(env_id)
-    model = make_agent(algo, env.observation_space, env.action_space, seed=0, **(agent or {}))
+    if config.threads is not None:
+        torch.set_num_threads(config.threads)
+    env = gym.make(config.env_id)
+    agent = make_agent(config.algo, env.observation_space, env.action_space, seed=0,
+                       **config.agent)
+    size = config.batch_size
     rng = np.random.default_rng(0)
-    obs = np.stack([env.observation_space.sample() for _ in range(2 * batch_size)])
-    actions = np.stack([env.action_space.sample() for _ in range(batch_size)])
-    batch = {"obs": obs[:batch_size], "next_obs": obs[batch_size:], "action": actions,
-             "reward": rng.random(batch_size).astype(np.float32),
-             "terminated": np.zeros(batch_size, np.float32),
-             "weights": np.ones(batch_size, np.float32)}
-    step = 20_000  # past every exploration warm-up
-    with flush_denormals():  # as xaer's training loop does
+    obs = np.stack([env.observation_space.sample() for _ in range(2 * size)])
+    batch = {"obs": obs[:size], "next_obs": obs[size:],
+             "action": np.stack([env.action_space.sample() for _ in range(size)]),
+             "reward": rng.random(size).astype(np.float32),
+             "terminated": np.zeros(size, np.float32), "weights": np.ones(size, np.float32)}
+    env.close()
+    step = 10**6  # past every exploration warm-up
+    with flush_denormals():
         for _ in range(3):
-            model.learn(batch, step)
+            agent.learn(batch, step)
         start = time.perf_counter()
         for _ in range(repeats):
-            model.learn(batch, step)
-        seconds = time.perf_counter() - start
-    env.close()
-    return train_every * repeats / seconds
+            agent.learn(batch, step)
+        rate = repeats / (time.perf_counter() - start)
+        products = step_products(agent)
+        bf16 = agent.config.get("precision") == "bf16"
+        roof = matmul_rate(products, torch.bfloat16 if bf16 else torch.float32)
+    gflop = gflop_per_step(products)
+    return rate, gflop, rate * gflop, roof
 
 
-def time_sb3(algo: str, env_id: str, steps: int, learning_starts: int,
-             threads: int | None, seed: int = 0) -> Measurement:
-    """Time ``steps`` env steps of Stable-Baselines3 after ``learning_starts`` (same ratio)."""
+def measure_case(case: Case, steps: int, learning_starts: int, num_envs: int | None,
+                 threads: int | None) -> Measurement:
+    """The loop's and the learner's figures of one case."""
+    config = case.config(learning_starts + steps, learning_starts, num_envs, threads)
+    env_steps, seconds = time_loop(config)
+    rate = env_steps / seconds
+    learner_rate, gflop, learner_gflops, roof = learner_figures(config)
+    return Measurement(case.name, case.algo, case.preset, config.env_id, threads, rate,
+                       rate * config.gradient_steps / config.train_every, learner_rate,
+                       gflop, learner_gflops, roof, learner_gflops / roof)
+
+
+def time_sb3(algo: str, steps: int, learning_starts: int, threads: int | None,
+             seed: int = 0) -> Measurement:
+    """Stable-Baselines3's ``algo`` on the same task and replay ratio, ``steps`` env steps
+    timed after ``learning_starts``."""
     import gymnasium as gym
     import torch
-    from stable_baselines3 import DQN, SAC
+    from stable_baselines3 import DQN, SAC, TD3
 
     import xaer  # noqa: F401 - registers the xaer/ ids
 
     if threads is not None:
         torch.set_num_threads(threads)
+    env_id = TASKS[algo]
     env = gym.make(env_id)
     common = {"buffer_size": 2**14, "learning_starts": learning_starts, "batch_size": 256,
               "train_freq": 64, "gradient_steps": 1, "seed": seed, "device": "cpu",
@@ -135,87 +182,133 @@ def time_sb3(algo: str, env_id: str, steps: int, learning_starts: int,
                     exploration_final_eps=0.02,
                     exploration_fraction=min(1.0, 10_000 / (learning_starts + steps)),
                     policy_kwargs={"net_arch": [256, 256]}, **common)
-    else:
+    elif algo == "sac":
         model = SAC("MlpPolicy", env, learning_rate=3e-4, gamma=0.999, tau=1e-4,
                     policy_kwargs={"net_arch": [256, 256]}, **common)
+    else:
+        model = TD3("MlpPolicy", env, learning_rate=1e-3, gamma=0.999, tau=1e-4,
+                    policy_kwargs={"net_arch": [400, 300]}, **common)
     model.learn(total_timesteps=learning_starts)
     start = time.perf_counter()
     model.learn(total_timesteps=steps, reset_num_timesteps=False)
     seconds = time.perf_counter() - start
     env.close()
-    return Measurement(SB3_NAMES[algo], algo, env_id, steps, seconds)
+    return Measurement(SB3_NAMES[algo], algo, None, env_id, threads, steps / seconds,
+                       steps / seconds / 64)
 
 
-def run(algos: Sequence[str], xaer_steps: int, sb3_steps: int, learning_starts: int,
-        num_envs: int, threads: int | None, repeats: int = 1) -> list[Measurement]:
-    """Measure every xaer case and its Stable-Baselines3 peer, in this process.
-
-    With ``repeats`` > 1 the cases are measured in turn that many times (so a burst of load
-    from other processes hits all of them alike) and each keeps its fastest repeat.
-    """
+def cases_of(algos: Sequence[str], presets: Sequence[str], extras: Sequence[str]
+             ) -> list[Case]:
+    """Every algorithm under every preset, and the ``extras`` DQN cases under each preset."""
     cases = []
     for algo in algos:
-        cases += [("xaer", algo, name, agent) for name, agent in XAER_CASES[algo]]
-        cases.append(("sb3", algo, SB3_NAMES[algo], None))
-    seen: dict[str, list[Measurement]] = {name: [] for _, _, name, _ in cases}
+        for preset in presets:
+            cases.append(Case(algo, preset))
+            if algo == "dqn":
+                cases += [Case(algo, preset, EXTRAS[e][0], tuple(EXTRAS[e][1].items()))
+                          for e in extras]
+    return cases
+
+
+def run(algos: Sequence[str], presets: Sequence[str], xaer_steps: int, sb3_steps: int,
+        learning_starts: int, num_envs: int | None, threads: int | None, repeats: int = 1,
+        extras: Sequence[str] = (), sb3: bool = True) -> list[Measurement]:
+    """Measure every case and its Stable-Baselines3 peer in this process, ``repeats`` times
+    in turn (so a burst of load from other processes hits all alike); each keeps its fastest
+    repeat, and its ratio to its peer's fastest."""
+    cases = cases_of(algos, presets, extras)
+    seen: dict[str, list[Measurement]] = {}
     for _ in range(repeats):
-        for kind, algo, name, agent in cases:
-            if kind == "xaer":
-                m = time_xaer(name, algo, TASKS[algo], xaer_steps, learning_starts, num_envs,
-                              threads, agent)
-            else:
-                m = time_sb3(algo, TASKS[algo], sb3_steps, learning_starts, threads)
-            seen[name].append(m)
+        for case in cases:
+            m = measure_case(case, xaer_steps, learning_starts, num_envs, threads)
+            seen.setdefault(m.name, []).append(m)
+        if sb3:
+            for algo in algos:
+                m = time_sb3(algo, sb3_steps, learning_starts, threads)
+                seen.setdefault(m.name, []).append(m)
+    best = {name: max(ms, key=lambda m: m.env_steps_per_s) for name, ms in seen.items()}
     out = []
-    for ms in seen.values():
-        fastest = max(ms, key=lambda m: m.rate)
-        caps = [m.learner_cap for m in ms if m.learner_cap is not None]
-        out.append(dataclasses.replace(fastest, learner_cap=max(caps) if caps else None))
+    for m in best.values():
+        peer = best.get(SB3_NAMES[m.algo])
+        ratio = None if peer is None else m.env_steps_per_s / peer.env_steps_per_s
+        out.append(Measurement(**{**asdict(m), "vs_sb3": ratio}))
     return out
 
 
 def report(measurements: Sequence[Measurement]) -> str:
-    """A markdown table: steps/s, ratio to the SB3 peer, learner cap, paper-budget time."""
-    peers = {m.algo: m for m in measurements if m.learner_cap is None}
-    lines = ["| task | implementation | env steps/s | vs SB3 | learner cap | 4e7-step run |",
-             "|---|---|---|---|---|---|"]
+    """A markdown table of the measurements."""
+    def number(value: float | None, digits: int = 0, suffix: str = "") -> str:
+        return "-" if value is None else f"{value:,.{digits}f}{suffix}"
+
+    lines = ["| task | implementation | threads | env steps/s | grad steps/s | learner "
+             "grad steps/s | GFLOP/step | learner GFLOP/s | matmul GFLOP/s | efficiency | "
+             "× SB3 | 4·10⁷-step run |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for m in measurements:
-        peer = peers.get(m.algo)
-        ratio = f"{m.rate / peer.rate:.1f}x" if peer is not None else "-"
-        cap = "-" if m.learner_cap is None else f"{m.learner_cap:,.0f}"
-        lines.append(f"| {m.env_id.split('/')[-1]} | {m.name} | {m.rate:,.0f} | {ratio} | "
-                     f"{cap} | {_duration(PAPER_STEPS / m.rate)} |")
+        lines.append(
+            f"| {m.env_id.split('/')[-1]} | {m.name} | {m.threads or 'default'} | "
+            f"{number(m.env_steps_per_s)} | {number(m.grad_steps_per_s, 1)} | "
+            f"{number(m.learner_grad_steps_per_s, 1)} | {number(m.gflop_per_grad_step, 3)} | "
+            f"{number(m.learner_gflops, 1)} | {number(m.matmul_gflops, 1)} | "
+            f"{number(None if m.efficiency is None else 100 * m.efficiency, 0, '%')} | "
+            f"{number(m.vs_sb3, 2, '×')} | {_duration(m.hours_per_4e7)} |")
     return "\n".join(lines)
 
 
-def _duration(seconds: float) -> str:
-    hours = seconds / 3600
+def _duration(hours: float) -> str:
     return f"{hours:.1f} h" if hours < 48 else f"{hours / 24:.1f} days"
 
 
+def _names(text: str, allowed: Sequence[str], option: str,
+           parser: argparse.ArgumentParser) -> list[str]:
+    names = [a.strip() for a in text.split(",") if a.strip()]
+    unknown = [a for a in names if a not in allowed]
+    if unknown or (not names and option != "--extra"):
+        parser.error(f"{option} takes {', '.join(allowed)} (comma-separated); got {text!r}")
+    return names
+
+
 def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
-    """``xaer bench train [--algos dqn,sac] [--xaer-steps N] [--sb3-steps N] ...``."""
+    """``xaer bench train [--algos dqn,sac,td3] [--preset modern,paper] [--threads N]
+    [--json] ...``."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
-    parser.add_argument("--algos", default="dqn,sac", help="dqn and/or sac (default both)")
+    parser.add_argument("--algos", default="dqn,sac,td3",
+                        help="comma-separated: dqn, sac, td3 (default all three)")
+    parser.add_argument("--preset", default="modern,paper",
+                        help="comma-separated presets: modern, paper (default both)")
+    parser.add_argument("--extra", default="",
+                        help="further DQN cases under each preset: bf16, expected "
+                             "(comma-separated; default none)")
     parser.add_argument("--xaer-steps", type=float, default=1e5,
-                        help="env steps timed for xaer (default 1e5)")
+                        help="env steps timed per xaer case (default 1e5)")
     parser.add_argument("--sb3-steps", type=float, default=1e4,
                         help="env steps timed for Stable-Baselines3 (default 1e4)")
+    parser.add_argument("--no-sb3", action="store_true",
+                        help="leave Stable-Baselines3 out (no ratios)")
     parser.add_argument("--learning-starts", type=float, default=4096,
                         help="env steps before learning, for both (default 4096)")
-    parser.add_argument("--num-envs", type=int, default=256,
-                        help="envs in xaer's vector env (default 256)")
-    parser.add_argument("--threads", type=int, default=None, help="torch threads for both")
+    parser.add_argument("--num-envs", type=int, default=None,
+                        help="envs in xaer's vector env (default: the preset's, 64 or 1)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch threads of every case and of the matmul roofline "
+                             "(default: torch's)")
     parser.add_argument("--repeats", type=int, default=1,
                         help="measure every case this many times in turn, keep the fastest")
+    parser.add_argument("--json", action="store_true",
+                        help="print the measurements as JSON instead of a markdown table")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
-    algos = [a.strip() for a in args.algos.split(",") if a.strip()]
-    unknown = [a for a in algos if a not in TASKS]
-    if unknown or not algos:
-        parser.error(f"--algos takes {', '.join(TASKS)}; got {args.algos!r}")
-    measurements = run(algos, int(args.xaer_steps), int(args.sb3_steps),
-                       int(args.learning_starts), args.num_envs, args.threads, args.repeats)
-    print(report(measurements))
+    if args.threads is not None and args.threads < 1:
+        parser.error(f"--threads must be >= 1, got {args.threads}")
+    algos = _names(args.algos, tuple(TASKS), "--algos", parser)
+    presets = _names(args.preset, PRESETS, "--preset", parser)
+    extras = _names(args.extra, tuple(EXTRAS), "--extra", parser)
+    measurements = run(algos, presets, int(args.xaer_steps), int(args.sb3_steps),
+                       int(args.learning_starts), args.num_envs, args.threads, args.repeats,
+                       extras, sb3=not args.no_sb3)
+    if args.json:
+        print(json.dumps([m.as_dict() for m in measurements], indent=2))
+    else:
+        print(report(measurements))
     return 0

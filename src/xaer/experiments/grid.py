@@ -31,6 +31,13 @@ from xaer.experiments.config import (
 from xaer.experiments.train import run_one
 
 BACKENDS = ("local", "ray")
+# Env steps/s of one-thread runs (HOW+WHY) as ``xaer bench train --threads 1`` measured
+# them, by (algo, preset): what ``xaer grid`` projects a grid's wall time from. Runs side by
+# side on a busy machine go slower; re-measure on another machine.
+REFERENCE_MACHINE = "2-core Intel Xeon (AVX-512, AMX), torch 2.13.0, 2026-12-17"
+REFERENCE_RATES = {("dqn", "modern"): 3788.0, ("dqn", "paper"): 1569.0,
+                   ("sac", "modern"): 4682.0, ("sac", "paper"): 2086.0,
+                   ("td3", "modern"): 4941.0, ("td3", "paper"): 2760.0}
 # The ray backend's own options (None when not given) and their defaults.
 RAY_OPTIONS = {"address": None, "cpus_per_run": 1.0, "gpus_per_run": 0.0, "retries": 3}
 
@@ -122,6 +129,47 @@ def run_grid(grid: Sequence[GridRun], workers: int = 1) -> dict[Path, str]:
     return outcomes
 
 
+def machine_plan(runs_left: int, cores: int) -> tuple[int, int]:
+    """Workers and torch threads per run that fill ``cores`` without oversubscription: one
+    worker per core (no more than there are runs), the cores left over shared out as
+    threads."""
+    workers = max(1, min(cores, runs_left))
+    return workers, max(1, cores // workers)
+
+
+def projected_hours(grid: Sequence[GridRun], workers: int) -> float | None:
+    """The grid's projected wall time at the training benchmark's one-thread rates
+    (``REFERENCE_RATES``), from the steps each run has left; None when a
+    run's algorithm and preset have no rate there. Runs share ``workers`` processes, so the
+    time is the longer of the longest run and the total over the workers."""
+    hours = []
+    for cell in grid:
+        rate = REFERENCE_RATES.get((cell.config.algo, cell.config.preset))
+        if rate is None:
+            return None
+        try:
+            done = int(runs.read_status(cell.run_dir)["steps_done"])
+        except (KeyError, TypeError, ValueError, OSError):  # unreadable: counted as not begun
+            done = 0
+        hours.append(max(0, cell.config.total_steps - done) / rate / 3600)
+    if not hours:
+        return 0.0
+    return max(max(hours), sum(hours) / workers)
+
+
+def _workers(text: str | None) -> int | str | None:
+    """``--workers``: a positive count, ``auto``, or None (not given)."""
+    if text is None or text == "auto":
+        return text
+    try:
+        workers = int(text)
+    except ValueError:
+        raise ConfigError(f"--workers takes a positive count or auto, got {text!r}") from None
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    return workers
+
+
 def _split(text: str) -> list[str]:
     return [part.strip() for part in text.split(",") if part.strip()]
 
@@ -149,9 +197,11 @@ def build_parser(prog: str = "xaer grid") -> argparse.ArgumentParser:
                         help=f"comma list of {', '.join(VARIANTS)} (default: all)")
     parser.add_argument("--seeds", default="1", help="a count N (seeds 0..N-1) or a comma list")
     parser.add_argument("--steps", required=True, help="env steps per run, e.g. 2e6")
-    parser.add_argument("--workers", type=int, default=None,
-                        help="local: processes (default 1); ray: most trials at once "
-                             "(default: as many as the cluster's resources hold)")
+    parser.add_argument("--workers", default=None, metavar="N|auto",
+                        help="local: processes (default 1), or auto: one per core up to "
+                             "the runs left, the spare cores as torch threads; ray: most "
+                             "trials at once (default: as many as the cluster's resources "
+                             "hold)")
     parser.add_argument("--root", default="runs/grid",
                         help="folder of the run folders (ray on several nodes: a folder "
                              "every node sees at the same path)")
@@ -186,26 +236,39 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
     args = build_parser(prog).parse_args(argv)
     try:
         ray_options = _ray_options(args)
-        workers = args.workers
-        if workers is not None and workers < 1:
-            raise ConfigError(f"--workers must be >= 1, got {workers}")
+        workers = _workers(args.workers)
+        if workers == "auto" and ray_options is not None:
+            raise ConfigError("--workers auto is for the local backend; with ray, leave it "
+                              "out to run as many trials as the cluster holds")
         base: dict[str, Any] = {}
         if args.config:
             base.update(yaml.safe_load(Path(args.config).read_text()) or {})
         base.update(dict(parse_key_value(item, "set") for item in args.set))
         base.setdefault("progress", False)
-        if ray_options is None:
-            base.setdefault("threads", max(1, (os.cpu_count() or 1) // (workers or 1)))
-        else:
+        cores = os.cpu_count() or 1
+        if ray_options is None and workers != "auto":
+            base.setdefault("threads", max(1, cores // (workers or 1)))
+        elif ray_options is not None:
             base.setdefault("threads", max(1, int(ray_options["cpus_per_run"])))
             if ray_options["gpus_per_run"] > 0:
                 base.setdefault("device", "cuda")
         algos = "auto" if args.algos == "auto" else _split(args.algos)
-        grid = plan(_split(args.tasks), algos, _split(args.variants), parse_seeds(args.seeds),
-                    int(float(args.steps)), args.root,
-                    {k: v for k, v in TrainConfig.from_dict(
-                        {"env_id": "-", **base}).to_dict().items()
-                     if k in base})
+
+        def make_plan() -> list[GridRun]:
+            return plan(_split(args.tasks), algos, _split(args.variants),
+                        parse_seeds(args.seeds), int(float(args.steps)), args.root,
+                        {k: v for k, v in TrainConfig.from_dict(
+                            {"env_id": "-", **base}).to_dict().items() if k in base})
+
+        if workers == "auto":
+            left = sum(1 for cell in make_plan() if not runs.is_complete(cell.run_dir))
+            workers, threads = machine_plan(left, cores)
+            if "threads" in base:
+                workers = max(1, min(workers, cores // max(1, int(base["threads"]))))
+            base.setdefault("threads", threads)
+            print(f"plan: {left} run(s) to do, {workers} worker(s) × {base['threads']} torch "
+                  f"thread(s) on {cores} core(s)", flush=True)
+        grid = make_plan()
         started = False
         if ray_options is not None and not args.dry_run:
             from xaer.experiments import ray_backend
@@ -218,6 +281,11 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     print(f"{len(grid)} runs under {args.root}", flush=True)
+    if ray_options is None:
+        hours = projected_hours(grid, workers or 1)
+        if hours is not None:
+            print(f"projected wall time: about {hours:.1f} h at the training benchmark's "
+                  f"one-thread rates ({REFERENCE_MACHINE})", flush=True)
     if args.dry_run:
         for cell in grid:
             state = runs.read_status(cell.run_dir) if cell.run_dir.exists() else None
