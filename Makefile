@@ -32,7 +32,7 @@ run: $(VENV)/.runtime
 	$(VENV)/bin/xaer grid --tasks $(MAIN_TASK) --algos $(MAIN_ALGO) \
 		--variants baseline,how+why --seeds $(MAIN_SEEDS) --steps $(MAIN_STEPS) --workers 2 --root runs/main
 	$(VENV)/bin/xaer table runs/main --mean
-	$(VENV)/bin/xaer table runs/main --stats --mean --auc
+	$(VENV)/bin/xaer table runs/main --stats
 	$(VENV)/bin/xaer plot runs/main --mean --out runs/main/curves.png
 
 test: $(VENV)/.dev
@@ -52,7 +52,7 @@ bench: $(VENV)/.dev
 # training): the tables with IQM, bootstrap CIs and probability of improvement (by the paper's
 # score, the best region mean and the area under the curve), the label rates, and figures.
 STUDY := results/study
-STATS := --stats --mean --auc
+STATS := --stats
 ABLATION := $(wildcard $(STUDY)/xi3 $(STUDY)/xi100 $(STUDY)/eviction-reference \
 	$(STUDY)/insert-computed $(STUDY)/one-env)
 HARD := $(STUDY)/hard $(wildcard $(STUDY)/hard-paper)

@@ -90,8 +90,7 @@ def test_an_env_without_array_state_is_reset_on_resume(tmp_path, caplog):
     with caplog.at_level(logging.WARNING, logger="xaer.train"):
         resume(part)
     assert len([r for r in caplog.records if "holds no env state" in r.getMessage()]) == 1
-    assert runs.read_status(part) == {"steps_done": 1200, "total_steps": 1200,
-                                      "complete": True}
+    assert runs.is_complete(part) and runs.read_status(part)["steps_done"] == 1200
     ep = runs.read_episodes(part)
     assert np.all(np.diff(ep["step"]) >= 0)
     after = ep["step"] > 600

@@ -85,14 +85,59 @@ def test_study_table_compares_with_the_baseline(tmp_path: Path):
     assert by["how+why"].score == score_runs([r for r in runs if r.variant == "how+why"])
     md = stats.stats_table(cells)
     lines = md.splitlines()
-    assert lines[0] == ("| task | variant | seeds | paper score | IQM [95% CI] | "
-                        "P(> baseline) [95% CI] |")
-    assert lines[2].startswith("| DQN Grid Medium | baseline | 3 | ") and lines[2].endswith("— |")
-    assert lines[4].endswith("| 1.00 [1.00, 1.00] |")
-    # with the mean measure, three more columns
-    with_mean = stats.stats_table(stats.study_stats(runs, reps=REPS, mean=True))
-    assert "best mean | IQM of means [95% CI] | P(> baseline) by mean [95% CI] |" in with_mean
-    assert with_mean.splitlines()[4].endswith("| 1.00 [1.00, 1.00] |")
+    assert lines[0] == ("| task | variant | seeds | measure | pooled | IQM [95% CI] | "
+                        "P(> baseline) [95% CI] | p | notes |")
+    # one row per cell and measure: score, best mean, AUC, final 10%
+    assert [line.split(" | ")[3] for line in lines[2:14]] == [
+        "paper score", "best mean", "AUC", "final 10%"] * 3
+    assert lines[2].startswith("| DQN Grid Medium | baseline | 3 | paper score | ")
+    assert lines[2].endswith("| — | — | few |")
+    # how+why: every seed above every baseline seed; exact p of 3 against 3 is 2/20
+    assert lines[10].endswith("| 1.00 [1.00, 1.00] | 0.100 | few, separated |")
+    assert by["how+why"].measures["final"].p == pytest.approx(0.1)
+    assert by["why"].measures["score"].p == 1.0
+    assert "- separated: complete separation" in md and "- few: fewer than 5 seeds" in md
+    only = stats.study_stats(runs, reps=REPS, measures=("final",))
+    assert list(only[0].measures) == ["score", "final"]
+    with pytest.raises(ValueError, match="unknown measure\\(s\\) peak"):
+        stats.study_stats(runs, reps=REPS, measures=("peak",))
+
+
+def test_permutation_p_is_exact():
+    x, y = np.array([5.0, 6.0, 7.0]), np.array([1.0, 2.0, 3.0])
+    assert stats.permutation_p(x, y) == pytest.approx(2 / 20)
+    assert stats.permutation_p(y, x) == pytest.approx(2 / 20)
+    five = np.arange(5.0)
+    assert stats.permutation_p(five + 10, five) == pytest.approx(2 / 252)
+    assert stats.permutation_p(five, five) == 1.0
+    # against scipy's exact Mann-Whitney test where there are no ties
+    import scipy.stats as st
+    a, b = np.array([0.3, 1.2, 2.2, 0.9]), np.array([1.1, 2.5, 3.1, 2.8, 1.9])
+    want = st.mannwhitneyu(a, b, alternative="two-sided", method="exact").pvalue
+    assert stats.permutation_p(a, b) == pytest.approx(want)
+    # past the exact limit: seeded random relabellings, close to the exact value
+    assert stats.permutation_p(a, b, exact_limit=10) == pytest.approx(want, abs=0.01)
+
+
+def test_final_measure_reads_the_last_tenth_of_the_steps():
+    bins = stats.BinStats(1000, np.array([0] * 17 + [5, 3, 1]), np.arange(20.0),
+                          np.arange(20.0), np.arange(20.0), np.arange(20.0))
+    assert stats.final_measure(bins) == pytest.approx((3 * 18 + 1 * 19) / 4)
+    empty = stats.BinStats(1000, np.array([1] * 18 + [0, 0]), np.arange(20.0),
+                           np.arange(20.0), np.arange(20.0), np.arange(20.0))
+    with pytest.raises(ValueError, match="no episode ended in the last 10% of the steps"):
+        stats.final_measure(empty)
+
+
+def test_notes_say_what_the_intervals_cannot():
+    def measured(values, baseline):
+        return stats.MeasureStats(0.0, stats.Interval(0, 0, 0), stats.Interval(0.5, 0, 1), 1.0,
+                                  tuple(values), tuple(baseline))
+
+    assert measured([1.0, 2, 3, 4, 5], [0.5, 2.5, 3, 4, 6]).notes == []
+    assert measured([1.0, 1, 1, 1, 1], [0.5, 2.5, 3, 4, 6]).notes == ["equal"]
+    assert measured([7.0, 8, 9, 10, 11], [0.5, 2.5, 3, 4, 6]).notes == ["separated"]
+    assert measured([1.0, 2], [3.0, 4]).notes == ["few", "separated"]
 
 
 def test_other_baseline_variant_and_missing_baseline(tmp_path: Path):
@@ -128,7 +173,7 @@ def test_arms_from_several_roots_are_told_apart(tmp_path: Path, capsys):
     assert "| DQN Grid Medium | how+why [xi=100] | 3 |" in out and "1.00 [1.00, 1.00]" in out
     with pytest.raises(SystemExit):
         cli.main(["table", str(tmp_path / "results"), "--reps", "200"])
-    assert "--baseline-variant and --reps go with --stats" in capsys.readouterr().err
+    assert "--measures, --baseline-variant and --reps go with --stats" in capsys.readouterr().err
     assert cli.main(["table", str(tmp_path / "results"), "--stats",
                      "--baseline-variant", "nope"]) == 2
     assert "no runs of the baseline variant 'nope'" in capsys.readouterr().err
@@ -166,21 +211,40 @@ def test_area_under_the_curve_rewards_learning_early(tmp_path: Path, capsys):
             (folder / "episodes.csv").write_text("\n".join(lines) + "\n")
             summarize(folder, tmp_path / "results")
     for root in ("runs", "results"):
-        cells = stats.study_stats(load_results([tmp_path / root]), reps=REPS, auc=True)
+        cells = stats.study_stats(load_results([tmp_path / root]), reps=REPS)
         base, xa = cells
-        assert base.auc == pytest.approx(1.01) and xa.auc == pytest.approx(5.01)  # 2/20 at 10
-        assert base.auc_iqm.estimate == pytest.approx(1.01)
+        assert base.measures["auc"].pooled == pytest.approx(1.01)
+        assert xa.measures["auc"].pooled == pytest.approx(5.01)  # 2/20 at 10
+        assert base.measures["auc"].iqm.estimate == pytest.approx(1.01)
         assert xa.improvement == stats.Interval(0.0, 0.0, 0.0)  # by the paper's score
-        assert xa.auc_improvement == stats.Interval(1.0, 1.0, 1.0)  # by the AUC
-        assert base.auc_improvement is None and xa.best_mean is None
+        assert xa.measures["auc"].improvement == stats.Interval(1.0, 1.0, 1.0)  # by the AUC
+        # the late peak is where the baseline ends: it leads by the final 10%
+        assert xa.measures["final"].improvement == stats.Interval(0.0, 0.0, 0.0)
+        assert base.measures["auc"].improvement is None
     md = stats.stats_table(cells)
-    assert md.splitlines()[0].endswith(
-        "| AUC | IQM of AUCs [95% CI] | P(> baseline) by AUC [95% CI] |")
-    assert md.splitlines()[3].endswith("| 5.01 | 5.01 [5.00, 5.02] | 1.00 [1.00, 1.00] |")
-    assert cli.main(["table", str(tmp_path / "results"), "--stats", "--mean", "--auc",
+    assert "| DQN Grid Medium | how+why | 3 | AUC | 5.01 | 5.01 [5.00, 5.02] | 1.00 [1.00, 1.00] " \
+        "| 0.100 | few, separated |" in md
+    assert cli.main(["table", str(tmp_path / "results"), "--stats", "--measures", "score,auc",
                      "--reps", "50"]) == 0
-    head = capsys.readouterr().out.splitlines()[0]
-    assert "IQM of means" in head and "IQM of AUCs" in head
+    out = capsys.readouterr().out
+    assert "| AUC |" in out and "| best mean |" not in out
     with pytest.raises(SystemExit):
-        cli.main(["table", str(tmp_path / "results"), "--auc"])
-    assert "--auc, --baseline-variant and --reps go with --stats" in capsys.readouterr().err
+        cli.main(["table", str(tmp_path / "results"), "--measures", "auc"])
+    assert "--measures, --baseline-variant and --reps go with --stats" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(["table", str(tmp_path / "results"), "--stats", "--mean"])
+    assert "--stats reports the best mean already" in capsys.readouterr().err
+
+
+def test_table_warns_where_a_cell_mixes_commits_or_cpus(tmp_path: Path, capsys):
+    study(tmp_path, {"baseline": [1.0, 2.0], "how+why": [3.0, 4.0]})
+    for i, (commit, cpu) in enumerate([("a" * 40, "CPU A"), ("b" * 40, "CPU A")]):
+        status = tmp_path / f"how+why-{i}" / "status.json"
+        data = json.loads(status.read_text())
+        status.write_text(json.dumps({**data, "provenance": [
+            {"from_step": 0, "git_commit": commit, "cpu": cpu}]}))
+    assert cli.main(["table", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: DQN Grid Medium, HOW+WHY: its runs mix git commits (aaaaaaaaaaaa, " \
+        "bbbbbbbbbbbb)" in err
+    assert "CPU types" not in err and "baseline" not in err

@@ -41,8 +41,10 @@ def test_run_folder(tmp_path):
     config = runs.read_config(run_dir)
     assert (config.algo, config.replay, config.variant, config.xi) == ("dqn", "per", "per", 1.0)
     assert config.agent["hidden_sizes"] == [32, 32] and config.agent["gamma"] == 0.99
-    assert runs.read_status(run_dir) == {"steps_done": 1200, "total_steps": 1200,
-                                         "complete": True}
+    status = runs.read_status(run_dir)
+    assert {k: status[k] for k in ("steps_done", "total_steps", "complete")} == {
+        "steps_done": 1200, "total_steps": 1200, "complete": True}
+    assert [entry["from_step"] for entry in status["provenance"]] == [0]
     header = (run_dir / runs.EPISODES).read_text().splitlines()[0]
     assert header == "step,return,length"
     ep = runs.read_episodes(run_dir)
@@ -92,7 +94,8 @@ def _without_rate(path):
 def test_resume_reproduces_the_uninterrupted_run(tmp_path):
     full = train(cartpole(), tmp_path / "full")
     part = train(cartpole(), tmp_path / "part", stop_at=600)
-    assert runs.read_status(part) == {"steps_done": 600, "total_steps": 1200, "complete": False}
+    status = runs.read_status(part)
+    assert (status["steps_done"], status["total_steps"], status["complete"]) == (600, 1200, False)
     resume(part)
     for name in (runs.EPISODES, runs.CLUSTERS, runs.STATUS):
         assert (part / name).read_text() == (full / name).read_text(), name

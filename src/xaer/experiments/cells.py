@@ -143,3 +143,22 @@ def ordered_cells(cells: Iterable[Cell]) -> list[Cell]:
         return (VARIANTS.index(variant) if variant in VARIANTS else len(VARIANTS), variant, arm)
 
     return sorted(set(cells), key=key)
+
+
+def mixed_provenance(runs: Sequence[Result], label_by: str = LABEL_AUTO) -> list[str]:
+    """One warning per cell whose runs came from more than one git commit or CPU type (their
+    ``status.json`` provenance; runs without one are not counted): such runs are comparable
+    statistically, not bit for bit."""
+    warnings = []
+    groups = group_runs(runs, label_by)
+    for task in ordered_tasks(groups):
+        for cell in ordered_cells(groups[task]):
+            for field, what in (("git_commit", "git commits"), ("cpu", "CPU types")):
+                seen = sorted({str(entry.get(field)) for run in groups[task][cell]
+                               for entry in run.provenance if entry.get(field)})
+                if len(seen) > 1:
+                    shown = ", ".join(s[:12] for s in seen) if field == "git_commit" else \
+                        "; ".join(seen)
+                    warnings.append(f"{task}, {cell_title(cell)}: its runs mix {what} "
+                                    f"({shown})")
+    return warnings

@@ -211,8 +211,9 @@ class Checkpoints:
     checkpointed without it, with one warning: a resumed run resets it.
     """
 
-    def __init__(self, run_dir: Path, config: TrainConfig) -> None:
-        self.run_dir, self.config = run_dir, config
+    def __init__(self, run_dir: Path, config: TrainConfig,
+                 provenance: list[dict[str, Any]] | None = None) -> None:
+        self.run_dir, self.config, self.provenance = run_dir, config, provenance
         self._warned = False
 
     def save(self, state: LoopState, agent: Any, buffer: Any, envs: gym.vector.VectorEnv,
@@ -224,7 +225,8 @@ class Checkpoints:
             "envs": self._env_state(envs), "logs": logs.flush(),
         })
         runs.write_status(self.run_dir, state.steps_done, self.config.total_steps,
-                          complete=state.steps_done >= self.config.total_steps)
+                          complete=state.steps_done >= self.config.total_steps,
+                          provenance=self.provenance)
 
     def _env_state(self, envs: gym.vector.VectorEnv) -> dict[str, Any] | None:
         try:

@@ -75,6 +75,7 @@ class RunCurve:
     returns: np.ndarray
     lengths: np.ndarray
     config: dict[str, Any] = field(repr=False)
+    provenance: list[dict[str, Any]] = field(default_factory=list, repr=False)
 
     @property
     def task(self) -> tuple[str, str]:
@@ -98,6 +99,7 @@ class RunSummary:
     regions: BinStats = field(repr=False)
     curve: BinStats = field(repr=False)
     config: dict[str, Any] = field(repr=False)
+    provenance: list[dict[str, Any]] = field(default_factory=list, repr=False)
 
     @property
     def task(self) -> tuple[str, str]:
@@ -157,6 +159,7 @@ def _identity(path: Path) -> dict[str, Any]:
         "total_steps": int(float(config["total_steps"])),
         "complete": bool(status.get("complete", False)),
         "config": config,
+        "provenance": list(status.get("provenance") or []),
         "status": status,
     }
 

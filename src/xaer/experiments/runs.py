@@ -71,10 +71,14 @@ def read_config(run_dir: str | Path) -> TrainConfig:
     return TrainConfig.from_yaml(path)
 
 
-def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complete: bool) -> None:
-    """Write ``status.json`` atomically (a reader never sees half a file)."""
-    data = {"steps_done": int(steps_done), "total_steps": int(total_steps),
-            "complete": bool(complete)}
+def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complete: bool,
+                 provenance: list[dict[str, Any]] | None = None) -> None:
+    """Write ``status.json`` atomically (a reader never sees half a file), with the run's
+    provenance entries (``xaer.experiments.provenance``) where given."""
+    data: dict[str, Any] = {"steps_done": int(steps_done), "total_steps": int(total_steps),
+                            "complete": bool(complete)}
+    if provenance is not None:
+        data["provenance"] = provenance
     _atomic_write_bytes(Path(run_dir) / STATUS, json.dumps(data).encode())
 
 

@@ -16,6 +16,9 @@ Design:
   median is pinned (e.g. at -1 while most episodes end in a violation). With ``auc``, a
   third: the area under the run's learning curve, the average of its region mean returns
   (each region is an equal span of steps), which rewards learning early, not only the peak.
+* **The end of training.** ``final``: each run's mean return over the episodes that ended in
+  the last 10% of its steps (:data:`FINAL_FRACTION`; the last 2 of 20 regions): where a run
+  stands when its budget ends, which a best region or an AUC can hide.
 * **Per cell.** The paper's score pooled over seeds (as ``xaer table``); the interquartile
   mean (IQM: the mean of the middle 50% of the per-seed scores, ``scipy.stats.trim_mean(x,
   0.25)``) with a 95% stratified bootstrap confidence interval; and the probability of
@@ -25,6 +28,13 @@ Design:
   ``rliable.library.get_interval_estimates`` (percentile intervals). One task per cell, so
   the stratified bootstrap resamples seeds within the task; with few seeds its intervals are
   wide, and honest about it.
+* **Significance.** Beside each P(> baseline), an exact two-sided p-value: a permutation
+  test of the Mann-Whitney statistic over every way of relabelling the two cells' seeds
+  (:func:`permutation_p`), so with 3 seeds against 3 the smallest p is 0.10, with 5 against
+  5 0.008. Notes flag what the intervals cannot show: fewer than 5 seeds (with 3 or fewer the
+  IQM trims nothing and is the plain mean), all seeds equal (a zero-width CI), and complete
+  separation (every seed above, or below, every baseline seed: the bootstrap interval of P is
+  then [1, 1] or [0, 0] at any seed count; the p-value says how much that means).
 * **The baseline.** Each cell is compared with the cell of the baseline variant
   (``baseline_variant``, default ``baseline``) of the same task; where the baseline has several
   arms, with the one that agrees with the cell on the fields telling those arms apart.
@@ -35,6 +45,8 @@ Design:
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -53,7 +65,6 @@ from xaer.experiments.cells import (
 from xaer.experiments.results import BinStats, Result
 from xaer.experiments.scoring import (
     REGIONS,
-    MeanScore,
     Score,
     best_mean,
     best_region,
@@ -65,6 +76,15 @@ BASELINE = "baseline"
 REPS = 2000
 CONFIDENCE = 0.95
 BOOTSTRAP_SEED = 0
+FINAL_FRACTION = 0.1
+MIN_SEEDS = 5  # below this, an IQM trims little or nothing (3 seeds: it is the mean)
+NOTES = {
+    "few": f"fewer than {MIN_SEEDS} seeds; with 3 or fewer the IQM trims nothing (it is the "
+           "plain mean), and 3 against 3 seeds cannot reach p < 0.10",
+    "equal": "every seed has the same value: the CI has no width",
+    "separated": "complete separation: every seed is above (or below) every baseline seed, "
+                 "so P's bootstrap interval is [1, 1] (or [0, 0]) at any seed count; read p",
+}
 
 
 @dataclass(frozen=True)
@@ -78,30 +98,69 @@ class Interval:
     def __str__(self) -> str:
         return f"{self.estimate:.2f} [{self.low:.2f}, {self.high:.2f}]"
 
+    @property
+    def degenerate(self) -> bool:
+        """Whether the interval has no width (every resample gave the same value)."""
+        return self.low == self.high
+
+
+@dataclass(frozen=True)
+class MeasureStats:
+    """One measure of one cell over its seeds: the pooled figure (seeds' episodes together),
+    the IQM [CI] of the per-seed values, P(> baseline) [CI] and its exact p-value (None for
+    the baseline itself), and the per-seed values."""
+
+    pooled: object
+    iqm: Interval
+    improvement: Interval | None
+    p: float | None
+    values: tuple[float, ...]
+    baseline_values: tuple[float, ...] | None
+
+    @property
+    def notes(self) -> list[str]:
+        """The caveats of these figures (see :data:`NOTES`)."""
+        notes = []
+        if len(self.values) < MIN_SEEDS:
+            notes.append("few")
+        if len(set(self.values)) == 1 and len(self.values) > 1:
+            notes.append("equal")
+        if self.improvement is not None and self.baseline_values is not None and (
+                min(self.values) > max(self.baseline_values)
+                or max(self.values) < min(self.baseline_values)):
+            notes.append("separated")
+        return notes
+
 
 @dataclass(frozen=True)
 class CellStats:
-    """One cell's figures over its seeds (``mean_*`` and ``auc*`` only when those measures
-    were asked; ``auc`` is the AUC of the seeds' pooled episodes)."""
+    """One cell's figures over its seeds, per measure (:data:`MEASURES`)."""
 
     task: str
     variant: str
     arm: str
     seeds: int
-    score: Score
-    iqm: Interval
-    improvement: Interval | None
-    best_mean: MeanScore | None = None
-    mean_iqm: Interval | None = None
-    mean_improvement: Interval | None = None
-    auc: float | None = None
-    auc_iqm: Interval | None = None
-    auc_improvement: Interval | None = None
+    measures: dict[str, MeasureStats]
 
     @property
     def title(self) -> str:
         """The variant, then its arm in brackets."""
         return f"{self.variant} [{self.arm}]" if self.arm else self.variant
+
+    @property
+    def score(self) -> Score:
+        """The paper's score of the seeds pooled."""
+        return self.measures["score"].pooled
+
+    @property
+    def iqm(self) -> Interval:
+        """The IQM [CI] of the per-seed paper scores."""
+        return self.measures["score"].iqm
+
+    @property
+    def improvement(self) -> Interval | None:
+        """P(> baseline) [CI] by the paper's score (None for the baseline)."""
+        return self.measures["score"].improvement
 
 
 @contextmanager
@@ -177,15 +236,68 @@ def auc_measure(stats: BinStats) -> float:
     return float(means.mean())
 
 
-def _intervals(members: Sequence[Result], baseline: Sequence[Result] | None,
-               measure: Callable[[BinStats], float], regions: int, reps: int
-               ) -> tuple[Interval, Interval | None]:
-    """IQM [CI] of a cell's per-seed scores by ``measure``, and P(> baseline) [CI]."""
+def final_measure(stats: BinStats) -> float:
+    """A run's mean return over the episodes that ended in its last :data:`FINAL_FRACTION`
+    of steps (the last regions that make up that fraction, rounded up)."""
+    last = max(1, math.ceil(FINAL_FRACTION * stats.bins - 1e-9))
+    counts, means = stats.episodes[-last:], stats.mean[-last:]
+    if counts.sum() == 0:
+        raise ValueError(f"no episode ended in the last {FINAL_FRACTION:.0%} of the steps")
+    return float(np.sum(np.where(counts > 0, means, 0.0) * counts) / counts.sum())
+
+
+def permutation_p(x: np.ndarray, y: np.ndarray, exact_limit: int = 200_000,
+                  samples: int = 100_000, seed: int = BOOTSTRAP_SEED) -> float:
+    """Two-sided p-value of the Mann-Whitney statistic (P(x > y), ties half) against the
+    exchangeability of the two groups' values: exact, over every relabelling, while there
+    are at most ``exact_limit`` of them (10 seeds against 10: 184,756), else from
+    ``samples`` seeded random relabellings."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    both = np.concatenate([x, y])
+    n, k = len(both), len(x)
+
+    def u_of(in_x: np.ndarray) -> np.ndarray:  # (R, n) boolean → U statistic per row
+        greater = (both[:, None] > both[None, :]).astype(np.float64)
+        greater += 0.5 * (both[:, None] == both[None, :])
+        return np.einsum("ri,ij,rj->r", in_x, greater, ~in_x)
+
+    centre = k * (n - k) / 2.0
+    observed = abs(u_of(np.arange(n)[None, :] < k)[0] - centre)
+    if math.comb(n, k) <= exact_limit:
+        rows = np.zeros((math.comb(n, k), n), dtype=bool)
+        for r, chosen in enumerate(itertools.combinations(range(n), k)):
+            rows[r, list(chosen)] = True
+    else:
+        order = np.random.default_rng(seed).random((samples, n)).argsort(axis=1)
+        rows = order < k
+    extreme = np.abs(u_of(rows) - centre) >= observed - 1e-9
+    return float(extreme.mean())
+
+
+# Measures by name: (a run's value from its region statistics, the pooled figure).
+MEASURES: dict[str, tuple[Callable[[BinStats], float], Callable[[BinStats], object]]] = {
+    "score": (paper_measure, best_region),
+    "mean": (mean_measure, best_mean),
+    "auc": (auc_measure, auc_measure),
+    "final": (final_measure, final_measure),
+}
+MEASURE_NAMES = tuple(MEASURES)
+MEASURE_TITLES = {"score": "paper score", "mean": "best mean", "auc": "AUC",
+                  "final": "final 10%"}
+
+
+def _measure_stats(members: Sequence[Result], baseline: Sequence[Result] | None,
+                   pooled: BinStats, name: str, regions: int, reps: int) -> MeasureStats:
+    """One measure of a cell: pooled figure, IQM [CI], P(> baseline) [CI], exact p."""
+    measure, pooled_figure = MEASURES[name]
     x = seed_scores(members, measure, regions)
     if baseline is None:
-        return iqm_interval(x, reps), None
-    return iqm_interval(x, reps), improvement_interval(x, seed_scores(baseline, measure, regions),
-                                                       reps)
+        return MeasureStats(pooled_figure(pooled), iqm_interval(x, reps), None, None,
+                            tuple(x.tolist()), None)
+    y = seed_scores(baseline, measure, regions)
+    return MeasureStats(pooled_figure(pooled), iqm_interval(x, reps),
+                        improvement_interval(x, y, reps), permutation_p(x, y),
+                        tuple(x.tolist()), tuple(y.tolist()))
 
 
 def study_stats(
@@ -194,11 +306,15 @@ def study_stats(
     label_by: str = LABEL_AUTO,
     regions: int = REGIONS,
     reps: int = REPS,
-    mean: bool = False,
-    auc: bool = False,
+    measures: Sequence[str] = MEASURE_NAMES,
 ) -> list[CellStats]:
-    """Every cell's pooled score, IQM [CI] and P(> baseline) [CI], in table order; with
-    ``mean`` and ``auc`` the same by the best region mean and by the area under the curve."""
+    """Every cell's figures by each of ``measures`` (names of :data:`MEASURES`; the paper's
+    score always), in table order."""
+    unknown = [m for m in measures if m not in MEASURES]
+    if unknown:
+        raise ValueError(f"unknown measure(s) {', '.join(unknown)}; choose from "
+                         f"{', '.join(MEASURE_NAMES)}")
+    names = ["score", *(m for m in MEASURE_NAMES if m in measures and m != "score")]
     groups = group_runs(runs, label_by)
     if not any(cell[0] == baseline_variant for cells in groups.values() for cell in cells):
         found = sorted({cell[0] for cells in groups.values() for cell in cells})
@@ -215,17 +331,9 @@ def study_stats(
             base = None if cell[0] == baseline_variant else \
                 _matching_baseline(members, baselines, groups[task])
             base_runs = None if base is None else groups[task][base]
-            iqm, improvement = _intervals(members, base_runs, paper_measure, regions, reps)
-            mean_iqm, mean_improvement = (
-                _intervals(members, base_runs, mean_measure, regions, reps) if mean
-                else (None, None))
-            auc_iqm, auc_improvement = (
-                _intervals(members, base_runs, auc_measure, regions, reps) if auc
-                else (None, None))
-            out.append(CellStats(
-                task, cell[0], arm_label(cell[1]), len(members), best_region(pooled), iqm,
-                improvement, best_mean(pooled) if mean else None, mean_iqm, mean_improvement,
-                auc_measure(pooled) if auc else None, auc_iqm, auc_improvement))
+            out.append(CellStats(task, cell[0], arm_label(cell[1]), len(members), {
+                name: _measure_stats(members, base_runs, pooled, name, regions, reps)
+                for name in names}))
     return out
 
 
@@ -244,33 +352,23 @@ def _matching_baseline(members: Sequence[Result], baselines: Sequence[Cell],
 
 
 def stats_table(cells: Sequence[CellStats], baseline_variant: str = BASELINE) -> str:
-    """Markdown table of :func:`study_stats`: task, variant, seeds, paper score, IQM [CI],
-    P(> baseline) [CI]; then the same by the best region mean and by the area under the
-    curve where they were computed."""
-    mean = any(c.best_mean is not None for c in cells)
-    auc = any(c.auc is not None for c in cells)
+    """Markdown table of :func:`study_stats`, one row per cell and measure: the pooled figure,
+    IQM [CI], P(> baseline) [CI], the exact p-value and the notes; their legend below."""
     pct = f"{CONFIDENCE:.0%}"
-    head = (f"| task | variant | seeds | paper score | IQM [{pct} CI] | "
-            f"P(> {baseline_variant}) [{pct} CI] |")
-    rule = "|---|---|---|---|---|---|"
-    if mean:
-        head += (f" best mean | IQM of means [{pct} CI] | "
-                 f"P(> {baseline_variant}) by mean [{pct} CI] |")
-        rule += "---|---|---|"
-    if auc:
-        head += (f" AUC | IQM of AUCs [{pct} CI] | "
-                 f"P(> {baseline_variant}) by AUC [{pct} CI] |")
-        rule += "---|---|---|"
-    lines = [head, rule]
+    lines = [f"| task | variant | seeds | measure | pooled | IQM [{pct} CI] | "
+             f"P(> {baseline_variant}) [{pct} CI] | p | notes |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    used: set[str] = set()
     for c in cells:
-        row = [c.task, c.title, str(c.seeds), str(c.score), str(c.iqm), _or_dash(c.improvement)]
-        if mean:
-            row += [_or_dash(c.best_mean), _or_dash(c.mean_iqm), _or_dash(c.mean_improvement)]
-        if auc:
-            row += ["—" if c.auc is None else f"{c.auc:.2f}", _or_dash(c.auc_iqm),
-                    _or_dash(c.auc_improvement)]
-        lines.append("| " + " | ".join(row) + " |")
-    return "\n".join(lines)
+        for name, m in c.measures.items():
+            pooled = f"{m.pooled:.2f}" if isinstance(m.pooled, float) else str(m.pooled)
+            notes = m.notes
+            used.update(notes)
+            lines.append(f"| {c.task} | {c.title} | {c.seeds} | {MEASURE_TITLES[name]} | "
+                         f"{pooled} | {m.iqm} | {_or_dash(m.improvement)} | "
+                         f"{'—' if m.p is None else f'{m.p:.3f}'} | {', '.join(notes)} |")
+    legend = [f"- {note}: {NOTES[note]}" for note in NOTES if note in used]
+    return "\n".join(lines + ([""] + legend if legend else []))
 
 
 def _or_dash(value: object | None) -> str:

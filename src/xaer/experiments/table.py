@@ -4,6 +4,7 @@ into cells by :mod:`xaer.experiments.cells`)."""
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Sequence
 
 from xaer.experiments.cells import (
@@ -13,6 +14,7 @@ from xaer.experiments.cells import (
     Cell,
     cell_title,
     group_runs,
+    mixed_provenance,
     ordered_cells,
     ordered_tasks,
 )
@@ -72,17 +74,20 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                         help="config fields that tell runs of one variant apart into cells "
                              "(default auto: those whose values differ)")
     parser.add_argument("--stats", action="store_true",
-                        help="per cell over seeds: IQM and P(> baseline) with 95%% stratified "
-                             "bootstrap CIs (rliable)")
+                        help="per cell over seeds and measure: IQM and P(> baseline) with 95%% "
+                             "stratified bootstrap CIs (rliable), an exact permutation "
+                             "p-value, and notes on what the intervals cannot show")
     parser.add_argument("--labels", action="store_true",
                         help="instead: how often each explanation label occurs, per 1,000 "
                              "environment steps, per cell (seeds pooled)")
     parser.add_argument("--last", type=float, metavar="FRACTION",
                         help="with --labels: only episodes that ended in this last fraction "
                              "of each run's steps (default 1: all of training)")
-    parser.add_argument("--auc", action="store_true",
-                        help="with --stats: also by the area under each run's learning curve "
-                             "(the average of its region mean returns: learning early counts)")
+    parser.add_argument("--measures", metavar="NAME[,NAME]",
+                        help="with --stats: the measures, of score (the paper's: the best "
+                             "region's median), mean (the best region mean), auc (the area "
+                             "under the learning curve: learning early counts), final (the "
+                             "mean return over the last 10%% of steps); default all four")
     parser.add_argument("--baseline-variant", metavar="VARIANT",
                         help="with --stats: the variant others are compared with "
                              "(default baseline)")
@@ -90,12 +95,15 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                         help="with --stats: bootstrap resamples (default 2000)")
     args = parser.parse_args(argv)
     if not args.stats and (args.baseline_variant is not None or args.reps is not None
-                           or args.auc):
-        parser.error("--auc, --baseline-variant and --reps go with --stats")
+                           or args.measures is not None):
+        parser.error("--measures, --baseline-variant and --reps go with --stats")
     if args.last is not None and not args.labels:
         parser.error("--last goes with --labels")
     if args.labels and (args.stats or args.mean):
         parser.error("--labels is a table of its own; leave out --stats and --mean")
+    if args.stats and args.mean:
+        parser.error("--stats reports the best mean already (see --measures); --mean is for "
+                     "the Table I layout")
     if args.last is not None and not 0 < args.last <= 1:
         parser.error(f"--last must be a fraction in (0, 1], got {args.last}")
     if args.reps is not None and args.reps < 1:
@@ -103,6 +111,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     runs = load_results(args.roots)
     if not runs:
         parser.error(f"no run or summary folders under {args.roots}")
+    for warning in mixed_provenance(runs, args.label_by):
+        print(f"warning: {warning}", file=sys.stderr)
     if args.labels:
         from xaer.experiments.labels import labels_table
 
@@ -113,7 +123,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
         cells = stats.study_stats(
             runs, baseline_variant=args.baseline_variant or stats.BASELINE,
             label_by=args.label_by, regions=args.regions, reps=args.reps or stats.REPS,
-            mean=args.mean, auc=args.auc)
+            measures=stats.MEASURE_NAMES if args.measures is None else
+            [m.strip() for m in args.measures.split(",") if m.strip()])
         table = stats.stats_table(cells, args.baseline_variant or stats.BASELINE)
     else:
         table = results_table(runs, args.regions, mean=args.mean, label_by=args.label_by)

@@ -10,6 +10,7 @@ This module starts and resumes runs; the work is split by job:
 * ``env_state``: a vector env's state as arrays, so that checkpoints hold no code;
 * ``sinks``: episodes.csv, clusters.csv, metrics.csv, TensorBoard, the progress bar;
 * ``runs``: the run folder's files and the checkpoint file format;
+* ``provenance``: the code, libraries and CPU that made a run (in status.json);
 * ``train_cli``: the ``xaer train`` command line (it imports this module, not the reverse).
 
 Python API::
@@ -43,6 +44,7 @@ from xaer.experiments.loop import (
     run_loop,
     seed_everything,
 )
+from xaer.experiments.provenance import differs, provenance
 from xaer.experiments.sinks import RunLogs
 from xaer.experiments.vector_envs import explanation_labels, make_envs
 
@@ -128,13 +130,27 @@ def _run(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv, agent: 
     except BaseException:
         envs.close()
         raise
-    runs.write_status(run_dir, state.steps_done, config.total_steps, complete=False)
+    history = run_provenance(run_dir, config, state.steps_done)
+    runs.write_status(run_dir, state.steps_done, config.total_steps, complete=False,
+                      provenance=history)
     try:
-        run_loop(config, envs, agent, buffer, state, logs, Checkpoints(run_dir, config),
-                 stop_at, callback)
+        run_loop(config, envs, agent, buffer, state, logs,
+                 Checkpoints(run_dir, config, history), stop_at, callback)
     finally:
         logs.close()
         envs.close()
+
+
+def run_provenance(run_dir: Path, config: TrainConfig, steps_done: int) -> list[dict[str, Any]]:
+    """The run's provenance entries: those its status.json holds, and this process's from
+    ``steps_done`` on where it differs from the last (a resume on another machine, or with
+    other code or libraries)."""
+    history = runs.read_status(run_dir).get("provenance") or []
+    now = {"from_step": int(steps_done),
+           **provenance(config.agent.get("precision", "fp32"), config.device)}
+    if not history or differs(history[-1], now):
+        history = [*history, now]
+    return history
 
 
 def _new_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:

@@ -1,0 +1,95 @@
+"""What made a run: the code (xaer's version and git commit), the numerical libraries, the
+CPU and how torch ran on it. Recorded in every run's ``status.json``, one entry per stretch
+of training (a resumed run may continue on another machine), since a run re-trained
+reproduces bit for bit only on the same CPU type with the same versions.
+"""
+
+from __future__ import annotations
+
+import functools
+import platform
+import subprocess
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+# The CPU's vector extensions that decide which kernels torch and numba run (Linux flag names).
+VECTOR_FLAGS = ("avx2", "avx512f", "avx512_bf16", "avx512_fp16", "amx_tile", "amx_bf16")
+# Fields whose difference between two runs makes their results differ beyond rounding luck.
+IDENTITY_FIELDS = ("git_commit", "cpu", "cpu_capability", "torch", "numpy", "numba")
+
+
+@functools.cache
+def _machine() -> dict[str, Any]:
+    """The parts that do not change while this process lives."""
+    import numba
+    import numpy
+    import torch
+
+    model, flags = _cpuinfo()
+    commit, dirty = _git_state(Path(__file__).resolve().parent)
+    return {
+        "xaer": _version(),
+        "git_commit": commit,
+        "git_dirty": dirty,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": numpy.__version__,
+        "numba": numba.__version__,
+        "cpu": model,
+        "cpu_flags": [f for f in VECTOR_FLAGS if f in flags],
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+    }
+
+
+def provenance(precision: str, device: str) -> dict[str, Any]:
+    """This process's provenance for a run in ``precision`` on ``device``, with torch's
+    current thread count."""
+    import torch
+
+    return {**_machine(), "torch_threads": torch.get_num_threads(), "precision": precision,
+            "device": device}
+
+
+def differs(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
+    """The fields of two provenance entries that differ, ``from_step`` aside."""
+    keys = (set(a) | set(b)) - {"from_step"}
+    return sorted(k for k in keys if a.get(k) != b.get(k))
+
+
+def _version() -> str | None:
+    try:
+        return metadata.version("xaer")
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _cpuinfo() -> tuple[str, set[str]]:
+    """The CPU model and flags from /proc/cpuinfo (Linux), else what ``platform`` says."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or platform.machine(), set()
+    model, flags = "", set()
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip()
+        if key == "model name" and not model:
+            model = value.strip()
+        elif key == "flags" and not flags:
+            flags = set(value.split())
+    return model or platform.machine(), flags
+
+
+def _git_state(where: Path) -> tuple[str | None, bool | None]:
+    """The commit of the git checkout holding xaer's source and whether its tracked files
+    differ from it (None, None for an installed wheel or without git)."""
+    try:
+        commit = subprocess.run(["git", "-C", str(where), "rev-parse", "HEAD"],
+                                capture_output=True, text=True, timeout=10, check=True)
+        status = subprocess.run(["git", "-C", str(where), "status", "--porcelain",
+                                 "--untracked-files=no"], capture_output=True, text=True,
+                                timeout=10, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return None, None
+    return commit.stdout.strip() or None, bool(status.stdout.strip())

@@ -1,0 +1,55 @@
+"""Provenance: every run's status.json says what made it (code, libraries, CPU, threads), one
+entry per stretch of training that ran differently."""
+
+import json
+
+import torch
+
+from xaer.experiments import provenance as prov
+from xaer.experiments import runs
+from xaer.experiments.config import TrainConfig
+from xaer.experiments.train import resume, train
+
+
+def cartpole(**fields):
+    values = {"env_id": "CartPole-v1", "algo": "dqn", "replay": "per", "total_steps": 600,
+              "num_envs": 4, "buffer_size": 512, "learning_starts": 128, "batch_size": 32,
+              "train_every": 16, "log_interval": 200, "checkpoint_interval": 200,
+              "tensorboard": False, "progress": False, "threads": 1,
+              "agent": {"hidden_sizes": [16]}}
+    values.update(fields)
+    return TrainConfig(**values)
+
+
+def test_fields_of_this_process():
+    entry = prov.provenance("fp32", "cpu")
+    assert {"xaer", "git_commit", "git_dirty", "python", "torch", "numpy", "numba", "cpu",
+            "cpu_flags", "cpu_capability", "torch_threads", "precision",
+            "device"} <= set(entry)
+    assert entry["torch"] == torch.__version__
+    assert entry["cpu"] and set(entry["cpu_flags"]) <= set(prov.VECTOR_FLAGS)
+    assert entry["torch_threads"] == torch.get_num_threads()
+    assert entry["git_commit"] is None or len(entry["git_commit"]) == 40
+    assert json.loads(json.dumps(entry)) == entry  # plain data
+
+
+def test_differs_ignores_the_starting_step():
+    a = {"from_step": 0, "cpu": "A", "torch": "1"}
+    assert prov.differs(a, {**a, "from_step": 100}) == []
+    assert prov.differs(a, {**a, "cpu": "B", "numpy": "2"}) == ["cpu", "numpy"]
+
+
+def test_status_records_the_run_and_each_different_resume(tmp_path, monkeypatch):
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    first = runs.read_status(run_dir)["provenance"]
+    assert len(first) == 1 and first[0]["from_step"] == 0
+    assert first[0]["torch_threads"] == 1 and first[0]["precision"] == "fp32"
+    resume(run_dir, stop_at=400)  # the same machine and code: no new entry
+    assert runs.read_status(run_dir)["provenance"] == first
+    machine = dict(prov._machine())
+    monkeypatch.setattr(prov, "_machine", lambda: {**machine, "cpu": "Another CPU"})
+    resume(run_dir)
+    status = runs.read_status(run_dir)
+    assert status["complete"]
+    assert [e["cpu"] for e in status["provenance"]] == [machine["cpu"], "Another CPU"]
+    assert status["provenance"][1]["from_step"] == 400
