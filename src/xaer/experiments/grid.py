@@ -35,11 +35,9 @@ BACKENDS = ("local", "ray")
 # them, by (algo, preset): what ``xaer grid`` projects a grid's wall time from. Runs side by
 # side on a busy machine go slower; re-measure on another machine.
 REFERENCE_MACHINE = "2-core Intel Xeon (AVX-512, AMX), torch 2.13.0, 2026-12-17"
-REFERENCE_RATES = {("dqn", "modern"): 3788.0, ("dqn", "paper"): 1569.0,
-                   ("sac", "modern"): 4682.0, ("sac", "paper"): 2086.0,
-                   ("td3", "modern"): 4941.0, ("td3", "paper"): 2760.0}
-# The ray backend's own options (None when not given) and their defaults.
-RAY_OPTIONS = {"address": None, "cpus_per_run": 1.0, "gpus_per_run": 0.0, "retries": 3}
+REFERENCE_RATES = {("dqn", "modern"): 4073.0, ("dqn", "paper"): 1729.0,
+                   ("sac", "modern"): 5337.0, ("sac", "paper"): 2326.0,
+                   ("td3", "modern"): 4871.0, ("td3", "paper"): 2682.0}
 
 
 @dataclass(frozen=True)
