@@ -38,6 +38,8 @@ REFERENCE_MACHINE = "2-core Intel Xeon (AVX-512, AMX), torch 2.13.0, 2026-12-17"
 REFERENCE_RATES = {("dqn", "modern"): 4073.0, ("dqn", "paper"): 1729.0,
                    ("sac", "modern"): 5337.0, ("sac", "paper"): 2326.0,
                    ("td3", "modern"): 4871.0, ("td3", "paper"): 2682.0}
+# The ray backend's own options (None when not given) and their defaults.
+RAY_OPTIONS = {"address": None, "cpus_per_run": 1.0, "gpus_per_run": 0.0, "retries": 3}
 
 
 @dataclass(frozen=True)
