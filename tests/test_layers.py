@@ -14,9 +14,13 @@ Layers, lowest first:
 4. ``xaer.bench``, ``xaer.cli``, ``xaer.__main__``: benchmarks and the command line.
 
 Every import counts, at the top of a module or inside a function (imported on demand is
-still a dependency). Imports under ``if TYPE_CHECKING:`` count for the layers (a module does
-not name a higher layer's types either) but not for cycles: they never run, and they are
-Python's way to annotate with a type of a module that imports this one (as
+still a dependency), except the package's lazy exports: ``xaer.__getattr__`` hands out the
+names of ``xaer.LAZY_EXPORTS`` (``xaer.load_agent``) from their modules on first use
+(PEP 562), through ``importlib`` and not an import statement, so ``import xaer`` itself
+imports nothing above layer 1 (tested). Imports under ``if TYPE_CHECKING:`` count for the
+layers (a module does not name a higher layer's types either) but not for cycles: they
+never run, and they are Python's way to annotate with a type of a module that imports this
+one (as
 ``cultures.compiled`` names ``cultures.culture.Culture``). Importing a module runs its
 parent packages' ``__init__`` first; that is not counted as an import of the parent.
 """
@@ -195,3 +199,19 @@ def test_no_import_cycles() -> None:
 def test_the_cycle_finder_finds_cycles() -> None:
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
     assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_lazy_exports_load_on_first_use_only() -> None:
+    import subprocess
+    import sys
+
+    import xaer
+    from xaer.experiments.evaluate import load_agent
+
+    assert xaer.LAZY_EXPORTS == {"load_agent": "xaer.experiments.evaluate"}
+    assert xaer.load_agent is load_agent
+    code = ("import sys, xaer; print(any(m.startswith('xaer.experiments') for m in "
+            "sys.modules)); xaer.load_agent; print('xaer.experiments.evaluate' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False", "True"]

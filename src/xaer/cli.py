@@ -10,8 +10,10 @@ from collections.abc import Sequence
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "explain": ("xaer.experiments.explain", "roll out random and rule-aware policies per task"),
-    "render": ("xaer.envs.recording", "save an episode of a task as a GIF or PNG frames"),
+    "render": ("xaer.experiments.render_cli",
+               "save an episode of a task (or of a trained run) as a GIF or PNG frames"),
     "train": ("xaer.experiments.train_cli", "train one agent on one task (or resume a run)"),
+    "evaluate": ("xaer.experiments.evaluate", "play greedy episodes with a trained run's agent"),
     "score": ("xaer.experiments.scoring", "score runs with the paper's protocol"),
     "table": ("xaer.experiments.table", "print the Table I layout for a folder of runs"),
     "plot": ("xaer.experiments.plot", "plot learning curves for a folder of runs"),
@@ -32,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="xaer",
         description="Explanation-aware experience replay in rule-dense environments.",
     )
+    parser.add_argument("--version", action="store_true", help="print xaer's version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (_, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
@@ -48,6 +51,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()
+        return 0
+    if argv[0] == "--version":
+        from xaer import __version__
+
+        print(f"xaer {__version__}")
         return 0
     if argv[0] == "bench":
         if len(argv) < 2 or argv[1] not in BENCHMARKS:

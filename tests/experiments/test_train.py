@@ -292,3 +292,19 @@ def test_graphdrive_sac_exact_resume(tmp_path):
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (part / name).read_text() == (full / name).read_text(), name
     assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)
+
+
+def test_an_env_without_explanations_defaults_to_how(tmp_path, caplog):
+    with caplog.at_level(logging.WARNING, logger="xaer.train"):
+        run_dir = train(cartpole(replay=None, total_steps=256), tmp_path / "run")
+    assert "CartPole-v1 emits no explanations (no explainer given): replay defaults to 'how'" \
+        in caplog.text
+    config = runs.read_config(run_dir)
+    assert (config.replay, config.variant) == ("how", "how")
+
+
+def test_version(capsys):
+    from xaer import __version__, cli
+
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"xaer {__version__}"

@@ -433,3 +433,18 @@ def test_evidence_xadqn_griddrive_how_why():
     _report("XADQN how+why GridDrive-Medium-v0", time.perf_counter() - t0, mean, std, 100)
     print(_stored_sizes(model.replay_buffer))
     assert mean >= 5.0
+
+
+@pytest.mark.parametrize(("module", "missing", "extra"),
+                         [("xaer.integrations.sb3", "stable_baselines3", "sb3"),
+                          ("xaer.explainers.highway", "highway_env", "highway")])
+def test_an_integration_without_its_extra_names_the_install_line(module, missing, extra):
+    import subprocess
+    import sys
+
+    code = (f"import sys; sys.modules[{missing!r}] = None\n"
+            f"try:\n    import {module}\nexcept ImportError as e:\n    print(type(e).__name__, e)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.startswith("ImportError ") and f'pip install "xaer[{extra}]"' in out
+    assert f'pip install -e ".[{extra}]"' in out

@@ -142,31 +142,44 @@ def save_episode(
     return record
 
 
-def main(argv: Sequence[str] | None = None, prog: str = "xaer render") -> int:
-    """``xaer render --env ID --policy random --episodes 1 --seed 0 --out file.gif|dir/``."""
+def build_parser(prog: str = "xaer render", policy_help: str = "random, rule-aware, or "
+                 "module:attribute", env_required: bool = True) -> argparse.ArgumentParser:
+    """``xaer render``'s options (the command line of :func:`save_episode`)."""
     parser = argparse.ArgumentParser(
         prog=prog, description="Save episodes of a task as an animated GIF or PNG frames."
     )
-    parser.add_argument("--env", required=True, help="task id, e.g. xaer/GridDrive-Hard-v0")
-    parser.add_argument(
-        "--policy", default="random", help="random, rule-aware, or module:attribute"
-    )
-    parser.add_argument("--episodes", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--env", required=env_required,
+                        help="task id, e.g. xaer/GridDrive-Hard-v0")
+    parser.add_argument("--policy", default="random", help=policy_help)
+    parser.add_argument("--episodes", type=int, default=1, help="episodes (default 1)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="the first episode's reset seed (default 0)")
     parser.add_argument("--fps", type=int, default=None, help="GIF frame rate (env default)")
     parser.add_argument("--max-steps", type=int, default=None, help="cap on episode length")
     parser.add_argument("--out", required=True, help="a .gif file or a directory for PNGs")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def record(args: argparse.Namespace, parser: argparse.ArgumentParser, env_id: str,
+           policy: str | Policy, **env_kwargs: Any) -> int:
+    """Run :func:`save_episode` for parsed ``xaer render`` options and report it."""
     try:
-        record = save_episode(
-            args.env, args.out, policy=args.policy, seed=args.seed, episodes=args.episodes,
-            fps=args.fps, max_steps=args.max_steps,
+        done = save_episode(
+            env_id, args.out, policy=policy, seed=args.seed, episodes=args.episodes,
+            fps=args.fps, max_steps=args.max_steps, **env_kwargs,
         )
     except (ValueError, TypeError, gym.error.Error) as exc:
-        parser.exit(2, f"{prog}: error: {exc}\n")
-    for e, (ret, length) in enumerate(zip(record.returns, record.lengths, strict=True)):
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")
+    for e, (ret, length) in enumerate(zip(done.returns, done.lengths, strict=True)):
         print(f"episode {e}: return {ret:.3f}, length {length}")
-    many = f"{len(record.paths)} files in {args.out}"
-    where = record.paths[0] if len(record.paths) == 1 else many
-    print(f"wrote {record.frames} frames: {where}")
+    many = f"{len(done.paths)} files in {args.out}"
+    where = done.paths[0] if len(done.paths) == 1 else many
+    print(f"wrote {done.frames} frames: {where}")
     return 0
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "xaer render") -> int:
+    """``xaer render --env ID --policy random --episodes 1 --seed 0 --out file.gif|dir/``."""
+    parser = build_parser(prog)
+    args = parser.parse_args(argv)
+    return record(args, parser, args.env, args.policy)

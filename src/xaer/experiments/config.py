@@ -65,7 +65,7 @@ FIELD_HELP: dict[str, str] = {
     "env_id": "the Gymnasium id of the task, e.g. xaer/GridDrive-Medium-v0 or CartPole-v1",
     "algo": "dqn, td3 or sac; null picks DQN for a Discrete action space, SAC for a Box",
     "replay": "uniform, per, or an XAER scheme: none (one cluster, i.e. PER), how, why, "
-              "how+why; null means how+why",
+              "how+why; null means how+why, or how for an env without explanations",
     "variant": "a Table I name (baseline, how, why, how+why, how+why-sans-simplicity, "
                "uniform, per) that sets replay and cluster_priority together",
     "seed": "seeds Python, NumPy, torch, the vector env, the agent and the buffer",

@@ -24,6 +24,8 @@ Python API::
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import shutil
 from pathlib import Path
 from typing import Any
@@ -48,6 +50,8 @@ from xaer.experiments.provenance import differs, provenance
 from xaer.experiments.sinks import RunLogs
 from xaer.experiments.vector_envs import explanation_labels, make_envs
 
+_log = logging.getLogger("xaer.train")
+
 __all__ = [
     "RECENT_EPISODES", "Callback", "TrainError", "denormals_flushed", "explanation_labels",
     "flush_denormals", "make_buffer", "make_envs", "pick_algo", "resume", "run_name",
@@ -71,6 +75,10 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
         envs = make_envs(config.env_id, num_envs, config.env_kwargs, config.explainer)
         try:
             labels = explanation_labels(envs)
+            if config.replay is None and config.variant is None and not labels:
+                _log.warning("%s emits no explanations (no explainer given): replay defaults "
+                             "to 'how' instead of 'how+why'", config.env_id)
+                config = dataclasses.replace(config, replay="how")
             algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
             from xaer.agents import DEFAULTS
 

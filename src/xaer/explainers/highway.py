@@ -14,7 +14,14 @@ from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
-import highway_env  # noqa: F401  (registers highway-v0, highway-fast-v0, ...)
+
+try:
+    import highway_env  # noqa: F401  (registers highway-v0, highway-fast-v0, ...)
+except ModuleNotFoundError as exc:
+    raise ImportError(
+        f"xaer.explainers.highway needs highway-env, which is not installed ({exc}): "
+        'pip install "xaer[highway]" (from a checkout of xaer: pip install -e ".[highway]")'
+    ) from exc
 
 from xaer.explainers import Explainer
 from xaer.wrappers import ExplanationError

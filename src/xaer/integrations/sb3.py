@@ -24,10 +24,17 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3 import DQN, SAC, TD3
-from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
-from stable_baselines3.common.utils import polyak_update
-from stable_baselines3.common.vec_env import VecNormalize
+
+try:
+    from stable_baselines3 import DQN, SAC, TD3
+    from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
+    from stable_baselines3.common.utils import polyak_update
+    from stable_baselines3.common.vec_env import VecNormalize
+except ModuleNotFoundError as exc:
+    raise ImportError(
+        f"xaer.integrations.sb3 needs Stable-Baselines3, which is not installed ({exc}): "
+        'pip install "xaer[sb3]" (from a checkout of xaer: pip install -e ".[sb3]")'
+    ) from exc
 from torch.nn import functional as F
 
 from xaer.replay import XAReplayBuffer as _CoreBuffer
