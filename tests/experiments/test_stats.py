@@ -138,6 +138,7 @@ def test_notes_say_what_the_intervals_cannot():
     assert measured([1.0, 1, 1, 1, 1], [0.5, 2.5, 3, 4, 6]).notes == ["equal"]
     assert measured([7.0, 8, 9, 10, 11], [0.5, 2.5, 3, 4, 6]).notes == ["separated"]
     assert measured([1.0, 2], [3.0, 4]).notes == ["few", "separated"]
+    assert measured([1.0], [3.0]).notes == ["one seed", "separated"]
 
 
 def test_other_baseline_variant_and_missing_baseline(tmp_path: Path):

@@ -259,6 +259,12 @@ def test_command_line(tmp_path, capsys):
     assert "drop --seed" in capsys.readouterr().err
     assert main(["--resume", str(run_dir)]) == 0
     assert "600 of 600 steps, complete" in capsys.readouterr().out
+    over = ["--env", "CartPole-v1", "--steps", "602", "--num-envs", "4", "--buffer-size", "512",
+            "--learning-starts", "128", "--batch-size", "32", "--agent", "hidden_sizes=[16]",
+            "--tensorboard", "false", "--progress", "false", "--run-dir", str(tmp_path / "o")]
+    assert main(over) == 0
+    assert ("604 of 602 steps, complete (2 past the budget: the vector env steps its 4 copies "
+            "together") in capsys.readouterr().out
     assert main(["--env", "CartPole-v1", "--algo", "td3", "--run-dir",
                  str(tmp_path / "bad")]) == 2
     assert "needs a continuous" in capsys.readouterr().err

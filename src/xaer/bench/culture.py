@@ -10,6 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from xaer.cultures import load_culture
+from xaer.experiments.cli_text import description
 
 #: docs/design.md: the paper's reference dialogue, one verdict at a time, on this machine kind.
 REFERENCE_VERDICTS_PER_S = {"easy": 155_000, "medium": 101_000, "hard": 92_000}
@@ -44,7 +45,7 @@ def bench_culture(name: str, n: int, batch: int, seed: int = 0) -> dict[str, flo
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer bench culture") -> int:
     """Print a markdown table of verdict throughput per culture."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("--cultures", default="easy,medium,hard")
     parser.add_argument("--moves", type=int, default=50_000, help="moves judged one at a time")
     parser.add_argument("--batch", type=int, default=1_000_000, help="moves judged in one batch")

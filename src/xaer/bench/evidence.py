@@ -27,6 +27,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from xaer.experiments.cli_text import description
+
 EVAL_EPISODES = 10
 EVAL_SEED = 10_000  # evaluation episodes use seeds EVAL_SEED + i, never a training seed
 
@@ -278,7 +280,7 @@ def learner_speed(steps: int = 50, repeats: int = 3, threads: int = 1) -> list[d
 
 def main(argv: Sequence[str] | None = None, prog: str = "python -m xaer.bench.evidence") -> int:
     """Run the checks, print the table; exit status 1 if one of our runs misses its target."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("--tasks", default=",".join(TASKS),
                         help=f"comma-separated, from {', '.join(TASKS)} (default: all)")
     parser.add_argument("--seeds", default="0", help="comma-separated seeds (default: 0)")

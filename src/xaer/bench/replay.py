@@ -16,6 +16,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
+from xaer.experiments.cli_text import description
 from xaer.replay import PrioritizedReplayBuffer, ReplayBuffer, XAReplayBuffer
 
 CHUNK = 64
@@ -182,7 +183,7 @@ def format_table(result: dict) -> str:
 
 def main(argv: list[str] | None = None, prog: str = "xaer bench replay") -> int:
     """Run the replay benchmark and print one table per capacity."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("--capacities", type=int, nargs="+", default=[14, 20],
                         metavar="LOG2", help="capacities as powers of two (default: 14 20)")
     parser.add_argument("--obs-dim", type=int, default=64, help="observation floats (64)")

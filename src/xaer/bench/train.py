@@ -22,6 +22,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from xaer.experiments.cli_text import description
+
 PAPER_STEPS = 40_000_000
 TASKS = {"dqn": "xaer/GridDrive-Medium-v0", "sac": "xaer/GraphDrive-Medium-v0",
          "td3": "xaer/GraphDrive-Medium-v0"}
@@ -271,7 +273,7 @@ def _names(text: str, allowed: Sequence[str], option: str,
 def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
     """``xaer bench train [--algos dqn,sac,td3] [--preset modern,paper] [--threads N]
     [--json] ...``."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("--algos", default="dqn,sac,td3",
                         help="comma-separated: dqn, sac, td3 (default all three)")
     parser.add_argument("--preset", default="modern,paper",

@@ -24,6 +24,7 @@ import xaer  # noqa: F401  (registers the xaer/ ids)
 from xaer.cultures import CultureError
 from xaer.envs.policies import POLICIES
 from xaer.envs.registration import LEVELS
+from xaer.experiments.cli_text import description
 
 Policy = Callable[[gym.Env, Any, np.random.Generator], Any]
 GRID_TASKS = tuple(f"xaer/GridDrive-{level}-v0" for level in LEVELS)
@@ -127,7 +128,7 @@ def run_explain(episodes: int = 200, seed: int = 0, out: str | Path = "runs/expl
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer explain") -> int:
     """``xaer explain [--episodes N] [--seed S] [--out DIR] [--culture NAME_OR_FILE]``."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("--episodes", type=int, default=200, help="episodes per policy and task")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="runs/explain", help="folder for the rendered frames")

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from xaer.experiments import runs
+from xaer.experiments.cli_text import description
 from xaer.experiments.config import (
     ALGOS,
     VARIANTS,
@@ -188,7 +189,7 @@ def parse_seeds(text: str) -> list[int]:
 
 def build_parser(prog: str = "xaer grid") -> argparse.ArgumentParser:
     """``xaer grid``'s options."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("--tasks", required=True, help="comma list of env ids")
     parser.add_argument("--algos", default="auto",
                         help="comma list of dqn,td3,sac, or auto (DQN on GridDrive, TD3 and "

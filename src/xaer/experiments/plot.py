@@ -25,6 +25,7 @@ from xaer.experiments.cells import (
     ordered_cells,
     ordered_tasks,
 )
+from xaer.experiments.cli_text import description
 from xaer.experiments.results import BinStats, Result, RunCurve, load_results
 from xaer.experiments.scoring import bin_stats
 from xaer.experiments.summary import CURVE_BINS, ClusterShares, read_cluster_shares
@@ -247,7 +248,7 @@ def plot_cluster_shares(runs: Sequence[Result], out: str | Path,
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer plot") -> int:
     """``xaer plot ROOT... --out FILE.png [--mean | --clusters]``."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("roots", nargs="+", metavar="ROOT",
                         help="folders holding run or summary folders (searched recursively)")
     parser.add_argument("--out", required=True, help="image file to write (.png, .svg, .pdf)")

@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from xaer.experiments.cli_text import description
 from xaer.experiments.results import (
     BinStats,
     Result,
@@ -181,10 +182,12 @@ def score_runs(runs: Sequence[Result], regions: int = REGIONS) -> Score:
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer score") -> int:
     """``xaer score RUN_DIR...``: print each run's score and its best region mean."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("runs", nargs="+",
                         help="run or summary folders, or folders holding them")
-    parser.add_argument("--regions", type=int, default=REGIONS)
+    parser.add_argument("--regions", type=int, default=REGIONS,
+                        help=f"equal spans of steps a run is split into (default {REGIONS}: "
+                             "the paper's regions of 5%% each)")
     parser.add_argument("--json", action="store_true", help="print JSON lines instead of text")
     args = parser.parse_args(argv)
     paths = [p for root in args.runs for p in find_results(root)]

@@ -152,5 +152,7 @@ def _progress(config: TrainConfig, steps_done: int) -> Any:
         return None
     from tqdm import tqdm
 
-    return tqdm(total=config.total_steps, initial=steps_done, unit="step", unit_scale=True,
-                dynamic_ncols=True, mininterval=0.5)
+    # whole step counts with thousands separators (unit_scale would print "8.00/200")
+    return tqdm(total=config.total_steps, initial=steps_done, unit="step", dynamic_ncols=True,
+                mininterval=0.5, bar_format="{l_bar}{bar}| {n:,}/{total:,} [{elapsed}<"
+                "{remaining}, {rate_fmt}{postfix}]")

@@ -79,6 +79,8 @@ BOOTSTRAP_SEED = 0
 FINAL_FRACTION = 0.1
 MIN_SEEDS = 5  # below this, an IQM trims little or nothing (3 seeds: it is the mean)
 NOTES = {
+    "one seed": "a single seed: its IQM and CI are that seed's value, and P compares one run "
+                "with the baseline's; no statement about the variant",
     "few": f"fewer than {MIN_SEEDS} seeds; with 3 or fewer the IQM trims nothing (it is the "
            "plain mean), and 3 against 3 seeds cannot reach p < 0.10",
     "equal": "every seed has the same value: the CI has no width",
@@ -121,7 +123,9 @@ class MeasureStats:
     def notes(self) -> list[str]:
         """The caveats of these figures (see :data:`NOTES`)."""
         notes = []
-        if len(self.values) < MIN_SEEDS:
+        if len(self.values) == 1:
+            notes.append("one seed")
+        elif len(self.values) < MIN_SEEDS:
             notes.append("few")
         if len(set(self.values)) == 1 and len(self.values) > 1:
             notes.append("equal")

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from xaer.experiments.cli_text import description
 from xaer.experiments.labels import labels_csv, run_label_counts
 from xaer.experiments.results import (
     CLUSTERS_FILE,
@@ -207,7 +208,7 @@ def _shares_csv(shares: ClusterShares) -> str:
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer summarize") -> int:
     """``xaer summarize RUN_DIR... --out RESULTS_DIR``: write one summary folder per run."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("runs", nargs="+", help="run folders, or folders holding runs")
     parser.add_argument("--out", required=True, help="folder to write the summary folders to")
     args = parser.parse_args(argv)

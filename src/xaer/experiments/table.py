@@ -18,6 +18,7 @@ from xaer.experiments.cells import (
     ordered_cells,
     ordered_tasks,
 )
+from xaer.experiments.cli_text import description
 from xaer.experiments.results import Result, load_results
 from xaer.experiments.scoring import REGIONS, Score, best_mean, best_region, pooled_region_stats
 
@@ -62,10 +63,12 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     """``xaer table ROOT...``: print the Table I layout, with ``--stats`` the IQM and
     probability-of-improvement table, or with ``--labels`` the label rates, for every run and
     summary under the folders."""
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__)
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("roots", nargs="+", metavar="ROOT",
                         help="folders holding run or summary folders (searched recursively)")
-    parser.add_argument("--regions", type=int, default=REGIONS)
+    parser.add_argument("--regions", type=int, default=REGIONS,
+                        help=f"equal spans of steps a run is split into (default {REGIONS}: "
+                             "the paper's regions of 5%% each)")
     parser.add_argument("--out", help="also write the markdown table to this file")
     parser.add_argument("--mean", action="store_true",
                         help="also report the best region mean (read it where the median is "

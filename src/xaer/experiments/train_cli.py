@@ -106,5 +106,12 @@ def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
         return 2
     status = runs.read_status(run_dir)
     state = "complete" if status["complete"] else "stopped (resume with --resume)"
-    print(f"{run_dir}: {status['steps_done']} of {status['total_steps']} steps, {state}")
+    done, total = status["steps_done"], status["total_steps"]
+    over = ""
+    if done > total:
+        num_envs = runs.read_config(run_dir).num_envs
+        over = (f" ({done - total} past the budget: the vector env steps its {num_envs} "
+                "copies together, so a run ends at the first multiple of num_envs at or past "
+                "total_steps)")
+    print(f"{run_dir}: {done:,} of {total:,} steps, {state}{over}")
     return 0
