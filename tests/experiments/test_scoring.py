@@ -219,3 +219,28 @@ def test_cluster_share_plot(tmp_path: Path):
         plot.plot_cluster_shares([load_run(runs / "sparse")], tmp_path / "none.png")
     with pytest.raises(SystemExit):
         plot.main([str(runs), "--clusters", "--bins", "5", "--out", str(tmp_path / "x.png")])
+
+
+def test_table1_has_every_row_and_variant_of_the_paper(tmp_path: Path, capsys):
+    _grid(tmp_path)
+    runs = [load_run(p) for p in find_runs(tmp_path)]
+    md = table.table1(runs)
+    lines = md.splitlines()
+    assert lines[0] == ("| task | baseline (ours) | baseline (paper) | HOW (ours) | HOW (paper) "
+                        "| WHY (ours) | WHY (paper) | HOW+WHY (ours) | HOW+WHY (paper) | "
+                        "HOW+WHY sans simp. (ours) | HOW+WHY sans simp. (paper) |")
+    rows = {line.split(" | ")[0][2:]: line.split(" | ")[1:] for line in lines[2:]}
+    assert list(rows) == list(cells.ROW_ORDER)  # all 15 rows, in the paper's order
+    medium = rows["DQN Grid Medium"]
+    assert medium[0].endswith(", 2 seeds") and not medium[0].startswith("**")
+    assert medium[6].startswith("**") and medium[6].endswith(", 2 seeds**")  # ours: best
+    assert medium[1] == "7.99" and medium[7] == "**11.62**"  # the paper's best is bold too
+    assert medium[2] == "—" and rows["DQN Grid Easy"][0] == "—"
+    assert rows["SAC Graph Hard (sparse)"][4].endswith(", 1 seed**")
+    with_stats = table.table1(runs, with_stats=True, reps=100)
+    line = next(x for x in with_stats.splitlines() if x.startswith("| DQN Grid Medium |"))
+    assert "; IQM " in line and ", P 1.00 (p 0.333)" in line  # 2 against 2 seeds
+    assert table.main([str(tmp_path), "--table1"]) == 0
+    assert "| TD3 Graph Hard | — | -0.01 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        table.main([str(tmp_path), "--table1", "--labels"])

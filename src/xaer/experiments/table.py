@@ -6,10 +6,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from xaer.experiments.cells import (
     LABEL_AUTO,
     PAPER_TABLE,
+    ROW_ORDER,
+    VARIANT_TITLES,
     VARIANTS,
     Cell,
     cell_title,
@@ -17,6 +20,7 @@ from xaer.experiments.cells import (
     mixed_provenance,
     ordered_cells,
     ordered_tasks,
+    task_title,
 )
 from xaer.experiments.cli_text import description
 from xaer.experiments.results import Result, load_results
@@ -59,6 +63,65 @@ def results_table(
     return "\n".join(lines)
 
 
+def table1(runs: Sequence[Result], regions: int = REGIONS, label_by: str = LABEL_AUTO,
+           with_stats: bool = False, reps: int | None = None) -> str:
+    """The paper's Table I, whole: its 15 rows × 5 variants, each cell our pooled score with
+    its seed count ("—" where we have no runs) beside the paper's figure, the best of each
+    row in bold (ours among ours, the paper's among the paper's); ``with_stats`` adds each
+    cell's IQM [CI] and, against the baseline, P(> baseline) and its exact p."""
+    groups = group_runs(runs, label_by)
+    for task, cells in groups.items():
+        for variant in VARIANTS:
+            arms = [c for c in cells if c[0] == variant]
+            if len(arms) > 1:
+                titles = ", ".join(cell_title(a) for a in arms)
+                raise ValueError(f"--table1 shows one setting per cell, but {task} "
+                                 f"{variant} has {len(arms)} ({titles}); give the roots of "
+                                 "one setting")
+    figures: dict[tuple[str, str], Any] = {}
+    if with_stats and runs:
+        from xaer.experiments import stats
+
+        baseline_tasks = {t for t, cells in groups.items() if any(c[0] == "baseline"
+                                                                    for c in cells)}
+        chosen = [r for r in runs if task_title(r.algo, r.env_id) in baseline_tasks]
+        if chosen:
+            for cell in stats.study_stats(chosen, label_by=label_by, regions=regions,
+                                          reps=reps or stats.REPS, measures=("score",)):
+                figures[(cell.task, cell.variant)] = cell.measures["score"]
+    head = "| task | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in VARIANT_TITLES) + " |"
+    lines = [head, "|---|" + "---|---|" * len(VARIANTS)]
+    for task in [*ROW_ORDER, *sorted(t for t in groups if t not in ROW_ORDER)]:
+        cells = {c[0]: c for c in groups.get(task, {})}
+        scores = {v: best_region(pooled_region_stats(groups[task][cells[v]], regions))
+                  for v in VARIANTS if v in cells}
+        best = max(s.median for s in scores.values()) if scores else None
+        paper = PAPER_TABLE.get(task)
+        paper_best = max(paper) if paper else None
+        row = []
+        for i, variant in enumerate(VARIANTS):
+            if variant in scores:
+                seeds = len(groups[task][cells[variant]])
+                text = f"{scores[variant]}, {seeds} seed{'s' if seeds != 1 else ''}"
+                if scores[variant].median == best:
+                    text = f"**{text}**"
+                m = figures.get((task, variant))
+                if m is not None:
+                    text += f"; IQM {m.iqm}"
+                    if m.improvement is not None:
+                        text += f", P {m.improvement.estimate:.2f} (p {m.p:.3f})"
+                row.append(text)
+            else:
+                row.append("—")
+            if paper is None:
+                row.append("—")
+            else:
+                figure = f"{paper[i]:.2f}"
+                row.append(f"**{figure}**" if paper[i] == paper_best else figure)
+        lines.append(f"| {task} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     """``xaer table ROOT...``: print the Table I layout, with ``--stats`` the IQM and
     probability-of-improvement table, or with ``--labels`` the label rates, for every run and
@@ -80,6 +143,10 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                         help="per cell over seeds and measure: IQM and P(> baseline) with 95%% "
                              "stratified bootstrap CIs (rliable), an exact permutation "
                              "p-value, and notes on what the intervals cannot show")
+    parser.add_argument("--table1", action="store_true",
+                        help="the paper's whole Table I: 15 rows x 5 variants, ours (with seed "
+                             "counts, '—' where there are no runs) beside the paper's, the best "
+                             "of each row in bold; with --stats also IQM, P(> baseline) and p")
     parser.add_argument("--labels", action="store_true",
                         help="instead: how often each explanation label occurs, per 1,000 "
                              "environment steps, per cell (seeds pooled)")
@@ -116,7 +183,14 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
         parser.error(f"no run or summary folders under {args.roots}")
     for warning in mixed_provenance(runs, args.label_by):
         print(f"warning: {warning}", file=sys.stderr)
-    if args.labels:
+    if args.table1 and (args.labels or args.mean or args.measures):
+        parser.error("--table1 is a table of its own; leave out --labels, --mean and --measures")
+    if args.table1:
+        try:
+            table = table1(runs, args.regions, args.label_by, args.stats, args.reps)
+        except ValueError as exc:
+            parser.exit(2, f"{prog}: error: {exc}\n")
+    elif args.labels:
         from xaer.experiments.labels import labels_table
 
         table = labels_table(runs, 1.0 if args.last is None else args.last, args.label_by)
