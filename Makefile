@@ -48,6 +48,34 @@ bench: $(VENV)/.dev
 	$(VENV)/bin/xaer bench replay
 	$(VENV)/bin/xaer bench train
 
+# The study's arms, one line each: the `xaer grid` arguments that made results/study/<arm>.
+# `make study-<arm>` trains it under runs/study/<arm> (two runs at a time; complete runs are
+# skipped, so it resumes) and summarises it into results/study/<arm>. Run a long arm from a
+# fixed commit in its own worktree (docs/training.md, "Provenance").
+GRID_DQN_MEDIUM := --tasks xaer/GridDrive-Medium-v0 --algos dqn
+ARM_modern := $(GRID_DQN_MEDIUM) --variants baseline,how+why --seeds 5 --steps 1e6
+ARM_paper := $(GRID_DQN_MEDIUM) --variants baseline,how+why --seeds 5 --steps 1e6 --set preset=paper
+ARM_xi3 := $(GRID_DQN_MEDIUM) --variants how+why --seeds 3 --steps 1e6 --set xi=3
+ARM_xi100 := $(GRID_DQN_MEDIUM) --variants how+why --seeds 5 --steps 1e6 --set xi=100
+ARM_eviction-reference := $(GRID_DQN_MEDIUM) --variants how+why --seeds 3 --steps 1e6 \
+	--set eviction=reference
+ARM_insert-computed := $(GRID_DQN_MEDIUM) --variants how+why --seeds 3 --steps 1e6 \
+	--set insert_priority=computed
+ARM_one-env := $(GRID_DQN_MEDIUM) --variants baseline,how+why --seeds 3 --steps 1e6 --set num_envs=1
+ARM_hard := --tasks xaer/GridDrive-Hard-v0 --algos dqn --variants baseline,how+why --seeds 5 --steps 1e6
+ARM_hard-paper := --tasks xaer/GridDrive-Hard-v0 --algos dqn --variants baseline,how+why --seeds 5 \
+	--steps 1e6 --set preset=paper
+ARM_sac := --tasks xaer/GraphDrive-Easy-v0,xaer/GraphDrive-Medium-v0 --algos sac \
+	--variants baseline,how+why --seeds 5 --steps 1e6
+ARM_sac-xi100 := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants how+why --seeds 5 \
+	--steps 1e6 --set xi=100
+ARM_sac-5m := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants baseline,how+why --seeds 5 \
+	--steps 5e6
+study-%: $(VENV)/.runtime
+	@test -n "$(ARM_$*)" || { echo "no arm named $*: see the ARM_ lines of the Makefile"; exit 2; }
+	$(VENV)/bin/xaer grid $(ARM_$*) --workers 2 --root runs/study/$*
+	$(VENV)/bin/xaer summarize runs/study/$* --out results/study/$*
+
 # The study of docs/reproduction.md, regenerated from the run summaries under results/ (no
 # training): the tables with IQM, bootstrap CIs and probability of improvement (by the paper's
 # score, the best region mean and the area under the curve), the label rates, and figures.
