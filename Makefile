@@ -28,12 +28,15 @@ MAIN_ALGO ?= sac
 MAIN_STEPS ?= 6e5
 MAIN_SEEDS ?= 3
 run: $(VENV)/.runtime
+	@date +%s > $(VENV)/.run-started
 	$(VENV)/bin/xaer explain --episodes 100
 	$(VENV)/bin/xaer grid --tasks $(MAIN_TASK) --algos $(MAIN_ALGO) \
 		--variants baseline,how+why --seeds $(MAIN_SEEDS) --steps $(MAIN_STEPS) --workers 2 --root runs/main
 	$(VENV)/bin/xaer table runs/main --mean
 	$(VENV)/bin/xaer table runs/main --stats
 	$(VENV)/bin/xaer plot runs/main --mean --out runs/main/curves.png
+	@echo "make run: $$(( $$(date +%s) - $$(cat $(VENV)/.run-started) )) s of wall time on" \
+		"$$(nproc) cores of$$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2)"
 
 test: $(VENV)/.dev
 	$(VENV)/bin/ruff check src tests

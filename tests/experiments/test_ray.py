@@ -78,6 +78,7 @@ def _without_rate(path: Path) -> list[str]:
     return [line.rsplit(",", 1)[0] for line in path.read_text().splitlines()]
 
 
+@pytest.mark.slow  # minutes of Ray trials (make test-slow)
 def test_resumed_and_killed_trials_equal_uninterrupted_runs(local_ray, tmp_path, capsys):
     root = tmp_path / "grid"
     grid = plan([TASK], ["dqn"], ["how", "how+why"], [0], 8192, root, TINY)
@@ -114,6 +115,7 @@ def test_resumed_and_killed_trials_equal_uninterrupted_runs(local_ray, tmp_path,
     assert out.count("skipped (complete)") == 2 and "2 of 2 runs ok" in out
 
 
+@pytest.mark.slow  # minutes of Ray trials (make test-slow)
 def test_ctrl_c_checkpoints_every_running_run(local_ray, tmp_path, capsys):
     # two CPUs, one per trial: two runs train, the third waits for a free CPU
     # runs long enough to be interrupted, short enough that a missed interrupt fails the test
