@@ -296,7 +296,9 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
         return 0
     try:
         if ray_options is None:
-            outcomes = run_grid(grid, workers or 1)
+            Path(args.root).mkdir(parents=True, exist_ok=True)
+            with runs.run_lock(args.root, "grid"):
+                outcomes = run_grid(grid, workers or 1)
         else:
             outcomes = ray_backend.run_grid_ray(
                 grid, ray_options["cpus_per_run"], ray_options["gpus_per_run"],
@@ -304,6 +306,9 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
     except KeyboardInterrupt:
         print("interrupted: rerun the same command to resume", file=sys.stderr)
         return 130
+    except (runs.RunBusyError, runs.LinkError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 1
     finally:
         if started:
             import ray

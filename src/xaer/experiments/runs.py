@@ -16,12 +16,15 @@ records their byte lengths so that a resumed run first cuts away rows written af
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
+import fcntl
 import io
 import json
 import os
 import pickle
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +54,58 @@ CHECKPOINT_FORMAT = "xaer-checkpoint"
 CHECKPOINT_VERSION = 2
 
 
+class RunBusyError(RuntimeError):
+    """The run folder is held by another process (its lock names the holder's PID)."""
+
+
+class LinkError(OSError):
+    """A file xaer would write in a run folder is a symbolic link: refused, not followed."""
+
+
+LOCK = ".lock"
+
+
+@contextlib.contextmanager
+def run_lock(folder: str | Path, what: str = "run") -> Iterator[None]:
+    """Hold ``folder``'s lock file for the block: one writer per run (or per grid root).
+
+    ``fcntl.flock`` on ``folder/.lock``, so a process that dies frees it; a second holder is
+    a :class:`RunBusyError` naming the first one's PID. The lock file records the holder's
+    PID and stays behind (empty of meaning once unlocked).
+    """
+    path = Path(folder) / LOCK
+    fd = _open_no_follow(path, os.O_RDWR | os.O_CREAT)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            raise RunBusyError(f"{folder} is in use by process {holder} (another xaer "
+                               f"{what}); wait for it to finish or stop it") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+def _open_no_follow(path: Path, flags: int) -> int:
+    """``os.open`` that refuses a symbolic link at ``path`` (a :class:`LinkError`)."""
+    try:
+        return os.open(path, flags | os.O_NOFOLLOW, 0o644)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise LinkError(f"{path} is a symbolic link; xaer does not write through links "
+                            "in a run folder (remove it, or use another folder)") from None
+        raise
+
+
+def open_for_writing(path: str | Path, append: bool = False) -> Any:
+    """A text file opened for writing (or appending) without following a symbolic link."""
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_APPEND if append else os.O_TRUNC)
+    return os.fdopen(_open_no_follow(Path(path), flags), "a" if append else "w", newline="")
+
+
 class CheckpointError(RuntimeError):
     """A checkpoint that is missing, unreadable, corrupt or belongs to another run."""
 
@@ -59,8 +114,11 @@ class CheckpointError(RuntimeError):
 
 
 def write_config(run_dir: str | Path, config: TrainConfig) -> None:
-    """Write the run's resolved config to ``config.yaml``."""
-    config.to_yaml(Path(run_dir) / CONFIG)
+    """Write the run's resolved config to ``config.yaml`` (atomically, never through a link)."""
+    import yaml
+
+    _atomic_write_bytes(Path(run_dir) / CONFIG,
+                        yaml.safe_dump(config.to_dict(), sort_keys=False).encode())
 
 
 def read_config(run_dir: str | Path) -> TrainConfig:
@@ -85,9 +143,21 @@ def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complet
 def read_status(run_dir: str | Path) -> dict[str, Any]:
     """``status.json`` of a run folder; a folder without one has done nothing yet."""
     path = Path(run_dir) / STATUS
+    if path.is_symlink():
+        raise LinkError(f"{path} is a symbolic link; xaer does not read or write run-folder "
+                        "state through links (remove it, or use another folder)")
     if not path.is_file():
         return {"steps_done": 0, "total_steps": None, "complete": False}
-    return json.loads(path.read_text())
+    try:
+        status = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{path} is not valid JSON ({exc})") from None
+    if not isinstance(status, dict) or not isinstance(status.get("steps_done"), int) or \
+            isinstance(status.get("steps_done"), bool) or \
+            not isinstance(status.get("complete"), bool):
+        raise CheckpointError(f"{path} is malformed: it needs an integer steps_done and a "
+                              f"boolean complete, got {str(status)[:200]}")
+    return status
 
 
 def is_complete(run_dir: str | Path) -> bool:
@@ -106,9 +176,12 @@ class CsvLog:
         self.columns = tuple(columns)
         header = ",".join(self.columns) + "\n"
         if truncate_to is None:
-            self._file = open(self.path, "w", newline="")  # noqa: SIM115 - kept open
+            self._file = open_for_writing(self.path)
             self._file.write(header)
         else:
+            if self.path.is_symlink():
+                raise LinkError(f"{self.path} is a symbolic link; xaer does not write through "
+                                "links in a run folder (remove it, or use another folder)")
             if not self.path.is_file():
                 raise CheckpointError(f"{self.path} is missing; cannot resume the run")
             with open(self.path, "rb") as f:
@@ -122,8 +195,12 @@ class CsvLog:
                     f"{self.path} is shorter ({self.path.stat().st_size} bytes) than the "
                     f"checkpoint recorded ({truncate_to} bytes)"
                 )
-            os.truncate(self.path, truncate_to)
-            self._file = open(self.path, "a", newline="")  # noqa: SIM115 - kept open
+            fd = _open_no_follow(self.path, os.O_WRONLY)
+            try:
+                os.ftruncate(fd, truncate_to)
+            finally:
+                os.close(fd)
+            self._file = open_for_writing(self.path, append=True)
 
     def write_text(self, text: str) -> None:
         """Append already formatted rows (each ending in a newline)."""
@@ -326,7 +403,7 @@ def _numpy_globals() -> list[Any]:
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
+    with os.fdopen(_open_no_follow(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC), "wb") as f:
         f.write(data)
         f.flush()
         os.fsync(f.fileno())

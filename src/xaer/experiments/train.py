@@ -24,6 +24,7 @@ Python API::
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import shutil
@@ -94,12 +95,21 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
             envs.close()
             raise
         run_dir = _new_run_dir(resolved) if run_dir is None else Path(run_dir)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        runs.write_config(run_dir, resolved)
-        seed_everything(resolved.seed)
-        obs, _ = envs.reset(seed=resolved.seed)
-        state = LoopState.start(resolved, obs, len(labels))
-        _run(resolved, run_dir, envs, agent, buffer, state, None, stop_at, callback)
+        with contextlib.ExitStack() as held:
+            try:
+                run_dir.mkdir(parents=True, exist_ok=True)
+                held.enter_context(runs.run_lock(run_dir, "train or resume"))
+                if (run_dir / runs.CONFIG).exists():  # another process started it meanwhile
+                    raise TrainError(f"{run_dir} already holds a run; resume it or pick "
+                                     "another folder")
+            except BaseException:
+                envs.close()
+                raise
+            runs.write_config(run_dir, resolved)
+            seed_everything(resolved.seed)
+            obs, _ = envs.reset(seed=resolved.seed)
+            state = LoopState.start(resolved, obs, len(labels))
+            _run(resolved, run_dir, envs, agent, buffer, state, None, stop_at, callback)
         return run_dir
 
 
@@ -113,6 +123,12 @@ def resume(run_dir: str | Path, stop_at: int | None = None,
     """
     run_dir = Path(run_dir)
     config = runs.read_config(run_dir)
+    with runs.run_lock(run_dir, "train or resume"):
+        return _resume_locked(run_dir, config, stop_at, callback)
+
+
+def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
+                   callback: Callback | None) -> Path:
     if runs.is_complete(run_dir):
         return run_dir
     checkpoint = runs.load_checkpoint(run_dir, config)
