@@ -1,6 +1,7 @@
 """Scoring protocol, the results table and the plots, on synthetic run folders."""
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -129,9 +130,9 @@ def test_score_and_table_accept_summaries(tmp_path: Path, capsys):
     assert "best mean" in from_runs
     # about 10 episodes a region: pooled seeds from summaries are exact too
     assert table.main([str(results)]) == 0
-    summary_table = capsys.readouterr().out
+    summary_table = capsys.readouterr().out.replace(str(results), "ROOT")
     assert table.main([str(runs)]) == 0
-    assert capsys.readouterr().out == summary_table
+    assert capsys.readouterr().out.replace(str(runs), "ROOT") == summary_table
     assert table.main([str(results), "--mean"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("| task | seeds | baseline (ours) | baseline (mean) | "
@@ -244,3 +245,48 @@ def test_table1_has_every_row_and_variant_of_the_paper(tmp_path: Path, capsys):
     assert "| TD3 Graph Hard | — | -0.01 |" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         table.main([str(tmp_path), "--table1", "--labels"])
+
+
+def test_incomplete_runs_are_listed_and_can_be_left_out(tmp_path: Path, capsys):
+    _grid(tmp_path)
+    assert table.main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "Incomplete runs, included above (--complete-only leaves them out):" in out
+    assert f"- {tmp_path / 'sparse'}: incomplete: 900/1,000 steps" in out
+    assert table.main([str(tmp_path), "--complete-only"]) == 0
+    out = capsys.readouterr().out
+    assert "SAC Graph Hard (sparse)" not in out and "Incomplete" not in out
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda f: (f / "episodes.csv").write_text("step,return,length\n10,nan,5\n"),
+     r"episodes.csv, row 2: step, return and length must be finite numbers"),
+    (lambda f: (f / "status.json").write_text("[1, 2]"),
+     r"status.json is malformed: it needs a non-negative integer steps_done"),
+    (lambda f: (f / "status.json").write_text("{"), r"status.json is not valid JSON"),
+    (lambda f: (f / "config.yaml").write_text(
+        (f / "config.yaml").read_text().replace("total_steps: 1000", "total_steps: 1e400")),
+     r"total_steps must be a positive whole number, got '1e400'"),
+])
+def test_bad_numbers_are_clear_errors(tmp_path: Path, capsys, edit, message):
+    _grid(tmp_path)
+    edit(tmp_path / "grid-medium-baseline-0")
+    for command in (["table"], ["score"], ["plot", "--out", str(tmp_path / "p.png")]):
+        args = [*command[:1], str(tmp_path / "grid-medium-baseline-0"), *command[1:]]
+        assert cli.main(args) == 2
+        err = capsys.readouterr().err
+        assert re.search(message, err), err
+
+
+def test_bad_numbers_in_a_summary(tmp_path: Path, capsys):
+    from xaer.experiments.summary import summarize
+
+    _grid(tmp_path / "runs")
+    summary = summarize(tmp_path / "runs" / "grid-medium-baseline-0", tmp_path / "results")
+    text = (summary / "regions.csv").read_text().splitlines()
+    cells_ = text[5].split(",")
+    cells_[7] = "nan"  # a region with episodes gets a NaN mean
+    (summary / "regions.csv").write_text("\n".join(text[:5] + [",".join(cells_)] + text[6:]) + "\n")
+    assert cli.main(["table", str(summary)]) == 2
+    assert "regions.csv, row 6: mean must be finite where episodes ended" in \
+        capsys.readouterr().err

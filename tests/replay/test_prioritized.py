@@ -120,6 +120,8 @@ BAD = {
     "negative priority": lambda b, i, t: b.add(*t, priorities=-np.ones(4)),
     "zero priority": lambda b, i, t: b.add(*t, priorities=np.zeros(4)),
     "nan priority": lambda b, i, t: b.add(*t, priorities=np.full(4, np.nan)),
+    "huge priority": lambda b, i, t: b.add(*t, priorities=np.full(4, 1e200)),
+    "huge td": lambda b, i, t: b.update_priorities(i, np.r_[np.ones(5), 1e308]),
     "priority shape": lambda b, i, t: b.add(*t, priorities=np.ones(3)),
     "obs shape": lambda b, i, t: b.add(t[0][:, :2], *t[1:]),
     "obs dtype": lambda b, i, t: b.add(t[0].astype(str), *t[1:]),
@@ -151,3 +153,13 @@ def test_bad_options(h, kw):
     args = {"capacity": 8, **kw}
     with pytest.raises(ValueError):
         PrioritizedReplayBuffer(h.OBS, h.ACT, **args)
+
+
+def test_large_but_bounded_td_errors_keep_the_weights_finite(h):
+    buf, idx = filled(h, cls=XAReplayBuffer, scheme="none")
+    buf.update_priorities(idx, np.r_[np.ones(5), 1e150])  # priority 1e90, under the bound
+    batch = buf.sample(6)
+    assert np.all(np.isfinite(batch.weights)) and np.all(batch.weights > 0)
+    with pytest.raises(ValueError, match=r"td_errors\[5\] = 1e\+308 gives a priority above "
+                       r"1e\+100 .* the learner has diverged"):
+        buf.update_priorities(idx, np.r_[np.ones(5), 1e308])

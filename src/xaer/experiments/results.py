@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -149,14 +150,28 @@ def _identity(path: Path) -> dict[str, Any]:
         raise ValueError(f"{path / CONFIG_FILE}: missing {missing}")
     status: dict[str, Any] = {}
     if (path / STATUS_FILE).is_file():
-        status = json.loads((path / STATUS_FILE).read_text())
+        try:
+            status = json.loads((path / STATUS_FILE).read_text())
+        except ValueError as exc:
+            raise ValueError(f"{path / STATUS_FILE} is not valid JSON ({exc})") from None
+        steps = status.get("steps_done", 0) if isinstance(status, dict) else None
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
+            raise ValueError(f"{path / STATUS_FILE} is malformed: it needs a non-negative "
+                             f"integer steps_done, got {str(status)[:200]}")
+    try:
+        total_steps = float(config["total_steps"])
+    except (TypeError, ValueError):
+        total_steps = math.nan
+    if not math.isfinite(total_steps) or total_steps < 1 or not total_steps.is_integer():
+        raise ValueError(f"{path / CONFIG_FILE}: total_steps must be a positive whole number, "
+                         f"got {config['total_steps']!r}")
     return {
         "path": path,
         "env_id": str(config["env_id"]),
         "algo": str(config["algo"]),
         "variant": str(config.get("variant", config.get("replay", "?"))),
         "seed": int(config.get("seed", 0)),
-        "total_steps": int(float(config["total_steps"])),
+        "total_steps": int(total_steps),
         "complete": bool(status.get("complete", False)),
         "config": config,
         "provenance": list(status.get("provenance") or []),
@@ -178,7 +193,14 @@ def load_run(path: str | Path) -> RunCurve:
         if header is None or header[:3] != ["step", "return", "length"]:
             raise ValueError(f"{path / EPISODES_FILE}: header must start with step,return,length")
         rows = [r[:3] for r in reader if r]
-    table = np.array(rows, dtype=np.float64).reshape(-1, 3)
+    try:
+        table = np.array(rows, dtype=np.float64).reshape(-1, 3)
+    except ValueError as exc:
+        raise ValueError(f"{path / EPISODES_FILE}: not numbers ({exc})") from None
+    bad = np.flatnonzero(~np.isfinite(table).all(axis=1))
+    if len(bad):
+        raise ValueError(f"{path / EPISODES_FILE}, row {int(bad[0]) + 2}: step, return and "
+                         f"length must be finite numbers, got {rows[int(bad[0])]}")
     return RunCurve(
         **ident,
         steps_done=int(status.get("steps_done", table[-1, 0] if len(table) else 0)),
@@ -204,6 +226,8 @@ def load_summary(path: str | Path) -> RunSummary:
         table = read_csv_columns(path / QUANTILES_FILE, names)
         quantiles = np.stack([table[n] for n in names[1:]], axis=1)
     curve = read_csv_columns(path / CURVE_FILE, CURVE_COLUMNS)
+    for name, table, counts in ((REGIONS_FILE, regions, "episodes"), (CURVE_FILE, curve, "count")):
+        _check_bins(path / name, table, counts)
     return RunSummary(
         **ident,
         steps_done=int(status.get("steps_done", 0)),
@@ -212,6 +236,20 @@ def load_summary(path: str | Path) -> RunSummary:
         curve=BinStats(total, curve["count"].astype(np.int64), curve["mean"], curve["median"],
                        curve["q25"], curve["q75"]),
     )
+
+
+def _check_bins(path: Path, table: dict[str, np.ndarray], counts: str) -> None:
+    """Counts finite and non-negative; every statistic finite where a bin has episodes."""
+    n = table[counts]
+    if not np.all(np.isfinite(n)) or np.any(n < 0):
+        row = int(np.flatnonzero(~np.isfinite(n) | (n < 0))[0])
+        raise ValueError(f"{path}, row {row + 2}: {counts} must be a non-negative count, "
+                         f"got {n[row]}")
+    for column in ("mean", "median", "q25", "q75"):
+        bad = np.flatnonzero((n > 0) & ~np.isfinite(table[column]))
+        if len(bad):
+            raise ValueError(f"{path}, row {int(bad[0]) + 2}: {column} must be finite where "
+                             f"episodes ended, got {table[column][bad[0]]}")
 
 
 def load_result(path: str | Path) -> Result:

@@ -158,6 +158,9 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                              "region's median), mean (the best region mean), auc (the area "
                              "under the learning curve: learning early counts), final (the "
                              "mean return over the last 10%% of steps); default all four")
+    parser.add_argument("--complete-only", action="store_true",
+                        help="leave out runs that have not finished their step budget (by "
+                             "default they are included, and listed under the table)")
     parser.add_argument("--baseline-variant", metavar="VARIANT",
                         help="with --stats: the variant others are compared with "
                              "(default baseline)")
@@ -181,6 +184,12 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     runs = load_results(args.roots)
     if not runs:
         parser.error(f"no run or summary folders under {args.roots}")
+    incomplete = [r for r in runs if not r.complete]
+    if args.complete_only:
+        runs = [r for r in runs if r.complete]
+        if not runs:
+            parser.error(f"no complete runs under {args.roots} ({len(incomplete)} incomplete)")
+        incomplete = []
     for warning in mixed_provenance(runs, args.label_by):
         print(f"warning: {warning}", file=sys.stderr)
     if args.table1 and (args.labels or args.mean or args.measures):
@@ -205,6 +214,10 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
         table = stats.stats_table(cells, args.baseline_variant or stats.BASELINE)
     else:
         table = results_table(runs, args.regions, mean=args.mean, label_by=args.label_by)
+    if incomplete:
+        table += "\n\nIncomplete runs, included above (--complete-only leaves them out):\n" + \
+            "\n".join(f"- {r.path}: incomplete: {r.steps_done:,}/{r.total_steps:,} steps"
+                      for r in incomplete)
     print(table)
     if args.out:
         with open(args.out, "w") as f:

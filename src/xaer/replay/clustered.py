@@ -33,6 +33,10 @@ HOW_NAMES = S.HOW_NAMES
 _FIRST_ARENA = 1024  # positions of a clustered buffer's first arena (at most the capacity)
 _NO_HOW = np.zeros(0, dtype=np.int64)
 _NO_PRIO = np.zeros(0, dtype=np.float64)  # also: no choice draws
+# The largest priority a transition may have: sums of priorities over a buffer (at most 2^40
+# transitions) and their squares then stay finite in float64. A TD error whose priority
+# passes it means the learner has diverged; it is an error, never a NaN weight later.
+MAX_PRIORITY = 1e100
 
 
 def _check_real(value: Any, name: str, low: float, strict: bool = False) -> float:
@@ -336,6 +340,9 @@ class ClusteredReplay(BaseBuffer):
                 raise ValueError(f"priorities must have shape ({b},), got {prio.shape}")
             if not np.all(np.isfinite(prio)) or np.any(prio <= 0):
                 raise ValueError("priorities must be finite and positive")
+            if b and prio.max() > MAX_PRIORITY:
+                raise ValueError(f"priorities must be at most {MAX_PRIORITY:g}, got "
+                                 f"{prio.max():g} (sums over the buffer would overflow)")
         fresh: list[str] = []
         how = how_after = None
         if self._how_on:
@@ -403,6 +410,13 @@ class ClusteredReplay(BaseBuffer):
         if idx.shape != td.shape:
             raise ValueError(f"indices has {idx.shape[0]} entries but td_errors has "
                              f"{td.shape[0]}")
+        if td.size:
+            largest = float(np.max(np.abs(td)))
+            if math.isfinite(largest) and (largest + self.eps) ** self.alpha > MAX_PRIORITY:
+                at = int(np.argmax(np.abs(td)))
+                raise ValueError(f"td_errors[{at}] = {td[at]:g} gives a priority above "
+                                 f"{MAX_PRIORITY:g} (sums over the buffer would overflow): "
+                                 "the learner has diverged")
         code, at, top = K.update_kernel(self._state, idx.astype(np.int64, copy=False),
                                         td.astype(np.float64, copy=False), self.alpha, self.eps)
         if code == K.UPDATE_NOT_FINITE:
