@@ -55,8 +55,8 @@ def test_a_version_1_checkpoint_is_refused(tmp_path):
     path = runs.checkpoint_path(tmp_path)
     path.parent.mkdir()
     torch.save({"format": runs.CHECKPOINT_FORMAT, "version": 1, "envs": b"pickled env"}, path)
-    with pytest.raises(runs.CheckpointError, match="checkpoint version 1; this xaer reads "
-                                                   f"version {runs.CHECKPOINT_VERSION}"):
+    with pytest.raises(runs.CheckpointError, match="checkpoint version 1 without a checksum "
+                                                   "header; this xaer reads versions 2, 3"):
         runs.load_checkpoint(tmp_path)
 
 

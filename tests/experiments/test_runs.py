@@ -91,13 +91,21 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
     with pytest.raises(runs.CheckpointError, match="another config"):
         runs.load_checkpoint(tmp_path, TrainConfig(env_id="CartPole-v1", seed=1))
     path = runs.checkpoint_path(tmp_path)
-    path.write_bytes(path.read_bytes()[:50])
+    path.write_bytes(path.read_bytes()[:200])  # the header survives: the checksum fails
+    with pytest.raises(runs.CheckpointError, match="fails its SHA-256 check"):
+        runs.load_checkpoint(tmp_path)
+    path.write_bytes(b"\x80\x02garbage")
     with pytest.raises(runs.CheckpointError, match="corrupt or unreadable"):
         runs.load_checkpoint(tmp_path)
     import torch
 
     torch.save({"format": "other"}, path)
     with pytest.raises(runs.CheckpointError, match="not an xaer checkpoint"):
+        runs.load_checkpoint(tmp_path)
+    torch.save({"format": runs.CHECKPOINT_FORMAT, "version": 2, "x": np.arange(2)}, path)
+    assert runs.load_checkpoint(tmp_path)["x"].tolist() == [0, 1]  # before checksums: read
+    torch.save({"format": runs.CHECKPOINT_FORMAT, "version": 3}, path)
+    with pytest.raises(runs.CheckpointError, match="version 3 without a checksum header"):
         runs.load_checkpoint(tmp_path)
     torch.save({"format": runs.CHECKPOINT_FORMAT, "version": 99}, path)
     with pytest.raises(runs.CheckpointError, match="version 99"):

@@ -237,11 +237,28 @@ def test_run_folder_in_use(tmp_path):
 def test_corrupt_checkpoint(tmp_path):
     run_dir = train(cartpole(), tmp_path / "run", stop_at=400)
     path = runs.checkpoint_path(run_dir)
+    path.with_name(runs.PREVIOUS).unlink()
     path.write_bytes(path.read_bytes()[:1000])
     before = (run_dir / runs.EPISODES).read_bytes()
-    with pytest.raises(runs.CheckpointError, match="corrupt or unreadable"):
+    with pytest.raises(runs.CheckpointError, match="fails its SHA-256 check"):
         resume(run_dir)
     assert (run_dir / runs.EPISODES).read_bytes() == before
+    path.write_bytes(b"garbage")  # not even a header: unreadable
+    with pytest.raises(runs.CheckpointError, match="corrupt or unreadable"):
+        resume(run_dir)
+
+
+def test_a_flipped_bit_falls_back_to_the_checkpoint_before(tmp_path, caplog):
+    whole = train(cartpole(), tmp_path / "whole")
+    run_dir = train(cartpole(), tmp_path / "part", stop_at=800)
+    path = runs.checkpoint_path(run_dir)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x10  # inside the tensor data
+    path.write_bytes(bytes(data))
+    with caplog.at_level(logging.WARNING, logger="xaer.train"):
+        resume(run_dir)
+    assert "fails its SHA-256 check" in caplog.text and "the checkpoint before it" in caplog.text
+    assert (run_dir / runs.EPISODES).read_bytes() == (whole / runs.EPISODES).read_bytes()
 
 
 def test_command_line(tmp_path, capsys):

@@ -20,8 +20,10 @@ import contextlib
 import csv
 import errno
 import fcntl
+import hashlib
 import io
 import json
+import logging
 import os
 import pickle
 from collections.abc import Iterator, Mapping, Sequence
@@ -32,6 +34,8 @@ import numpy as np
 
 from xaer.experiments.config import ConfigError, TrainConfig
 
+_log = logging.getLogger("xaer.train")
+
 CONFIG = "config.yaml"
 EPISODES = "episodes.csv"
 CLUSTERS = "clusters.csv"
@@ -39,6 +43,7 @@ METRICS = "metrics.csv"
 STATUS = "status.json"
 CHECKPOINTS = "checkpoints"
 LATEST = "latest.pt"
+PREVIOUS = "previous.pt"  # the checkpoint before the latest, kept as a fallback
 TENSORBOARD = "tb"
 EPISODE_COLUMNS = ("step", "return", "length")
 CLUSTER_COLUMNS = ("step", "cluster", "size", "priority_mass", "p_cluster", "samples")
@@ -49,9 +54,12 @@ METRIC_COLUMNS = ("step", "gradient_steps", "loss", "q_mean", "td_error_mean", "
                   "episode_length", "steps_per_second")
 _METRIC_INTS = ("step", "gradient_steps", "clusters")
 CHECKPOINT_FORMAT = "xaer-checkpoint"
-# 2: only tensors, arrays and plain values (read with torch's weights_only), env state as
-# arrays; 1 pickled the vector env.
-CHECKPOINT_VERSION = 2
+# 3: version 2 behind a header line carrying the SHA-256 of the rest of the file; 2: only
+# tensors, arrays and plain values (read with torch's weights_only), env state as arrays (still
+# read, without a checksum to verify); 1 pickled the vector env (refused).
+CHECKPOINT_VERSION = 3
+READABLE_VERSIONS = (2, 3)
+HEADER = b"XAER-CHECKPOINT 3 sha256="
 
 
 class RunBusyError(RuntimeError):
@@ -108,6 +116,11 @@ def open_for_writing(path: str | Path, append: bool = False) -> Any:
 
 class CheckpointError(RuntimeError):
     """A checkpoint that is missing, unreadable, corrupt or belongs to another run."""
+
+
+class DamagedCheckpointError(CheckpointError):
+    """A checkpoint that fails its checksum, or cannot be read at all: damage, not intent,
+    so resume may fall back to the checkpoint before it."""
 
 
 # -- config and status -----------------------------------------------------------------------
@@ -317,8 +330,10 @@ def checkpoint_path(run_dir: str | Path) -> Path:
 
 
 def has_checkpoint(run_dir: str | Path) -> bool:
-    """Whether ``run_dir`` holds a checkpoint to resume from."""
-    return checkpoint_path(run_dir).is_file()
+    """Whether ``run_dir`` holds a checkpoint to resume from (the latest, or the one
+    before it)."""
+    path = checkpoint_path(run_dir)
+    return path.is_file() or path.with_name(PREVIOUS).is_file()
 
 
 def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
@@ -343,38 +358,85 @@ def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
             f"cannot checkpoint {run_dir}: the state holds something other than tensors, "
             f"arrays and plain values ({exc}); agents, buffers and envs must return those "
             "from state_dict()") from None
-    _atomic_write_bytes(path, data)
+    header = HEADER + hashlib.sha256(data).hexdigest().encode() + b"\n"
+    tmp = path.with_name(path.name + ".tmp")
+    with os.fdopen(_open_no_follow(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC), "wb") as f:
+        f.write(header)
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    if path.is_file() and not path.is_symlink():
+        os.replace(path, path.with_name(PREVIOUS))
+    os.replace(tmp, path)
     return path
 
 
 def load_checkpoint(run_dir: str | Path, config: TrainConfig | None = None) -> dict[str, Any]:
     """Read the run's latest checkpoint; raise :class:`CheckpointError` if it is unusable.
 
-    The file is read with torch's ``weights_only`` unpickler, NumPy's array and scalar
-    reconstructors allowed besides: tensors, arrays and plain values only, so that opening
-    someone else's run folder cannot run code. With ``config``, the checkpoint must have been
-    written by a run of that same config.
+    The file's SHA-256 is checked against the one its header records (a checkpoint changed
+    or damaged after it was written is refused), then it is read with torch's
+    ``weights_only`` unpickler, NumPy's array and scalar reconstructors allowed besides:
+    tensors, arrays and plain values only, so that opening someone else's run folder cannot
+    run code. With ``config``, the checkpoint must have been written by a run of that same
+    config. If the latest checkpoint fails, the one before it (``previous.pt``) is used when
+    it passes, with a warning.
     """
     path = checkpoint_path(run_dir)
-    if not path.is_file():
+    previous = path.with_name(PREVIOUS)
+    if not path.is_file() and not previous.is_file():
         raise CheckpointError(f"no checkpoint at {path}; nothing to resume")
     try:
-        payload = _safe_load(path)
+        return _load_checkpoint_file(path, run_dir, config)
+    except DamagedCheckpointError as exc:
+        if not previous.is_file():
+            raise
+        try:
+            payload = _load_checkpoint_file(previous, run_dir, config)
+        except CheckpointError:
+            raise exc from None
+        _log.warning("%s; resuming from the checkpoint before it, %s", exc, previous)
+        return payload
+
+
+def _load_checkpoint_file(path: Path, run_dir: str | Path, config: TrainConfig | None
+                          ) -> dict[str, Any]:
+    """One checkpoint file, its checksum verified (version 3), read as tensors and arrays."""
+    if path.is_symlink():
+        raise CheckpointError(f"{path} is a symbolic link; not read")
+    if not path.is_file():
+        raise DamagedCheckpointError(f"no checkpoint at {path}")
+    raw = path.read_bytes()
+    checked = raw.startswith(HEADER)
+    if checked:
+        line, _, data = raw.partition(b"\n")
+        expected = line[len(HEADER):].decode(errors="replace")
+        if hashlib.sha256(data).hexdigest() != expected:
+            raise DamagedCheckpointError(f"checkpoint {path} fails its SHA-256 check: the "
+                                         "file was changed or damaged after it was written")
+    else:
+        data = raw
+    try:
+        payload = _safe_load(io.BytesIO(data))
     except pickle.UnpicklingError as exc:
-        if "weights_only" in str(exc):
+        if "Unsupported global" in str(exc):  # a real pickle naming code to run
             raise CheckpointError(
                 f"{path} holds objects beyond tensors, arrays and plain values; it is not "
                 "loaded, since reading it could run code (a checkpoint of an older xaer, or "
                 f"not an xaer checkpoint): {exc}") from None
-        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {exc}") from None
+        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: {exc}"
+                                     ) from None
     except Exception as exc:  # a truncated or overwritten file raises many kinds of errors
-        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {exc}") from None
+        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: {exc}"
+                                     ) from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path} is not an xaer checkpoint")
-    if payload.get("version") != CHECKPOINT_VERSION:
+    version = payload.get("version")
+    if version not in READABLE_VERSIONS or (version == CHECKPOINT_VERSION) != checked:
         raise CheckpointError(
-            f"{path} has checkpoint version {payload.get('version')!r}; this xaer reads "
-            f"version {CHECKPOINT_VERSION}"
+            f"{path} has checkpoint version {version!r}"
+            f"{'' if checked else ' without a checksum header'}; this xaer reads versions "
+            f"{', '.join(map(str, READABLE_VERSIONS))} (3 with its SHA-256 header)"
         )
     if config is not None and payload.get("config") != config.to_dict():
         raise CheckpointError(
