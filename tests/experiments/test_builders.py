@@ -1,5 +1,8 @@
 """The learning pieces of a run, and a user's own replay buffer class."""
 
+import sys
+from pathlib import Path
+
 import pytest
 
 from xaer.experiments import runs
@@ -45,7 +48,11 @@ def test_own_buffer_class_gets_the_same_arguments_and_its_kwargs(tmp_path):
     assert (config.replay_buffer_class, config.replay_buffer_kwargs) == (PATH, {"note": "mine"})
 
 
-def test_own_buffer_class_by_import_path_resumes(tmp_path):
+def test_own_buffer_class_by_import_path_resumes(tmp_path, monkeypatch):
+    # resuming imports the class only from an installed package: here the tests' root on
+    # sys.path, run from another directory
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2]))
+    monkeypatch.chdir(tmp_path)
     full = train(cartpole(replay_buffer_class=PATH), tmp_path / "full")
     part = train(cartpole(replay_buffer_class=PATH), tmp_path / "part", stop_at=600)
     resume(part)
@@ -96,3 +103,26 @@ def test_reading_a_config_imports_nothing(tmp_path):
     config = TrainConfig(env_id="CartPole-v1", replay_buffer_class="no_such_module:Buffer")
     runs.write_config(tmp_path, config)
     assert runs.read_config(tmp_path).replay_buffer_class == "no_such_module:Buffer"
+
+
+def test_resume_never_imports_code_from_the_run_folder_or_the_current_directory(
+        tmp_path, monkeypatch):
+    """A config.yaml naming a module that the folder itself supplies: resuming from inside
+    the folder refuses it, and the module never runs."""
+    source = "from xaer.replay import PrioritizedReplayBuffer as Buf\n"
+    installed = tmp_path / "site"
+    installed.mkdir()
+    (installed / "evilmod.py").write_text(source)
+    with monkeypatch.context() as m:  # the run is made where evilmod was an installed module
+        m.syspath_prepend(str(installed))
+        run_dir = train(cartpole(replay_buffer_class="evilmod:Buf"), tmp_path / "run",
+                        stop_at=200)
+    del sys.modules["evilmod"]
+    (run_dir / "evilmod.py").write_text(
+        "import pathlib\npathlib.Path(__file__).with_name('ran').write_text('yes')\n" + source)
+    monkeypatch.chdir(run_dir)
+    monkeypatch.syspath_prepend("")  # as `python -m xaer` run from inside the folder
+    with pytest.raises(ConfigError, match="cannot import module 'evilmod'.*installed packages"):
+        resume(run_dir)
+    assert not (run_dir / "ran").exists() and "evilmod" not in sys.modules
+    assert main(["--resume", str(run_dir)]) == 2

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import logging
+import os
+import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 
 from xaer.experiments.config import ConfigError, TrainConfig, import_class
+
+_log = logging.getLogger("xaer.train")
 
 
 class TrainError(RuntimeError):
@@ -57,13 +63,22 @@ def buffer_arguments(config: TrainConfig, labels: Sequence[str]) -> tuple[type, 
 
 
 def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space: gym.Space,
-                labels: Sequence[str]) -> Any:
+                labels: Sequence[str], run_folder: str | Path | None = None) -> Any:
     """The replay buffer a resolved config asks for: xaer's for its ``replay``, or
-    ``replay_buffer_class`` built with the same arguments plus ``replay_buffer_kwargs``."""
+    ``replay_buffer_class`` built with the same arguments plus ``replay_buffer_kwargs``.
+
+    ``run_folder``: the folder whose ``config.yaml`` the config came from (a resume); its
+    ``replay_buffer_class`` is then imported from installed packages only, never from that
+    folder or the current directory, and named in the log."""
     cls, kwargs = buffer_arguments(config, labels)
     if config.replay_buffer_class is None:
         return cls(observation_space, action_space, **kwargs)
-    custom = import_class(config.replay_buffer_class)
+    untrusted = () if run_folder is None else (run_folder, os.getcwd())
+    custom = import_class(config.replay_buffer_class, untrusted=untrusted)
+    if run_folder is not None:
+        _log.warning("%s names replay_buffer_class %s: using %s from %s", run_folder,
+                     config.replay_buffer_class, custom.__qualname__,
+                     getattr(sys.modules.get(custom.__module__), "__file__", "?"))
     twice = sorted(set(kwargs) & set(config.replay_buffer_kwargs))
     if twice:
         raise ConfigError(f"replay_buffer_kwargs sets {twice}, which the config sets already; "
@@ -76,9 +91,10 @@ def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
                           ) from None
 
 
-def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Sequence[str]
-                  ) -> tuple[Any, Any]:
-    """The agent and the replay buffer of a resolved config (errors before any file)."""
+def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Sequence[str],
+                  run_folder: str | Path | None = None) -> tuple[Any, Any]:
+    """The agent and the replay buffer of a resolved config (errors before any file);
+    ``run_folder`` as for :func:`make_buffer`."""
     import torch
 
     from xaer.agents import make_agent
@@ -88,4 +104,4 @@ def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Seque
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     agent = make_agent(config.algo, obs_space, act_space, seed=config.seed,
                        device=config.device, **config.agent)
-    return agent, make_buffer(config, obs_space, act_space, labels)
+    return agent, make_buffer(config, obs_space, act_space, labels, run_folder)

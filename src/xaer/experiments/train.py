@@ -135,7 +135,7 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
     with flush_denormals():
         envs = make_envs(config.env_id, config.num_envs, config.env_kwargs, config.explainer)
         try:
-            agent, buffer = build_learner(config, envs, explanation_labels(envs))
+            agent, buffer = build_learner(config, envs, explanation_labels(envs), run_dir)
             state, offsets = restore_checkpoint(checkpoint, run_dir, config, agent, buffer, envs)
         except BaseException:
             envs.close()
