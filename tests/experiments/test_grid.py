@@ -150,3 +150,28 @@ def test_bad_workers(tmp_path, capsys, value, message):
             "--root", str(tmp_path)]
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_finished_run_of_other_settings_is_reported_not_skipped(tmp_path, capsys):
+    root = tmp_path / "g"
+    argv = ["--tasks", "CartPole-v1", "--algos", "dqn", "--variants", "baseline", "--seeds", "1",
+            "--steps", "256", "--root", str(root), "--set", "num_envs=16",
+            "--set", "buffer_size=512", "--set", "learning_starts=128", "--set", "batch_size=32",
+            "--set", "tensorboard=false", "--set", "threads=1",
+            "--set", "agent={hidden_sizes: [16]}"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    run_dir = root / "CartPole-v1__dqn__baseline__seed0"
+    before = (run_dir / runs.EPISODES).read_bytes()
+    longer = [a if a != "256" else "512" for a in argv]
+    assert main(longer) == 1
+    out = capsys.readouterr().out
+    assert "differs: total_steps 256 → 512 (rerun with --force to replace it)" in out
+    assert (run_dir / runs.EPISODES).read_bytes() == before
+    assert main([*longer, "--dry-run"]) == 0
+    assert "complete, differs: total_steps 256 → 512" in capsys.readouterr().out
+    assert main([*longer, "--force"]) == 0
+    assert "replaced (total_steps 256 → 512), complete" in capsys.readouterr().out
+    assert runs.read_config(run_dir).total_steps == 512 and runs.is_complete(run_dir)
+    assert main(longer) == 0  # the same settings now: skipped
+    assert "skipped (complete)" in capsys.readouterr().out

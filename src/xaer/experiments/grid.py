@@ -29,7 +29,7 @@ from xaer.experiments.config import (
     TrainConfig,
     parse_key_value,
 )
-from xaer.experiments.train import run_one
+from xaer.experiments.train import run_one, stored_differences
 
 BACKENDS = ("local", "ray")
 # Env steps/s of one-thread runs (HOW+WHY) as ``xaer bench train --threads 1`` measured
@@ -93,27 +93,30 @@ def plan(tasks: Sequence[str], algos: Sequence[str] | str, variants: Sequence[st
     return out
 
 
-def _worker(config_dict: dict[str, Any], run_dir: str) -> str:
-    return run_one(TrainConfig.from_dict(config_dict), Path(run_dir))
+def _worker(config_dict: dict[str, Any], run_dir: str, force: bool) -> str:
+    return run_one(TrainConfig.from_dict(config_dict), Path(run_dir), force=force)
 
 
-def run_grid(grid: Sequence[GridRun], workers: int = 1) -> dict[Path, str]:
+def run_grid(grid: Sequence[GridRun], workers: int = 1, force: bool = False
+             ) -> dict[Path, str]:
     """Run every cell (``workers`` spawned processes; 1 = in this process); outcome per run.
 
-    A run that fails is reported as ``"failed: <error>"`` and the others go on.
+    A run that fails is reported as ``"failed: <error>"`` and the others go on; a folder
+    holding a run of other settings is reported as ``"differs: ..."`` and left alone, or
+    with ``force`` replaced.
     """
     outcomes: dict[Path, str] = {}
     if workers == 1:
         for cell in grid:
             try:
-                outcomes[cell.run_dir] = run_one(cell.config, cell.run_dir)
+                outcomes[cell.run_dir] = run_one(cell.config, cell.run_dir, force=force)
             except Exception as exc:  # reported, and the other runs go on
                 outcomes[cell.run_dir] = f"failed: {type(exc).__name__}: {exc}"
             print(f"{cell.run_dir}: {outcomes[cell.run_dir]}", flush=True)
         return outcomes
     context = multiprocessing.get_context("spawn")
     with futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        pending = {pool.submit(_worker, c.config.to_dict(), str(c.run_dir)): c.run_dir
+        pending = {pool.submit(_worker, c.config.to_dict(), str(c.run_dir), force): c.run_dir
                    for c in grid}
         try:
             for future in futures.as_completed(pending):
@@ -225,6 +228,10 @@ def build_parser(prog: str = "xaer grid") -> argparse.ArgumentParser:
                         help="other config fields shared by every run (YAML)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="another config field shared by every run (repeatable)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace run folders that hold a run of other settings than the "
+                             "grid's (by default they are reported as 'differs' and left "
+                             "alone; local backend)")
     parser.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     return parser
 
@@ -238,6 +245,8 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
     try:
         ray_options = _ray_options(args)
         workers = _workers(args.workers)
+        if args.force and ray_options is not None:
+            raise ConfigError("--force is for the local backend")
         if workers == "auto" and ray_options is not None:
             raise ConfigError("--workers auto is for the local backend; with ray, leave it "
                               "out to run as many trials as the cluster holds")
@@ -292,13 +301,16 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
             state = runs.read_status(cell.run_dir) if cell.run_dir.exists() else None
             done = "complete" if state and state["complete"] else (
                 f"at step {state['steps_done']}" if state else "not started")
+            differences = stored_differences(cell.config, cell.run_dir)
+            if differences:
+                done += f", differs: {'; '.join(differences)}"
             print(f"{cell.run_dir}: {done}")
         return 0
     try:
         if ray_options is None:
             Path(args.root).mkdir(parents=True, exist_ok=True)
             with runs.run_lock(args.root, "grid"):
-                outcomes = run_grid(grid, workers or 1)
+                outcomes = run_grid(grid, workers or 1, args.force)
         else:
             outcomes = ray_backend.run_grid_ray(
                 grid, ray_options["cpus_per_run"], ray_options["gpus_per_run"],
@@ -314,7 +326,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
             import ray
 
             ray.shutdown()
-    failed = [p for p, o in outcomes.items() if o.startswith("failed")]
+    failed = [p for p, o in outcomes.items() if o.startswith(("failed", "differs"))]
     print(f"{len(grid) - len(failed)} of {len(grid)} runs ok", flush=True)
     return 1 if failed else 0
 

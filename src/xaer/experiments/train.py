@@ -193,13 +193,42 @@ def run_name(config: TrainConfig) -> str:
     return f"{task}__{resolved.algo or 'auto'}__{resolved.variant}__seed{resolved.seed}"
 
 
-def run_one(config: TrainConfig, run_dir: Path, callback: Callback | None = None) -> str:
+def stored_differences(config: TrainConfig, run_dir: Path) -> list[str]:
+    """``field old → new`` for each setting of ``config`` (resolved as a run would be) that
+    differs from the run stored in ``run_dir`` (bookkeeping fields aside); empty when the
+    folder holds no run or the same one."""
+    if not (run_dir / runs.CONFIG).exists():
+        return []
+    from xaer.agents import DEFAULTS
+    from xaer.experiments.cells import BOOKKEEPING_FIELDS
+
+    stored = runs.read_config(run_dir).to_dict()
+    algo = config.algo or stored["algo"]
+    planned = config.resolved(algo, DEFAULTS[algo], warn=False).to_dict()
+    return [f"{k} {stored.get(k)!r} → {planned.get(k)!r}"
+            for k in sorted(set(stored) | set(planned))
+            if k not in BOOKKEEPING_FIELDS and stored.get(k) != planned.get(k)]
+
+
+def run_one(config: TrainConfig, run_dir: Path, callback: Callback | None = None,
+            force: bool = False) -> str:
     """Bring one run to completion: skip it if complete, resume it, or start it afresh (what
     each cell of ``xaer grid`` runs, on either backend).
 
-    ``callback`` as for ``train``: returning True stops the run with a checkpoint (the Ray
-    backend's stop request).
+    A folder holding a run of other settings than ``config`` is left alone and reported
+    (``"differs: field old → new, ..."``), unless ``force``: then it is replaced by a new
+    run. ``callback`` as for ``train``: returning True stops the run with a checkpoint (the
+    Ray backend's stop request).
     """
+    differences = stored_differences(config, run_dir)
+    if differences and not force:
+        return f"differs: {'; '.join(differences)} (rerun with --force to replace it)"
+    if differences:
+        shutil.rmtree(run_dir)
+        train(config, run_dir, callback=callback)
+        status = runs.read_status(run_dir)
+        return f"replaced ({'; '.join(differences)}), " + (
+            "complete" if status["complete"] else f"stopped at step {status['steps_done']}")
     if runs.is_complete(run_dir):
         return "skipped (complete)"
     if runs.has_checkpoint(run_dir):
