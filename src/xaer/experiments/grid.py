@@ -11,12 +11,13 @@ whole grid is done. ``--backend ray`` runs the cells as Ray Tune trials on a clu
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as futures
 import multiprocessing
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any
 
@@ -93,17 +94,37 @@ def plan(tasks: Sequence[str], algos: Sequence[str] | str, variants: Sequence[st
     return out
 
 
-def _worker(config_dict: dict[str, Any], run_dir: str, force: bool) -> str:
-    return run_one(TrainConfig.from_dict(config_dict), Path(run_dir), force=force)
+class GridInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a grid; ``outcomes`` holds what its runs did until then."""
+
+    def __init__(self, outcomes: dict[Path, str]) -> None:
+        super().__init__("interrupted")
+        self.outcomes = outcomes
+
+
+def _worker(config_dict: dict[str, Any], run_dir: str, force: bool, conn: Any) -> None:
+    """One run in its own spawned process; its outcome goes back through ``conn``."""
+    try:
+        outcome = run_one(TrainConfig.from_dict(config_dict), Path(run_dir), force=force)
+    except KeyboardInterrupt:  # a second Ctrl-C: stopped at once, no checkpoint
+        outcome = "interrupted (resumes from its last checkpoint)"
+    except Exception as exc:  # reported, and the other runs go on
+        outcome = f"failed: {type(exc).__name__}: {exc}"
+    conn.send(outcome)
+    conn.close()
 
 
 def run_grid(grid: Sequence[GridRun], workers: int = 1, force: bool = False
              ) -> dict[Path, str]:
-    """Run every cell (``workers`` spawned processes; 1 = in this process); outcome per run.
+    """Run every cell (``workers`` spawned processes, one per run; 1 = in this process);
+    outcome per run.
 
-    A run that fails is reported as ``"failed: <error>"`` and the others go on; a folder
-    holding a run of other settings is reported as ``"differs: ..."`` and left alone, or
-    with ``force`` replaced.
+    A run that fails is reported as ``"failed: <error>"`` and the others go on, and so does a
+    worker process that dies (killed, out of memory): only its own run fails. A folder holding
+    a run of other settings is reported as ``"differs: ..."`` and left alone, or with
+    ``force`` replaced. Ctrl-C reaches the runs too: each checkpoints and stops, no new run
+    starts, and once they have stopped ``KeyboardInterrupt`` is raised; a second Ctrl-C
+    stops the workers at once.
     """
     outcomes: dict[Path, str] = {}
     if workers == 1:
@@ -113,23 +134,58 @@ def run_grid(grid: Sequence[GridRun], workers: int = 1, force: bool = False
             except Exception as exc:  # reported, and the other runs go on
                 outcomes[cell.run_dir] = f"failed: {type(exc).__name__}: {exc}"
             print(f"{cell.run_dir}: {outcomes[cell.run_dir]}", flush=True)
+            if "stopped at step" in outcomes[cell.run_dir]:
+                # a grid's runs stop early only at Ctrl-C (the loop checkpointed and
+                # stopped): no further run starts
+                raise GridInterrupted(outcomes)
         return outcomes
     context = multiprocessing.get_context("spawn")
-    with futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        pending = {pool.submit(_worker, c.config.to_dict(), str(c.run_dir), force): c.run_dir
-                   for c in grid}
+    queue = list(grid)
+    running: dict[Any, tuple[GridRun, Any]] = {}
+    interrupted = False
+
+    def collect(process: Any) -> None:
+        cell, conn = running.pop(process)
         try:
-            for future in futures.as_completed(pending):
-                run_dir = pending[future]
-                try:
-                    outcomes[run_dir] = future.result()
-                except Exception as exc:  # a worker's error, re-raised here
-                    outcomes[run_dir] = f"failed: {type(exc).__name__}: {exc}"
-                print(f"{run_dir}: {outcomes[run_dir]}", flush=True)
-        except KeyboardInterrupt:
-            # Ctrl-C reached the workers too: each checkpoints and stops; wait for them.
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
+            outcome = conn.recv()
+        except EOFError:  # it died before it could say how its run went
+            outcome = (f"failed: its worker process died (exit code {process.exitcode}); "
+                       "the other runs go on")
+        conn.close()
+        outcomes[cell.run_dir] = outcome
+        print(f"{cell.run_dir}: {outcome}", flush=True)
+
+    try:
+        while running or (queue and not interrupted):
+            try:
+                while queue and len(running) < workers and not interrupted:
+                    cell = queue.pop(0)
+                    parent, child = context.Pipe(duplex=False)
+                    process = context.Process(target=_worker, args=(
+                        cell.config.to_dict(), str(cell.run_dir), force, child))
+                    process.start()
+                    child.close()
+                    running[process] = (cell, parent)
+                wait([p.sentinel for p in running], timeout=1.0)
+                for process in [p for p in running if not p.is_alive()]:
+                    process.join()
+                    collect(process)
+            except KeyboardInterrupt:
+                if interrupted:
+                    raise
+                interrupted = True  # the runs got it too: wait for their checkpoints
+                print(f"interrupted: no new run starts; waiting for {len(running)} running "
+                      "run(s) to checkpoint and stop (Ctrl-C again to stop them at once)",
+                      file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        for process in running:
+            process.terminate()
+        for process in list(running):
+            process.join()
+            collect(process)
+        raise GridInterrupted(outcomes) from None
+    if interrupted:
+        raise GridInterrupted(outcomes)
     return outcomes
 
 
@@ -315,8 +371,12 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
             outcomes = ray_backend.run_grid_ray(
                 grid, ray_options["cpus_per_run"], ray_options["gpus_per_run"],
                 ray_options["retries"], workers)
-    except KeyboardInterrupt:
-        print("interrupted: rerun the same command to resume", file=sys.stderr)
+    except KeyboardInterrupt as stop:
+        done = getattr(stop, "outcomes", {})
+        finished = sum(1 for o in done.values() if "complete" in o)
+        command = shlex.join(["xaer", "grid", *(sys.argv[1:] if argv is None else argv)])
+        print(f"interrupted: {finished} of {len(grid)} runs complete; continue with: "
+              f"{command}", file=sys.stderr)
         return 130
     except (runs.RunBusyError, runs.LinkError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
