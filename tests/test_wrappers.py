@@ -240,3 +240,25 @@ def test_vector_checkpoint_restores_the_same_steps():
         a, b = vec.step(actions), copy.step(actions)
         assert np.array_equal(a[0], b[0])
         assert np.array_equal(a[4]["explanation"], b[4]["explanation"])
+
+
+def test_a_raising_explainer_leaves_no_stale_observation():
+    """After the explain function raises, the next step is explained from the observation the
+    env returned last, not from the one before."""
+    seen = []
+
+    def explain(obs, action, reward, next_obs, terminated, truncated, info):
+        seen.append(np.array(obs, copy=True))
+        if len(seen) == 2:
+            raise RuntimeError("explainer bug")
+        return ("moving",)
+
+    env = Explain(gym.make("CartPole-v1"), explain, labels=("moving",))
+    obs, _ = env.reset(seed=0)
+    first, *_ = env.step(0)
+    with pytest.raises(RuntimeError, match="explainer bug"):
+        env.step(0)
+    third_obs = env.unwrapped.state.astype(np.float32).copy()  # where the env stands now
+    env.step(0)
+    np.testing.assert_allclose(seen[2], third_obs, rtol=1e-6)
+    np.testing.assert_array_equal(seen[1], first)

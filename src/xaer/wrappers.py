@@ -125,9 +125,11 @@ class Explain(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
         next_obs, reward, terminated, truncated, info = self.env.step(action)
+        # the env has moved on whatever the explainer does: a raising explain function must
+        # not leave the next step explained from a stale observation
+        previous, self._obs = self._obs, next_obs
         explanation = self._labels.check(
-            self._explain(self._obs, action, reward, next_obs, terminated, truncated, info))
-        self._obs = next_obs
+            self._explain(previous, action, reward, next_obs, terminated, truncated, info))
         return next_obs, reward, terminated, truncated, {**info, "explanation": explanation}
 
 
@@ -168,9 +170,11 @@ class ExplainVector(VectorWrapper):
         obs, rewards, terminated, truncated, infos = self.env.step(actions)
         done = np.logical_or(terminated, truncated)
         final = infos.get("_final_info")
+        previous, resetting = self._obs, self._resetting
+        self._obs, self._resetting = _copy(obs), done  # moved on, whatever explain does
         explanations: list[tuple[str, ...] | None] = []
         for i in range(self.num_envs):
-            if self._mode == AutoresetMode.NEXT_STEP and self._resetting[i]:
+            if self._mode == AutoresetMode.NEXT_STEP and resetting[i]:
                 explanations.append(None)
                 continue
             if self._mode == AutoresetMode.SAME_STEP and done[i]:
@@ -180,7 +184,7 @@ class ExplainVector(VectorWrapper):
             else:
                 next_obs_i, info_i = _row(obs, i), _info_row(infos, i)
             explanations.append(self._labels.check(self._explain(
-                _row(self._obs, i), _row(actions, i), rewards[i], next_obs_i,
+                _row(previous, i), _row(actions, i), rewards[i], next_obs_i,
                 bool(terminated[i]), bool(truncated[i]), info_i)))
         has = np.array([e is not None for e in explanations], dtype=bool)
         if self._labels.index is not None:
@@ -191,8 +195,6 @@ class ExplainVector(VectorWrapper):
             values = np.empty(self.num_envs, dtype=object)
             for i, e in enumerate(explanations):
                 values[i] = () if e is None else e
-        self._obs = _copy(obs)
-        self._resetting = done
         infos = {**infos, "explanation": values, "_explanation": has}
         return obs, rewards, terminated, truncated, infos
 

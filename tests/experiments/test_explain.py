@@ -44,3 +44,13 @@ def test_explain_prints_table_and_writes_frames(tmp_path: Path, capsys):
         assert frame.read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(ValueError, match="at least 1"):
         run_explain(episodes=0, out=tmp_path)
+
+
+def test_a_bad_culture_is_an_error_before_any_output(tmp_path: Path, capsys):
+    from xaer.experiments.explain import main
+
+    assert main(["--culture", str(tmp_path / "missing.yaml"), "--episodes", "2",
+                 "--out", str(tmp_path / "frames")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "unknown culture" in captured.err
+    assert not (tmp_path / "frames").exists()

@@ -95,7 +95,13 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
     with pytest.raises(runs.CheckpointError, match="fails its SHA-256 check"):
         runs.load_checkpoint(tmp_path)
     path.write_bytes(b"\x80\x02garbage")
-    with pytest.raises(runs.CheckpointError, match="corrupt or unreadable"):
+    with pytest.raises(runs.CheckpointError, match="corrupt or unreadable: .+"):
+        runs.load_checkpoint(tmp_path)
+    path.write_bytes(b"")
+    with pytest.raises(runs.CheckpointError, match=r"is empty \(0 bytes\)"):
+        runs.load_checkpoint(tmp_path)
+    path.write_bytes(b"PK\x03\x04")  # an empty message from the reader: its type instead
+    with pytest.raises(runs.CheckpointError, match=r"corrupt or unreadable: \w+"):
         runs.load_checkpoint(tmp_path)
     import torch
 

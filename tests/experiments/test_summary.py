@@ -240,3 +240,17 @@ def test_score_text_shows_best_mean_beside_a_pinned_median(tmp_path: Path, capsy
     assert scoring.main([str(out)]) == 0
     line = capsys.readouterr().out
     assert "-1.00 (-1.00–6.50)  region 1/20, 10 episodes  |  best mean 2.90 (region 20)" in line
+
+
+def test_a_summary_never_lands_outside_out(tmp_path: Path):
+    run = write_run(tmp_path / "a" / "run", np.array([10, 500]), np.array([1.0, 2.0]), 1000)
+    (run / "sub").mkdir()
+    out = tmp_path / "results"
+    target = summarize(run / "sub" / "..", out)  # the run folder, named ".." in the path
+    assert target == out / "run" and (target / "regions.csv").is_file()
+    assert not (tmp_path / "regions.csv").exists()
+    (out / "linked").symlink_to(tmp_path / "elsewhere", target_is_directory=True)
+    linked = write_run(tmp_path / "b" / "linked", np.array([10]), np.array([1.0]), 1000)
+    with pytest.raises(ValueError, match="would not be a folder of"):
+        summarize(linked, out)
+    assert not (tmp_path / "elsewhere").exists()

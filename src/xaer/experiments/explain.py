@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 import xaer  # noqa: F401  (registers the xaer/ ids)
-from xaer.cultures import CultureError
+from xaer.cultures import CultureError, load_culture
 from xaer.envs.policies import POLICIES
 from xaer.envs.registration import LEVELS
 from xaer.experiments.cli_text import description
@@ -97,6 +97,8 @@ def run_explain(episodes: int = 200, seed: int = 0, out: str | Path = "runs/expl
     ``culture`` (a name or a culture file), for GridDrive under that culture, every label."""
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
+    if culture is not None:
+        load_culture(culture)  # a bad culture is an error before any output
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if culture is None:

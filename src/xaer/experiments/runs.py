@@ -407,6 +407,8 @@ def _load_checkpoint_file(path: Path, run_dir: str | Path, config: TrainConfig |
     if not path.is_file():
         raise DamagedCheckpointError(f"no checkpoint at {path}")
     raw = path.read_bytes()
+    if not raw:
+        raise DamagedCheckpointError(f"checkpoint {path} is empty (0 bytes)")
     checked = raw.startswith(HEADER)
     if checked:
         line, _, data = raw.partition(b"\n")
@@ -424,11 +426,11 @@ def _load_checkpoint_file(path: Path, run_dir: str | Path, config: TrainConfig |
                 f"{path} holds objects beyond tensors, arrays and plain values; it is not "
                 "loaded, since reading it could run code (a checkpoint of an older xaer, or "
                 f"not an xaer checkpoint): {exc}") from None
-        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: {exc}"
-                                     ) from None
+        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: "
+                                     f"{exc or type(exc).__name__}") from None
     except Exception as exc:  # a truncated or overwritten file raises many kinds of errors
-        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: {exc}"
-                                     ) from None
+        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: "
+                                     f"{exc or type(exc).__name__}") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path} is not an xaer checkpoint")
     version = payload.get("version")

@@ -136,7 +136,11 @@ def summarize(run_dir: str | Path, out_dir: str | Path) -> Path:
         kind = "a summary folder already" if is_summary_dir(run_dir) else "not a run folder"
         raise ValueError(f"{run_dir} is {kind} (a run folder holds {CONFIG_FILE} and "
                          f"episodes.csv)")
-    target = Path(out_dir) / run_dir.name
+    name = run_dir.resolve().name
+    target = Path(out_dir) / name
+    if not name or target.resolve().parent != Path(out_dir).resolve() or target.is_symlink():
+        raise ValueError(f"the summary of {run_dir} would not be a folder of {out_dir} "
+                         f"({target}); name the run folder itself")
     if target.exists() and (target.resolve() == run_dir.resolve() or is_run_dir(target)):
         raise ValueError(f"{target} is a run folder; summaries go to another folder")
     run = load_run(run_dir)
