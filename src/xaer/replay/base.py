@@ -120,6 +120,12 @@ class BaseBuffer:
         reward = self._check_array(reward, "reward", (), np.dtype(np.float32), b)
         if not np.isfinite(reward).all():
             raise ValueError("reward contains NaN or infinite values")
+        for name, values in (("obs", obs), ("next_obs", next_obs)):
+            # a finite sum proves every value finite in one pass; otherwise look closer
+            if values.dtype.kind == "f" and not np.isfinite(values.sum()) and \
+                    not np.isfinite(values).all():
+                row = int(np.flatnonzero(~np.isfinite(values.reshape(b, -1)).all(axis=1))[0])
+                raise ValueError(f"{name} contains NaN or infinite values (first in row {row})")
         term = np.asarray(terminated)
         if term.shape != (b,) or term.dtype.kind not in "biuf":
             raise ValueError(f"terminated must be a boolean array of shape ({b},), got "
