@@ -175,3 +175,28 @@ def test_a_finished_run_of_other_settings_is_reported_not_skipped(tmp_path, caps
     assert runs.read_config(run_dir).total_steps == 512 and runs.is_complete(run_dir)
     assert main(longer) == 0  # the same settings now: skipped
     assert "skipped (complete)" in capsys.readouterr().out
+
+
+def test_progress_lines_of_the_running_runs(tmp_path, capsys):
+    from xaer.experiments.grid import Progress, last_step
+
+    run_dir = tmp_path / "r"
+    run_dir.mkdir()
+    assert last_step(run_dir) == 0
+    (run_dir / runs.EPISODES).write_text("step,return,length\n100,1,5\n2500,1,5\n")
+    assert last_step(run_dir) == 2500
+    progress = Progress(3, 0)
+    progress.running[run_dir] = 10_000
+    progress.line()
+    (run_dir / runs.EPISODES).write_text("step,return,length\n100,1,5\n5000,1,5\n")
+    line = progress.line()
+    assert line.startswith("progress: 0 of 3 runs done; r 5,000/10,000 (")
+    assert "steps/s" in line and "left)" in line
+    argv = ["--tasks", "CartPole-v1", "--algos", "dqn", "--variants", "baseline", "--seeds", "1",
+            "--steps", "2e3", "--root", str(tmp_path / "g"), "--set", "num_envs=4",
+            "--set", "buffer_size=512", "--set", "learning_starts=128", "--set", "batch_size=32",
+            "--set", "tensorboard=false", "--set", "threads=1", "--progress-every", "0.05",
+            "--set", "agent={hidden_sizes: [16]}"]
+    assert main(argv) == 0
+    assert "progress: 0 of 1 runs done; CartPole-v1__dqn__baseline__seed0 " in \
+        capsys.readouterr().out

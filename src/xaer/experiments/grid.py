@@ -15,6 +15,8 @@ import multiprocessing
 import os
 import shlex
 import sys
+import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import wait
@@ -114,8 +116,71 @@ def _worker(config_dict: dict[str, Any], run_dir: str, force: bool, conn: Any) -
     conn.close()
 
 
-def run_grid(grid: Sequence[GridRun], workers: int = 1, force: bool = False
-             ) -> dict[Path, str]:
+def last_step(run_dir: Path) -> int:
+    """The step of the last episode row of a run's episodes.csv (0 when it has none): how far
+    a running run is, read from the end of the file."""
+    path = run_dir / runs.EPISODES
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 4096))
+            lines = f.read().splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines):
+        head = line.split(b",", 1)[0]
+        if head.isdigit():
+            return int(head)
+    return 0
+
+
+class Progress:
+    """Plain periodic progress lines of a grid's running runs (steps, steps/s, time left)
+    from a thread, every ``interval`` seconds, so a long grid is never silent."""
+
+    def __init__(self, total: int, interval: float) -> None:
+        self.total, self.interval = total, interval
+        self.running: dict[Path, int] = {}  # run folder -> its step budget
+        self.done = 0
+        self._seen: dict[Path, tuple[float, int]] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def __enter__(self) -> Progress:
+        if self.interval > 0:
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+
+    def line(self) -> str:
+        """One line: every running run's steps, rate and time left, and the runs done."""
+        now, parts = time.monotonic(), []
+        for run_dir, budget in list(self.running.items()):
+            steps = last_step(run_dir)
+            then, before = self._seen.get(run_dir, (now, steps))
+            self._seen[run_dir] = (now, steps)
+            rate = (steps - before) / (now - then) if now > then else 0.0
+            left = f", {_clock((budget - steps) / rate)} left" if rate > 0 else ""
+            parts.append(f"{run_dir.name} {steps:,}/{budget:,} ({rate:,.0f} steps/s{left})")
+        return f"progress: {self.done} of {self.total} runs done; " + "; ".join(parts)
+
+    def _loop(self) -> None:
+        self.line()  # first readings, for the rates
+        while not self._stop.wait(self.interval):
+            if self.running:
+                print(self.line(), flush=True)
+
+
+def _clock(seconds: float) -> str:
+    minutes = int(seconds // 60)
+    return f"{minutes // 60} h {minutes % 60:02d} min" if minutes >= 60 else f"{minutes} min"
+
+
+def run_grid(grid: Sequence[GridRun], workers: int = 1, force: bool = False,
+             progress_interval: float = 0.0) -> dict[Path, str]:
+
     """Run every cell (``workers`` spawned processes, one per run; 1 = in this process);
     outcome per run.
 
@@ -124,16 +189,25 @@ def run_grid(grid: Sequence[GridRun], workers: int = 1, force: bool = False
     a run of other settings is reported as ``"differs: ..."`` and left alone, or with
     ``force`` replaced. Ctrl-C reaches the runs too: each checkpoints and stops, no new run
     starts, and once they have stopped ``KeyboardInterrupt`` is raised; a second Ctrl-C
-    stops the workers at once.
+    stops the workers at once. ``progress_interval`` > 0 prints a progress line that often.
     """
+    with Progress(len(grid), progress_interval) as progress:
+        return _run_grid(grid, workers, force, progress)
+
+
+def _run_grid(grid: Sequence[GridRun], workers: int, force: bool, progress: Progress
+              ) -> dict[Path, str]:
     outcomes: dict[Path, str] = {}
     if workers == 1:
         for cell in grid:
+            progress.running[cell.run_dir] = cell.config.total_steps
             try:
                 outcomes[cell.run_dir] = run_one(cell.config, cell.run_dir, force=force)
             except Exception as exc:  # reported, and the other runs go on
                 outcomes[cell.run_dir] = f"failed: {type(exc).__name__}: {exc}"
             print(f"{cell.run_dir}: {outcomes[cell.run_dir]}", flush=True)
+            progress.running.pop(cell.run_dir, None)
+            progress.done += 1
             if "stopped at step" in outcomes[cell.run_dir]:
                 # a grid's runs stop early only at Ctrl-C (the loop checkpointed and
                 # stopped): no further run starts
@@ -153,6 +227,8 @@ def run_grid(grid: Sequence[GridRun], workers: int = 1, force: bool = False
                        "the other runs go on")
         conn.close()
         outcomes[cell.run_dir] = outcome
+        progress.running.pop(cell.run_dir, None)
+        progress.done += 1
         print(f"{cell.run_dir}: {outcome}", flush=True)
 
     try:
@@ -166,6 +242,7 @@ def run_grid(grid: Sequence[GridRun], workers: int = 1, force: bool = False
                     process.start()
                     child.close()
                     running[process] = (cell, parent)
+                    progress.running[cell.run_dir] = cell.config.total_steps
                 wait([p.sentinel for p in running], timeout=1.0)
                 for process in [p for p in running if not p.is_alive()]:
                     process.join()
@@ -288,6 +365,9 @@ def build_parser(prog: str = "xaer grid") -> argparse.ArgumentParser:
                         help="replace run folders that hold a run of other settings than the "
                              "grid's (by default they are reported as 'differs' and left "
                              "alone; local backend)")
+    parser.add_argument("--progress-every", type=float, default=60.0, metavar="SECONDS",
+                        help="print a progress line of the running runs this often (steps, "
+                             "steps/s, time left; local backend; 0: never; default 60)")
     parser.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     return parser
 
@@ -366,7 +446,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
         if ray_options is None:
             Path(args.root).mkdir(parents=True, exist_ok=True)
             with runs.run_lock(args.root, "grid"):
-                outcomes = run_grid(grid, workers or 1, args.force)
+                outcomes = run_grid(grid, workers or 1, args.force, args.progress_every)
         else:
             outcomes = ray_backend.run_grid_ray(
                 grid, ray_options["cpus_per_run"], ray_options["gpus_per_run"],
