@@ -98,7 +98,11 @@ def test_resumed_and_killed_trials_equal_uninterrupted_runs(local_ray, tmp_path,
     assert kills, "the trial was never killed"
     assert outcomes == {stopped.run_dir: "resumed, complete",
                         killed.run_dir: "resumed, complete"}
-    assert "trial failed, retrying" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "trial failed, retrying" in out
+    # the TensorBoard hint names the runs' folder, not Tune's records
+    assert f"TensorBoard of the runs: tensorboard --logdir {root}" in out
+    assert "To visualize your results with TensorBoard" not in out
     for cell in grid:
         reference = train(cell.config, tmp_path / "reference" / cell.run_dir.name)
         assert ((cell.run_dir / runs.EPISODES).read_text()

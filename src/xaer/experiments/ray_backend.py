@@ -183,11 +183,16 @@ def run_grid_ray(grid: Sequence[GridRun], cpus_per_run: float = 1.0,
             cells.append({"config": cell.config.to_dict(), "run_dir": str(run_dir)})
     if not cells:
         return outcomes
+    # Tune's own result loggers would duplicate what every run writes, and its TensorBoard
+    # hint would point at Tune's records instead of the runs' own tb/ folders
+    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
     started = connect(address)
     try:
         flag = ray.remote(num_cpus=0)(StopFlag).remote()
         parents = {str(Path(c["run_dir"]).parent) for c in cells}
-        storage = Path(os.path.commonpath(sorted(parents))) / TUNE_FOLDER
+        root = Path(os.path.commonpath(sorted(parents)))
+        print(f"TensorBoard of the runs: tensorboard --logdir {root}", flush=True)
+        storage = root / TUNE_FOLDER
         resources = {"cpu": cpus_per_run, "gpu": gpus_per_run}
         tuner = tune.Tuner(
             tune.with_resources(tune.with_parameters(_trial, stop_flag=flag), resources),
