@@ -7,18 +7,14 @@ import torch
 
 from xaer.experiments import provenance as prov
 from xaer.experiments import runs
-from xaer.experiments.config import TrainConfig
 from xaer.experiments.train import resume, train
+
+from .test_train import cartpole as train_cartpole
 
 
 def cartpole(**fields):
-    values = {"env_id": "CartPole-v1", "algo": "dqn", "replay": "per", "total_steps": 600,
-              "num_envs": 4, "buffer_size": 512, "learning_starts": 128, "batch_size": 32,
-              "train_every": 16, "log_interval": 200, "checkpoint_interval": 200,
-              "tensorboard": False, "progress": False, "threads": 1,
-              "agent": {"hidden_sizes": [16]}}
-    values.update(fields)
-    return TrainConfig(**values)
+    """test_train's CartPole run, 600 steps, a checkpoint every 200."""
+    return train_cartpole(**{"total_steps": 600, "checkpoint_interval": 200, **fields})
 
 
 def test_fields_of_this_process():
