@@ -90,6 +90,7 @@ HARD := $(STUDY)/hard $(wildcard $(STUDY)/hard-paper)
 SAC := $(STUDY)/sac $(wildcard $(STUDY)/sac-xi100)
 SAC_5M := $(STUDY)/sac $(wildcard $(STUDY)/sac-5m)
 report: $(VENV)/.runtime
+	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac --table1
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/paper $(STATS) --label-by preset
 	$(VENV)/bin/xaer table $(STUDY)/modern $(ABLATION) $(STATS) \
 		--label-by xi,eviction,insert_priority,num_envs
