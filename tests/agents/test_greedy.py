@@ -53,7 +53,7 @@ def test_deeper_streams_are_left_to_the_batched_pass() -> None:
     with pytest.raises(ValueError, match="at most one hidden layer per stream"):
         GreedyWeights.of(FoldedWeights.of(net), None)
     agent = make_agent("dqn", spaces.Box(-1, 1, (3,), np.float32), spaces.Discrete(4),
-                       hidden_sizes=(8,), head_hidden=(6, 4))
+                       hidden_sizes=(8,), head_hidden=(6, 4), compiled_acting=True)
     assert agent._greedy_weights() is None
     assert agent.act(np.zeros((1, 3), np.float32), step=10**6).shape == (1,)
 
@@ -65,8 +65,10 @@ def test_acting_on_one_env_matches_the_batched_path(options: dict) -> None:
     the batched pass (the same observation twice, the first row kept): the same actions and
     the same random stream, across a learning step."""
     obs_space, act_space = spaces.Box(-1, 1, (6,), np.float32), spaces.Discrete(5)
-    one = make_agent("dqn", obs_space, act_space, seed=3, hidden_sizes=(32, 32), **options)
+    one = make_agent("dqn", obs_space, act_space, seed=3, hidden_sizes=(32, 32),
+                     compiled_acting=True, **options)
     two = make_agent("dqn", obs_space, act_space, seed=3, hidden_sizes=(32, 32), **options)
+    assert one._greedy_weights() is not None and two._greedy_weights() is None
     rng = np.random.default_rng(0)
     batch = {"obs": rng.uniform(-1, 1, (32, 6)).astype(np.float32),
              "action": rng.integers(0, 5, 32), "reward": rng.random(32).astype(np.float32),
@@ -94,7 +96,7 @@ def test_acting_on_one_env_matches_the_batched_path(options: dict) -> None:
 
 def test_kernel_follows_writes_to_the_weights() -> None:
     agent = make_agent("dqn", spaces.Box(-1, 1, (4,), np.float32), spaces.Discrete(3),
-                       hidden_sizes=(16,))
+                       hidden_sizes=(16,), compiled_acting=True)
     obs = np.ones((1, 4), np.float32)
     before = agent._greedy_weights()
     with torch.no_grad():
@@ -103,12 +105,24 @@ def test_kernel_follows_writes_to_the_weights() -> None:
     assert after is not before
     assert agent.act(obs, 10**6, deterministic=True)[0] == 2
     agent.load_state_dict(make_agent("dqn", spaces.Box(-1, 1, (4,), np.float32),
-                                     spaces.Discrete(3), hidden_sizes=(16,)).state_dict())
+                                     spaces.Discrete(3), hidden_sizes=(16,),
+                                     compiled_acting=True).state_dict())
     np.testing.assert_allclose(agent._greedy_weights().q_values(obs[0]),
                                agent.q_values(obs)[0], rtol=1e-5, atol=1e-6)
 
 
 def test_bad_observation_shape() -> None:
-    agent = make_agent("dqn", spaces.Box(-1, 1, (4,), np.float32), spaces.Discrete(3))
+    agent = make_agent("dqn", spaces.Box(-1, 1, (4,), np.float32), spaces.Discrete(3),
+                       compiled_acting=True)
     with pytest.raises(ValueError, match=r"obs must have shape \(N, 4\), got \(1, 5\)"):
         agent.act(np.zeros((1, 5), np.float32), step=0)
+
+
+def test_off_by_default_and_on_in_the_paper_preset() -> None:
+    from xaer.agents import DEFAULTS
+    from xaer.experiments.config import TrainConfig
+
+    assert DEFAULTS["dqn"]["compiled_acting"] is False
+    paper = TrainConfig(env_id="xaer/GridDrive-Medium-v0", preset="paper").resolved(
+        "dqn", DEFAULTS["dqn"], warn=False)
+    assert paper.agent["compiled_acting"] is True and paper.num_envs == 1

@@ -38,6 +38,7 @@ DQN_DEFAULTS = MappingProxyType(
         "batch_size": 256,
         "precision": "fp32",
         "learner": "auto",
+        "compiled_acting": False,
     }
 )
 LEARNERS = ("auto", "fused", "autograd")
@@ -92,7 +93,10 @@ class DQNAgent(Agent):
     stream layers; any other network is refused at construction), or "auto" (fused where it
     covers the network, else autograd); ``self.learner`` is the one in use. Acting and
     ``q_values`` run through the fused learner's float32 folded weights where it is in use,
-    else through the network's forward. ``precision="bf16"`` runs the learner's matrix
+    else through the network's forward; ``compiled_acting`` acts on a single observation
+    through a compiled kernel instead (``xaer.agents.greedy``: several times faster for one
+    env, equal to float32 rounding; off by default, on in the paper preset, whose one env
+    acts every step). ``precision="bf16"`` runs the learner's matrix
     products in bfloat16 with float32 accumulation (fused: on bfloat16 copies of the
     weights; autograd: under ``torch.autocast``; about 1.4× more env steps/s on a CPU with
     AMX); the weights, gradients, Adam's state, the losses, the TD errors and ``act`` stay
@@ -205,7 +209,8 @@ class DQNAgent(Agent):
         fused learner on the CPU where the kernel covers the network, else None. Rebuilt after
         each gradient step and whenever a parameter is written in place (its ``_version``);
         a module swapped under the agent is caught at its next gradient step."""
-        if self._fused is None or self.device.type != "cpu":
+        if not self.config["compiled_acting"] or self._fused is None or \
+                self.device.type != "cpu":
             return None
         versions = [p._version for p in self._act_params]
         if self._greedy is None or self._greedy[0] != versions:
@@ -219,11 +224,12 @@ class DQNAgent(Agent):
     def act(self, obs: np.ndarray, step: int, deterministic: bool = False) -> np.ndarray:
         """ε-greedy actions (N,) int64; ``deterministic`` is greedy and draws no random numbers.
 
-        Greedy actions come from :meth:`_q_values`, or for a batch of one observation under
-        the fused learner from the compiled kernel of ``xaer.agents.greedy`` (the same values
-        to float32 rounding, several times faster). Exploration draws the same random numbers
-        every call (a coin and a random action per environment), whatever ε is, so a resumed
-        run continues the same random sequence.
+        Greedy actions come from :meth:`_q_values`, or, with ``compiled_acting`` (the paper
+        preset sets it), for a batch of one observation under the fused learner from the
+        compiled kernel of ``xaer.agents.greedy`` (the same values to float32 rounding,
+        several times faster; another rounding, so runs differ from the batched path's).
+        Exploration draws the same random numbers every call (a coin and a random action per
+        environment), whatever ε is, so a resumed run continues the same random sequence.
         """
         greedy_one = self._greedy_weights() if len(obs) == 1 else None
         if greedy_one is not None:

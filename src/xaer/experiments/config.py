@@ -57,7 +57,8 @@ PRESET_FIELDS: dict[str, dict[str, Any]] = {
 }
 PRESET_AGENT: dict[str, dict[str, dict[str, Any]]] = {
     "modern": {},
-    "paper": {"dqn": {"activation": "tanh", "head_hidden": [256], "max_grad_norm": 0.0}},
+    "paper": {"dqn": {"activation": "tanh", "head_hidden": [256], "max_grad_norm": 0.0,
+                      "compiled_acting": True}},
 }
 
 
