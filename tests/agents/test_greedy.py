@@ -61,9 +61,9 @@ def test_deeper_streams_are_left_to_the_batched_pass() -> None:
 @pytest.mark.parametrize("options", [{}, {"activation": "tanh", "head_hidden": (16,)},
                                      {"distributional": False}])
 def test_acting_on_one_env_matches_the_batched_path(options: dict) -> None:
-    """Two agents of one seed, one acting through the kernel (batches of one) and one through
-    the batched pass (the same observation twice, the first row kept): the same actions and
-    the same random stream, across a learning step."""
+    """Two agents of one seed, one acting through the kernel (``compiled_acting``) and one
+    through the batched torch pass: the same actions and the same random stream, across a
+    learning step."""
     obs_space, act_space = spaces.Box(-1, 1, (6,), np.float32), spaces.Discrete(5)
     one = make_agent("dqn", obs_space, act_space, seed=3, hidden_sizes=(32, 32),
                      compiled_acting=True, **options)
@@ -81,12 +81,10 @@ def test_acting_on_one_env_matches_the_batched_path(options: dict) -> None:
         obs = rng.uniform(-1, 1, (1, 6)).astype(np.float32)
         step = 5 * t  # ε falls from 1 to 0.02 over these steps
         got = one.act(obs, step)
-        state = two.np_random.bit_generator.state
-        two.np_random.bit_generator.state = state
+        state = two.np_random.bit_generator.state  # peek at the coin act will draw
         explore = two.np_random.random(1)[0] < two.epsilon(step)
-        two.np_random.integers(5, size=1)
         two.np_random.bit_generator.state = state
-        want = two.act(np.repeat(obs, 1, axis=0), step)
+        want = two.act(obs, step)
         assert got.dtype == want.dtype == np.int64 and got.shape == (1,)
         assert got[0] == want[0] or not explore and np.isclose(*np.sort(
             two.q_values(obs)[0])[-2:], rtol=1e-5)
