@@ -74,6 +74,25 @@ ARM_sac-xi100 := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants how+wh
 	--steps 1e6 --set xi=100
 ARM_sac-5m := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants baseline,how+why --seeds 5 \
 	--steps 5e6
+ARM_sac-5m-xi100 := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants how+why --seeds 3 \
+	--steps 5e6 --set xi=100
+ARM_sac-easy-5m := --tasks xaer/GraphDrive-Easy-v0 --algos sac --variants baseline,how+why \
+	--seeds 3 --steps 5e6
+ARM_paper-5m := $(GRID_DQN_MEDIUM) --variants baseline,how+why --seeds 3 --steps 5e6 --set preset=paper
+# Table I breadth at 10^6 steps (modern preset, xi null: 1 for DQN and TD3, 3 for SAC).
+GRAPH_ALL := xaer/GraphDrive-Easy-v0,xaer/GraphDrive-Medium-v0,xaer/GraphDrive-Hard-v0
+SPARSE := -Sparse-v0
+GRAPH_SPARSE := xaer/GraphDrive-Easy$(SPARSE),xaer/GraphDrive-Medium$(SPARSE),xaer/GraphDrive-Hard$(SPARSE)
+OTHER_VARIANTS := --variants how,why,how+why-sans-simplicity --seeds 3 --steps 1e6
+ARM_table1-dqn-easy := --tasks xaer/GridDrive-Easy-v0 --algos dqn --variants baseline,how+why \
+	--seeds 3 --steps 1e6
+ARM_table1-td3 := --tasks $(GRAPH_ALL),$(GRAPH_SPARSE) --algos td3 --variants baseline,how+why \
+	--seeds 3 --steps 1e6
+ARM_table1-sac := --tasks xaer/GraphDrive-Hard-v0,$(GRAPH_SPARSE) --algos sac \
+	--variants baseline,how+why --seeds 3 --steps 1e6
+ARM_table1-variants-dqn := $(GRID_DQN_MEDIUM) $(OTHER_VARIANTS)
+ARM_table1-variants-sac := --tasks xaer/GraphDrive-Medium-v0 --algos sac $(OTHER_VARIANTS)
+ARM_table1-variants-td3 := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(OTHER_VARIANTS)
 study-%: $(VENV)/.runtime
 	@test -n "$(ARM_$*)" || { echo "no arm named $*: see the ARM_ lines of the Makefile"; exit 2; }
 	$(VENV)/bin/xaer grid $(ARM_$*) --workers 2 --root runs/study/$*
