@@ -1,5 +1,6 @@
-"""Property-based tests: the trees, rings, slot maps, free stack and cluster bounds stay
-consistent under random sequences of add / sample / update / evict, for every scheme."""
+"""Property-based tests: the trees, rings, slot maps, free bitset and cluster bounds stay
+consistent under random sequences of add / sample / update / evict, for every scheme, and
+every state reached passes the checks of a loaded state."""
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
@@ -29,6 +30,8 @@ config = st.fixed_dictionaries({
     "cluster_priority": st.sampled_from(["sum", "avg", "weighted_avg", None]),
     "cluster_choice": st.sampled_from(["min", "max", "random"]),
     "how_window": st.integers(1, 8),
+    "eviction": st.sampled_from(["bounded", "reference"]),
+    "how_mean": st.sampled_from(["window", "decay"]),
 })
 
 
@@ -55,6 +58,10 @@ def test_invariants_under_random_operations(h, cfg, ops, seed):
             n = last.indices.shape[0]
             buf.update_priorities(last.indices, np.array(o[1][:n]))
         h.check_invariants(buf)
+    # every state the engine reaches passes the checks a loaded state must pass
+    twin = XAReplayBuffer(h.OBS, h.ACT, seed=seed, **cfg)
+    twin.load_state_dict(buf.state_dict())
+    assert h.state_equal(twin.state_dict(), buf.state_dict())
 
 
 @settings(max_examples=40, deadline=None)

@@ -15,6 +15,12 @@ class ArrayStateMixin:
         """The arrays that change as the envs step, by name (written in place on load)."""
         raise NotImplementedError
 
+    def _check_state(self, arrays: dict[str, np.ndarray], started: bool) -> None:
+        """Raise ``ValueError`` naming the array of a state to load that the compiled kernels
+        cannot take (indices out of range, counts that disagree, non-finite values), before
+        anything is written: they index with these arrays unchecked."""
+        raise NotImplementedError
+
     def state_dict(self) -> dict[str, Any]:
         """Every copy's episode state and the env's RNG as arrays and plain values, for
         checkpoints that hold no code; :meth:`load_state_dict` puts it into an env built with
@@ -33,13 +39,20 @@ class ArrayStateMixin:
         arrays = state["arrays"]
         if set(arrays) != set(own):
             raise ValueError(f"state arrays {sorted(arrays)} are not {sorted(own)}")
+        values = {}
         for name, target in own.items():
             value = np.asarray(arrays[name])
             if value.shape != target.shape or value.dtype != target.dtype:
                 raise ValueError(f"state array {name} is {value.dtype}{list(value.shape)}, "
                                  f"this env's is {target.dtype}{list(target.shape)}")
-            target[...] = value
-        self._started = bool(state["started"])
+            values[name] = value
+        started = state["started"]
+        if not isinstance(started, bool):
+            raise ValueError(f"state 'started' must be true or false, got {started!r}")
+        self._check_state(values, started)
+        for name, target in own.items():
+            target[...] = values[name]
+        self._started = started
         if state["np_random"] is None:
             self._np_random = None
         else:
@@ -47,3 +60,9 @@ class ArrayStateMixin:
             rng.bit_generator.state = state["np_random"]
             self._np_random = rng
         self._np_random_seed = state["np_random_seed"]
+
+
+def require(condition: Any, array: str, problem: str) -> None:
+    """Raise the ``ValueError`` of :meth:`ArrayStateMixin._check_state` unless ``condition``."""
+    if not condition:
+        raise ValueError(f"state array {array} {problem}")

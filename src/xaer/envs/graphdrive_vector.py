@@ -18,7 +18,7 @@ from gymnasium.vector.utils import batch_space
 
 from xaer.cultures import Culture, load_culture
 from xaer.envs import graphdrive_kernels as K
-from xaer.envs.array_state import ArrayStateMixin
+from xaer.envs.array_state import ArrayStateMixin, require
 from xaer.envs.episodes import (
     check_vector_options,
     expand_seeds,
@@ -192,6 +192,34 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
         return self.state.car[:, [K.X, K.Y, K.HEADING]].copy()
 
     # -- checkpoints -----------------------------------------------------------------------
+
+    def _check_state(self, arrays: dict[str, np.ndarray], started: bool) -> None:
+        if not started:
+            return  # the first reset() draws every array the kernels read
+        # a map is a pure function of its episode key: draw each env's again and compare
+        drawn = K.GraphDriveState(self.num_envs)
+        for i in range(self.num_envs):
+            key = np.uint64(K.episode_key(arrays["_seed_keys"][i], arrays["_episodes"][i]))
+            K.reset_env(i, key, *drawn.arrays(), *self._draw_args)
+        for name in ("jxy", "ends", "codes", "jroads", "jdeg"):
+            require(np.array_equal(arrays[f"state.{name}"], getattr(drawn, name)),
+                    f"state.{name}", "differs from the map its episode key draws")
+        stat = arrays["state.stat"]
+        fixed = [K.NJ, K.NR, K.VEHICLE]
+        require(np.array_equal(stat[:, fixed], drawn.stat[:, fixed]), "state.stat",
+                "holds junction or road counts or vehicles other than the episode keys draw")
+        roads, junctions = stat[:, K.NR], stat[:, K.NJ]
+        road, last, goal, closest = (stat[:, c] for c in (K.ROAD, K.LAST, K.GOAL, K.CLOSEST))
+        require(((road >= 0) & (road < roads) & (last >= -1) & (last < roads)).all(),
+                "state.stat", "holds roads outside the map")
+        require(((goal >= -1) & (goal < junctions) & (closest >= 0)
+                 & (closest < junctions)).all(), "state.stat", "holds junctions outside the map")
+        require(np.isin(stat[:, K.INJ], (0, 1)).all() and (stat[:, K.STEPS] >= 0).all(),
+                "state.stat", "holds a junction flag other than 0/1 or a negative step count")
+        require(np.array_equal(stat[:, K.NVISITED], arrays["state.vjunc"].sum(axis=1)),
+                "state.stat", "does not count the visited junctions of state.vjunc")
+        require(np.isfinite(arrays["state.car"]).all() and np.isfinite(arrays["_obs"]).all(),
+                "state.car", "or _obs holds non-finite values")
 
     def _state_arrays(self) -> dict[str, np.ndarray]:
         """The arrays that change as the envs step (the kernels' state and this env's own)."""

@@ -195,6 +195,32 @@ def _write_roads(obs, i, roads_off, n_road, codes_row, road_bits):
             obs[i, base + j] = road_bits[code, j]
 
 
+@nb.njit(cache=True, inline="always")
+def _draw_episode(key, vehicle_inner, vehicle_limits, vehicle_unless, start_inner):
+    """(vehicle code, start cell) of the episode of ``key``."""
+    vcode = _draw_code(key, vehicle_inner, 0, vehicle_limits, vehicle_unless)
+    uniform = float(mix64(key ^ start_inner[0]) >> _S11) * _TO_UNIT
+    start = np.int64(uniform * N_CELLS)
+    if start >= N_CELLS:
+        start = N_CELLS - 1
+    return vcode, start
+
+
+@nb.njit(cache=True)
+def episode_draws(seed_keys, episodes, vehicle_inner, vehicle_limits, vehicle_unless,
+                  start_inner):
+    """(vehicle codes, start cells) of each env's current episode (to check a loaded state
+    against what its episode keys give)."""
+    n = seed_keys.shape[0]
+    vcodes = np.empty(n, dtype=np.int64)
+    starts = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        key = episode_key_of(seed_keys[i], episodes[i])
+        vcodes[i], starts[i] = _draw_episode(key, vehicle_inner, vehicle_limits, vehicle_unless,
+                                             start_inner)
+    return vcodes, starts
+
+
 @nb.njit(cache=True, inline="always")  # inlined: a call would refcount its 16 arrays
 def reset_env(
     i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
@@ -212,11 +238,7 @@ def reset_env(
     obs[i, map_off + 2 * pos + 1] = 0.0
 
     key = episode_key_of(seed_keys[i], episodes[i])
-    vcode = _draw_code(key, vehicle_inner, 0, vehicle_limits, vehicle_unless)
-    uniform = float(mix64(key ^ start_inner[0]) >> _S11) * _TO_UNIT
-    start = np.int64(uniform * N_CELLS)
-    if start >= N_CELLS:
-        start = N_CELLS - 1
+    vcode, start = _draw_episode(key, vehicle_inner, vehicle_limits, vehicle_unless, start_inner)
     state[i, POSITION] = start
     state[i, LEVEL] = 0
     state[i, STEPS] = 0

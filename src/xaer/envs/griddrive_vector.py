@@ -16,7 +16,7 @@ from gymnasium.vector.utils import batch_space
 
 from xaer.cultures import Culture, load_culture
 from xaer.envs import griddrive_kernels as k
-from xaer.envs.array_state import ArrayStateMixin
+from xaer.envs.array_state import ArrayStateMixin, require
 from xaer.envs.episodes import (
     check_vector_options,
     expand_seeds,
@@ -24,7 +24,14 @@ from xaer.envs.episodes import (
     step_outputs,
 )
 from xaer.envs.griddrive import GridDriveEnv
-from xaer.envs.griddrive_layout import N_ACTIONS, N_DIRECTIONS, OBS_MODES, SIZE
+from xaer.envs.griddrive_layout import (
+    MAX_STEPS,
+    N_ACTIONS,
+    N_DIRECTIONS,
+    N_SPEEDS,
+    OBS_MODES,
+    SIZE,
+)
 from xaer.envs.labels import MAX_LABELS
 
 
@@ -183,6 +190,42 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
         return self._episodes.copy()
 
     # -- checkpoints -----------------------------------------------------------------------
+
+    def _check_state(self, arrays: dict[str, np.ndarray], started: bool) -> None:
+        state, trail, visited = arrays["_state"], arrays["_trail"], arrays["_visited"]
+        n_road, n_vehicle = self._offsets[0], self._offsets[1]
+        position, level, steps, length, combo, cell_code, start = state.T
+        cells = k.N_CELLS
+        require(((position >= 0) & (position < cells) & (start >= 0) & (start < cells)).all(),
+                "_state", f"holds cells outside [0, {cells})")
+        require(((level >= 0) & (level < N_SPEEDS)).all(), "_state",
+                f"holds speed levels outside [0, {N_SPEEDS})")
+        require(((steps >= 0) & (steps <= MAX_STEPS)
+                 & ((steps < MAX_STEPS) | arrays["_needs_reset"])).all(), "_state",
+                f"holds step counts outside [0, {MAX_STEPS}) in running episodes")
+        require(((length >= 0) & (length <= steps + 1)).all(), "_state",
+                "holds trail lengths outside [0, steps + 1]")
+        in_trail = np.arange(trail.shape[1]) < length[:, None]
+        require((((trail >= 0) & (trail < cells)) | ~in_trail).all(), "_trail",
+                f"holds cells outside [0, {cells})")
+        marked = np.zeros_like(visited)
+        marked[np.nonzero(in_trail)[0], trail[in_trail]] = True
+        require(np.array_equal(marked, visited) and (visited.sum(axis=1) == length).all(),
+                "_visited", "does not mark exactly the trail's cells, once each")
+        roads = 1 << n_road
+        codes = arrays["_nb_codes"]
+        require(((cell_code >= 0) & (cell_code < roads)).all()
+                and ((codes >= 0) & (codes < roads)).all(), "_nb_codes",
+                f"and the cell codes must lie in [0, {roads})")
+        require(((combo >= 0) & (combo & (roads - 1) == 0)
+                 & (combo >> n_road < 1 << n_vehicle)).all(), "_state",
+                "holds vehicle codes that are not a vehicle combination")
+        require(np.isfinite(arrays["_obs"]).all(), "_obs", "holds non-finite values")
+        if started:
+            draw = self._draw
+            vcodes, starts = k.episode_draws(arrays["_seed_keys"], arrays["_episodes"], *draw[3:])
+            require(np.array_equal(start, starts) and np.array_equal(combo, vcodes << n_road),
+                    "_state", "holds start cells or vehicles other than the episode keys draw")
 
     def _state_arrays(self) -> dict[str, np.ndarray]:
         """The arrays that change as the envs step (for :class:`ArrayStateMixin`)."""

@@ -179,6 +179,9 @@ def state_from_saved(rules: np.ndarray, stamp: np.ndarray,
     tables = {}
     for array, dtype in _RECORDS.items():
         fields = {f: arrays[n] for n, (a, f) in SAVED_NAMES.items() if a == array}
+        lengths = {n: len(arrays[n]) for n, (a, _) in SAVED_NAMES.items() if a == array}
+        if len(set(lengths.values())) != 1:
+            raise ValueError(f"arrays {sorted(lengths)} must have one length, got {lengths}")
         table = np.zeros(len(next(iter(fields.values()))), dtype=dtype)
         for f, values in fields.items():
             table[f] = values
@@ -187,3 +190,130 @@ def state_from_saved(rules: np.ndarray, stamp: np.ndarray,
     arena = (np.array(arrays[n], copy=True) for n in ("_sum_t", "_min_t", "_pos_slot"))
     return ClusteredState(rules, counters, tables["clusters"], tables["slots"], stamp,
                           np.array(arrays["_free"], copy=True), *arena)
+
+
+def check_state(state: ClusteredState, arena_top: int, max_priority: float) -> None:
+    """Raise ``ValueError`` naming the saved array of ``state`` that breaks an invariant of
+    the engine. The kernels index with these arrays unchecked, so a state that passes cannot
+    make them read or write out of bounds; together the checks are the structural invariants
+    the kernels keep (regions, rings, slot bookkeeping, trees, free bitset, counters)."""
+    rules, ctr = state.rules[0], state.counters[0]
+    n = int(rules["capacity"])
+    table = state.clusters
+    k_count = table.shape[0]
+    off, cap, head, size, times = (table[f].astype(np.int64) for f in (
+        "offset", "positions", "head", "size", "times_sampled"))
+    positions = state.position_slot.shape[0]
+    _require(state.sum_tree.shape == (2 * positions,) == state.min_tree.shape, "_sum_t",
+             f"and _min_t must have 2 × {positions} entries (twice _pos_slot's)")
+    _require(0 <= arena_top <= positions, "arena_top",
+             f"{arena_top} must lie in [0, {positions}]")
+    _require((cap >= 0).all() and (off >= 0).all() and (off + cap <= arena_top).all(), "_off",
+             f"and _cap: cluster regions must lie in [0, arena_top = {arena_top})")
+    owned = np.flatnonzero(cap > 0)
+    order = owned[np.argsort(off[owned], kind="stable")]
+    _require((off[order][:-1] + cap[order][:-1] <= off[order][1:]).all(), "_off",
+             "cluster regions overlap")
+    _require(((size >= 0) & (size <= cap)).all(), "_size", "must lie in [0, _cap]")
+    _require(np.where(cap > 0, (head >= 0) & (head < np.maximum(cap, 1)), head == 0).all(),
+             "_head", "must lie in [0, _cap)")
+    _require((times >= 0).all(), "_times", "must be non-negative")
+    if rules["drop"] == DROP_LOWEST:
+        _require((head == 0).all(), "_head", "must be 0 when the lowest priority is dropped")
+    if not rules["bounded"]:
+        _require(k_count == 1 and off[0] == 0 and cap[0] == n, "_cap",
+                 f"PER keeps one cluster owning all {n} positions")
+    _require(((state.position_slot >= 0) & (state.position_slot < n)).all(), "_pos_slot",
+             f"must hold slots in [0, {n})")
+
+    # slots, stamps and rings: every stored slot sits at a ring position of its cluster,
+    # and that position points back at it (so rings and slots are in bijection)
+    sc, sp = state.slots["cluster"].astype(np.int64), state.slots["position"].astype(np.int64)
+    _require(((sc >= -1) & (sc < k_count)).all(), "_slot_cluster",
+             f"must hold cluster ids in [-1, {k_count})")
+    live = sc >= 0
+    stamp = state.stamp
+    _require((stamp >= -1).all() and ((stamp >= 0) == live).all(), "_stamp",
+             "must be -1 exactly at free slots (_slot_cluster -1)")
+    slot = np.flatnonzero(live)
+    c, p = sc[slot], sp[slot]
+    _require(((p >= 0) & (p < cap[c])).all(), "_slot_pos",
+             "must hold positions inside the slot's cluster region")
+    ring = (p - head[c]) % np.maximum(cap[c], 1)
+    _require((ring < size[c]).all(), "_slot_pos", "points outside its cluster's ring")
+    _require((np.bincount(c, minlength=k_count) == size).all(), "_size",
+             "does not match the stored slots of each cluster")
+    _require((state.position_slot[off[c] + p] == slot).all(), "_pos_slot",
+             "does not point back at the slots stored there")
+    stamps = stamp[slot]
+    next_stamp = int(ctr["next_stamp"])
+    _require(np.unique(stamps).size == stamps.size, "_stamp", "holds repeated stamps")
+    _require(not stamps.size or int(stamps.max()) < next_stamp, "_ctr",
+             f"next_stamp {next_stamp} is not above every stored stamp")
+    _require(0 <= next_stamp <= max_stamp(n), "_ctr",
+             f"next_stamp {next_stamp} must lie in [0, {max_stamp(n)}]")
+    if rules["drop"] == DROP_OLDEST and slot.size:
+        by_ring = np.lexsort((ring, c))
+        same = c[by_ring][1:] == c[by_ring][:-1]
+        _require((np.diff(stamps[by_ring])[same] > 0).all(), "_stamp",
+                 "rings are not in insertion order")
+
+    # trees: live leaves hold a priority in (0, max] (both trees), the others 0 and +inf;
+    # every inner node is the sum (min) of its children, exactly as the kernels write them
+    cluster = np.repeat(np.arange(k_count), cap)
+    start = np.repeat(np.cumsum(cap) - cap, cap)
+    k = np.arange(cluster.size) - start
+    leaf = 2 * off[cluster] + cap[cluster] + k
+    in_ring = (k - head[cluster]) % np.maximum(cap[cluster], 1) < size[cluster]
+    st, mt = state.sum_tree, state.min_tree
+    _require(bool(np.isfinite(st).all() and (st >= 0).all()), "_sum_t",
+             "must hold finite non-negative sums")
+    _require(bool((mt >= 0).all()), "_min_t", "must hold non-negative minima or +inf")
+    values = st[leaf[in_ring]]
+    _require(((values > 0) & (values <= max_priority)).all()
+             and (mt[leaf[in_ring]] == values).all(), "_sum_t",
+             f"stored transitions need priorities in (0, {max_priority:g}] in both trees")
+    _require((st[leaf[~in_ring]] == 0).all() and (mt[leaf[~in_ring]] == np.inf).all(),
+             "_min_t", "empty positions must hold 0 (sum tree) and +inf (min tree)")
+    inner = np.repeat(np.arange(k_count), np.maximum(cap - 1, 0))
+    j = 1 + np.arange(inner.size) - np.repeat(np.cumsum(np.maximum(cap - 1, 0))
+                                              - np.maximum(cap - 1, 0), np.maximum(cap - 1, 0))
+    base = 2 * off[inner]
+    _require((st[base + j] == st[base + 2 * j] + st[base + 2 * j + 1]).all(), "_sum_t",
+             "an inner node is not the sum of its children")
+    _require((mt[base + j] == np.minimum(mt[base + 2 * j], mt[base + 2 * j + 1])).all(),
+             "_min_t", "an inner node is not the min of its children")
+
+    # the free bitset and the counters
+    words = (n + 63) // 64
+    n_sum = (words + 63) // 64
+    free = state.free_bits
+    _require(int(ctr["free_words"]) == words and free.shape == (n_sum + words,), "_free",
+             f"must be {n_sum} summary words and {words} slot words")
+    bits = np.unpackbits(free[n_sum:].view(np.uint8), bitorder="little").astype(bool)
+    _require((bits[:n] == ~live).all() and not bits[n:].any(), "_free",
+             "does not mark exactly the free slots")
+    summary = np.unpackbits(free[:n_sum].view(np.uint8), bitorder="little").astype(bool)
+    _require((summary[:words] == (free[n_sum:] != 0)).all() and not summary[words:].any(),
+             "_free", "summary words do not match the slot words")
+    stored = int(slot.size)
+    _require(int(ctr["stored"]) == stored and int(ctr["free_count"]) == n - stored, "_ctr",
+             f"stored and free_count must be {stored} and {n - stored}")
+    _require(int(ctr["nonempty"]) == int((size > 0).sum()), "_ctr",
+             "nonempty does not count the non-empty clusters")
+    _require(0 <= int(ctr["free_cursor"]) < words * 64, "_ctr",
+             f"free_cursor must lie in [0, {words * 64})")
+    s_min, s_max = int(ctr["reference_s_min"]), int(ctr["reference_s_max"])
+    _require(1 <= s_min <= s_max <= n, "_ctr",
+             f"reference bounds ({s_min}, {s_max}) must satisfy 1 <= S_min <= S_max <= {n}")
+
+
+def max_stamp(capacity: int) -> int:
+    """The largest insertion number a loaded state may hold: indices (stamp · capacity +
+    slot) then stay far inside int64."""
+    return 2**62 // capacity
+
+
+def _require(condition: bool | np.bool_, array: str, problem: str) -> None:
+    if not condition:
+        raise ValueError(f"{array} {problem}")

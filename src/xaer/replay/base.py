@@ -4,6 +4,7 @@ input validation that rejects a bad batch before anything changes, and the batch
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,12 @@ def _space_layout(space: gym.Space, what: str) -> tuple[tuple[int, ...], np.dtyp
         f"{type(space).__name__}; flatten Dict/Tuple spaces first "
         "(gymnasium.wrappers.FlattenObservation)"
     )
+
+
+class BufferStateError(ValueError):
+    """A saved buffer state (``load_state_dict``, ``load``) that does not fit this buffer or
+    breaks its invariants; the message names the array or value and what is wrong. The
+    buffer keeps the state it had."""
 
 
 def check_positive_int(value: Any, name: str) -> int:
@@ -204,30 +211,81 @@ class BaseBuffer:
             "rng": json.loads(json.dumps(self.rng.bit_generator.state)),
         }
 
+    # Saved arrays whose length the state decides (the rest have the shapes this buffer's
+    # configuration gives them).
+    _RESIZABLE: frozenset[str] = frozenset()
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore a state from ``state_dict`` into this buffer (same configuration)."""
+        """Restore a state from ``state_dict`` into this buffer (same configuration).
+
+        Every array is checked (dtype, shape, index ranges, counts, finiteness) before the
+        compiled kernels see it: a state that does not fit raises :class:`BufferStateError`
+        and leaves the buffer as it was."""
         try:
             config, arrays, scalars, rng = (state[k] for k in ("config", "arrays", "scalars",
                                                                 "rng"))
         except (KeyError, TypeError):
-            raise ValueError("not a replay-buffer state: expected keys config, arrays, "
-                             "scalars, rng") from None
+            raise BufferStateError("not a replay-buffer state: expected keys config, arrays, "
+                                   "scalars, rng") from None
         mine = self._config()
-        if json.loads(json.dumps(config)) != json.loads(json.dumps(mine)):
-            raise ValueError(f"state was saved by a buffer configured as {config}, "
-                             f"this buffer is {mine}")
+        try:
+            same = json.loads(json.dumps(config)) == json.loads(json.dumps(mine))
+        except (TypeError, ValueError):
+            same = False
+        if not same:
+            raise BufferStateError(f"state was saved by a buffer configured as {config}, "
+                                   f"this buffer is {mine}")
         current = self._arrays()
-        if set(arrays) != set(current):
-            raise ValueError(f"state arrays {sorted(arrays)} do not match {sorted(current)}")
+        if not isinstance(arrays, dict) or set(arrays) != set(current):
+            names = sorted(arrays) if isinstance(arrays, dict) else type(arrays).__name__
+            raise BufferStateError(f"state arrays {names} do not match {sorted(current)}")
         for k, v in arrays.items():
-            if np.asarray(v).dtype != current[k].dtype:
-                raise ValueError(f"state array {k} has dtype {np.asarray(v).dtype}, "
-                                 f"expected {current[k].dtype}")
-        bit_gen = type(self.rng.bit_generator)()
-        bit_gen.state = rng
-        self._set_arrays(arrays)
-        self._set_scalars(scalars)
-        self.rng = np.random.Generator(bit_gen)
+            value = np.asarray(v)
+            if value.dtype != current[k].dtype:
+                raise BufferStateError(f"state array {k} has dtype {value.dtype}, "
+                                       f"expected {current[k].dtype}")
+            expected = current[k].shape if k not in self._RESIZABLE else None
+            if expected is not None and value.shape != expected:
+                raise BufferStateError(f"state array {k} has shape {value.shape}, expected "
+                                       f"{expected}")
+            if expected is None and value.ndim != current[k].ndim:
+                raise BufferStateError(f"state array {k} has {value.ndim} dimensions, "
+                                       f"expected {current[k].ndim}")
+        before = dict(self.__dict__)
+        try:
+            bit_gen = type(self.rng.bit_generator)()
+            bit_gen.state = rng
+            self._set_arrays(arrays)
+            self._set_scalars(scalars)
+            self.rng = np.random.Generator(bit_gen)
+            self._check_loaded()
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            self.__dict__.clear()
+            self.__dict__.update(before)
+            what = f"{type(exc).__name__}: {exc}" if isinstance(exc, KeyError | TypeError) \
+                else str(exc)
+            raise BufferStateError(f"state does not fit this buffer: {what}") from None
+
+    def _check_loaded(self) -> None:
+        """Raise ``ValueError`` naming the array of a just-loaded state that breaks an
+        invariant (subclasses add their bookkeeping's)."""
+        if not np.isfinite(self.reward).all():
+            raise ValueError(f"reward holds non-finite values (slot "
+                             f"{int(np.flatnonzero(~np.isfinite(self.reward))[0])})")
+        if (self._stamp < -1).any():
+            raise ValueError("_stamp holds values below -1")
+        live = self._stamp >= 0
+        for name in ("obs", "next_obs"):
+            values = getattr(self, name)
+            if values.dtype.kind == "f" and not np.isfinite(values[live]).all():
+                raise ValueError(f"{name} holds non-finite values in stored transitions")
+        space = self.action_space
+        action = self.action[live]
+        if isinstance(space, gym.spaces.Discrete) and action.size and (
+                (action < space.start).any() or (action >= space.start + space.n).any()):
+            raise ValueError(f"action holds values outside {space}")
+        if action.dtype.kind == "f" and not np.isfinite(action).all():
+            raise ValueError("action holds non-finite values in stored transitions")
 
     def _set_scalars(self, scalars: dict[str, Any]) -> None:
         del scalars
@@ -241,7 +299,14 @@ class BaseBuffer:
 
     def load(self, path: str | Path) -> None:
         """Restore this buffer from a file written by ``save`` (same configuration)."""
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["__meta__"]))
-            arrays = {k: data[k] for k in data.files if k != "__meta__"}
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["__meta__"]))
+                arrays = {k: data[k] for k in data.files if k != "__meta__"}
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise BufferStateError(f"{path} is not a buffer file written by save(): "
+                                   f"{type(exc).__name__}: {exc}") from None
+        if not isinstance(meta, dict):
+            raise BufferStateError(f"{path} is not a buffer file written by save(): its "
+                                   "__meta__ is not a JSON object")
         self.load_state_dict({**meta, "arrays": arrays})

@@ -491,15 +491,45 @@ class ClusteredReplay(BaseBuffer):
                                    copy=True).view(S.HOW_MEAN)
         self._state = S.state_from_saved(self._state.rules, self._stamp, arrays)
 
+    _RESIZABLE = frozenset({"_off", "_cap", "_head", "_size", "_times", "_sum_t", "_min_t",
+                            "_pos_slot"})
+
+    def _check_loaded(self) -> None:
+        super()._check_loaded()
+        if len(self._cluster_names) != self._state.clusters.shape[0]:
+            raise ValueError(f"the state has {self._state.clusters.shape[0]} clusters, its "
+                             f"labels make {len(self._cluster_names)}")
+        if not 0 < self._max_priority <= MAX_PRIORITY:
+            raise ValueError(f"max_priority {self._max_priority!r} must lie in (0, "
+                             f"{MAX_PRIORITY:g}]")
+        S.check_state(self._state, self._arena_top, MAX_PRIORITY)
+        s_max = self._bounds()[1]
+        if self._bounded and self.eviction == "bounded" and len(self) and \
+                int(self._state.clusters["size"].max()) > s_max:
+            raise ValueError(f"_size: a cluster holds more than S_max = {s_max}")
+        if not 0 <= self._how_len <= self.how_window:
+            raise ValueError(f"how_len {self._how_len} must lie in [0, {self.how_window}]")
+        if not np.isfinite(self._how_rewards).all() or not np.isfinite(
+                self._how_decay.view(np.float64)).all() or self._how_decay[0]["count"] < 0:
+            raise ValueError("_how_rewards and _how_stats must be finite, the count >= 0")
+
     def _scalars(self) -> dict[str, Any]:
         return {"beta": self._beta, "how_len": self._how_len, "max_priority": self._max_priority,
                 "arena_top": self._arena_top, "label_names": list(self._label_names)}
 
     def _set_scalars(self, scalars: dict[str, Any]) -> None:
-        self._beta = float(scalars["beta"])
+        self.beta = scalars["beta"]
         self._how_len = int(scalars["how_len"])
         self._max_priority = float(scalars["max_priority"])
         self._arena_top = int(scalars["arena_top"])
+        names = scalars["label_names"]
+        if not isinstance(names, list) or not all(isinstance(x, str) and x for x in names) \
+                or len(set(names)) != len(names) or (names and not self._why_on):
+            raise ValueError(f"label_names must be distinct label strings (none unless the "
+                             f"scheme is why or how+why), got {names!r:.80}")
+        if self.labels is not None and tuple(names[:len(self.labels)]) != self.labels:
+            raise ValueError(f"label_names {names!r:.80} do not start with the buffer's "
+                             f"labels {self.labels}")
         self._label_names, self._label_ids = [], {}
         self._cluster_names = {"none": ["all"], "how": list(HOW_NAMES)}.get(self.scheme, [])
-        self._register(list(scalars["label_names"]))
+        self._register(names)

@@ -7,6 +7,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from xaer.replay._state import max_stamp
 from xaer.replay.base import BaseBuffer, ReplayBatch
 
 
@@ -100,3 +101,23 @@ class ReplayBuffer(BaseBuffer):
         self._pos, self._size = int(scalars["pos"]), int(scalars["size"])
         self._next_stamp = int(scalars["next_stamp"])
         self._times_sampled = int(scalars["times_sampled"])
+
+    def _check_loaded(self) -> None:
+        super()._check_loaded()
+        n, live = self.capacity, self._stamp >= 0
+        if not 0 <= self._pos < n or not 0 <= self._size <= n:
+            raise ValueError(f"pos {self._pos} and size {self._size} must lie in [0, {n})")
+        if int(live.sum()) != self._size or (self._size < n and self._pos != self._size):
+            raise ValueError(f"_stamp marks {int(live.sum())} stored slots, but size is "
+                             f"{self._size} and pos {self._pos}")
+        if not live[:self._size].all():
+            raise ValueError(f"_stamp marks slots below size {self._size} as free")
+        if not 0 <= self._next_stamp <= max_stamp(n):
+            raise ValueError(f"next_stamp {self._next_stamp} must lie in [0, {max_stamp(n)}]")
+        stamps = self._stamp[live]
+        if stamps.size and (int(stamps.max()) >= self._next_stamp
+                            or np.unique(stamps).size != stamps.size):
+            raise ValueError(f"_stamp holds repeated stamps or stamps from next_stamp "
+                             f"{self._next_stamp} on")
+        if self._times_sampled < 0:
+            raise ValueError(f"times_sampled {self._times_sampled} is negative")
