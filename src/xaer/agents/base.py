@@ -224,6 +224,8 @@ class Agent(abc.ABC):
 
     def _set_counters(self, counters: Mapping[str, int]) -> None:
         self.gradient_steps = int(counters["gradient_steps"])
+        if self.gradient_steps < 0:
+            raise ValueError(f"gradient_steps {self.gradient_steps} is negative")
 
     @abc.abstractmethod
     def act(self, obs: np.ndarray, step: int, deterministic: bool = False) -> np.ndarray:
@@ -358,8 +360,12 @@ class Agent(abc.ABC):
             raise ValueError("the networks or optimisers stored differ from this agent's")
         for name, module in modules.items():
             module.load_state_dict(state["networks"][name])
+            for key, tensor in module.state_dict().items():
+                if tensor.is_floating_point() and not torch.isfinite(tensor).all():
+                    raise ValueError(f"network {name}: {key} holds non-finite values")
         for name, optimizer in optimizers.items():
             optimizer.load_state_dict(copy.deepcopy(state["optimizers"][name]))
+            _check_optimizer_state(name, optimizer)
         rng = np.random.default_rng()
         rng.bit_generator.state = state["numpy_rng"]
         torch_rng = state["torch_rng"]
@@ -372,6 +378,21 @@ class Agent(abc.ABC):
     def __repr__(self) -> str:
         options = ", ".join(f"{k}={v!r}" for k, v in self.config.items())
         return f"{type(self).__name__}(seed={self.seed}, {options})"
+
+
+def _check_optimizer_state(name: str, optimizer: torch.optim.Optimizer) -> None:
+    """Every tensor a loaded optimiser keeps per parameter (Adam's moments, its step) is
+    finite and, unless a scalar, shaped like its parameter: the learners use them in place."""
+    for group in optimizer.param_groups:
+        for param in group["params"]:
+            for key, value in optimizer.state.get(param, {}).items():
+                if not isinstance(value, torch.Tensor):
+                    continue
+                if value.dim() and value.shape != param.shape:
+                    raise ValueError(f"optimiser {name}: {key} has shape {tuple(value.shape)}, "
+                                     f"its parameter {tuple(param.shape)}")
+                if value.is_floating_point() and not torch.isfinite(value).all():
+                    raise ValueError(f"optimiser {name}: {key} holds non-finite values")
 
 
 class ContinuousAgent(Agent):

@@ -194,6 +194,9 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
     # -- checkpoints -----------------------------------------------------------------------
 
     def _check_state(self, arrays: dict[str, np.ndarray], started: bool) -> None:
+        require(self.autoreset_mode != AutoresetMode.SAME_STEP or not arrays["_pending"].any(),
+                "_pending", "marks envs waiting for a reset, which same-step autoreset never "
+                "leaves")
         if not started:
             return  # the first reset() draws every array the kernels read
         # a map is a pure function of its episode key: draw each env's again and compare

@@ -221,6 +221,9 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
                  & (combo >> n_road < 1 << n_vehicle)).all(), "_state",
                 "holds vehicle codes that are not a vehicle combination")
         require(np.isfinite(arrays["_obs"]).all(), "_obs", "holds non-finite values")
+        require(self.autoreset_mode != AutoresetMode.SAME_STEP or not arrays["_needs_reset"].any(),
+                "_needs_reset", "marks envs waiting for a reset, which same-step autoreset "
+                "never leaves")
         if started:
             draw = self._draw
             vcodes, starts = k.episode_draws(arrays["_seed_keys"], arrays["_episodes"], *draw[3:])

@@ -38,6 +38,11 @@ Learned = tuple[dict[str, Any], np.ndarray, np.ndarray]  # agent.metrics, weight
 _log = logging.getLogger("xaer.train")
 
 
+class DivergedError(ValueError):
+    """A gradient step gave non-finite TD errors: the run stops there (its checkpoint and
+    logs stay as they were at the last checkpoint and the rows since)."""
+
+
 @dataclass
 class LoopState:
     """Everything the training loop carries from one vector step to the next.
@@ -89,6 +94,54 @@ class LoopState:
         return cls(**{**state, "pending": list(state["pending"]),
                       "since_log_returns": list(state["since_log_returns"]),
                       "since_log_lengths": list(state["since_log_lengths"])})
+
+    def check(self, config: TrainConfig, envs: gym.vector.VectorEnv) -> None:
+        """Raise ``ValueError`` naming the field of a loaded state that does not fit this run
+        (its envs' shapes, counters that cannot be, non-finite numbers)."""
+        n = config.num_envs
+        for name in ("steps_done", "updates_done", "episodes_done", "next_log",
+                     "next_checkpoint"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+                raise ValueError(f"loop state {name} must be a non-negative integer, "
+                                 f"got {value!r:.40}")
+        arrays = {"ep_return": (self.ep_return, (n,), "f"),
+                  "ep_length": (self.ep_length, (n,), "i"),
+                  "ep_labels": (self.ep_labels, (n, None), "i"),
+                  "recent": (self.recent, (RECENT_EPISODES,), "f")}
+        if not isinstance(envs.observation_space, gym.spaces.Dict):
+            arrays["obs"] = (self.obs, envs.observation_space.shape, None)
+        for name, (value, shape, kind) in arrays.items():
+            ok = isinstance(value, np.ndarray) and value.ndim == len(shape) and all(
+                want is None or have == want for have, want in zip(value.shape, shape,
+                                                                    strict=False))
+            if ok and kind is not None:
+                ok = value.dtype.kind == kind
+            if not ok:
+                raise ValueError(f"loop state {name} must be an array of shape {shape}, got "
+                                 f"{getattr(value, 'dtype', type(value).__name__)} "
+                                 f"{getattr(value, 'shape', '')}")
+            if value.dtype.kind == "i" and (value < 0).any():
+                raise ValueError(f"loop state {name} holds negative counts")
+            if name != "recent" and value.dtype.kind == "f" and not np.isfinite(value).all():
+                raise ValueError(f"loop state {name} holds non-finite values")
+        if not isinstance(self.pending, list) or len(self.pending) >= max(
+                1, config.train_every // n) or not all(
+                isinstance(step, tuple) and len(step) == 6 for step in self.pending):
+            raise ValueError("loop state pending must hold fewer vector steps than a rollout "
+                             "fragment, each (obs, actions, rewards, next_obs, done, masks)")
+        shapes = (None if "obs" not in arrays else envs.observation_space.shape,
+                  envs.action_space.shape, (n,), None if "obs" not in arrays else
+                  envs.observation_space.shape, (n,))
+        for i, step in enumerate(self.pending):
+            for value, shape in zip(step, shapes, strict=False):
+                if shape is not None and np.shape(value) != shape:
+                    raise ValueError(f"loop state pending step {i} holds an array of shape "
+                                     f"{np.shape(value)} where this run's is {shape}")
+        if not all(isinstance(x, int | float) and np.isfinite(x)
+                   for x in (*self.since_log_returns, *self.since_log_lengths)):
+            raise ValueError("loop state since_log_returns and since_log_lengths must hold "
+                             "finite numbers")
 
     def start_new_episodes(self, obs: Any) -> None:
         """Forget the running episodes (they get no episodes.csv row): the envs were reset."""
@@ -164,6 +217,11 @@ def run_loop(config: TrainConfig, envs: gym.vector.VectorEnv, agent: Any, buffer
             while state.updates_done < updates_due(config, state.steps_done):
                 batch = buffer.sample(config.batch_size)
                 td_errors = agent.learn(batch, state.steps_done)
+                if not np.isfinite(td_errors).all():
+                    raise DivergedError(
+                        f"the learner diverged at step {state.steps_done:,}: gradient step "
+                        f"{state.updates_done + 1:,} gave non-finite TD errors (loss "
+                        f"{agent.metrics}); the run's last checkpoint is before it")
                 if config.replay != "uniform":
                     buffer.update_priorities(batch.indices, td_errors)
                 state.updates_done += 1
@@ -249,6 +307,7 @@ def restore_checkpoint(checkpoint: dict[str, Any], run_dir: Path, config: TrainC
         agent.load_state_dict(checkpoint["agent"])
         buffer.load_state_dict(checkpoint["buffer"])
         state = LoopState.from_state_dict(checkpoint["loop"])
+        state.check(config, envs)
         offsets = dict(checkpoint["logs"])
         if checkpoint["envs"] is None:
             _log.warning("the checkpoint of %s holds no env state (its vector env is not "
