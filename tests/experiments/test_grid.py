@@ -1,6 +1,7 @@
 """xaer grid: the plan of runs, skipping complete runs, resuming interrupted ones."""
 
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -192,6 +193,39 @@ def test_progress_lines_of_the_running_runs(tmp_path, capsys):
     line = progress.line()
     assert line.startswith("progress: 0 of 3 runs done; r 5,000/10,000 (")
     assert "steps/s" in line and "left)" in line
+    assert "(0 steps/s)" not in line
+
+
+def test_live_bars_on_a_terminal(tmp_path):
+    """On a terminal the grid draws one bar per running run under a bar of runs done, and
+    run outcomes are written above the bars."""
+    import io
+
+    from xaer.experiments.grid import Progress
+
+    run_dir = tmp_path / "GridDrive-Easy-v0__dqn__baseline__seed0"
+    run_dir.mkdir()
+    (run_dir / runs.EPISODES).write_text("step,return,length\n2000,1,5\n")
+    out = io.StringIO()
+    progress = Progress(2, 60, live=True, file=out)
+    progress.POLL = 0.01
+    progress.running[run_dir] = 10_000
+    with progress:
+        time.sleep(0.1)
+        (run_dir / runs.EPISODES).write_text("step,return,length\n2000,1,5\n6000,1,5\n")
+        time.sleep(0.2)
+        progress.report(f"{run_dir}: trained, complete")
+        progress.running.pop(run_dir)
+        progress.done = 1
+        time.sleep(0.1)
+    text = out.getvalue()
+    assert "runs done" in text and "1/2" in text
+    assert run_dir.name in text and "6.00k/10.0k" in text and "step/s" in text
+    assert f"{run_dir}: trained, complete\n" in text
+    assert Progress(2, 60, file=io.StringIO()).live is False  # not a terminal: plain lines
+
+
+def test_progress_lines_from_the_command_line(tmp_path, capsys):
     argv = ["--tasks", "CartPole-v1", "--algos", "dqn", "--variants", "baseline", "--seeds", "1",
             "--steps", "2e3", "--root", str(tmp_path / "g"), "--set", "num_envs=4",
             "--set", "buffer_size=512", "--set", "learning_starts=128", "--set", "batch_size=32",

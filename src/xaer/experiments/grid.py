@@ -135,14 +135,25 @@ def last_step(run_dir: Path) -> int:
 
 
 class Progress:
-    """Plain periodic progress lines of a grid's running runs (steps, steps/s, time left)
-    from a thread, every ``interval`` seconds, so a long grid is never silent."""
+    """What a grid's running runs are doing (steps, steps/s, time left), from a thread, so a
+    long grid is never silent. On a terminal: tqdm's nested bars, one per running run under
+    a bar of runs done. Otherwise (a log file, ``make run``
+    piped): a plain line every ``interval`` seconds. Rates are measured from when the grid
+    first saw each run's step count, so they are real from the second reading on."""
 
-    def __init__(self, total: int, interval: float) -> None:
+    POLL = 1.0  # seconds between readings of the runs' step counts
+
+    def __init__(self, total: int, interval: float, live: bool | None = None,
+                 file: Any = None) -> None:
         self.total, self.interval = total, interval
+        self.file = sys.stdout if file is None else file
+        self.live = (interval > 0 and getattr(self.file, "isatty", lambda: False)()
+                     if live is None else live)
         self.running: dict[Path, int] = {}  # run folder -> its step budget
         self.done = 0
-        self._seen: dict[Path, tuple[float, int]] = {}
+        self._first: dict[Path, tuple[float, int]] = {}  # first sighting: (time, steps)
+        self._bars: dict[Path, Any] = {}
+        self._total_bar: Any = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
 
@@ -153,24 +164,74 @@ class Progress:
 
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5)
+        for bar in [*self._bars.values(), self._total_bar]:
+            if bar is not None:
+                bar.close()
+
+    def report(self, text: str) -> None:
+        """Print a grid message (a run's outcome) without breaking the live display."""
+        if self.live:
+            from tqdm import tqdm
+
+            tqdm.write(text, file=self.file)
+        else:
+            print(text, file=self.file, flush=True)
+
+    def readings(self) -> list[tuple[Path, int, int, float]]:
+        """(run folder, steps, budget, steps/s) of every running run (rate 0 until a run
+        has been seen twice)."""
+        now, out = time.monotonic(), []
+        for run_dir, budget in list(self.running.items()):
+            steps = last_step(run_dir)
+            then, before = self._first.setdefault(run_dir, (now, steps))
+            rate = (steps - before) / (now - then) if now > then else 0.0
+            out.append((run_dir, steps, budget, rate))
+        return out
 
     def line(self) -> str:
         """One line: every running run's steps, rate and time left, and the runs done."""
-        now, parts = time.monotonic(), []
-        for run_dir, budget in list(self.running.items()):
-            steps = last_step(run_dir)
-            then, before = self._seen.get(run_dir, (now, steps))
-            self._seen[run_dir] = (now, steps)
-            rate = (steps - before) / (now - then) if now > then else 0.0
+        parts = []
+        for run_dir, steps, budget, rate in self.readings():
             left = f", {_clock((budget - steps) / rate)} left" if rate > 0 else ""
             parts.append(f"{run_dir.name} {steps:,}/{budget:,} ({rate:,.0f} steps/s{left})")
         return f"progress: {self.done} of {self.total} runs done; " + "; ".join(parts)
 
+    def draw(self) -> None:
+        """Update the live bars to the runs' current step counts."""
+        from tqdm import tqdm
+
+        if self._total_bar is None:
+            self._total_bar = tqdm(total=self.total, desc="runs done", unit="run",
+                                   position=0, file=self.file, dynamic_ncols=True)
+        self._total_bar.n = self.done
+        self._total_bar.refresh()
+        readings = self.readings()
+        for run_dir in [d for d in self._bars if d not in self.running]:
+            self._bars.pop(run_dir).close()
+        for run_dir, steps, budget, _ in readings:
+            bar = self._bars.get(run_dir)
+            if bar is None:
+                bar = self._bars[run_dir] = tqdm(
+                    total=budget, initial=steps, desc=run_dir.name, unit="step",
+                    unit_scale=True,
+                    position=len(self._bars) + 1, leave=False, file=self.file,
+                    dynamic_ncols=True)
+            bar.update(steps - bar.n)  # tqdm's own rate and time left follow
+
     def _loop(self) -> None:
-        self.line()  # first readings, for the rates
-        while not self._stop.wait(self.interval):
-            if self.running:
-                print(self.line(), flush=True)
+        next_line = time.monotonic() + self.interval
+        while not self._stop.wait(self.POLL if self.live else min(self.POLL * 10,
+                                                                  self.interval)):
+            if self.live:
+                self.draw()
+            elif time.monotonic() >= next_line:
+                next_line += self.interval
+                if self.running:
+                    print(self.line(), file=self.file, flush=True)
+            else:
+                self.readings()  # first sightings, for the rates
 
 
 def _clock(seconds: float) -> str:
@@ -205,7 +266,7 @@ def _run_grid(grid: Sequence[GridRun], workers: int, force: bool, progress: Prog
                 outcomes[cell.run_dir] = run_one(cell.config, cell.run_dir, force=force)
             except Exception as exc:  # reported, and the other runs go on
                 outcomes[cell.run_dir] = f"failed: {type(exc).__name__}: {exc}"
-            print(f"{cell.run_dir}: {outcomes[cell.run_dir]}", flush=True)
+            progress.report(f"{cell.run_dir}: {outcomes[cell.run_dir]}")
             progress.running.pop(cell.run_dir, None)
             progress.done += 1
             if "stopped at step" in outcomes[cell.run_dir]:
@@ -229,7 +290,7 @@ def _run_grid(grid: Sequence[GridRun], workers: int, force: bool, progress: Prog
         outcomes[cell.run_dir] = outcome
         progress.running.pop(cell.run_dir, None)
         progress.done += 1
-        print(f"{cell.run_dir}: {outcome}", flush=True)
+        progress.report(f"{cell.run_dir}: {outcome}")
 
     try:
         while running or (queue and not interrupted):
@@ -366,8 +427,9 @@ def build_parser(prog: str = "xaer grid") -> argparse.ArgumentParser:
                              "grid's (by default they are reported as 'differs' and left "
                              "alone; local backend)")
     parser.add_argument("--progress-every", type=float, default=60.0, metavar="SECONDS",
-                        help="print a progress line of the running runs this often (steps, "
-                             "steps/s, time left; local backend; 0: never; default 60)")
+                        help="on a terminal, live bars of the running runs (steps, steps/s, "
+                             "time left) and of the runs done; otherwise a progress line this "
+                             "often (local backend; 0: neither; default 60)")
     parser.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     return parser
 
