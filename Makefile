@@ -107,7 +107,7 @@ ABLATION := $(wildcard $(STUDY)/xi3 $(STUDY)/xi100 $(STUDY)/eviction-reference \
 	$(STUDY)/insert-computed $(STUDY)/one-env)
 HARD := $(STUDY)/hard $(wildcard $(STUDY)/hard-paper)
 SAC := $(STUDY)/sac $(wildcard $(STUDY)/sac-xi100)
-SAC_5M := $(STUDY)/sac $(wildcard $(STUDY)/sac-5m)
+SAC_5M := $(STUDY)/sac $(wildcard $(STUDY)/sac-5m $(STUDY)/sac-5m-xi100 $(STUDY)/sac-easy-5m)
 report: $(VENV)/.runtime
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac --table1
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/paper $(STATS) --label-by preset
@@ -128,7 +128,7 @@ report: $(VENV)/.runtime
 	$(VENV)/bin/xaer table $(SAC) --labels --last 0.2
 	$(VENV)/bin/xaer plot $(SAC) --mean --out docs/figures/sac-curves.png
 	$(VENV)/bin/xaer plot $(SAC) --clusters --out docs/figures/sac-clusters.png
-	$(VENV)/bin/xaer table $(SAC_5M) $(STATS) --label-by total_steps
-	$(VENV)/bin/xaer table $(SAC_5M) --labels --last 0.1 --label-by total_steps
-	$(VENV)/bin/xaer plot $(SAC_5M) --mean --label-by total_steps \
+	$(VENV)/bin/xaer table $(SAC_5M) $(STATS) --label-by total_steps,xi
+	$(VENV)/bin/xaer table $(SAC_5M) --labels --last 0.1 --label-by total_steps,xi
+	$(VENV)/bin/xaer plot $(SAC_5M) --mean --label-by total_steps,xi \
 		--out docs/figures/sac-5m-curves.png
