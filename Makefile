@@ -107,9 +107,11 @@ ABLATION := $(wildcard $(STUDY)/xi3 $(STUDY)/xi100 $(STUDY)/eviction-reference \
 	$(STUDY)/insert-computed $(STUDY)/one-env)
 HARD := $(STUDY)/hard $(wildcard $(STUDY)/hard-paper)
 SAC := $(STUDY)/sac $(wildcard $(STUDY)/sac-xi100)
+TABLE1 := $(wildcard $(STUDY)/table1-*)
 SAC_5M := $(STUDY)/sac $(wildcard $(STUDY)/sac-5m $(STUDY)/sac-5m-xi100 $(STUDY)/sac-easy-5m)
 report: $(VENV)/.runtime
-	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac --table1
+	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac $(TABLE1) --table1
+	$(if $(TABLE1),$(VENV)/bin/xaer table $(TABLE1) $(STATS))
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/paper $(STATS) --label-by preset
 	$(VENV)/bin/xaer table $(STUDY)/modern $(ABLATION) $(STATS) \
 		--label-by xi,eviction,insert_priority,num_envs
