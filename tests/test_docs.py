@@ -20,10 +20,14 @@ GUIDES = [
     "docs/sb3.md",
 ]
 BLOCK = re.compile(r"```python\n(.*?)```", re.DOTALL)
+# Guides about an optional extra: skipped where it is not installed (make test-oldest)
+NEEDS = {"docs/sb3.md": "stable_baselines3"}
 
 
 @pytest.mark.parametrize("guide", GUIDES)
 def test_guide_examples_run(guide, tmp_path, monkeypatch):
+    if guide in NEEDS:
+        pytest.importorskip(NEEDS[guide])
     blocks = BLOCK.findall((ROOT / guide).read_text())
     assert blocks, f"{guide} has no python examples"
     monkeypatch.chdir(tmp_path)

@@ -3,7 +3,11 @@ belongs to the benchmark, not to pass/fail tests)."""
 
 import json
 
+import pytest
+
 from xaer.bench.replay import format_table, main, run
+
+pytest.importorskip("cpprb")  # a dev extra: the peer the benchmark measures against
 
 
 def test_run_reports_every_buffer_against_cpprb():

@@ -12,14 +12,23 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
-from stable_baselines3 import DQN, SAC, TD3
-from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.evaluation import evaluate_policy
-from stable_baselines3.common.monitor import Monitor
 
-import xaer  # noqa: F401  (registers the xaer/ environments)
-from xaer.integrations.sb3 import XADQN, XASAC, XATD3, XAReplayBuffer, XAReplayBufferSamples
+pytest.importorskip("stable_baselines3")  # the sb3 extra
+
+from stable_baselines3 import DQN, SAC, TD3  # noqa: E402
+from stable_baselines3.common.buffers import ReplayBuffer  # noqa: E402
+from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
+from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
+from stable_baselines3.common.monitor import Monitor  # noqa: E402
+
+import xaer  # noqa: E402, F401  (registers the xaer/ environments)
+from xaer.integrations.sb3 import (  # noqa: E402
+    XADQN,
+    XASAC,
+    XATD3,
+    XAReplayBuffer,
+    XAReplayBufferSamples,
+)
 
 GRID = "xaer/GridDrive-Medium-v0"
 SMALL = {"net_arch": [32, 32]}
