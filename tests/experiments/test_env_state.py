@@ -79,3 +79,17 @@ def test_a_state_of_another_env_does_not_fit():
         load_env_state(make_envs("CartPole-v1", 3), state)
     with pytest.raises(EnvStateError, match="the state is of a"):
         load_env_state(make_envs("Pendulum-v1", 2), state)
+
+
+def test_an_exhausted_generator_is_rebuilt_and_a_live_one_refused():
+    """Gymnasium before 1.4 keeps make_vec's spent generator of env constructors as
+    SyncVectorEnv.env_fns: it holds no state. A generator that can still yield does."""
+    envs = gym.vector.SyncVectorEnv(iter([CartPoleEnv, CartPoleEnv]),
+                                    autoreset_mode=AutoresetMode.SAME_STEP)
+    envs.env_fns = (f for f in [CartPoleEnv, CartPoleEnv])
+    with pytest.raises(EnvStateError, match=r"envs\.env_fns is a builtins\.generator"):
+        env_state(envs)
+    list(envs.env_fns)  # spent, as make_vec leaves it
+    state = env_state(envs)
+    assert state["attributes"]["env_fns"] == {"rebuilt": True}
+    load_env_state(envs, state)

@@ -10,7 +10,9 @@ of the same env:
   wrappers such as ``xaer.wrappers.ExplainVector``) is read attribute by attribute: numbers,
   strings, arrays and containers of them are stored, a ``numpy.random.Generator`` as its
   ``bit_generator.state``, a nested object by the same rule; what the constructor rebuilds
-  identically (functions, classes, enums, spaces, ``EnvSpec``, NumPy dtypes) is skipped.
+  identically (functions, classes, enums, spaces, ``EnvSpec``, NumPy dtypes, and exhausted
+  generators, which hold no state: Gymnasium before 1.4 keeps the generator of env
+  constructors that ``make_vec`` hands ``SyncVectorEnv`` as its ``env_fns``) is skipped.
 
 An env holding anything else (highway-env's vehicles, a ``deque``, an object reached twice)
 cannot be stored this way: :func:`env_state` raises :class:`EnvStateError` and the training
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import enum
 import functools
+import inspect
 import types
 from typing import Any
 
@@ -63,6 +66,11 @@ def _is_plain(value: Any) -> bool:
     return False
 
 
+def _is_exhausted_generator(value: Any) -> bool:
+    return (isinstance(value, types.GeneratorType)
+            and inspect.getgeneratorstate(value) == inspect.GEN_CLOSED)
+
+
 def _type_name(value: Any) -> str:
     return f"{type(value).__module__}.{type(value).__qualname__}"
 
@@ -75,7 +83,7 @@ def _take(value: Any, path: str, seen: set[int]) -> dict[str, Any]:
         return {"value": value}
     if isinstance(value, np.random.Generator):
         return {"generator": value.bit_generator.state}
-    if isinstance(value, _REBUILT):
+    if isinstance(value, _REBUILT) or _is_exhausted_generator(value):
         return {"rebuilt": True}
     if id(value) in seen:
         raise EnvStateError(f"{path} is reached twice (shared or cyclic objects)")
