@@ -2,19 +2,21 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 PYTHON ?= python3
+# The exact versions of every venv here (pyproject.toml declares ranges): see its header
+LOCK := requirements/lock.txt
 
-.PHONY: run test test-slow lint bench report
+.PHONY: run test test-slow test-oldest lint bench report
 
-$(VENV)/.runtime: pyproject.toml
+$(VENV)/.runtime: pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e .
+	$(PY) -m pip install -q -c $(LOCK) -e .
 	touch $@
 
-$(VENV)/.dev: pyproject.toml
+$(VENV)/.dev: pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m pip install -q -c $(LOCK) -e ".[dev]"
 	touch $(VENV)/.runtime $@
 
 # The main job: what the explainer says (xaer explain), then SAC-PER against XASAC HOW+WHY on
@@ -44,6 +46,22 @@ test: $(VENV)/.dev
 
 test-slow: $(VENV)/.dev
 	$(PY) -m pytest -m slow
+
+# The fast suite on the oldest versions pyproject.toml allows (requirements/oldest.txt: each
+# lower bound exactly), in a venv of its own, built afresh when either file changes; xaer goes
+# in without its dependencies, then `pip check` holds the set against pyproject's ranges. Its
+# own numba cache keeps the kernels compiled by the two numba versions apart.
+OLDEST ?= .venv-oldest
+$(OLDEST)/.oldest: pyproject.toml requirements/oldest.txt
+	$(PYTHON) -m venv --clear $(OLDEST)
+	$(OLDEST)/bin/python -m pip install -q --upgrade pip
+	$(OLDEST)/bin/python -m pip install -q -r requirements/oldest.txt
+	$(OLDEST)/bin/python -m pip install -q --no-deps -e .
+	$(OLDEST)/bin/python -m pip check
+	touch $@
+
+test-oldest: $(OLDEST)/.oldest
+	NUMBA_CACHE_DIR=$(OLDEST)/numba-cache $(OLDEST)/bin/python -m pytest
 
 bench: $(VENV)/.dev
 	$(VENV)/bin/xaer bench culture
