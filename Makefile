@@ -42,10 +42,15 @@ run: $(VENV)/.runtime
 
 test: $(VENV)/.dev
 	$(VENV)/bin/ruff check src tests
+	$(VENV)/bin/mypy
 	$(PY) -m pytest
 
 test-slow: $(VENV)/.dev
 	$(PY) -m pytest -m slow
+
+lint: $(VENV)/.dev
+	$(VENV)/bin/ruff check src tests
+	$(VENV)/bin/mypy
 
 # The fast suite on the oldest versions pyproject.toml allows (requirements/oldest.txt: each
 # lower bound exactly), in a venv of its own, built afresh when either file changes; xaer goes

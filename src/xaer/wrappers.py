@@ -161,7 +161,8 @@ class ExplainVector(VectorWrapper):
 
     def reset(self, *, seed: int | list[int] | None = None,
               options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
-        obs, infos = self.env.reset(seed=seed, options=options)
+        # VectorEnv.reset is annotated seed: int | None; the vector envs take a list of seeds too
+        obs, infos = self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]
         self._obs = _copy(obs)
         self._resetting[:] = False
         return obs, infos

@@ -8,7 +8,7 @@ import contextlib
 import copy
 import math
 from collections.abc import Iterator, Mapping, Sequence
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 import torch
@@ -396,7 +396,8 @@ class ContinuousAgent(Agent):
     def _to_env_action(self, unit: np.ndarray) -> np.ndarray:
         """[-1, 1] → the action space's bounds, float32, clipped against rounding."""
         action = self._low + (unit.astype(np.float32) + 1.0) * self._half_range
-        return np.clip(action, self.action_space.low, self.action_space.high).astype(np.float32)
+        box = cast(spaces.Box, self.action_space)  # checked by _check_action_space
+        return np.clip(action, box.low, box.high).astype(np.float32)
 
     def _unit_action_tensor(self, action: Any, size: int) -> torch.Tensor:
         """A batch of environment actions (B, act_dim) → tensor in [-1, 1]."""

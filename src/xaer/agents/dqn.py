@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from types import MappingProxyType
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -132,7 +132,7 @@ class DQNAgent(Agent):
 
     def _build(self) -> None:
         c = self.config
-        self.n_actions = int(self.action_space.n)
+        self.n_actions = int(cast(spaces.Discrete, self.action_space).n)
         atoms = c["num_atoms"] if c["distributional"] else 1
         shape = {"dueling": c["dueling"], "num_atoms": atoms, "activation": c["activation"],
                  "head_hidden": c["head_hidden"]}
@@ -146,7 +146,7 @@ class DQNAgent(Agent):
         require(c["learner"] != "fused" or gap is None,
                 "dqn learner 'fused' does not cover this network; use learner 'autograd' "
                 f"or 'auto' ({gap})")
-        self._fused = None
+        self._fused: FusedLearner | None = None
         if c["learner"] != "autograd" and gap is None:
             self._fused = FusedLearner(self.q_net, self.target_net, double_q=c["double_q"],
                                        dtype=self._compute_dtype)
@@ -242,7 +242,8 @@ class DQNAgent(Agent):
             explore = self.np_random.random(n) < self.epsilon(step)
             random_actions = self.np_random.integers(self.n_actions, size=n)
         if explore.all():
-            return random_actions
+            # None only for an empty batch acted on deterministically (np.zeros(0).all())
+            return random_actions  # type: ignore[return-value]
         with torch.no_grad():
             greedy = self._q_values(obs_t).argmax(dim=1).cpu().numpy()
         if random_actions is None:
@@ -410,7 +411,9 @@ class DQNAgent(Agent):
         """What ``_autograd_step`` does, with the passes and the backward pass of
         ``self._fused``; the loss gradient of the taken actions' logits is written out."""
         size = obs.shape[0]
-        passes = self._fused.passes(obs, next_obs)
+        fused = self._fused
+        assert fused is not None, "_fused_step runs under the fused learner only"
+        passes = fused.passes(obs, next_obs)
         target = self._bootstrap(passes.chooser, passes.target_logits, reward, discount)
         out = passes.logits[torch.arange(size, device=obs.device), action].float()
         per_sample, td_error = self._losses(out, target)
@@ -425,5 +428,5 @@ class DQNAgent(Agent):
             q_taken = out.squeeze(-1)
             # d/dq of the Huber loss of q − target = (q − target) clipped to [−1, 1]
             grad_out = ((q_taken - target).clamp(-1.0, 1.0) * weights / size)[:, None]
-        self._fused.backward(passes, grad_out, action)
+        fused.backward(passes, grad_out, action)
         return loss, td_error, q_taken

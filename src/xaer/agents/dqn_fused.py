@@ -28,7 +28,9 @@ another one: ``learner="auto"`` then uses autograd and ``learner="fused"`` raise
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 from torch import nn
@@ -39,8 +41,8 @@ TORSO_ACTIVATIONS: dict[type[nn.Module], str] = {nn.ReLU: "relu", nn.Tanh: "tanh
 Layer = tuple[torch.Tensor, torch.Tensor]  # a Linear layer's weight and bias
 
 
-def _pairs_problem(layers: list[nn.Module], where: str, width: int,
-                   activations: tuple[type[nn.Module], ...]) -> tuple[str | None, int]:
+def _pairs_problem(layers: list[nn.Module], where: str, width: int | None,
+                   activations: tuple[type[nn.Module], ...]) -> tuple[str | None, int | None]:
     """Why ``layers`` are not ``Linear, act`` pairs of one activation in ``activations``
     reading ``width`` features (None if they are), and the width they give."""
     if len(layers) % 2:
@@ -94,7 +96,9 @@ def unsupported(net: nn.Module) -> str | None:
         if (output.in_features, output.out_features) != (stream_width, out_features):
             return (f"{name} maps {output.in_features} → {output.out_features} features, "
                     f"not {stream_width} → {out_features}")
-    if len(streams) == 2 and bool(len(net.advantage_hidden)) != bool(len(net.value_hidden)):
+    # both streams' hidden layers are Sequentials here (checked above)
+    if len(streams) == 2 and bool(len(net.advantage_hidden)) != bool(
+            len(cast(nn.Sequential, net.value_hidden))):
         return "one stream has hidden layers and the other has none"
     return None
 
@@ -139,7 +143,7 @@ def fold_head(net: QNetwork) -> tuple[torch.Tensor, torch.Tensor]:
 
 def head_gradient(
     net: QNetwork, weight_grad: torch.Tensor, bias_grad: torch.Tensor
-) -> list[tuple[nn.Parameter, torch.Tensor]]:
+) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """Each parameter that ``fold_head`` reads, with its gradient (float32), from the
     gradients of ``fold_head``'s weight and bias: the fold's chain rule (the value's
     gradient is the sum over actions, the advantage's the deviation from their mean)."""
@@ -158,8 +162,9 @@ def head_gradient(
     return pairs
 
 
-def _layers(modules: nn.Sequential, dtype: torch.dtype) -> tuple[Layer, ...]:
-    return tuple((m.weight.detach().to(dtype), m.bias.detach().to(dtype)) for m in modules[::2])
+def _layers(modules: Iterable[nn.Module], dtype: torch.dtype) -> tuple[Layer, ...]:
+    linears = cast(list[nn.Linear], list(modules)[::2])  # Linear, act pairs (unsupported)
+    return tuple((m.weight.detach().to(dtype), m.bias.detach().to(dtype)) for m in linears)
 
 
 @dataclass(frozen=True)
@@ -204,18 +209,21 @@ class FoldedWeights:
         with torch.no_grad():
             head_weight, head_bias = fold_head(net)
             activation = TORSO_ACTIVATIONS[type(net.torso[1])]
-            first, widths, streams, value = None, (), (), None
+            first: Layer | None = None
+            widths: tuple[int, ...] = ()
+            streams: tuple[tuple[Layer, ...], ...] = ()
+            value: Layer | None = None
             if _has_stream_layers(net):
                 hidden = [net.advantage_hidden]
                 if net.value is not None:
-                    hidden.append(net.value_hidden)
+                    hidden.append(cast(nn.Sequential, net.value_hidden))  # set with value
                     value = (net.value.weight.detach().to(dtype),
                              net.value.bias.detach().to(dtype))
-                firsts = [h[0] for h in hidden]
+                firsts = [cast(nn.Linear, h[0]) for h in hidden]
                 first = (torch.cat([m.weight.detach() for m in firsts]).to(dtype),
                          torch.cat([m.bias.detach() for m in firsts]).to(dtype))
                 widths = tuple(m.out_features for m in firsts)
-                streams = tuple(_layers(h[2:], dtype) for h in hidden)
+                streams = tuple(_layers(list(h)[2:], dtype) for h in hidden)
             return cls(_layers(net.torso, dtype), activation, first, widths, streams,
                        head_weight.detach().to(dtype), head_bias.detach().to(dtype), value,
                        net.n_actions, net.num_atoms)
@@ -358,14 +366,16 @@ class FusedLearner:
         the value output's ``.grad``; return the gradient of the torso's output and that of
         the folded advantage weight."""
         net = self.q_net
+        assert acts.first is not None and weights.first is not None  # stream hidden layers
         hidden = [net.advantage_hidden]
         tops = [grad_logits @ weights.head_weight]
         head_weight_grad = grad_logits.t() @ _last(acts, 0, weights)
         if weights.value is not None:
-            hidden.append(net.value_hidden)
+            hidden.append(cast(nn.Sequential, net.value_hidden))  # dueling: both are set
             value_input = _last(acts, 1, weights)
-            net.value.weight.grad = (grad_out.t() @ value_input).float()
-            net.value.bias.grad = grad_out.sum(dim=0, dtype=torch.float32)
+            value_out = cast(nn.Linear, net.value)
+            value_out.weight.grad = (grad_out.t() @ value_input).float()
+            value_out.bias.grad = grad_out.sum(dim=0, dtype=torch.float32)
             tops.append(grad_out @ weights.value[0])
         firsts = acts.first.split(weights.first_widths, dim=1)
         first_grads = []
@@ -394,4 +404,5 @@ def _last(acts: Activations, stream: int, weights: FoldedWeights) -> torch.Tenso
     """The last hidden layer's output of ``stream`` (the first layer's part if it has one)."""
     if acts.streams[stream]:
         return acts.streams[stream][-1]
+    assert acts.first is not None  # the streams have hidden layers
     return acts.first.split(weights.first_widths, dim=1)[stream]

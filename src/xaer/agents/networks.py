@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 from torch import nn
@@ -78,7 +79,8 @@ class QNetwork(nn.Module):
         advantage = advantage.view(len(obs), self.n_actions, self.num_atoms)
         if self.value is None:
             return advantage
-        value = self.value(self.value_hidden(features)).unsqueeze(1)
+        value_hidden = cast(nn.Sequential, self.value_hidden)  # set with self.value (dueling)
+        value = self.value(value_hidden(features)).unsqueeze(1)
         return value + advantage - advantage.mean(dim=1, keepdim=True)
 
 

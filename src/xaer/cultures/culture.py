@@ -205,7 +205,7 @@ class Culture:
         """Play the dialogue game given the mask of holding arguments."""
         last = 1 << self._index[self.motion]
         moves = [Move(PRO, (self.motion,))]
-        player = CON
+        player: Literal["PRO", "CON"] = CON
         while True:
             attackers = 0
             covered = True

@@ -169,7 +169,10 @@ def _parse_arguments(
             speeds[field] = None if value is None else float(value)
         if motion and (any(literals.values()) or any(v is not None for v in speeds.values())):
             fail(entry, "the motion always holds and takes no condition")
-        condition = Condition(**literals, **speeds)
+        condition = Condition(
+            road=literals["road"], not_road=literals["not_road"], vehicle=literals["vehicle"],
+            not_vehicle=literals["not_vehicle"], speed_le=speeds["speed_le"],
+            speed_gt=speeds["speed_gt"])
         arguments.append(Argument(str(key), str(spec.get("text", key)), condition, motion))
     motions = [a.key for a in arguments if a.motion]
     if len(motions) != 1:

@@ -37,15 +37,15 @@ def start_episodes(
     With ``seeds``: episode 0 of each env's seed. Without: the next episode of the current
     seed, or on the ``first`` reset episode 0 of seed keys drawn from ``np_random``.
     """
-    which = slice(None) if which is None else which
+    rows: slice | np.ndarray = slice(None) if which is None else which
     if seeds is not None:
-        seed_keys[which] = np.array([seed_key(s) for s in seeds], dtype=np.uint64)[which]
-        episodes[which] = 0
+        seed_keys[rows] = np.array([seed_key(s) for s in seeds], dtype=np.uint64)[rows]
+        episodes[rows] = 0
     elif first:
         seed_keys[:] = np_random.integers(0, 2**64, size=len(seed_keys), dtype=np.uint64)
         episodes[:] = 0
     else:
-        episodes[which] += 1
+        episodes[rows] += 1
 
 
 def next_episode(

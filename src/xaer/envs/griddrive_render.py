@@ -30,7 +30,7 @@ def speed_limit_table(culture: Culture, vehicle_code: int) -> tuple[np.ndarray, 
     return compiled.speed_limits(combos)
 
 
-def _blend(a: tuple[int, int, int], b: tuple[int, int, int], t: float) -> tuple[int, ...]:
+def _blend(a: tuple[int, ...], b: tuple[int, ...], t: float) -> tuple[int, ...]:
     return tuple(int(round((1 - t) * u + t * v)) for u, v in zip(a, b, strict=True))
 
 
@@ -46,11 +46,11 @@ class _Tables:
 
 
 def _draw_cell(
-    draw: ImageDraw.ImageDraw, font: ImageFont.ImageFont, x: int, y: int, code: int,
-    visited: bool, tables: _Tables, size: int,
+    draw: ImageDraw.ImageDraw, font: ImageFont.ImageFont | ImageFont.FreeTypeFont, x: int,
+    y: int, code: int, visited: bool, tables: _Tables, size: int,
 ) -> None:
     passable = bool(tables.passable[code])
-    colour = LEGAL if passable else IMPASSABLE
+    colour: tuple[int, ...] = LEGAL if passable else IMPASSABLE
     if visited:
         colour = _blend(colour, VISITED_TINT, 0.45)
     left, top = x * CELL, (size - 1 - y) * CELL

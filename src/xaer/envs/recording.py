@@ -12,7 +12,7 @@ import importlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -108,13 +108,13 @@ def save_episode(
     try:
         for episode in range(episodes):
             obs, _ = env.reset(seed=seed) if episode == 0 else env.reset()
-            frames.append((episode, 0, env.render()))
+            frames.append((episode, 0, cast(np.ndarray, env.render())))  # rgb_array mode
             total, steps, done = 0.0, 0, False
             while not done:
                 obs, reward, terminated, truncated, _ = env.step(act(env, obs, rng))
                 total += float(reward)
                 steps += 1
-                frames.append((episode, steps, env.render()))
+                frames.append((episode, steps, cast(np.ndarray, env.render())))
                 done = terminated or truncated or (max_steps is not None and steps >= max_steps)
             record.returns.append(total)
             record.lengths.append(steps)

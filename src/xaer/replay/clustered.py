@@ -184,15 +184,15 @@ class ClusteredReplay(BaseBuffer):
                 raise ValueError("explanation masks must be non-negative")
             n_labels = len(self.labels)
             with_how = how is not None
-            ptr, ids, code, row = K.mask_candidates(masks.astype(np.uint64, copy=False),
-                                                    n_labels, how if with_how else _NO_HOW,
-                                                    with_how)
+            ptr, mask_ids, code, row = K.mask_candidates(
+                masks.astype(np.uint64, copy=False), n_labels, how if with_how else _NO_HOW,
+                with_how)
             if code == 1:
                 raise ValueError(f"explanation mask {int(masks[row]):#x} (transition {row}) "
                                  f"has bits beyond the {n_labels} labels given to the buffer")
             if code == 2:
                 raise ValueError(f"transition {row} has an empty explanation (mask 0)")
-            return ptr, ids, [], True
+            return ptr, mask_ids, [], True
         if isinstance(explanations, str | bytes) or not isinstance(explanations, Sequence):
             raise ValueError("explanations must be a sequence of tuples of label strings")
         if len(explanations) != b:
