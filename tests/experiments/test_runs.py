@@ -116,3 +116,20 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
     torch.save({"format": runs.CHECKPOINT_FORMAT, "version": 99}, path)
     with pytest.raises(runs.CheckpointError, match="version 99"):
         runs.load_checkpoint(tmp_path)
+
+
+def test_numpy_values_load_once_another_library_imported_numpy_core():
+    """NumPy 1.26.3 and later have ``numpy._core``, a shim for NumPy 2 pickles without
+    ``multiarray`` until that is imported: once any library imports it, the loader must still
+    allow NumPy 1's own reconstructors (found installing xaer beside NumPy 1.26.4)."""
+    import contextlib
+    import io
+
+    import torch
+
+    with contextlib.suppress(ImportError):
+        import numpy._core  # noqa: F401
+    buffer = io.BytesIO()
+    torch.save({"array": np.arange(3), "scalar": np.float32(0.5)}, buffer)
+    loaded = runs._safe_load(io.BytesIO(buffer.getvalue()))
+    assert loaded["array"].tolist() == [0, 1, 2] and loaded["scalar"] == np.float32(0.5)

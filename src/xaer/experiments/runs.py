@@ -460,7 +460,10 @@ def _numpy_globals() -> list[Any]:
     """What pickles of NumPy arrays, dtypes and scalars name: their reconstructors, which
     build arrays of plain numbers from bytes (an object array's items need other globals,
     which stay refused), and ``bytes``, which pickle calls for an empty array's data."""
-    multiarray = np._core.multiarray if hasattr(np, "_core") else np.core.multiarray
+    if np.lib.NumpyVersion(np.__version__) >= "2.0.0":
+        from numpy._core import multiarray
+    else:  # NumPy 1.26, where numpy._core (once another library imports it) is only a shim
+        from numpy.core import multiarray
     dtypes = [type(np.dtype(code)) for code in "?bBhHiIlLqQefdgFDGSU"]
     return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtypes, bytes]
 
