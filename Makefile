@@ -131,10 +131,13 @@ ABLATION := $(wildcard $(STUDY)/xi3 $(STUDY)/xi100 $(STUDY)/eviction-reference \
 HARD := $(STUDY)/hard $(wildcard $(STUDY)/hard-paper)
 SAC := $(STUDY)/sac $(wildcard $(STUDY)/sac-xi100)
 TABLE1 := $(wildcard $(STUDY)/table1-*)
+TABLE1_ROWS := $(wildcard $(STUDY)/table1-dqn-easy $(STUDY)/table1-td3 $(STUDY)/table1-sac)
 SAC_5M := $(STUDY)/sac $(wildcard $(STUDY)/sac-5m $(STUDY)/sac-5m-xi100 $(STUDY)/sac-easy-5m)
 report: $(VENV)/.runtime
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac $(TABLE1) --table1
-	$(if $(TABLE1),$(VENV)/bin/xaer table $(TABLE1) $(STATS))
+	$(if $(TABLE1_ROWS),$(VENV)/bin/xaer table $(TABLE1_ROWS) $(STATS))
+	$(if $(wildcard $(STUDY)/table1-variants-*),$(VENV)/bin/xaer table \
+		$(wildcard $(STUDY)/table1-variants-*) $(STATS) --baseline-variant why)
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/paper $(STATS) --label-by preset
 	$(VENV)/bin/xaer table $(STUDY)/modern $(ABLATION) $(STATS) \
 		--label-by xi,eviction,insert_priority,num_envs
