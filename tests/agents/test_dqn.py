@@ -535,3 +535,10 @@ def test_td_errors_are_what_learn_returns_and_change_nothing(options: dict) -> N
     assert str(after["optimizers"]) == str(before["optimizers"])
     assert td.dtype == np.float64 and td.shape == (64,)
     np.testing.assert_allclose(td, agent.learn(b, step=64), rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("deterministic", [False, True])
+def test_an_empty_batch_gets_an_empty_action_array(deterministic: bool) -> None:
+    agent = small()
+    actions = agent.act(np.zeros((0, *agent.obs_shape), dtype=np.float32), 0, deterministic)
+    assert actions.shape == (0,) and actions.dtype == np.int64

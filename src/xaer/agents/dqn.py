@@ -241,9 +241,10 @@ class DQNAgent(Agent):
         else:
             explore = self.np_random.random(n) < self.epsilon(step)
             random_actions = self.np_random.integers(self.n_actions, size=n)
-        if explore.all():
-            # None only for an empty batch acted on deterministically (np.zeros(0).all())
-            return random_actions  # type: ignore[return-value]
+        if n == 0:
+            return np.zeros(0, dtype=np.int64)
+        if random_actions is not None and explore.all():
+            return random_actions
         with torch.no_grad():
             greedy = self._q_values(obs_t).argmax(dim=1).cpu().numpy()
         if random_actions is None:
