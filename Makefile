@@ -136,8 +136,9 @@ SAC_5M := $(STUDY)/sac $(wildcard $(STUDY)/sac-5m $(STUDY)/sac-5m-xi100 $(STUDY)
 report: $(VENV)/.runtime
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac $(TABLE1) --table1
 	$(if $(TABLE1_ROWS),$(VENV)/bin/xaer table $(TABLE1_ROWS) $(STATS))
-	$(if $(wildcard $(STUDY)/table1-variants-*),$(VENV)/bin/xaer table \
-		$(wildcard $(STUDY)/table1-variants-*) $(STATS) --baseline-variant why)
+	$(VENV)/bin/xaer table $(STUDY)/sac $(wildcard $(STUDY)/table1-variants-sac) $(STATS)
+	$(if $(wildcard $(STUDY)/table1-variants-td3),$(VENV)/bin/xaer table \
+		$(STUDY)/table1-variants-td3 $(STATS) --baseline-variant why)
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/paper $(STATS) --label-by preset
 	$(VENV)/bin/xaer table $(STUDY)/modern $(ABLATION) $(STATS) \
 		--label-by xi,eviction,insert_priority,num_envs
