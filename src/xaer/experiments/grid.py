@@ -137,9 +137,9 @@ def last_step(run_dir: Path) -> int:
 class Progress:
     """What a grid's running runs are doing (steps, steps/s, time left), from a thread, so a
     long grid is never silent. On a terminal: tqdm's nested bars, one per running run under
-    a bar of runs done. Otherwise (a log file, ``make run``
-    piped): a plain line every ``interval`` seconds. Rates are measured from when the grid
-    first saw each run's step count, so they are real from the second reading on."""
+    a bar of runs done. Otherwise (a log file, ``make run`` piped): a plain line every
+    ``interval`` seconds. Rates are measured from when the grid first saw each run's step
+    count, so they are real from the second reading on."""
 
     POLL = 1.0  # seconds between readings of the runs' step counts
 

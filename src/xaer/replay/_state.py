@@ -261,8 +261,7 @@ def check_state(state: ClusteredState, arena_top: int, max_priority: float) -> N
     # trees: live leaves hold a priority in (0, max] (both trees), the others 0 and +inf;
     # every inner node is the sum (min) of its children, exactly as the kernels write them
     cluster = np.repeat(np.arange(k_count), cap)
-    start = np.repeat(np.cumsum(cap) - cap, cap)
-    k = np.arange(cluster.size) - start
+    k = _ranks(cap)
     leaf = 2 * off[cluster] + cap[cluster] + k
     in_ring = (k - head[cluster]) % np.maximum(cap[cluster], 1) < size[cluster]
     st, mt = state.sum_tree, state.min_tree
@@ -275,9 +274,9 @@ def check_state(state: ClusteredState, arena_top: int, max_priority: float) -> N
              f"stored transitions need priorities in (0, {max_priority:g}] in both trees")
     _require((st[leaf[~in_ring]] == 0).all() and (mt[leaf[~in_ring]] == np.inf).all(),
              "_min_t", "empty positions must hold 0 (sum tree) and +inf (min tree)")
-    inner = np.repeat(np.arange(k_count), np.maximum(cap - 1, 0))
-    j = 1 + np.arange(inner.size) - np.repeat(np.cumsum(np.maximum(cap - 1, 0))
-                                              - np.maximum(cap - 1, 0), np.maximum(cap - 1, 0))
+    inner_count = np.maximum(cap - 1, 0)
+    inner = np.repeat(np.arange(k_count), inner_count)
+    j = 1 + _ranks(inner_count)
     base = 2 * off[inner]
     _require((st[base + j] == st[base + 2 * j] + st[base + 2 * j + 1]).all(), "_sum_t",
              "an inner node is not the sum of its children")
@@ -312,6 +311,11 @@ def max_stamp(capacity: int) -> int:
     """The largest insertion number a loaded state may hold: indices (stamp · capacity +
     slot) then stay far inside int64."""
     return 2**62 // capacity
+
+
+def _ranks(counts: np.ndarray) -> np.ndarray:
+    """0, 1, ..., counts[0] - 1, 0, 1, ..., counts[1] - 1, ...: positions within each run."""
+    return np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
 
 
 def _require(condition: bool | np.bool_, array: str, problem: str) -> None:
