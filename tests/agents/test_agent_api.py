@@ -154,7 +154,7 @@ def run_steps(agent: Agent, buffer: ReplayBuffer, env_rng: np.random.Generator, 
     [("dqn", {}), ("dqn", {"precision": "bf16"}), ("dqn", {"learner": "autograd"}),
      ("dqn", {"activation": "tanh", "head_hidden": (16,)}),
      ("dqn", {"activation": "tanh", "head_hidden": (16,), "precision": "bf16"}),
-     ("td3", {}), ("sac", {})],
+     ("td3", {}), ("sac", {}), ("td3", {"precision": "bf16"}), ("sac", {"precision": "bf16"})],
 )
 def test_state_dict_round_trip_continues_exactly(algo: str, options: dict) -> None:
     obs_space, act_space = SPACES[algo]

@@ -204,3 +204,35 @@ def test_td_errors_are_what_learn_returns_and_change_nothing(algo: str) -> None:
     np.testing.assert_allclose(td, learned, rtol=1e-6, atol=1e-7)
     np.testing.assert_array_equal(learned, twin.learn(b, step=1))  # training is unchanged
     np.testing.assert_array_equal(agent.learn(b, step=2), twin.learn(b, step=2))
+
+
+# ---- precision ----------------------------------------------------------------------------
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_precision_option_is_checked(algo: str) -> None:
+    assert small(algo).config["precision"] == "fp32"
+    with pytest.raises(ValueError, match=rf"{algo} precision must be one of fp32, bf16, "
+                                         r"got 'fp16'"):
+        small(algo, precision="fp16")
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_bf16_learns_like_fp32_with_float32_state(algo: str) -> None:
+    """bf16 autocast changes only the matrix products' rounding: the TD errors and gradients of
+    a step agree with fp32's to bf16 accuracy, the same random draws are made, and weights,
+    gradients, Adam's moments, actions and TD errors stay float32 (float64 for TD errors)."""
+    b = batch(64, seed=3)
+    fp32, bf16 = small(algo, hidden_sizes=(64, 64)), small(algo, hidden_sizes=(64, 64),
+                                                           precision="bf16")
+    td32, td16 = fp32.learn(b, step=0), bf16.learn(b, step=0)
+    assert td16.dtype == np.float64 and td16.shape == (64,) and np.isfinite(td16).all()
+    np.testing.assert_allclose(td16, td32, rtol=0.05, atol=0.02)
+    assert torch.equal(fp32.torch_generator.get_state(), bf16.torch_generator.get_state())
+    for p32, p16 in zip(fp32.critic.parameters(), bf16.critic.parameters(), strict=True):
+        assert p16.dtype == p16.grad.dtype == torch.float32
+        cosine = torch.nn.functional.cosine_similarity(p32.grad.flatten(), p16.grad.flatten(),
+                                                       dim=0)
+        assert cosine > 0.98
+    moments = [s["exp_avg"] for s in bf16.critic_optimizer.state.values()]
+    assert moments and all(m.dtype == torch.float32 for m in moments)
+    np.testing.assert_allclose(bf16.td_errors(b), bf16.learn(b, step=1), rtol=1e-6, atol=1e-7)
+    assert bf16.act(b["obs"], step=10**6).dtype == np.float32

@@ -59,10 +59,14 @@ def test_report_and_projection():
 
 
 def test_cases():
-    names = [c.name for c in cases_of(["dqn", "sac"], ["modern", "paper"], ["bf16"])]
+    names = [c.name for c in cases_of(["dqn", "sac"], ["modern", "paper"],
+                                      ["bf16", "expected"])]
     assert names == ["XADQN HOW+WHY, modern", "XADQN HOW+WHY, modern, bf16",
+                     "XADQN HOW+WHY, modern, expected-value head",
                      "XADQN HOW+WHY, paper", "XADQN HOW+WHY, paper, bf16",
-                     "XASAC HOW+WHY, modern", "XASAC HOW+WHY, paper"]
+                     "XADQN HOW+WHY, paper, expected-value head",
+                     "XASAC HOW+WHY, modern", "XASAC HOW+WHY, modern, bf16",
+                     "XASAC HOW+WHY, paper", "XASAC HOW+WHY, paper, bf16"]
     config = cases_of(["dqn"], ["paper"], [])[0].config(1000, 256, None, 1)
     assert config.num_envs == 1 and config.agent["activation"] == "tanh"
 

@@ -202,6 +202,15 @@ class Agent(abc.ABC):
         for name, value in config.items():
             if name.endswith("learning_rate"):
                 require(value > 0, f"{self.algo} {name} must be > 0, got {value}")
+        if "precision" in config:
+            require(config["precision"] in PRECISIONS, f"{self.algo} precision must be one of "
+                    f"{', '.join(PRECISIONS)}, got {config['precision']!r}")
+
+    def _autocast(self) -> torch.autocast:
+        """bfloat16 matrix products with float32 accumulation under ``precision="bf16"``;
+        a no-op otherwise (and for agents without the option)."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16,
+                              enabled=self.config.get("precision") == "bf16")
 
     @abc.abstractmethod
     def _build(self) -> None:

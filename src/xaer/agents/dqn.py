@@ -12,7 +12,7 @@ from gymnasium import spaces
 from torch import nn
 from torch.nn import functional as F
 
-from xaer.agents.base import PRECISIONS, Agent, hard_update, require
+from xaer.agents.base import Agent, hard_update, require
 from xaer.agents.dqn_fused import FusedLearner, unsupported
 from xaer.agents.greedy import GreedyWeights, covers
 from xaer.agents.networks import ACTIVATIONS, QNetwork
@@ -121,8 +121,6 @@ class DQNAgent(Agent):
         require(config["target_update_interval"] >= 1, "dqn target_update_interval must be >= 1")
         require(config["epsilon_decay_steps"] >= 0, "dqn epsilon_decay_steps must be >= 0")
         require(config["max_grad_norm"] >= 0, "dqn max_grad_norm must be >= 0")
-        require(config["precision"] in PRECISIONS, f"dqn precision must be one of "
-                f"{', '.join(PRECISIONS)}, got {config['precision']!r}")
         require(config["activation"] in ACTIVATIONS, f"dqn activation must be one of "
                 f"{', '.join(ACTIVATIONS)}, got {config['activation']!r}")
         require(config["learner"] in LEARNERS, f"dqn learner must be one of "
@@ -363,11 +361,6 @@ class DQNAgent(Agent):
         return F.smooth_l1_loss(td, torch.zeros_like(td), reduction="none"), td.abs()
 
     # ---- the autograd learner: any network --------------------------------------------------
-    def _autocast(self) -> torch.autocast:
-        """bfloat16 matrix products with float32 accumulation under ``precision="bf16"``."""
-        return torch.autocast(self.device.type, dtype=torch.bfloat16,
-                              enabled=self._compute_dtype == torch.bfloat16)
-
     def _target(
         self, next_obs: torch.Tensor, reward: torch.Tensor, discount: torch.Tensor
     ) -> torch.Tensor:

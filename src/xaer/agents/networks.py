@@ -120,7 +120,7 @@ class TwinCritic(nn.Module):
         x = x.unsqueeze(0).expand(self.n, *x.shape)
         for layer in self.layers[:-1]:
             x = F.relu(layer(x))
-        return self.layers[-1](x).squeeze(-1)
+        return self.layers[-1](x).squeeze(-1).float()  # float32 under bf16 autocast too
 
 
 class DeterministicActor(nn.Module):
@@ -132,7 +132,7 @@ class DeterministicActor(nn.Module):
         self.out = nn.Linear(hidden_sizes[-1], act_dim)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.out(self.torso(obs)))
+        return torch.tanh(self.out(self.torso(obs)).float())
 
 
 class GaussianActor(nn.Module):
@@ -145,10 +145,11 @@ class GaussianActor(nn.Module):
         self.log_std = nn.Linear(hidden_sizes[-1], act_dim)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Mean and log standard deviation (clamped to [LOG_STD_MIN, LOG_STD_MAX]) before tanh."""
+        """Mean and log standard deviation (clamped to [LOG_STD_MIN, LOG_STD_MAX]) before tanh,
+        float32 under bf16 autocast too (the sampling and log-probabilities stay float32)."""
         features = self.torso(obs)
-        log_std = self.log_std(features).clamp(LOG_STD_MIN, LOG_STD_MAX)
-        return self.mean(features), log_std
+        log_std = self.log_std(features).float().clamp(LOG_STD_MIN, LOG_STD_MAX)
+        return self.mean(features).float(), log_std
 
     def sample(
         self, obs: torch.Tensor, generator: torch.Generator | None = None

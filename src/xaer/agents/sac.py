@@ -26,6 +26,7 @@ SAC_DEFAULTS = MappingProxyType(
         "target_entropy": "auto",
         "random_steps": 0,
         "batch_size": 256,
+        "precision": "fp32",
     }
 )
 
@@ -40,7 +41,9 @@ class SACAgent(ContinuousAgent):
     weighted by the importance weights; the targets follow by Polyak averaging with ``tau``
     after every gradient step. Actions are uniform random for the first ``random_steps`` steps
     (0 by default), then sampled from the policy. The |TD error| returned is the mean over the
-    two critics.
+    two critics. ``precision="bf16"`` runs the learner's matrix products in bfloat16 with
+    float32 accumulation (``torch.autocast``); weights, gradients, Adam's state, losses, TD
+    errors and ``act`` stay float32.
     """
 
     algo = "sac"
@@ -124,7 +127,7 @@ class SACAgent(ContinuousAgent):
         generator: torch.Generator,
     ) -> torch.Tensor:
         """The critics' soft regression target (B,), with a′ ~ π(s′) drawn from ``generator``."""
-        with torch.no_grad():
+        with torch.no_grad(), self._autocast():
             next_action, next_log_prob = self.actor.sample(next_obs, generator)
             next_q = self.critic_target(next_obs, next_action).min(dim=0).values
             return reward + self.config["gamma"] * not_done * (next_q - alpha * next_log_prob)
@@ -141,7 +144,7 @@ class SACAgent(ContinuousAgent):
         torch.randn((obs.shape[0], self.act_dim), generator=generator, device=self.device)
         alpha = self.entropy.log_alpha.detach().exp()
         target = self._target(reward, next_obs, not_done, alpha, generator)
-        with torch.no_grad():
+        with torch.no_grad(), self._autocast():
             errors = self.critic(obs, action_t) - target
         return self._td_errors(errors.abs().mean(dim=0))
 
@@ -153,7 +156,8 @@ class SACAgent(ContinuousAgent):
 
         # α first, from the current policy's log-probabilities (as Stable-Baselines3 does); the
         # critic and actor losses below use the value of α from before this step.
-        new_action, log_prob = self.actor.sample(obs, self.torch_generator)
+        with self._autocast():
+            new_action, log_prob = self.actor.sample(obs, self.torch_generator)
         log_alpha = self.entropy.log_alpha
         alpha = log_alpha.detach().exp()
         alpha_loss = -(log_alpha * (log_prob.detach() + self.target_entropy)).mean()
@@ -162,7 +166,8 @@ class SACAgent(ContinuousAgent):
         self.alpha_optimizer.step()
 
         target = self._target(reward, next_obs, not_done, alpha, self.torch_generator)
-        q = self.critic(obs, action_t)  # (2, B)
+        with self._autocast():
+            q = self.critic(obs, action_t)  # (2, B)
         errors = q - target
         critic_loss = 0.5 * (weights * errors.square()).mean(dim=1).sum()
         self.critic_optimizer.zero_grad(set_to_none=True)
@@ -170,7 +175,8 @@ class SACAgent(ContinuousAgent):
         self.critic_optimizer.step()
 
         with frozen(self.critic):
-            q_new = self.critic(obs, new_action).min(dim=0).values
+            with self._autocast():
+                q_new = self.critic(obs, new_action).min(dim=0).values
             actor_loss = (alpha * log_prob - q_new).mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()

@@ -26,6 +26,7 @@ TD3_DEFAULTS = MappingProxyType(
         "target_noise_clip": 0.5,
         "random_steps": 10_000,
         "batch_size": 256,
+        "precision": "fp32",
     }
 )
 
@@ -39,6 +40,9 @@ class TD3Agent(ContinuousAgent):
     Critics regress on ``r + γ·(1 − terminated)·min(Q1', Q2')(s', π'(s') + clipped noise)``,
     weighted by the importance weights; the actor and the soft (τ) target updates run every
     ``policy_delay`` gradient steps. The |TD error| returned is the mean over the two critics.
+    ``precision="bf16"`` runs the learner's matrix products in bfloat16 with float32
+    accumulation (``torch.autocast``); weights, gradients, Adam's state, losses, TD errors and
+    ``act`` stay float32.
     """
 
     algo = "td3"
@@ -106,7 +110,7 @@ class TD3Agent(ContinuousAgent):
     ) -> torch.Tensor:
         """The critics' regression target (B,), its smoothing noise drawn from ``generator``."""
         c = self.config
-        with torch.no_grad():
+        with torch.no_grad(), self._autocast():
             noise = torch.randn(
                 (next_obs.shape[0], self.act_dim), generator=generator, device=self.device
             ).mul_(c["target_noise"]).clamp_(-c["target_noise_clip"], c["target_noise_clip"])
@@ -122,7 +126,7 @@ class TD3Agent(ContinuousAgent):
         obs, action, reward, next_obs, not_done, _ = self._common_tensors(batch)
         action_t = self._unit_action_tensor(action, obs.shape[0])
         target = self._target(reward, next_obs, not_done, self._generator_copy())
-        with torch.no_grad():
+        with torch.no_grad(), self._autocast():
             errors = self.critic(obs, action_t) - target
         return self._td_errors(errors.abs().mean(dim=0))
 
@@ -133,7 +137,8 @@ class TD3Agent(ContinuousAgent):
         action_t = self._unit_action_tensor(action, obs.shape[0])
         target = self._target(reward, next_obs, not_done, self.torch_generator)
 
-        q = self.critic(obs, action_t)  # (2, B)
+        with self._autocast():
+            q = self.critic(obs, action_t)  # (2, B)
         errors = q - target
         critic_loss = (weights * errors.square()).mean(dim=1).sum()
         self.critic_optimizer.zero_grad(set_to_none=True)
@@ -144,7 +149,7 @@ class TD3Agent(ContinuousAgent):
         self.metrics["critic_loss"] = critic_loss.item()
         self.metrics["q_mean"] = float(q.detach().mean())
         if self.gradient_steps % c["policy_delay"] == 0:
-            with frozen(self.critic):
+            with frozen(self.critic), self._autocast():
                 actor_loss = -self.critic(obs, self.actor(obs))[0].mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()

@@ -30,9 +30,9 @@ TASKS = {"dqn": "xaer/GridDrive-Medium-v0", "sac": "xaer/GraphDrive-Medium-v0",
 NAMES = {"dqn": "XADQN", "sac": "XASAC", "td3": "XATD3"}
 SB3_NAMES = {"dqn": "SB3 DQN", "sac": "SB3 SAC", "td3": "SB3 TD3"}
 PRESETS = ("modern", "paper")
-# Further DQN cases over a preset's network, by --extra name: (label, agent options).
-EXTRAS = {"bf16": ("bf16", {"precision": "bf16"}),
-          "expected": ("expected-value head", {"distributional": False})}
+# Further cases over a preset's network, by --extra name: (label, agent options, algorithms).
+EXTRAS = {"bf16": ("bf16", {"precision": "bf16"}, ("dqn", "sac", "td3")),
+          "expected": ("expected-value head", {"distributional": False}, ("dqn",))}
 
 
 @dataclass(frozen=True)
@@ -201,14 +201,14 @@ def time_sb3(algo: str, steps: int, learning_starts: int, threads: int | None,
 
 def cases_of(algos: Sequence[str], presets: Sequence[str], extras: Sequence[str]
              ) -> list[Case]:
-    """Every algorithm under every preset, and the ``extras`` DQN cases under each preset."""
+    """Every algorithm under every preset, and under each preset the ``extras`` cases that
+    apply to the algorithm."""
     cases = []
     for algo in algos:
         for preset in presets:
             cases.append(Case(algo, preset))
-            if algo == "dqn":
-                cases += [Case(algo, preset, EXTRAS[e][0], tuple(EXTRAS[e][1].items()))
-                          for e in extras]
+            cases += [Case(algo, preset, EXTRAS[e][0], tuple(EXTRAS[e][1].items()))
+                      for e in extras if algo in EXTRAS[e][2]]
     return cases
 
 
@@ -279,8 +279,8 @@ def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
     parser.add_argument("--preset", default="modern,paper",
                         help="comma-separated presets: modern, paper (default both)")
     parser.add_argument("--extra", default="",
-                        help="further DQN cases under each preset: bf16, expected "
-                             "(comma-separated; default none)")
+                        help="further cases under each preset: bf16 (every algorithm), "
+                             "expected (DQN) (comma-separated; default none)")
     parser.add_argument("--xaer-steps", type=float, default=1e5,
                         help="env steps timed per xaer case (default 1e5)")
     parser.add_argument("--sb3-steps", type=float, default=1e4,
