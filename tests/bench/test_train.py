@@ -88,6 +88,22 @@ def test_smoke(capsys):
     assert "| GraphDrive-Medium-v0 | XASAC HOW+WHY, paper | 1 |" in capsys.readouterr().out
 
 
+def test_profile(capsys):
+    """--profile: the matrix products' share of the learner's op time and the top operators,
+    shares in (0, 1], sorted, in the JSON and under the table."""
+    argv = ["--algos", "sac", "--preset", "modern", "--xaer-steps", "128",
+            "--learning-starts", "256", "--threads", "1", "--no-sb3", "--profile"]
+    assert main([*argv, "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    profile = row["profile"]
+    shares = [share for _, share in profile["top_ops"]]
+    assert 0 < profile["matmul_share"] < 1 and profile["matmul_gflops_in_step"] > 0
+    assert shares == sorted(shares, reverse=True) and 0 < sum(shares) <= 1 + 1e-9
+    assert {"aten::addmm", "aten::baddbmm"} & {name for name, _ in profile["top_ops"]}
+    assert main(argv) == 0
+    assert "XASAC HOW+WHY, modern: matrix products " in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("argv", [["--algos", "ppo"], ["--preset", "old"], ["--extra", "fp8"],
                                   ["--threads", "0"], ["--repeats", "0"]])
 def test_bad_arguments(argv):

@@ -18,7 +18,7 @@ import json
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +63,19 @@ class Case:
         ).resolved(self.algo, DEFAULTS[self.algo], warn=False)
 
 
+MATMUL_OPS = frozenset({"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm"})
+
+
+@dataclass(frozen=True)
+class LearnerProfile:
+    """Where a learner step's time goes (torch profiler, self CPU time of each operator):
+    the share in matrix products and their GFLOP/s inside the step, and the top operators."""
+
+    matmul_share: float
+    matmul_gflops_in_step: float
+    top_ops: tuple[tuple[str, float], ...]
+
+
 @dataclass(frozen=True)
 class Measurement:
     """One case's figures (the peer's have no learner or roofline figures: None)."""
@@ -80,6 +93,7 @@ class Measurement:
     matmul_gflops: float | None = None
     efficiency: float | None = None
     vs_sb3: float | None = None
+    profile: LearnerProfile | None = None
 
     @property
     def hours_per_4e7(self) -> float:
@@ -108,10 +122,27 @@ def time_loop(config: Any) -> tuple[int, float]:
     return s1 - s0, t1 - t0
 
 
-def learner_figures(config: Any, repeats: int = 30) -> tuple[float, float, float, float]:
+def profile_learner(agent: Any, batch: dict[str, Any], gflop: float, steps: int = 20,
+                    top: int = 8) -> LearnerProfile:
+    """Profile ``steps`` gradient steps of ``agent`` on ``batch`` (``gflop`` each)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(steps):
+            agent.learn(batch, 10**6)
+    times = {e.key: e.self_cpu_time_total for e in prof.key_averages()}  # microseconds
+    total = sum(times.values())
+    matmul = sum(t for key, t in times.items() if key in MATMUL_OPS)
+    ranked = sorted(times.items(), key=lambda item: -item[1])[:top]
+    return LearnerProfile(matmul / total, gflop * steps / (matmul * 1e-6),
+                          tuple((key, t / total) for key, t in ranked))
+
+
+def learner_figures(config: Any, repeats: int = 30, profile: bool = False
+                    ) -> tuple[float, float, float, float, LearnerProfile | None]:
     """Gradient steps/s of the learner alone on a fixed batch (the loop's flush of denormals
     on), GFLOP of one step, and the GFLOP/s of bare products of its shapes in the same
-    precision and threads."""
+    precision and threads; with ``profile``, where the step's time goes."""
     import gymnasium as gym
     import numpy as np
     import torch
@@ -143,22 +174,23 @@ def learner_figures(config: Any, repeats: int = 30) -> tuple[float, float, float
             agent.learn(batch, step)
         rate = repeats / (time.perf_counter() - start)
         products = step_products(agent)
+        gflop = gflop_per_step(products)
+        found = profile_learner(agent, batch, gflop) if profile else None
         bf16 = agent.config.get("precision") == "bf16"
         roof = matmul_rate(products, torch.bfloat16 if bf16 else torch.float32)
-    gflop = gflop_per_step(products)
-    return rate, gflop, rate * gflop, roof
+    return rate, gflop, rate * gflop, roof, found
 
 
 def measure_case(case: Case, steps: int, learning_starts: int, num_envs: int | None,
-                 threads: int | None) -> Measurement:
+                 threads: int | None, profile: bool = False) -> Measurement:
     """The loop's and the learner's figures of one case."""
     config = case.config(learning_starts + steps, learning_starts, num_envs, threads)
     env_steps, seconds = time_loop(config)
     rate = env_steps / seconds
-    learner_rate, gflop, learner_gflops, roof = learner_figures(config)
+    learner_rate, gflop, learner_gflops, roof, found = learner_figures(config, profile=profile)
     return Measurement(case.name, case.algo, case.preset, config.env_id, threads, rate,
                        rate * config.gradient_steps / config.train_every, learner_rate,
-                       gflop, learner_gflops, roof, learner_gflops / roof)
+                       gflop, learner_gflops, roof, learner_gflops / roof, profile=found)
 
 
 def time_sb3(algo: str, steps: int, learning_starts: int, threads: int | None,
@@ -214,7 +246,8 @@ def cases_of(algos: Sequence[str], presets: Sequence[str], extras: Sequence[str]
 
 def run(algos: Sequence[str], presets: Sequence[str], xaer_steps: int, sb3_steps: int,
         learning_starts: int, num_envs: int | None, threads: int | None, repeats: int = 1,
-        extras: Sequence[str] = (), sb3: bool = True) -> list[Measurement]:
+        extras: Sequence[str] = (), sb3: bool = True, profile: bool = False
+        ) -> list[Measurement]:
     """Measure every case and its Stable-Baselines3 peer in this process, ``repeats`` times
     in turn (so a burst of load from other processes hits all alike); each keeps its fastest
     repeat, and its ratio to its peer's fastest."""
@@ -222,7 +255,7 @@ def run(algos: Sequence[str], presets: Sequence[str], xaer_steps: int, sb3_steps
     seen: dict[str, list[Measurement]] = {}
     for _ in range(repeats):
         for case in cases:
-            m = measure_case(case, xaer_steps, learning_starts, num_envs, threads)
+            m = measure_case(case, xaer_steps, learning_starts, num_envs, threads, profile)
             seen.setdefault(m.name, []).append(m)
         if sb3:
             for algo in algos:
@@ -233,7 +266,7 @@ def run(algos: Sequence[str], presets: Sequence[str], xaer_steps: int, sb3_steps
     for m in best.values():
         peer = best.get(SB3_NAMES[m.algo])
         ratio = None if peer is None else m.env_steps_per_s / peer.env_steps_per_s
-        out.append(Measurement(**{**asdict(m), "vs_sb3": ratio}))
+        out.append(replace(m, vs_sb3=ratio))
     return out
 
 
@@ -254,6 +287,13 @@ def report(measurements: Sequence[Measurement]) -> str:
             f"{number(m.learner_gflops, 1)} | {number(m.matmul_gflops, 1)} | "
             f"{number(None if m.efficiency is None else 100 * m.efficiency, 0, '%')} | "
             f"{number(m.vs_sb3, 2, '×')} | {_duration(m.hours_per_4e7)} |")
+    for m in measurements:
+        if m.profile is not None:
+            ops = ", ".join(f"{name.removeprefix('aten::')} {100 * share:.0f}%"
+                            for name, share in m.profile.top_ops)
+            lines.append(f"\n{m.name}: matrix products {100 * m.profile.matmul_share:.0f}% of "
+                         f"the learner's time at {m.profile.matmul_gflops_in_step:.1f} GFLOP/s; "
+                         f"top operators: {ops}")
     return "\n".join(lines)
 
 
@@ -296,6 +336,9 @@ def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
                              "(default: torch's)")
     parser.add_argument("--repeats", type=int, default=1,
                         help="measure every case this many times in turn, keep the fastest")
+    parser.add_argument("--profile", action="store_true",
+                        help="profile 20 learner steps per case: the share of time in matrix "
+                             "products, their GFLOP/s inside the step, the top operators")
     parser.add_argument("--json", action="store_true",
                         help="print the measurements as JSON instead of a markdown table")
     args = parser.parse_args(argv)
@@ -308,7 +351,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
     extras = _names(args.extra, tuple(EXTRAS), "--extra", parser)
     measurements = run(algos, presets, int(args.xaer_steps), int(args.sb3_steps),
                        int(args.learning_starts), args.num_envs, args.threads, args.repeats,
-                       extras, sb3=not args.no_sb3)
+                       extras, sb3=not args.no_sb3, profile=args.profile)
     if args.json:
         print(json.dumps([m.as_dict() for m in measurements], indent=2))
     else:
