@@ -65,11 +65,6 @@ def seed_key(seed: int) -> np.uint64:
     return np.uint64(int(np.random.SeedSequence(seed).generate_state(1, np.uint64)[0]))
 
 
-def random_seed_key() -> np.uint64:
-    """A fresh key from OS entropy, for environments reset without a seed."""
-    return np.uint64(int(np.random.SeedSequence().generate_state(1, np.uint64)[0]))
-
-
 @nb.njit(cache=True)
 def draw_property_code(
     key: np.uint64, stream: int, index: int, probs: np.ndarray, unless: np.ndarray

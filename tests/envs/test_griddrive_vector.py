@@ -238,7 +238,7 @@ def test_bad_construction_and_step_before_reset() -> None:
 
 def test_hard_random_policy_statistics() -> None:
     """Under random actions Hard tickets about two thirds of steps and episodes last ~1.5
-    steps (the reference figures (docs/design.md)'s figures for the reference implementation)."""
+    steps (the reference implementation's figures in docs/design.md)."""
     n = 256
     vec = GridDriveVectorEnv(n, "hard")
     vec.reset(seed=0)

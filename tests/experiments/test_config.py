@@ -1,4 +1,4 @@
-"""TrainConfig: docs/design.md defaults, variants, YAML and command-line loading, validation."""
+"""TrainConfig: the defaults of docs/training.md, variants, YAML and command-line loading, validation."""
 
 import pytest
 

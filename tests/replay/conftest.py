@@ -1,5 +1,5 @@
 """Shared fixtures of the replay tests: spaces, random transitions, and an invariant checker
-that reads the buffers' internals (trees, rings, slot maps, free stack, bounds)."""
+that reads the buffers' internals (trees, rings, slot maps, free bitset, bounds)."""
 
 import math
 from types import SimpleNamespace
@@ -20,7 +20,7 @@ def transitions(rng, b, reward=None):
 
 
 def spec_bounds(n, c, xi):
-    """S_min, S_max of docs/design.md, written independently of the library."""
+    """S_min, S_max of docs/replay.md, written independently of the library."""
     c = max(c, 1)
     s_min = math.floor(max(1, n / (c * xi)))
     return s_min, math.ceil(min(n, s_min + (xi - 1) * c * s_min))

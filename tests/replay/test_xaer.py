@@ -1,5 +1,5 @@
 """XAER: cluster-size bounds, eviction order, cluster choice, the sampling distribution and
-importance weights of docs/design.md, HOW labels, the bit-mask fast path, persistence, bad input."""
+importance weights of docs/replay.md, HOW labels, the bit-mask fast path, persistence, bad input."""
 
 import numpy as np
 import pytest
@@ -125,7 +125,7 @@ def hand_built(h, cluster_priority, xi=3.0):
 
 
 def spec_joint(labels, prio, cluster_priority, s_min):
-    """P(c)·P(τ|c) for every stored transition, straight from docs/design.md"""
+    """P(c)·P(τ|c) for every stored transition, straight from docs/replay.md"""
     names = sorted(set(labels))
     lab = np.array(labels)
     w = {}

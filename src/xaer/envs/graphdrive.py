@@ -1,6 +1,6 @@
 """GraphDrive: drive a car with continuous steering and acceleration along a random planar
 road network, visiting new roads without leaving the road, turning back, or getting a
-ticket (docs/design.md).
+ticket (docs/graphdrive.md).
 
 The map, the vehicle and the start are pure functions of the episode key (``xaer.rng``);
 the dynamics run in compiled kernels (``xaer.envs.graphdrive_kernels``) shared with the
@@ -46,7 +46,7 @@ def observation_layout(n_road: int, n_vehicle: int) -> dict[str, slice]:
 
 
 class GraphDriveEnv(gym.Env):
-    """The GraphDrive task (docs/design.md) for one culture, dense or sparse reward.
+    """The GraphDrive task (docs/graphdrive.md) for one culture, dense or sparse reward.
 
     Args:
         culture: ``"easy"``, ``"medium"``, ``"hard"``, a culture file path, or a ``Culture``.

@@ -58,7 +58,7 @@ def episode_key(seed_key_: np.uint64, episode: int) -> np.uint64:
 
 
 class GridDriveEnv(gym.Env):
-    """The GridDrive task (docs/design.md section 4) for one culture.
+    """The GridDrive task (docs/envs.md) for one culture.
 
     Args:
         culture: ``"easy"``, ``"medium"``, ``"hard"``, a culture file path, or a ``Culture``.
@@ -156,7 +156,7 @@ class GridDriveEnv(gym.Env):
         return self._observation(), {}
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        """Move one cell; reward and ``info["explanation"]`` as docs/design.md section 4."""
+        """Move one cell; reward and ``info["explanation"]`` as docs/envs.md describes."""
         a = _check_action(action)
         if self._key is None:
             raise RuntimeError("call reset() before step()")

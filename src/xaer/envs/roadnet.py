@@ -1,4 +1,4 @@
-"""Random planar road networks for GraphDrive (docs/design.md).
+"""Random planar road networks for GraphDrive (docs/graphdrive.md).
 
 A map is a pure function of its 64-bit episode key (``xaer.rng``): 16 junctions placed
 uniformly on a 25×25 m square, at least 2.5 m apart (sequential rejection sampling); the

@@ -19,7 +19,7 @@ Example::
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch as th
@@ -276,22 +276,44 @@ class XAReplayBuffer(ReplayBuffer):
 
 
 # ---------------------------------------------------------------------- algorithms
-def _weighted_td_loss(
-    loss: Callable[..., th.Tensor],
-    current_q_values: Sequence[th.Tensor],
-    target_q_values: th.Tensor,
-    weights: th.Tensor,
-) -> tuple[th.Tensor, np.ndarray]:
-    """Σ over critics of mean(weights · per-sample loss), and each sample's |Q − target|
-    averaged over the critics (the new priorities' TD errors)."""
-    total = sum((loss(q, target_q_values, reduction="none") * weights).mean()
-                for q in current_q_values)
-    with th.no_grad():
-        td = (th.cat(tuple(current_q_values), dim=1) - target_q_values).abs().mean(dim=1)
-    return total, td.cpu().numpy()
+class _PrioritisedTraining:
+    """What the three algorithms' ``train`` share: sampling with the step's discounts, the
+    critics' loss (importance-weighted when the batch comes from an ``XAReplayBuffer``, SB3's
+    own otherwise), and the priority update after the gradient step. Each ``train`` is
+    otherwise SB3 2.9.2's, whose loops have no hook for these."""
+
+    replay_buffer: Any
+    gamma: float
+    _vec_normalize_env: Any
+
+    def _sample(self, batch_size: int) -> tuple[Any, Any]:
+        """A batch from the replay buffer and its discounts (n-step aware, as SB3 reads them)."""
+        replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+        discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+        return replay_data, discounts
+
+    @staticmethod
+    def _critic_loss(loss: Callable[..., th.Tensor], current_q_values: Sequence[th.Tensor],
+                     target_q_values: th.Tensor, replay_data: Any
+                     ) -> tuple[th.Tensor, np.ndarray | None]:
+        """Σ over critics of the mean per-sample loss, weighted by the importance weights of an
+        XAER batch, with each sample's |Q − target| averaged over the critics (the new
+        priorities; None for a batch without priorities)."""
+        if not isinstance(replay_data, XAReplayBufferSamples):
+            return cast(th.Tensor, sum(loss(q, target_q_values) for q in current_q_values)), None
+        weights = replay_data.weights
+        total = sum((loss(q, target_q_values, reduction="none") * weights).mean()
+                    for q in current_q_values)
+        with th.no_grad():
+            td = (th.cat(tuple(current_q_values), dim=1) - target_q_values).abs().mean(dim=1)
+        return cast(th.Tensor, total), td.cpu().numpy()
+
+    def _update_priorities(self, replay_data: Any, td: np.ndarray | None) -> None:
+        if td is not None:
+            self.replay_buffer.update_priorities(replay_data.indices, td)
 
 
-class XADQN(DQN):
+class XADQN(_PrioritisedTraining, DQN):
     """SB3's DQN; with an ``XAReplayBuffer`` the Huber loss is importance-weighted and
     priorities follow |Q − target| after every gradient step."""
 
@@ -302,9 +324,7 @@ class XADQN(DQN):
 
         losses = []
         for _ in range(gradient_steps):
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            discounts = (replay_data.discounts if replay_data.discounts is not None
-                         else self.gamma)
+            replay_data, discounts = self._sample(batch_size)
 
             with th.no_grad():
                 next_q_values = self.q_net_target(replay_data.next_observations)
@@ -317,20 +337,15 @@ class XADQN(DQN):
             current_q_values = th.gather(current_q_values, dim=1,
                                          index=replay_data.actions.long())
 
-            td = None
-            if isinstance(replay_data, XAReplayBufferSamples):
-                loss, td = _weighted_td_loss(F.smooth_l1_loss, (current_q_values,),
-                                             target_q_values, replay_data.weights)
-            else:
-                loss = F.smooth_l1_loss(current_q_values, target_q_values)
+            loss, td = self._critic_loss(F.smooth_l1_loss, (current_q_values,),
+                                         target_q_values, replay_data)
             losses.append(loss.item())
 
             self.policy.optimizer.zero_grad()
             loss.backward()
             th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
             self.policy.optimizer.step()
-            if td is not None:
-                self.replay_buffer.update_priorities(replay_data.indices, td)
+            self._update_priorities(replay_data, td)
 
         self._n_updates += gradient_steps
 
@@ -338,7 +353,7 @@ class XADQN(DQN):
         self.logger.record("train/loss", np.mean(losses))
 
 
-class XASAC(SAC):
+class XASAC(_PrioritisedTraining, SAC):
     """SB3's SAC; with an ``XAReplayBuffer`` the critics' losses are importance-weighted and
     priorities follow |Q − target| averaged over the critics after every gradient step."""
 
@@ -354,9 +369,7 @@ class XASAC(SAC):
         actor_losses, critic_losses = [], []
 
         for gradient_step in range(gradient_steps):
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            discounts = (replay_data.discounts if replay_data.discounts is not None
-                         else self.gamma)
+            replay_data, discounts = self._sample(batch_size)
 
             if self.use_sde:
                 self.actor.reset_noise()
@@ -393,15 +406,9 @@ class XASAC(SAC):
 
             current_q_values = self.critic(replay_data.observations, replay_data.actions)
 
-            td = None
-            if isinstance(replay_data, XAReplayBufferSamples):
-                critic_loss, td = _weighted_td_loss(F.mse_loss, current_q_values,
-                                                    target_q_values, replay_data.weights)
-                critic_loss = 0.5 * critic_loss
-            else:
-                critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values)
-                                        for current_q in current_q_values)
-            assert isinstance(critic_loss, th.Tensor)
+            critic_loss, td = self._critic_loss(F.mse_loss, current_q_values,
+                                                target_q_values, replay_data)
+            critic_loss = 0.5 * critic_loss
             critic_losses.append(critic_loss.item())
 
             self.critic.optimizer.zero_grad()
@@ -421,8 +428,7 @@ class XASAC(SAC):
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(),
                               self.tau)
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
-            if td is not None:
-                self.replay_buffer.update_priorities(replay_data.indices, td)
+            self._update_priorities(replay_data, td)
 
         self._n_updates += gradient_steps
 
@@ -434,7 +440,7 @@ class XASAC(SAC):
             self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
 
 
-class XATD3(TD3):
+class XATD3(_PrioritisedTraining, TD3):
     """SB3's TD3; with an ``XAReplayBuffer`` the critics' losses are importance-weighted and
     priorities follow |Q − target| averaged over the critics after every gradient step."""
 
@@ -446,9 +452,7 @@ class XATD3(TD3):
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            discounts = (replay_data.discounts if replay_data.discounts is not None
-                         else self.gamma)
+            replay_data, discounts = self._sample(batch_size)
 
             with th.no_grad():
                 noise = replay_data.actions.clone().data.normal_(0, self.target_policy_noise)
@@ -463,14 +467,8 @@ class XATD3(TD3):
 
             current_q_values = self.critic(replay_data.observations, replay_data.actions)
 
-            td = None
-            if isinstance(replay_data, XAReplayBufferSamples):
-                critic_loss, td = _weighted_td_loss(F.mse_loss, current_q_values,
-                                                    target_q_values, replay_data.weights)
-            else:
-                critic_loss = sum(F.mse_loss(current_q, target_q_values)
-                                  for current_q in current_q_values)
-            assert isinstance(critic_loss, th.Tensor)
+            critic_loss, td = self._critic_loss(F.mse_loss, current_q_values,
+                                                target_q_values, replay_data)
             critic_losses.append(critic_loss.item())
 
             self.critic.optimizer.zero_grad()
@@ -493,8 +491,7 @@ class XATD3(TD3):
                               self.critic_batch_norm_stats_target, 1.0)
                 polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target,
                               1.0)
-            if td is not None:
-                self.replay_buffer.update_priorities(replay_data.indices, td)
+            self._update_priorities(replay_data, td)
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if len(actor_losses) > 0:

@@ -12,8 +12,10 @@ microsecond more than passing its arrays one by one, so the engine makes one ker
 everything, but functions taking one cannot be cached, and every process would recompile
 the kernels.
 
-The arrays saved by ``state_dict`` keep the names and layouts of earlier versions
-(``_ctr``, ``_off``, ``_sum_t``, ...; see ``SAVED_NAMES``), so checkpoints stay loadable.
+The arrays saved by ``state_dict`` keep the short names the engine had before its state was
+named (``_ctr``, ``_off``, ``_sum_t``, ...; see ``SAVED_NAMES``): the checkpoints xaer still
+reads (versions 2 and 3 of ``xaer.experiments.runs``) and saved ``.npz`` buffers carry them,
+so renaming them would make those files unreadable.
 """
 
 from __future__ import annotations

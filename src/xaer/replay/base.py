@@ -62,7 +62,8 @@ def check_positive_int(value: Any, name: str) -> int:
 class BaseBuffer:
     """Preallocated transition storage of ``capacity`` slots and the common ``add`` checks.
 
-    Subclasses decide which slot each transition goes to (``_place``) and how to sample."""
+    Subclasses choose the slots of new transitions in their ``add`` and decide how to
+    sample."""
 
     _STORED = ("obs", "action", "reward", "next_obs", "terminated")
     _SAVED = ("obs", "next_obs", "action", "reward", "terminated", "_stamp")

@@ -476,8 +476,8 @@ class ClusteredReplay(BaseBuffer):
                 "labels": None if self.labels is None else list(self.labels)}
 
     def _arrays(self) -> dict[str, np.ndarray]:
-        """Storage and stamps, then the engine's arrays under their saved names (the
-        layout of earlier versions, so their checkpoints load)."""
+        """Storage and stamps, then the engine's arrays under their saved names
+        (``_state.SAVED_NAMES``: the names saved checkpoints and buffers carry)."""
         saved = S.saved_arrays(self._state)
         engine = {k: saved.pop(k) for k in ("_slot_cluster", "_slot_pos", "_free", "_ctr")}
         engine["_how_rewards"] = self._how_rewards

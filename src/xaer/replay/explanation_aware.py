@@ -9,10 +9,9 @@ from collections.abc import Sequence
 import gymnasium as gym
 
 from xaer.replay.clustered import ClusteredReplay
-from xaer.replay.prioritized import PrioritizedReplayBuffer
 
 
-class XAReplayBuffer(PrioritizedReplayBuffer):
+class XAReplayBuffer(ClusteredReplay):
     """The XAER buffer: prioritised replay over clusters of explanations.
 
     ``scheme``: ``"how"`` (clusters ``better``/``worse``: reward above / not above the mean of
@@ -68,9 +67,8 @@ class XAReplayBuffer(PrioritizedReplayBuffer):
         eviction: str = "bounded",
         how_mean: str = "window",
     ) -> None:
-        # the engine's constructor, not PER's: XAER is PER over clusters, with every option
-        ClusteredReplay.__init__(
-            self, observation_space, action_space, capacity, scheme=scheme, xi=xi,
+        super().__init__(
+            observation_space, action_space, capacity, scheme=scheme, xi=xi,
             alpha=alpha, beta=beta, eps=eps, cluster_priority=cluster_priority,
             cluster_choice=cluster_choice, how_window=how_window, drop=drop, labels=labels,
             seed=seed, eviction=eviction, how_mean=how_mean)
