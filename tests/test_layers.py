@@ -17,11 +17,11 @@ Every import counts, at the top of a module or inside a function (imported on de
 still a dependency), except the package's lazy exports: ``xaer.__getattr__`` hands out the
 names of ``xaer.LAZY_EXPORTS`` (``xaer.load_agent``) from their modules on first use
 (PEP 562), through ``importlib`` and not an import statement, so ``import xaer`` itself
-imports nothing above layer 1 (tested). Imports under ``if TYPE_CHECKING:`` count for the
-layers (a module does not name a higher layer's types either) but not for cycles: they
-never run, and they are Python's way to annotate with a type of a module that imports this
-one (as
-``cultures.compiled`` names ``cultures.culture.Culture``). Importing a module runs its
+imports nothing above layer 1 (tested). Imports under ``if TYPE_CHECKING:`` count like any
+other, for the layers and for cycles: a module that names another's types knows it, so
+two modules that name each other's types are one module in two files. (Modules use them to
+annotate with types whose modules are costly to import, as the log sinks name
+``xaer.agents.protocol.LearnMetrics`` without importing torch.) Importing a module runs its
 parent packages' ``__init__`` first; that is not counted as an import of the parent.
 """
 
@@ -132,7 +132,7 @@ def test_the_import_graph_is_found() -> None:
     # guards the parser: a few imports that must be seen, top-level, lazy and typing-only
     assert "xaer.envs.griddrive_kernels" in GRAPH["xaer.envs.griddrive"]
     assert "xaer.envs.policies" in GRAPH["xaer.envs.recording"]
-    assert GRAPH["xaer.cultures.compiled"]["xaer.cultures.culture"] is True
+    assert GRAPH["xaer.experiments.sinks"]["xaer.agents.protocol"] is True
     assert GRAPH["xaer.experiments.grid"]["xaer.experiments.ray_backend"] is False
     assert "xaer.wrappers" in GRAPH["xaer.explainers"]
 
@@ -188,12 +188,9 @@ def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
 
 
 def test_no_import_cycles() -> None:
-    runtime = {
-        module: {t for t, typing_only in targets.items()
-                 if not typing_only}
-        for module, targets in GRAPH.items()
-    }
-    assert not _cycles(runtime), _cycles(runtime)
+    """No cycle of any kind: imports at the top, inside functions, or for type checking."""
+    edges = {module: set(targets) for module, targets in GRAPH.items()}
+    assert not _cycles(edges), _cycles(edges)
 
 
 def test_the_cycle_finder_finds_cycles() -> None:

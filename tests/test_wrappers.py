@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode
 
 from xaer.envs.labels import decode_masks
 from xaer.experiments.env_state import env_state, load_env_state
-from xaer.experiments.train import explanation_labels
+from xaer.experiments.vector_envs import explanation_labels
 from xaer.replay import XAReplayBuffer
 from xaer.wrappers import Explain, ExplainVector, ExplanationError
 

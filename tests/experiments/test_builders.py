@@ -32,6 +32,16 @@ class CountingBuffer(PrioritizedReplayBuffer):
 PATH = f"{CountingBuffer.__module__}:{CountingBuffer.__qualname__}"
 
 
+class ForeignBuffer:
+    """A buffer of another library: the arguments fit, the protocol does not."""
+
+    def __init__(self, observation_space, action_space, capacity, alpha, beta, eps, seed):
+        self.capacity = capacity
+
+    def add(self, *args, **kwargs):
+        return None
+
+
 @pytest.fixture(autouse=True)
 def forget_buffers():
     BUILT.clear()
@@ -83,7 +93,11 @@ def test_own_buffer_class_on_the_command_line(tmp_path):
      ({"replay_buffer_class": PATH, "replay_buffer_kwargs": {"alpha": 1.0}},
       r"replay_buffer_kwargs sets \['alpha'\]"),
      ({"replay_buffer_class": PATH, "replay_buffer_kwargs": {"colour": 1}},
-      "does not take the arguments of replay 'per'")],
+      "does not take the arguments of replay 'per'"),
+     ({"replay_buffer_class": ForeignBuffer},
+      r"ForeignBuffer lacks \['__len__', 'cluster_stats', 'load_state_dict', "
+      r"'needs_explanations', 'sample', 'state_dict', 'update_priorities'\] of "
+      r"xaer.replay.ReplayBufferProtocol")],
 )
 def test_bad_buffer_classes_are_named(tmp_path, fields, message):
     with pytest.raises(ConfigError, match=message):

@@ -1,4 +1,5 @@
-"""TrainConfig: the defaults of docs/training.md, variants, YAML and command-line loading, validation."""
+"""TrainConfig: the defaults of docs/training.md, variants, YAML and command-line loading,
+validation."""
 
 import pytest
 

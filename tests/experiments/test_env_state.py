@@ -9,7 +9,7 @@ from gymnasium.envs.classic_control import CartPoleEnv
 from gymnasium.vector import AutoresetMode
 
 from xaer.experiments.env_state import EnvStateError, env_state, load_env_state
-from xaer.experiments.train import make_envs
+from xaer.experiments.vector_envs import make_envs
 
 
 def steps(envs, n, seed=0):

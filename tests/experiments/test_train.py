@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from xaer.experiments import runs
+from xaer.experiments.builders import TrainError
 from xaer.experiments.config import FIELD_HELP, ConfigError, TrainConfig
-from xaer.experiments.train import TrainError, denormals_flushed, resume, train
+from xaer.experiments.loop import denormals_flushed
+from xaer.experiments.train import resume, train
 from xaer.experiments.train_cli import build_parser, main
 
 SMALL = {"hidden_sizes": [32, 32]}

@@ -10,7 +10,8 @@ pytest.importorskip("highway_env")
 from xaer.envs.labels import decode_masks  # noqa: E402
 from xaer.experiments import runs  # noqa: E402
 from xaer.experiments.config import ConfigError, TrainConfig  # noqa: E402
-from xaer.experiments.train import explanation_labels, make_envs, resume, train  # noqa: E402
+from xaer.experiments.train import resume, train  # noqa: E402
+from xaer.experiments.vector_envs import explanation_labels, make_envs  # noqa: E402
 from xaer.explainers import load_explainer  # noqa: E402
 from xaer.explainers.highway import HIGHWAY_LABELS, REWARD_TERMS, explain, make_env  # noqa: E402
 from xaer.wrappers import ExplanationError  # noqa: E402

@@ -8,7 +8,8 @@ import pytest
 
 from xaer.experiments import runs
 from xaer.experiments.config import ConfigError, TrainConfig
-from xaer.experiments.train import make_envs, train
+from xaer.experiments.train import train
+from xaer.experiments.vector_envs import make_envs
 from xaer.explainers import EXPLAINERS, load_explainer
 
 SIDE = '''

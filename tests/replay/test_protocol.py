@@ -43,6 +43,13 @@ def test_every_buffer_satisfies_the_protocol(h, cls):
     assert isinstance(cls(h.OBS, h.ACT, 10, seed=0), ReplayBufferProtocol)
 
 
+def test_needs_explanations_only_where_clusters_follow_labels(h):
+    """The loop passes explanations to a buffer only when it says it needs them: XAER's WHY
+    and HOW+WHY schemes, whose clusters are the labels."""
+    needs = {scheme: buf.needs_explanations for buf, scheme in buffers(h)}
+    assert needs == {None: False, "none": False, "how": False, "why": True, "how+why": True}
+
+
 def test_saved_state_is_arrays_and_plain_values(h):
     rng = np.random.default_rng(0)
     for buf, scheme in buffers(h):

@@ -16,6 +16,7 @@ from gymnasium import spaces
 
 from xaer.agents.base import Agent, ContinuousAgent
 from xaer.agents.dqn import DQN_DEFAULTS, DQNAgent, project_distribution
+from xaer.agents.protocol import AgentProtocol, LearnMetrics
 from xaer.agents.sac import SAC_DEFAULTS, SACAgent
 from xaer.agents.td3 import TD3_DEFAULTS, TD3Agent
 
@@ -49,8 +50,10 @@ __all__ = [
     "SAC_DEFAULTS",
     "TD3_DEFAULTS",
     "Agent",
+    "AgentProtocol",
     "ContinuousAgent",
     "DQNAgent",
+    "LearnMetrics",
     "SACAgent",
     "TD3Agent",
     "make_agent",

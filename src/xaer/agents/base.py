@@ -15,6 +15,8 @@ import torch
 from gymnasium import spaces
 from torch import nn
 
+from xaer.agents.protocol import LearnMetrics
+
 BATCH_FIELDS = ("obs", "action", "reward", "next_obs", "terminated", "weights")
 PRECISIONS = ("fp32", "bf16")
 
@@ -143,6 +145,8 @@ class Agent(abc.ABC):
 
     algo: ClassVar[str]
     defaults: ClassVar[Mapping[str, Any]]
+    #: The name in ``metrics`` of the loss a gradient step minimises.
+    loss_metric: ClassVar[str] = "loss"
 
     def __init__(
         self,
@@ -188,6 +192,14 @@ class Agent(abc.ABC):
         for module in self._modules().values():
             module.to(self.device)
         self._optimizers_built()
+
+    def learn_metrics(self) -> LearnMetrics | None:
+        """The last gradient step's figures as a typed record (``metrics`` by name, the loss
+        and the mean Q picked out); None before the first step."""
+        if not self.metrics:
+            return None
+        return LearnMetrics(self.metrics[self.loss_metric], self.metrics["q_mean"],
+                            dict(self.metrics))
 
     # ---- to be provided by each algorithm -------------------------------------------------
     @abc.abstractmethod

@@ -47,6 +47,7 @@ class SACAgent(ContinuousAgent):
     """
 
     algo = "sac"
+    loss_metric = "critic_loss"
     defaults = SAC_DEFAULTS
 
     def _check_config(self, config: dict[str, Any]) -> None:

@@ -46,6 +46,7 @@ class TD3Agent(ContinuousAgent):
     """
 
     algo = "td3"
+    loss_metric = "critic_loss"
     defaults = TD3_DEFAULTS
 
     def _check_config(self, config: dict[str, Any]) -> None:

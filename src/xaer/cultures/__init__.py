@@ -2,7 +2,8 @@
 their compiled lookup-table form."""
 
 from xaer.cultures.compiled import CompiledCulture
-from xaer.cultures.culture import Argument, Condition, Culture, Move, PropertyDraw, Verdict
+from xaer.cultures.culture import Culture, PropertyDraw
+from xaer.cultures.framework import Argument, Condition, Move, Verdict
 from xaer.cultures.loader import BUILTIN, CultureError, load_culture, parse_culture
 
 __all__ = [

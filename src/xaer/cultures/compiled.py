@@ -7,18 +7,38 @@ entry per (property combination, speed interval) holds the whole answer.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:  # for annotations only: culture.py imports this module, not the reverse
-    from xaer.cultures.culture import Culture, Verdict
+from xaer.cultures.framework import Argument, Verdict
 
 MAX_TABLE_BITS = 24  # compiled tables hold 2**bits x intervals entries
 MAX_ARGUMENTS = 63  # holding sets are int64 bit masks
 MIN_LIMIT_SPEEDS = tuple(range(0, 50, 10))  # where a road's minimum legal speed is looked for
 MAX_LIMIT_SPEEDS = tuple(range(0, 130, 10))  # where its maximum legal speed is looked for
 LIMIT_SPEEDS = np.asarray(MAX_LIMIT_SPEEDS, dtype=np.int64)
+
+
+class Compilable(Protocol):
+    """What the tables are built from: a culture's properties, arguments, speed thresholds
+    and the verdict of each set of holding arguments (``xaer.cultures.Culture`` is one)."""
+
+    name: str
+    road_properties: tuple[str, ...]
+    vehicle_properties: tuple[str, ...]
+    arguments: tuple[str, ...]
+    speed_thresholds: Sequence[float]
+    compilable: bool
+
+    def argument(self, key: str) -> Argument:
+        """The argument named ``key``."""
+        ...
+
+    def verdict_from_mask(self, holds: int) -> Verdict:
+        """The verdict when exactly the arguments of the bit mask ``holds`` hold."""
+        ...
 
 
 class CompiledCulture:
@@ -30,7 +50,7 @@ class CompiledCulture:
     compact explanation as a tuple of argument keys (id 0 is the empty explanation).
     """
 
-    def __init__(self, culture: Culture) -> None:
+    def __init__(self, culture: Compilable) -> None:
         self.culture = culture
         self.n_road = len(culture.road_properties)
         self.n_vehicle = len(culture.vehicle_properties)

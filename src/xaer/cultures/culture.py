@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_left
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Literal
 
@@ -18,66 +18,8 @@ from xaer.cultures.compiled import (
     MIN_LIMIT_SPEEDS,
     CompiledCulture,
 )
+from xaer.cultures.framework import CON, PRO, Argument, Move, Verdict
 from xaer.rng import draw_property_codes
-
-PRO: Literal["PRO"] = "PRO"
-CON: Literal["CON"] = "CON"
-
-
-@dataclass(frozen=True)
-class Condition:
-    """A conjunction of literals on road properties, vehicle properties and speed."""
-
-    road: frozenset[str] = frozenset()
-    not_road: frozenset[str] = frozenset()
-    vehicle: frozenset[str] = frozenset()
-    not_vehicle: frozenset[str] = frozenset()
-    speed_le: float | None = None
-    speed_gt: float | None = None
-
-
-@dataclass(frozen=True)
-class Argument:
-    """One argument of a culture; the motion (``no_ticket``) always holds."""
-
-    key: str
-    text: str
-    condition: Condition = field(default_factory=Condition)
-    motion: bool = False
-
-
-@dataclass(frozen=True)
-class Move:
-    """One move of the dialogue game: the player and the set of arguments it plays."""
-
-    player: Literal["PRO", "CON"]
-    arguments: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class Verdict:
-    """Outcome of the dialogue game for one road move."""
-
-    ok: bool
-    explanation: tuple[str, ...]
-    dialogue: tuple[Move, ...]
-    texts: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
-
-    def summary(self) -> str:
-        """One line: the verdict and the compact explanation in words."""
-        head = "legal" if self.ok else "ticket"
-        if not self.explanation:
-            return f"{head}: nothing speaks against it" if self.ok else head
-        reasons = "; ".join(self.texts.get(k, k) for k in self.explanation)
-        return f"{head}: {reasons}"
-
-    def transcript(self) -> str:
-        """The verbose explanation: every move of the dialogue, tagged PRO or CON."""
-        lines = []
-        for move in self.dialogue:
-            said = ", ".join(self.texts.get(k, k) for k in move.arguments)
-            lines.append(f"{move.player}: {said}")
-        return "\n".join(lines)
 
 
 @dataclass(frozen=True)

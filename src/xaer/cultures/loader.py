@@ -12,7 +12,8 @@ from typing import Any, NoReturn
 
 import yaml
 
-from xaer.cultures.culture import Argument, Condition, Culture, PropertyDraw
+from xaer.cultures.culture import Culture, PropertyDraw
+from xaer.cultures.framework import Argument, Condition
 
 BUILTIN = ("easy", "medium", "hard")
 TOP_KEYS = {"name", "description", "road_properties", "vehicle_properties", "arguments", "attacks"}

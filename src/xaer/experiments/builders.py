@@ -7,11 +7,15 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
 from xaer.experiments.config import ConfigError, TrainConfig, import_class
+
+if TYPE_CHECKING:  # xaer.agents imports torch and xaer.replay numba: only once a run starts
+    from xaer.agents.protocol import AgentProtocol
+    from xaer.replay.protocol import ReplayBufferProtocol
 
 _log = logging.getLogger("xaer.train")
 
@@ -63,13 +67,16 @@ def buffer_arguments(config: TrainConfig, labels: Sequence[str]) -> tuple[type, 
 
 
 def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space: gym.Space,
-                labels: Sequence[str], run_folder: str | Path | None = None) -> Any:
+                labels: Sequence[str], run_folder: str | Path | None = None
+                ) -> ReplayBufferProtocol:
     """The replay buffer a resolved config asks for: xaer's for its ``replay``, or
     ``replay_buffer_class`` built with the same arguments plus ``replay_buffer_kwargs``.
 
     ``run_folder``: the folder whose ``config.yaml`` the config came from (a resume); its
     ``replay_buffer_class`` is then imported from installed packages only, never from that
     folder or the current directory, and named in the log."""
+    from xaer.replay.protocol import ReplayBufferProtocol
+
     cls, kwargs = buffer_arguments(config, labels)
     if config.replay_buffer_class is None:
         return cls(observation_space, action_space, **kwargs)
@@ -84,15 +91,24 @@ def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
         raise ConfigError(f"replay_buffer_kwargs sets {twice}, which the config sets already; "
                           "set them once, as config fields")
     try:
-        return custom(observation_space, action_space, **kwargs, **config.replay_buffer_kwargs)
+        buffer = custom(observation_space, action_space, **kwargs, **config.replay_buffer_kwargs)
     except TypeError as exc:
         raise ConfigError(f"replay_buffer_class {custom.__qualname__} does not take the "
                           f"arguments of replay {config.replay!r} ({cls.__name__}'s): {exc}"
                           ) from None
+    if not isinstance(buffer, ReplayBufferProtocol):
+        members = {*ReplayBufferProtocol.__annotations__, *(
+            name for name, value in vars(ReplayBufferProtocol).items()
+            if callable(value) and (not name.startswith("_") or name == "__len__"))}
+        missing = sorted(name for name in members if not hasattr(buffer, name))
+        raise ConfigError(f"replay_buffer_class {custom.__qualname__} lacks {missing} of "
+                          "xaer.replay.ReplayBufferProtocol; subclass one of xaer's buffers")
+    return buffer
 
 
 def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Sequence[str],
-                  run_folder: str | Path | None = None) -> tuple[Any, Any]:
+                  run_folder: str | Path | None = None
+                  ) -> tuple[AgentProtocol, ReplayBufferProtocol]:
     """The agent and the replay buffer of a resolved config (errors before any file);
     ``run_folder`` as for :func:`make_buffer`."""
     import torch

@@ -39,8 +39,6 @@ VARIANTS: dict[str, tuple[str, str | None]] = {
     "how+why": ("how+why", "sum"),
     "how+why-sans-simplicity": ("how+why", None),
 }
-# Replay schemes that cluster by the environment's explanation labels.
-NEEDS_EXPLANATIONS = ("why", "how+why")
 # The paper's ξ per algorithm (the cluster size proportion of the XAER buffer).
 XI_DEFAULTS = {"dqn": 1.0, "td3": 1.0, "sac": 3.0}
 

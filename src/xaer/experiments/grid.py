@@ -18,7 +18,6 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from xaer.experiments.config import (
     TrainConfig,
     parse_key_value,
 )
+from xaer.experiments.runs import GridRun
 from xaer.experiments.train import run_one, stored_differences
 
 BACKENDS = ("local", "ray")
@@ -44,14 +44,6 @@ REFERENCE_RATES = {("dqn", "modern"): 4073.0, ("dqn", "paper"): 1729.0,
                    ("td3", "modern"): 4871.0, ("td3", "paper"): 2682.0}
 # The ray backend's own options (None when not given) and their defaults.
 RAY_OPTIONS = {"address": None, "cpus_per_run": 1.0, "gpus_per_run": 0.0, "retries": 3}
-
-
-@dataclass(frozen=True)
-class GridRun:
-    """One cell of a grid: its config and its folder."""
-
-    config: TrainConfig
-    run_dir: Path
 
 
 def auto_algos(env_id: str) -> tuple[str, ...]:

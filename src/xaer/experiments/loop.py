@@ -22,19 +22,22 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 
 from xaer.experiments import runs
-from xaer.experiments.config import NEEDS_EXPLANATIONS, TrainConfig
+from xaer.experiments.config import TrainConfig
 from xaer.experiments.env_state import EnvStateError, env_state, load_env_state
-from xaer.experiments.sinks import RunLogs
+from xaer.experiments.sinks import Learned, RunLogs, Snapshot
+
+if TYPE_CHECKING:  # xaer.agents imports torch and xaer.replay numba: only once a run starts
+    from xaer.agents.protocol import AgentProtocol
+    from xaer.replay.protocol import ReplayBufferProtocol
 
 Callback = Callable[[int], "bool | None"]
 RECENT_EPISODES = 100  # the progress bar's "recent mean return" window
-Learned = tuple[dict[str, Any], np.ndarray, np.ndarray]  # agent.metrics, weights, |TD errors|
 _log = logging.getLogger("xaer.train")
 
 
@@ -81,8 +84,9 @@ class LoopState:
         """The fields as plain data, for a checkpoint."""
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         if self.learned is not None:
-            metrics, weights, td = self.learned
-            values["learned"] = (dict(metrics), np.array(weights), np.array(td))
+            learned = self.learned
+            values["learned"] = (learned.metrics.to_dict(), np.array(learned.weights),
+                                 np.array(learned.td_errors))
         return values
 
     @classmethod
@@ -91,9 +95,21 @@ class LoopState:
         names = {f.name for f in dataclasses.fields(cls)}
         if set(state) != names:
             raise KeyError(f"loop state fields {sorted(set(state) ^ names)}")
+        from xaer.agents.protocol import LearnMetrics
+
+        learned = state["learned"]
+        if learned is not None:
+            metrics, weights, td_errors = learned
+            learned = Learned(LearnMetrics.from_dict(metrics), weights, td_errors)
         return cls(**{**state, "pending": list(state["pending"]),
                       "since_log_returns": list(state["since_log_returns"]),
-                      "since_log_lengths": list(state["since_log_lengths"])})
+                      "since_log_lengths": list(state["since_log_lengths"]),
+                      "learned": learned})
+
+    def snapshot(self) -> Snapshot:
+        """What the logs report now."""
+        return Snapshot(self.steps_done, self.updates_done, self.recent,
+                        self.since_log_returns, self.since_log_lengths, self.learned)
 
     def check(self, config: TrainConfig, envs: gym.vector.VectorEnv) -> None:
         """Raise ``ValueError`` naming the field of a loaded state that does not fit this run
@@ -177,13 +193,14 @@ class LoopState:
         return returns, lengths, labels
 
 
-def run_loop(config: TrainConfig, envs: gym.vector.VectorEnv, agent: Any, buffer: Any,
+def run_loop(config: TrainConfig, envs: gym.vector.VectorEnv, agent: AgentProtocol,
+             buffer: ReplayBufferProtocol,
              state: LoopState, logs: RunLogs, checkpoints: Checkpoints,
              stop_at: int | None = None, callback: Callback | None = None) -> None:
     """Train until ``total_steps`` (or ``stop_at``, a callback's True, Ctrl-C), then save a
     checkpoint. ``state`` is a new run's (:meth:`LoopState.start`) or a checkpoint's."""
     n = config.num_envs
-    with_masks = config.replay in NEEDS_EXPLANATIONS
+    with_masks = buffer.needs_explanations
     labelled = state.ep_labels.shape[1] > 0
     stored_done_of = (lambda terminated, done: done) if config.timeouts == "terminal" else (
         lambda terminated, done: terminated)
@@ -221,14 +238,15 @@ def run_loop(config: TrainConfig, envs: gym.vector.VectorEnv, agent: Any, buffer
                     raise DivergedError(
                         f"the learner diverged at step {state.steps_done:,}: gradient step "
                         f"{state.updates_done + 1:,} gave non-finite TD errors (loss "
-                        f"{agent.metrics}); the run's last checkpoint is before it")
-                if config.replay != "uniform":
-                    buffer.update_priorities(batch.indices, td_errors)
+                        f"{agent.learn_metrics()}); the run's last checkpoint is before it")
+                buffer.update_priorities(batch.indices, td_errors)
                 state.updates_done += 1
-                state.learned = (agent.metrics, batch.weights, td_errors)
+                metrics = agent.learn_metrics()
+                assert metrics is not None  # a gradient step was just taken
+                state.learned = Learned(metrics, batch.weights, td_errors)
 
             if state.steps_done >= state.next_log:
-                logs.write_snapshot(state, buffer, agent)
+                logs.write_snapshot(state.snapshot(), buffer)
                 state.since_log_returns.clear()
                 state.since_log_lengths.clear()
                 state.next_log = next_multiple(state.next_log, config.log_interval,
@@ -274,8 +292,8 @@ class Checkpoints:
         self.run_dir, self.config, self.provenance = run_dir, config, provenance
         self._warned = False
 
-    def save(self, state: LoopState, agent: Any, buffer: Any, envs: gym.vector.VectorEnv,
-             logs: RunLogs) -> None:
+    def save(self, state: LoopState, agent: AgentProtocol, buffer: ReplayBufferProtocol,
+             envs: gym.vector.VectorEnv, logs: RunLogs) -> None:
         """Write the latest checkpoint, then status.json."""
         runs.save_checkpoint(self.run_dir, {
             "config": self.config.to_dict(), "loop": state.state_dict(), "rng": rng_state(),
@@ -299,8 +317,8 @@ class Checkpoints:
 
 
 def restore_checkpoint(checkpoint: dict[str, Any], run_dir: Path, config: TrainConfig,
-                       agent: Any, buffer: Any, envs: gym.vector.VectorEnv
-                       ) -> tuple[LoopState, dict[str, int]]:
+                       agent: AgentProtocol, buffer: ReplayBufferProtocol,
+                       envs: gym.vector.VectorEnv) -> tuple[LoopState, dict[str, int]]:
     """Load a checkpoint into a freshly built agent, buffer and vector env; the loop's state
     and the log files' lengths. Envs checkpointed without their state are reset."""
     try:
@@ -397,7 +415,8 @@ def stop_on_sigint() -> Iterator[Callable[[], bool]]:
             signal.signal(signal.SIGINT, previous)
 
 
-def make_insert_priorities(config: TrainConfig, agent: Any) -> Callable[..., np.ndarray | None]:
+def make_insert_priorities(config: TrainConfig, agent: AgentProtocol
+                           ) -> Callable[..., np.ndarray | None]:
     """The priorities new transitions enter the buffer with, per ``insert_priority``:
     ``"max"`` leaves them to the buffer (the largest so far), ``"one"`` gives 1 (RLlib's PER),
     ``"computed"`` gives ``(|δ| + eps) ** alpha`` from the agent's TD errors of the new

@@ -25,12 +25,10 @@ import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from xaer.experiments.config import ConfigError
-
-if TYPE_CHECKING:
-    from xaer.experiments.grid import GridRun
+from xaer.experiments.runs import GridRun
 
 INSTALL_HINT = 'pip install "xaer[ray]"'
 STOP_POLL_S = 0.5  # how often a running trial asks whether the grid was told to stop
@@ -139,8 +137,9 @@ def _trial(params: dict[str, Any], stop_flag: Any) -> None:
     from ray import tune
 
     from xaer.experiments import runs
+    from xaer.experiments.builders import TrainError
     from xaer.experiments.config import TrainConfig
-    from xaer.experiments.train import TrainError, run_one
+    from xaer.experiments.train import run_one
 
     run_dir = Path(params["cell"]["run_dir"])
     poll = _StopPoll(stop_flag)

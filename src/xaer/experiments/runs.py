@@ -27,6 +27,7 @@ import logging
 import os
 import pickle
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +61,15 @@ CHECKPOINT_FORMAT = "xaer-checkpoint"
 CHECKPOINT_VERSION = 3
 READABLE_VERSIONS = (2, 3)
 HEADER = b"XAER-CHECKPOINT 3 sha256="
+
+
+
+@dataclass(frozen=True)
+class GridRun:
+    """One run of a grid: its config and its folder (both grid backends take these)."""
+
+    config: TrainConfig
+    run_dir: Path
 
 
 class RunBusyError(RuntimeError):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -14,10 +15,35 @@ import numpy as np
 from xaer.experiments import runs
 from xaer.experiments.config import TrainConfig
 
-if TYPE_CHECKING:
-    from xaer.experiments.loop import LoopState
+if TYPE_CHECKING:  # xaer.agents imports torch and xaer.replay numba: not needed to log
+    from xaer.agents.protocol import LearnMetrics
+    from xaer.replay.protocol import ReplayBufferProtocol
 
 _log = logging.getLogger("xaer.train")
+
+
+@dataclass(frozen=True)
+class Learned:
+    """The last gradient step: the agent's record of it, the batch's importance weights and
+    the |TD errors| it gave."""
+
+    metrics: LearnMetrics
+    weights: np.ndarray
+    td_errors: np.ndarray
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What one row of the logs reports, as the training loop hands it over: the env and
+    gradient steps done, the last ``RECENT_EPISODES`` returns (the progress bar), the
+    episodes that ended since the last row, and the last gradient step (None before it)."""
+
+    step: int
+    gradient_steps: int
+    recent_returns: np.ndarray
+    episode_returns: Sequence[float]
+    episode_lengths: Sequence[int]
+    learned: Learned | None
 
 
 class RunLogs:
@@ -47,20 +73,21 @@ class RunLogs:
         """Rows of episodes.csv for the episodes that ended at env step ``step``."""
         self.episodes.write_text(runs.format_episode_rows(step, returns, lengths, label_counts))
 
-    def write_snapshot(self, state: LoopState, buffer: Any, agent: Any) -> None:
+    def write_snapshot(self, snapshot: Snapshot, buffer: ReplayBufferProtocol) -> None:
         """One row of metrics.csv, the clusters' rows of clusters.csv, the TensorBoard
-        scalars and the progress bar's figures, at ``state.steps_done``."""
-        step = state.steps_done
+        scalars and the progress bar's figures, at ``snapshot.step``."""
+        step = snapshot.step
         stats = cluster_stats(buffer)
         self.clusters.write_text(runs.format_cluster_rows(step, stats))
         now = time.perf_counter()
         rate = (step - self._steps_at_clock) / max(now - self._clock, 1e-9)
         self._clock, self._steps_at_clock = now, step
-        self.metrics.write_text(runs.format_metrics_row(metrics_row(state, buffer, stats, rate)))
+        self.metrics.write_text(runs.format_metrics_row(
+            metrics_row(snapshot, buffer, stats, rate)))
         if self.tensorboard is not None:
-            _log_scalars(self.tensorboard, state, stats, agent, rate)
+            _log_scalars(self.tensorboard, snapshot, stats, rate)
         if self.bar is not None:
-            self.bar.set_postfix(_postfix(state.recent, len(stats)), refresh=False)
+            self.bar.set_postfix(_postfix(snapshot.recent_returns, len(stats)), refresh=False)
 
     def advance(self, steps: int) -> None:
         """Move the progress bar on by ``steps`` env steps."""
@@ -82,7 +109,7 @@ class RunLogs:
             self.bar.close()
 
 
-def cluster_stats(buffer: Any) -> dict[str, dict[str, Any]]:
+def cluster_stats(buffer: ReplayBufferProtocol) -> dict[str, dict[str, Any]]:
     """Per-cluster figures of ``buffer.cluster_stats()`` under the clusters.csv names."""
     clusters = buffer.cluster_stats()["clusters"]
     return {
@@ -92,26 +119,26 @@ def cluster_stats(buffer: Any) -> dict[str, dict[str, Any]]:
     }
 
 
-def metrics_row(state: LoopState, buffer: Any, stats: dict[str, dict[str, Any]],
-                rate: float) -> dict[str, float | int | None]:
+def metrics_row(snapshot: Snapshot, buffer: ReplayBufferProtocol,
+                stats: dict[str, dict[str, Any]], rate: float) -> dict[str, float | int | None]:
     """One ``metrics.csv`` row (``runs.METRIC_COLUMNS``): the last gradient step's loss, Q
     mean, |TD error| and importance weights, the buffer's fill and non-empty clusters, the
     episodes since the last row, and the steps per second."""
     row: dict[str, float | int | None] = {
-        "step": state.steps_done, "gradient_steps": state.updates_done,
+        "step": snapshot.step, "gradient_steps": snapshot.gradient_steps,
         "buffer_fill": len(buffer) / buffer.capacity,
         "clusters": sum(1 for s in stats.values() if s["size"] > 0),
         "steps_per_second": rate,
     }
-    if state.learned is not None:
-        metrics, weights, td = state.learned
-        row["loss"] = metrics.get("loss", metrics.get("critic_loss"))
-        row["q_mean"] = metrics.get("q_mean")
-        row["td_error_mean"], row["td_error_max"] = float(np.mean(td)), float(np.max(td))
-        row["importance_weight_mean"] = float(np.mean(weights))
-    if state.since_log_returns:
-        row["episode_return"] = float(np.mean(state.since_log_returns))
-        row["episode_length"] = float(np.mean(state.since_log_lengths))
+    learned = snapshot.learned
+    if learned is not None:
+        row["loss"], row["q_mean"] = learned.metrics.loss, learned.metrics.q_mean
+        row["td_error_mean"] = float(np.mean(learned.td_errors))
+        row["td_error_max"] = float(np.max(learned.td_errors))
+        row["importance_weight_mean"] = float(np.mean(learned.weights))
+    if snapshot.episode_returns:
+        row["episode_return"] = float(np.mean(snapshot.episode_returns))
+        row["episode_length"] = float(np.mean(snapshot.episode_lengths))
     return row
 
 
@@ -120,17 +147,17 @@ def _postfix(recent: np.ndarray, n_clusters: int) -> dict[str, Any]:
     return {"return": f"{mean:.3g}", "clusters": n_clusters}
 
 
-def _log_scalars(tb: Any, state: LoopState, stats: dict[str, dict[str, Any]], agent: Any,
+def _log_scalars(tb: Any, snapshot: Snapshot, stats: dict[str, dict[str, Any]],
                  rate: float) -> None:
-    step = state.steps_done
+    step = snapshot.step
     tb.add_scalar("charts/steps_per_second", rate, step)
-    tb.add_scalar("charts/gradient_steps", state.updates_done, step)
-    if state.since_log_returns:
-        tb.add_scalar("charts/episode_return", float(np.mean(state.since_log_returns)), step)
-        tb.add_scalar("charts/episode_length", float(np.mean(state.since_log_lengths)), step)
+    tb.add_scalar("charts/gradient_steps", snapshot.gradient_steps, step)
+    if snapshot.episode_returns:
+        tb.add_scalar("charts/episode_return", float(np.mean(snapshot.episode_returns)), step)
+        tb.add_scalar("charts/episode_length", float(np.mean(snapshot.episode_lengths)), step)
     tb.add_scalar("replay/clusters", len(stats), step)
-    for name, value in getattr(agent, "metrics", {}).items():
-        if isinstance(value, int | float | np.floating | np.integer):
+    if snapshot.learned is not None:
+        for name, value in snapshot.learned.metrics.scalars.items():
             tb.add_scalar(f"agent/{name}", float(value), step)
 
 

@@ -34,14 +34,12 @@ from typing import Any
 import gymnasium as gym
 
 from xaer.experiments import runs
-from xaer.experiments.builders import TrainError, build_learner, make_buffer, pick_algo
-from xaer.experiments.config import NEEDS_EXPLANATIONS, TrainConfig
+from xaer.experiments.builders import TrainError, build_learner, pick_algo
+from xaer.experiments.config import TrainConfig
 from xaer.experiments.loop import (
-    RECENT_EPISODES,
     Callback,
     Checkpoints,
     LoopState,
-    denormals_flushed,
     flush_denormals,
     restore_checkpoint,
     run_loop,
@@ -53,11 +51,7 @@ from xaer.experiments.vector_envs import explanation_labels, make_envs
 
 _log = logging.getLogger("xaer.train")
 
-__all__ = [
-    "RECENT_EPISODES", "Callback", "TrainError", "denormals_flushed", "explanation_labels",
-    "flush_denormals", "make_buffer", "make_envs", "pick_algo", "resume", "run_name",
-    "run_one", "train",
-]
+__all__ = ["resume", "run_name", "run_one", "run_provenance", "stored_differences", "train"]
 
 
 def train(config: TrainConfig, run_dir: str | Path | None = None,
@@ -84,13 +78,13 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
             from xaer.agents import DEFAULTS
 
             resolved = config.resolved(algo, DEFAULTS[algo])
-            if resolved.replay in NEEDS_EXPLANATIONS and not labels:
+            agent, buffer = build_learner(resolved, envs, labels)
+            if buffer.needs_explanations and not labels:
                 raise TrainError(
                     f"replay {resolved.replay!r} clusters by explanation, but {config.env_id} "
                     "emits none (its vector env has no explanation_labels); use replay 'how', "
                     "'none', 'per' or 'uniform'"
                 )
-            agent, buffer = build_learner(resolved, envs, labels)
         except BaseException:
             envs.close()
             raise

@@ -65,6 +65,10 @@ class BaseBuffer:
     Subclasses choose the slots of new transitions in their ``add`` and decide how to
     sample."""
 
+    #: Whether ``add`` needs the transitions' explanations (labels) to place them; the loop
+    #: passes them only then.
+    needs_explanations: bool = False
+
     _STORED = ("obs", "action", "reward", "next_obs", "terminated")
     _SAVED = ("obs", "next_obs", "action", "reward", "terminated", "_stamp")
 

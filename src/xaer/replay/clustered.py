@@ -97,6 +97,7 @@ class ClusteredReplay(BaseBuffer):
         self._bounded = self.scheme != "none"
         self._how_on = self.scheme in ("how", "how+why")
         self._why_on = self.scheme in ("why", "how+why")
+        self.needs_explanations = self._why_on  # WHY clusters by the explanations' labels
         rules = np.zeros(1, dtype=S.RULES)
         rules[0] = (n, self._bounded, self._bounded and self.eviction == "reference",
                     CLUSTER_CHOICES[self.cluster_choice], DROPS[self.drop],

@@ -11,13 +11,15 @@ from xaer.replay.base import ReplayBatch
 
 @runtime_checkable
 class ReplayBufferProtocol(Protocol):
-    """A replay buffer as ``xaer.experiments.train`` uses it: batched ``add`` (with
-    explanations and optional priorities), ``sample``, ``update_priorities`` with the
-    learner's TD errors, per-cluster statistics for the logs, and an exact, pickle-free
-    state for checkpoints. ``ReplayBuffer``, ``PrioritizedReplayBuffer`` and
+    """A replay buffer as the training loop uses it: batched ``add`` (with explanations when
+    it says it ``needs_explanations``, and optional priorities), ``sample``,
+    ``update_priorities`` with the learner's TD errors after every gradient step (uniform
+    replay checks and ignores them), per-cluster statistics for the logs, and an exact,
+    pickle-free state for checkpoints. ``ReplayBuffer``, ``PrioritizedReplayBuffer`` and
     ``XAReplayBuffer`` satisfy it."""
 
     capacity: int
+    needs_explanations: bool  # add() needs the transitions' explanations to place them
 
     def add(self, obs: Any, action: Any, reward: Any, next_obs: Any, terminated: Any,
             explanations: Any = None, priorities: Any = None) -> np.ndarray:

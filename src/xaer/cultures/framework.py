@@ -1,0 +1,68 @@
+"""The pieces of an argumentation framework and its dialogue game: conditions on a move,
+arguments, the players' moves and the verdict they reach. Plain data, shared by the culture
+that plays the game (``culture``) and its compiled tables (``compiled``)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+PRO: Literal["PRO"] = "PRO"
+CON: Literal["CON"] = "CON"
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A conjunction of literals on road properties, vehicle properties and speed."""
+
+    road: frozenset[str] = frozenset()
+    not_road: frozenset[str] = frozenset()
+    vehicle: frozenset[str] = frozenset()
+    not_vehicle: frozenset[str] = frozenset()
+    speed_le: float | None = None
+    speed_gt: float | None = None
+
+
+@dataclass(frozen=True)
+class Argument:
+    """One argument of a culture; the motion (``no_ticket``) always holds."""
+
+    key: str
+    text: str
+    condition: Condition = field(default_factory=Condition)
+    motion: bool = False
+
+
+@dataclass(frozen=True)
+class Move:
+    """One move of the dialogue game: the player and the set of arguments it plays."""
+
+    player: Literal["PRO", "CON"]
+    arguments: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Outcome of the dialogue game for one road move."""
+
+    ok: bool
+    explanation: tuple[str, ...]
+    dialogue: tuple[Move, ...]
+    texts: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
+
+    def summary(self) -> str:
+        """One line: the verdict and the compact explanation in words."""
+        head = "legal" if self.ok else "ticket"
+        if not self.explanation:
+            return f"{head}: nothing speaks against it" if self.ok else head
+        reasons = "; ".join(self.texts.get(k, k) for k in self.explanation)
+        return f"{head}: {reasons}"
+
+    def transcript(self) -> str:
+        """The verbose explanation: every move of the dialogue, tagged PRO or CON."""
+        lines = []
+        for move in self.dialogue:
+            said = ", ".join(self.texts.get(k, k) for k in move.arguments)
+            lines.append(f"{move.player}: {said}")
+        return "\n".join(lines)
