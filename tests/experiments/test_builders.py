@@ -35,7 +35,7 @@ PATH = f"{CountingBuffer.__module__}:{CountingBuffer.__qualname__}"
 class ForeignBuffer:
     """A buffer of another library: the arguments fit, the protocol does not."""
 
-    def __init__(self, observation_space, action_space, capacity, alpha, beta, eps, seed):
+    def __init__(self, observation_space, action_space, capacity, alpha, beta, eps, drop, seed):
         self.capacity = capacity
 
     def add(self, *args, **kwargs):

@@ -3,8 +3,9 @@ validation."""
 
 import pytest
 
-from xaer.experiments.config import ConfigError, TrainConfig, variant_name
+from xaer.experiments.config import ConfigError, TrainConfig, config_keys, variant_name
 from xaer.experiments.train_cli import build_parser, config_from_args
+from xaer.replay import ReplayOptions
 
 AGENT_DEFAULTS = {"learning_rate": 5e-4, "gamma": 0.99, "batch_size": 256, "dueling": True}
 
@@ -13,16 +14,19 @@ def test_spec_defaults():
     c = TrainConfig(env_id="xaer/GridDrive-Medium-v0")
     assert (c.buffer_size, c.learning_starts, c.batch_size, c.train_every) == (
         2**14, 2**14, 256, 64)
-    assert (c.alpha, c.beta, c.eps, c.cluster_priority) == (0.6, 0.4, 1e-6, "sum")
+    o = c.replay_options
+    assert (o.alpha, o.beta, o.eps, o.cluster_priority) == (0.6, 0.4, 1e-6, "sum")
     assert c.total_steps == 40_000_000
-    assert c.how_window == 256 and c.cluster_choice == "min" and c.drop == "oldest"
+    assert o.how_window == 256 and o.cluster_choice == "min" and o.drop == "oldest"
+    assert (o.scheme, o.xi, o.eviction, o.how_mean) == (None, None, None, None)  # decided later
 
 
 @pytest.mark.parametrize(("algo", "xi"), [("dqn", 1.0), ("td3", 1.0), ("sac", 3.0)])
 def test_xi_default_per_algo(algo, xi):
     r = TrainConfig(env_id="x").resolved(algo, AGENT_DEFAULTS)
-    assert r.xi == xi and r.algo == algo
-    assert TrainConfig(env_id="x", xi=2).resolved(algo, AGENT_DEFAULTS).xi == 2
+    assert r.replay_options.xi == xi and r.algo == algo
+    given = TrainConfig(env_id="x", replay_options=ReplayOptions(xi=2))
+    assert given.resolved(algo, AGENT_DEFAULTS).replay_options.xi == 2
 
 
 def test_resolved_merges_agent_defaults_and_passes_batch_size():
@@ -42,51 +46,56 @@ def test_unknown_agent_hyperparameter():
 
 @pytest.mark.parametrize(
     ("variant", "replay", "priority"),
-    [("baseline", "none", "sum"), ("how", "how", "sum"), ("why", "why", "sum"),
+    [("baseline", "per", "sum"), ("how", "how", "sum"), ("why", "why", "sum"),
      ("how+why", "how+why", "sum"), ("how+why-sans-simplicity", "how+why", None)],
 )
 def test_variants_set_replay(variant, replay, priority):
     c = TrainConfig(env_id="x", variant=variant).with_variant()
-    assert (c.variant, c.replay, c.cluster_priority) == (variant, replay, priority)
+    assert (c.variant, c.replay_options.scheme, c.replay_options.cluster_priority) == (
+        variant, replay, priority)
     assert variant_name(replay, priority) == variant
 
 
 def test_variant_named_from_replay():
+    def variant(**options):
+        return TrainConfig(env_id="x", replay_options=ReplayOptions(**options)
+                           ).with_variant().variant
+
     assert TrainConfig(env_id="x").with_variant().variant == "how+why"
-    assert TrainConfig(env_id="x", replay="none").with_variant().variant == "baseline"
-    assert TrainConfig(env_id="x", replay="how+why",
-                       cluster_priority=None).with_variant().variant == "how+why-sans-simplicity"
-    assert TrainConfig(env_id="x", replay="per").with_variant().variant == "per"
+    assert variant(scheme="per") == variant(scheme="none") == "baseline"  # one name, an alias
+    assert variant(scheme="how+why", cluster_priority=None) == "how+why-sans-simplicity"
+    assert TrainConfig(env_id="x", variant="per").variant == "baseline"
+    assert TrainConfig.from_dict({"env_id": "x", "replay": "none"}).replay_options.scheme == "per"
 
 
 def test_inconsistent_variant_and_replay():
-    with pytest.raises(ConfigError, match="variant 'baseline' means replay='none'"):
-        TrainConfig(env_id="x", variant="baseline", replay="how")
+    with pytest.raises(ConfigError, match="variant 'baseline' means replay='per'"):
+        TrainConfig(env_id="x", variant="baseline", replay_options=ReplayOptions(scheme="how"))
 
 
 @pytest.mark.parametrize(
     ("fields", "message"),
     [({"algo": "ppo"}, "unknown algo 'ppo'"),
-     ({"replay": "fancy"}, "unknown replay 'fancy'"),
+     ({"replay": "fancy"}, "unknown scheme 'fancy'"),
      ({"variant": "best"}, "unknown variant 'best'"),
      ({"cluster_priority": "max"}, "unknown cluster_priority 'max'"),
-     ({"xi": 0.5}, "xi must be >= 1"),
+     ({"xi": 0.5}, "xi must be a finite number >= 1"),
      ({"num_envs": 0}, "num_envs must be >= 1"),
      ({"total_steps": 1.5}, "total_steps must be an integer"),
      ({"batch_size": 512, "buffer_size": 256}, "exceeds buffer_size"),
      ({"learning_starts": 10}, "learning_starts .* at least batch_size"),
      ({"drop": "newest"}, "unknown drop"),
-     ({"eps": 0.0}, "eps must be > 0"),
+     ({"eps": 0.0}, "eps must be a finite number > 0"),
      ({"tensorboard": "yes"}, "tensorboard must be true or false")],
 )
 def test_invalid_values(fields, message):
     with pytest.raises(ConfigError, match=message):
-        TrainConfig(env_id="x", **fields)
+        TrainConfig.from_dict({"env_id": "x", **fields})
 
 
 def test_yaml_round_trip_and_overrides(tmp_path):
-    c = TrainConfig(env_id="CartPole-v1", algo="dqn", replay="how", total_steps=5000,
-                    agent={"gamma": 0.9}, cluster_priority=None)
+    c = TrainConfig(env_id="CartPole-v1", algo="dqn", total_steps=5000, agent={"gamma": 0.9},
+                    replay_options=ReplayOptions(scheme="how", cluster_priority=None))
     path = tmp_path / "c.yaml"
     c.to_yaml(path)
     assert TrainConfig.from_yaml(path) == c
@@ -97,7 +106,7 @@ def test_yaml_numbers_written_as_text(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_text("env_id: CartPole-v1\ntotal_steps: 2e6\neps: 1e-5\nlog_interval: 1_000\n")
     c = TrainConfig.from_yaml(path)
-    assert (c.total_steps, c.eps, c.log_interval) == (2_000_000, 1e-5, 1000)
+    assert (c.total_steps, c.replay_options.eps, c.log_interval) == (2_000_000, 1e-5, 1000)
 
 
 def test_yaml_errors(tmp_path):
@@ -127,8 +136,10 @@ def test_command_line_fields_and_yaml_precedence(tmp_path):
         "--agent", "learning_rate=1e-3", "--env-kwargs", "culture=hard", "--progress", "false",
     ])
     c = config_from_args(args)
-    assert (c.env_id, c.total_steps, c.seed, c.num_envs, c.xi) == ("CartPole-v1", 20_000, 1, 8, 2)
-    assert c.cluster_priority is None and c.progress is False
+    assert (c.env_id, c.total_steps, c.seed, c.num_envs, c.replay_options.xi) == (
+        "CartPole-v1", 20_000, 1, 8, 2)
+    assert c.replay_options.cluster_priority is None and c.progress is False
+    assert c.replay_options.scheme == "how+why"
     assert c.agent == {"gamma": 0.5, "learning_rate": 1e-3}
     assert c.env_kwargs == {"culture": "hard"}
 
@@ -137,3 +148,18 @@ def test_command_line_bad_key_value():
     args = build_parser().parse_args(["--env", "CartPole-v1", "--agent", "gamma"])
     with pytest.raises(ConfigError, match="expects KEY=VALUE"):
         config_from_args(args)
+
+
+def test_replay_options_are_top_level_keys(tmp_path):
+    """YAML, the command line and to_dict spell the buffer's options as top-level keys, in
+    the order they always had (``replay`` after ``algo``); every key is an xaer train flag."""
+    c = TrainConfig(env_id="x", replay_options=ReplayOptions(scheme="why", xi=3, drop="oldest"))
+    data = c.to_dict()
+    assert list(data) == list(config_keys())
+    assert list(data)[:4] == ["env_id", "algo", "replay", "variant"]
+    assert (data["replay"], data["xi"], data["drop"]) == ("why", 3, "oldest")
+    assert "replay_options" not in data and TrainConfig.from_dict(data) == c
+    flags = {a.dest for a in build_parser()._actions}
+    assert set(config_keys()) <= flags
+    text = build_parser().format_help()
+    assert "--xi VALUE" in text and "XAER cluster size proportion" in text

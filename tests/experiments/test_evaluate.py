@@ -23,7 +23,7 @@ def tiny(algo, env_id=None, **fields):
               "log_interval": 256, "checkpoint_interval": 512, "tensorboard": False,
               "progress": False, "threads": 1, "agent": {"hidden_sizes": [16]}}
     values.update(fields)
-    return TrainConfig(**values)
+    return TrainConfig.from_dict(values)
 
 
 @pytest.fixture(scope="module", params=["dqn", "sac", "td3"])

@@ -33,7 +33,8 @@ def test_plan_names_and_auto_algos(tmp_path):
     assert names[0] == "GridDrive-Easy-v0__dqn__baseline__seed0"
     assert "GraphDrive-Hard-Sparse-v0__sac__how+why-sans-simplicity__seed1" in names
     sans = [r.config for r in grid if r.config.variant == "how+why-sans-simplicity"]
-    assert all(c.replay == "how+why" and c.cluster_priority is None for c in sans)
+    assert all((c.replay_options.scheme, c.replay_options.cluster_priority) == ("how+why", None)
+               for c in sans)
     assert all(r.config.total_steps == 1000 and r.run_dir.parent == tmp_path for r in grid)
     assert auto_algos("xaer/GraphDrive-Easy-v0") == ("td3", "sac")
 

@@ -19,7 +19,7 @@ PAPER_DQN = {"activation": "tanh", "head_hidden": [256], "max_grad_norm": 0.0}
 
 
 def resolve(**fields):
-    config = TrainConfig(env_id="xaer/GridDrive-Medium-v0", **fields)
+    config = TrainConfig.from_dict({"env_id": "xaer/GridDrive-Medium-v0", **fields})
     return config.resolved("dqn", DEFAULTS["dqn"])
 
 
@@ -27,21 +27,23 @@ def resolve(**fields):
                                              ("why", "computed")])
 def test_paper_preset_sets_every_setting(variant, insert):
     config = resolve(preset="paper", variant=variant)
+    values = config.to_dict()
     for name, value in {**PAPER_TOP, "insert_priority": insert}.items():
-        assert getattr(config, name) == value, name
+        assert values[name] == value, name
     for name, value in PAPER_DQN.items():
         assert config.agent[name] == value, name
     # settings the authors share with the modern defaults
-    assert (config.buffer_size, config.learning_starts, config.batch_size, config.xi) == (
-        2**14, 2**14, 256, 1.0)
-    assert (config.alpha, config.beta, config.eps, config.cluster_priority) == (
-        0.6, 0.4, 1e-6, "sum")
+    assert (config.buffer_size, config.learning_starts, config.batch_size) == (2**14, 2**14, 256)
+    options = config.replay_options
+    assert (options.xi, options.alpha, options.beta, options.eps, options.cluster_priority) == (
+        1.0, 0.6, 0.4, 1e-6, "sum")
 
 
 def test_modern_preset_is_the_default():
     config = resolve(variant="how+why")
     assert config.preset == "modern"
-    assert (config.num_envs, config.eviction, config.how_mean, config.insert_priority,
+    options = config.replay_options
+    assert (config.num_envs, options.eviction, options.how_mean, config.insert_priority,
             config.timeouts) == (64, "bounded", "window", "max", "bootstrap")
     assert config.agent["activation"] == "relu" and config.agent["max_grad_norm"] == 40.0
 
@@ -50,9 +52,9 @@ def test_explicit_values_win_over_the_preset_and_are_logged(caplog):
     with caplog.at_level(logging.WARNING, logger="xaer.config"):
         config = resolve(preset="paper", variant="how+why", num_envs=8, eviction="bounded",
                          agent={"activation": "relu"})
-    assert (config.num_envs, config.eviction, config.agent["activation"]) == (8, "bounded",
-                                                                              "relu")
-    assert config.how_mean == "decay" and config.agent["head_hidden"] == [256]
+    assert (config.num_envs, config.replay_options.eviction, config.agent["activation"]) == (
+        8, "bounded", "relu")
+    assert config.replay_options.how_mean == "decay" and config.agent["head_hidden"] == [256]
     text = caplog.text
     assert "num_envs=8 is used" in text and "eviction='bounded' is used" in text
     assert "activation='relu' is used" in text
@@ -75,12 +77,13 @@ def test_a_resolved_config_reads_back_equal(tmp_path):
                                           ("timeouts", "truncate")])
 def test_unknown_values_name_the_choices(field, value):
     with pytest.raises(ConfigError, match=f"unknown {field} '{value}'; choose one of"):
-        TrainConfig(env_id="xaer/GridDrive-Medium-v0", **{field: value})
+        TrainConfig.from_dict({"env_id": "xaer/GridDrive-Medium-v0", field: value})
 
 
 def test_uniform_replay_refuses_insert_priorities():
     with pytest.raises(ConfigError, match="uniform replay has no priorities"):
-        TrainConfig(env_id="CartPole-v1", replay="uniform", insert_priority="one")
+        TrainConfig.from_dict({"env_id": "CartPole-v1", "replay": "uniform",
+                               "insert_priority": "one"})
 
 
 def _small(**fields):
@@ -90,7 +93,7 @@ def _small(**fields):
               "progress": False, "threads": 1, "env_kwargs": {"max_episode_steps": 8},
               "agent": {"hidden_sizes": [16, 16], "target_update_interval": 50}}
     values.update(fields)
-    return TrainConfig(**values)
+    return TrainConfig.from_dict(values)
 
 
 def _captured_buffer(monkeypatch):
@@ -154,7 +157,8 @@ def test_computed_priorities_are_the_agents_td_errors(tmp_path, monkeypatch):
                         buffer.next_obs[live], buffer.terminated[live],
                         np.ones(len(live), np.float32), live)
     # no gradient step before learning_starts: the networks are the ones that inserted
-    want = (np.abs(agent.td_errors(batch)) + config.eps) ** config.alpha
+    options = config.replay_options
+    want = (np.abs(agent.td_errors(batch)) + options.eps) ** options.alpha
     got = buffer.priorities(buffer._stamp[live] * buffer.capacity + live)
     np.testing.assert_allclose(got, want, rtol=1e-5)
 
@@ -168,7 +172,7 @@ def test_command_line_preset(tmp_path):
     assert code == 0
     config = runs.read_config(run_dir)
     assert config.preset == "paper" and config.num_envs == 1
-    assert config.insert_priority == "one" and config.eviction == "reference"
+    assert config.insert_priority == "one" and config.replay_options.eviction == "reference"
     assert config.agent["activation"] == "tanh" and config.agent["head_hidden"] == [256]
     assert main(["--env", "xaer/GridDrive-Medium-v0", "--preset", "authors"]) == 2
 
@@ -194,10 +198,10 @@ def test_one_env_stores_a_fragment_at_a_time_and_resumes_exactly(tmp_path, monke
                   learning_starts=128, batch_size=32, train_every=64, log_interval=64,
                   checkpoint_interval=1000, tensorboard=False, progress=False, threads=1,
                   agent={"hidden_sizes": [16, 16], "head_hidden": [16]})
-    whole = train(TrainConfig(**fields), tmp_path / "whole")
+    whole = train(TrainConfig.from_dict(fields), tmp_path / "whole")
     assert sizes[:3] == [64, 64, 64]  # one rollout fragment per add, priorities in one pass
     sizes.clear()
-    cut = train(TrainConfig(**fields), tmp_path / "cut", stop_at=300)  # mid-fragment
+    cut = train(TrainConfig.from_dict(fields), tmp_path / "cut", stop_at=300)  # mid-fragment
     resume(cut)
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (whole / name).read_text() == (cut / name).read_text()

@@ -80,6 +80,17 @@ def test_status_and_config(tmp_path):
     assert runs.read_config(tmp_path) == config
 
 
+def test_a_checkpoint_spells_its_config_as_its_version_did(tmp_path):
+    """Checkpoints of versions that named PER's scheme "none" belong to the same config."""
+    config = TrainConfig.from_dict({"env_id": "CartPole-v1", "variant": "baseline"})
+    assert config.with_variant().to_dict()["replay"] == "per"
+    saved = {**config.with_variant().to_dict(), "replay": "none"}
+    runs.save_checkpoint(tmp_path, {"config": saved})
+    runs.load_checkpoint(tmp_path, config.with_variant())
+    with pytest.raises(runs.CheckpointError, match="another config"):
+        runs.load_checkpoint(tmp_path, TrainConfig.from_dict({**saved, "seed": 2}))
+
+
 def test_checkpoint_round_trip_and_errors(tmp_path):
     config = TrainConfig(env_id="CartPole-v1")
     with pytest.raises(runs.CheckpointError, match="no checkpoint"):

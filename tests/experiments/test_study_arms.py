@@ -50,9 +50,9 @@ def test_the_command_plans_the_arm_s_runs(arm):
     for cell in grid:
         stored = yaml.safe_load((STUDY / arm / cell.run_dir.name / "config.yaml").read_text())
         planned = TrainConfig.from_dict(cell.config.to_dict()).resolved(
-            stored["algo"], stored["agent"], warn=False)
+            stored["algo"], stored["agent"], warn=False).to_dict()
         for field in FIELDS:
-            assert _plain(getattr(planned, field)) == _plain(stored[field]), (
+            assert _plain(planned[field]) == _plain(stored[field]), (
                 arm, cell.run_dir.name, field)
 
 

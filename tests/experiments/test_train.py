@@ -10,7 +10,14 @@ import pytest
 
 from xaer.experiments import runs
 from xaer.experiments.builders import TrainError
-from xaer.experiments.config import FIELD_HELP, ConfigError, TrainConfig
+from xaer.experiments.config import (
+    FIELD_HELP,
+    REPLAY_KEYS,
+    ConfigError,
+    TrainConfig,
+    config_keys,
+    key_help,
+)
 from xaer.experiments.loop import denormals_flushed
 from xaer.experiments.train import resume, train
 from xaer.experiments.train_cli import build_parser, main
@@ -25,7 +32,7 @@ def cartpole(**fields):
               "tensorboard": False, "progress": False, "threads": 1,
               "agent": {**SMALL, "target_update_interval": 100, "epsilon_decay_steps": 500}}
     values.update(fields)
-    return TrainConfig(**values)
+    return TrainConfig.from_dict(values)
 
 
 def griddrive(**fields):
@@ -35,13 +42,14 @@ def griddrive(**fields):
               "checkpoint_interval": 512, "tensorboard": False, "progress": False, "threads": 1,
               "agent": {**SMALL, "distributional": False}}
     values.update(fields)
-    return TrainConfig(**values)
+    return TrainConfig.from_dict(values)
 
 
 def test_run_folder(tmp_path):
     run_dir = train(cartpole(), tmp_path / "run")
     config = runs.read_config(run_dir)
-    assert (config.algo, config.replay, config.variant, config.xi) == ("dqn", "per", "per", 1.0)
+    assert (config.algo, config.replay_options.scheme, config.variant) == ("dqn", "per", "baseline")
+    assert config.replay_options.xi == 1.0
     assert config.agent["hidden_sizes"] == [32, 32] and config.agent["gamma"] == 0.99
     status = runs.read_status(run_dir)
     assert {k: status[k] for k in ("steps_done", "total_steps", "complete")} == {
@@ -203,12 +211,14 @@ def test_without_tensorboard_one_warning_and_metrics_csv(tmp_path, monkeypatch, 
 
 
 def test_every_option_of_xaer_train_has_help():
-    names = [f.name for f in dataclasses.fields(TrainConfig)]
-    assert sorted(FIELD_HELP) == sorted(names)
+    names = config_keys()
+    fields = [f.name for f in dataclasses.fields(TrainConfig) if f.name != "replay_options"]
+    assert sorted(FIELD_HELP) == sorted(fields)
+    assert sorted(names) == sorted([*fields, *REPLAY_KEYS])
     actions = {a.dest: a for a in build_parser()._actions}
     for name in names:
         text = actions[name].help
-        assert text.startswith(FIELD_HELP[name]) and len(FIELD_HELP[name]) > 10, name
+        assert text.startswith(key_help(name)) and len(key_help(name)) > 10, name
         assert "default: " in text or "repeatable" in text or "required" in text, name
     assert actions["buffer_size"].help.endswith("(default: 16384)")
     assert actions["tensorboard"].help.endswith("(default: true)")
@@ -272,7 +282,8 @@ def test_command_line(tmp_path, capsys):
     assert main(argv) == 0
     assert "300 of 600 steps, stopped" in capsys.readouterr().out
     config = runs.read_config(run_dir)
-    assert (config.replay, config.variant, config.agent["hidden_sizes"]) == ("how", "how", [16])
+    assert (config.replay_options.scheme, config.variant, config.agent["hidden_sizes"]) == (
+        "how", "how", [16])
     with pytest.raises(SystemExit):
         main(["--resume", str(run_dir), "--seed", "3"])
     assert "drop --seed" in capsys.readouterr().err
@@ -294,7 +305,7 @@ def test_continuous_agents_resume_exactly(tmp_path, algo):
     config = cartpole(env_id="Pendulum-v1", algo=algo, replay="how", total_steps=800,
                       agent={"hidden_sizes": [16, 16]})
     full = train(config, tmp_path / "full")
-    assert runs.read_config(full).xi == (3.0 if algo == "sac" else 1.0)
+    assert runs.read_config(full).replay_options.xi == (3.0 if algo == "sac" else 1.0)
     episodes = runs.read_episodes(full)  # 4 envs x 200 steps: each truncated once at the end
     assert episodes["step"].tolist() == [800] * 4 and episodes["length"].tolist() == [200] * 4
     part = train(config, tmp_path / "part", stop_at=400)
@@ -325,7 +336,7 @@ def test_an_env_without_explanations_defaults_to_how(tmp_path, caplog):
     assert "CartPole-v1 emits no explanations (no explainer given): replay defaults to 'how'" \
         in caplog.text
     config = runs.read_config(run_dir)
-    assert (config.replay, config.variant) == ("how", "how")
+    assert (config.replay_options.scheme, config.variant) == ("how", "how")
 
 
 def test_version(capsys):

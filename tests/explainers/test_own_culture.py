@@ -60,7 +60,7 @@ def test_explain_reports_an_unknown_culture(tmp_path, capsys):
 def test_training_clusters_by_the_new_label(tmp_path):
     path = write_culture(tmp_path / "my_culture.yaml")
     config = TrainConfig(env_id="xaer/GridDrive-Medium-v0", env_kwargs={"culture": str(path)},
-                         replay="how+why", total_steps=512, num_envs=16, buffer_size=512,
+                         variant="how+why", total_steps=512, num_envs=16, buffer_size=512,
                          learning_starts=128, batch_size=32, log_interval=256,
                          agent={"hidden_sizes": [16]}, tensorboard=False, progress=False,
                          threads=1)

@@ -33,7 +33,7 @@ def module_dir(tmp_path, monkeypatch):
 def test_own_explainer_trains_by_name(module_dir, monkeypatch):
     (module_dir / "my_side.py").write_text(SIDE)
     monkeypatch.setitem(EXPLAINERS, "side", "my_side:EXPLAINER")
-    config = TrainConfig(env_id="CartPole-v1", explainer="side", replay="why", total_steps=256,
+    config = TrainConfig(env_id="CartPole-v1", explainer="side", variant="why", total_steps=256,
                          num_envs=4, buffer_size=256, learning_starts=64, batch_size=32,
                          log_interval=128, agent={"hidden_sizes": [16]}, tensorboard=False,
                          progress=False, threads=1)

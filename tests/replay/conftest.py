@@ -83,11 +83,11 @@ def check_invariants(buf):
     assert set(free.tolist()) == set(np.nonzero(buf._stamp < 0)[0].tolist())
     assert (summary[:words] == (free_bits[n_sum:] != 0)).all() and not summary[words:].any()
     assert ctr["nonempty"] == int((size > 0).sum())
-    if buf.scheme != "none" and buf.eviction == "reference":
+    if buf.scheme != "per" and buf.eviction == "reference":
         stats = buf.cluster_stats()
         assert (stats["S_min"], stats["S_max"]) == (int(ctr["reference_s_min"]),
                                                     int(ctr["reference_s_max"]))
-    elif buf.scheme != "none":
+    elif buf.scheme != "per":
         s_min, s_max = spec_bounds(n_slots, int((size > 0).sum()), buf.xi)
         assert size.max(initial=0) <= s_max
         stats = buf.cluster_stats()

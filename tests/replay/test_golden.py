@@ -99,9 +99,12 @@ def make(case):
 
 
 CASES = ["uniform", "per", *(f"xa-{i}" for i in range(len(XA_CASES)))]
-DIGESTS = {  # recorded on the code before the engine moved to replay/clustered.py
+# Recorded on the code before the engine moved to replay/clustered.py; "per" and "xa-10"
+# again when the one-cluster scheme's saved name became "per" (it was "none"): with that
+# name masked out of the hashed config, both codes give equal digests for every case.
+DIGESTS = {
     "uniform": "6fc8332f48a057534125b6a841f664122ce7918f203fcc0aa015d76b063474bb",
-    "per": "13df87bf6e6f358b8095a767955ffedd53855c792163d183133c323087eab33a",
+    "per": "4ea29936372a590470538fba8a06194edd7db857fbacf091b4f6670c23334836",
     "xa-0": "52abdc03500c6d4ec207f89f1feb10952e7c792e132a367d608265ce96d0ddda",
     "xa-1": "bb07ed9338a43350c07265ac797b341ec5cffa7e948f7f385116b03db885c385",
     "xa-2": "194cf482c7c26088d775a63cb3416d78b56054528b393fefb66128f7ba9fd3c2",
@@ -112,7 +115,7 @@ DIGESTS = {  # recorded on the code before the engine moved to replay/clustered.
     "xa-7": "be42a4d876471a2bfbf0e72397f0b7d635f1278ebf27fcdc9da61ce60117c4b3",
     "xa-8": "b26088b87f660f4375e9e517944104c8a215d24f6c02ac95629cd9458c6909dc",
     "xa-9": "3f7b3481741d4f9d01905e442f78335536a8ed185480cb25a0a7815d11b1cdaa",
-    "xa-10": "abf17100bd544c91063bca1b788627c33ea2d19fd07300befcae34eb3352edcd",
+    "xa-10": "9474b635b601369fff48e82dc8e72e8364f9ee1ac47f3336e90998a0ebd09582",
 }
 
 

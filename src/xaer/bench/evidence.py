@@ -112,7 +112,7 @@ def run_ours(name: str, seed: int, run_root: Path, threads: int | None = 1,
 
     task = TASKS[name]
     config = TrainConfig(
-        env_id=task.env_id, algo=task.algo, replay="uniform", seed=seed,
+        env_id=task.env_id, algo=task.algo, variant="uniform", seed=seed,
         total_steps=task.steps, num_envs=1, threads=threads, tensorboard=False, progress=False,
         log_interval=task.steps, checkpoint_interval=10 * task.steps,
         agent={**task.agent, **({"precision": precision} if task.algo == "dqn" else {})},

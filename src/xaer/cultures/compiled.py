@@ -7,7 +7,6 @@ entry per (property combination, speed interval) holds the whole answer.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
@@ -29,7 +28,7 @@ class Compilable(Protocol):
     road_properties: tuple[str, ...]
     vehicle_properties: tuple[str, ...]
     arguments: tuple[str, ...]
-    speed_thresholds: Sequence[float]
+    speed_thresholds: tuple[float, ...]
     compilable: bool
 
     def argument(self, key: str) -> Argument:

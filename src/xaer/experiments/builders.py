@@ -52,18 +52,16 @@ def buffer_arguments(config: TrainConfig, labels: Sequence[str]) -> tuple[type, 
     the keyword arguments it is built with, besides the two spaces."""
     import xaer.replay
 
+    options = config.replay_options.require_set()
     common = {"capacity": config.buffer_size, "seed": config.seed}
-    if config.replay == "uniform":
+    if options.scheme == "uniform":
         return xaer.replay.ReplayBuffer, common
-    prioritised = {"alpha": config.alpha, "beta": config.beta, "eps": config.eps}
-    if config.replay == "per":
-        return xaer.replay.PrioritizedReplayBuffer, {**prioritised, **common}
-    return xaer.replay.XAReplayBuffer, {
-        "scheme": config.replay, "xi": config.xi, **prioritised,
-        "cluster_priority": config.cluster_priority, "cluster_choice": config.cluster_choice,
-        "how_window": config.how_window, "drop": config.drop, "eviction": config.eviction,
-        "how_mean": config.how_mean, "labels": tuple(labels) if labels else None, **common,
-    }
+    if options.scheme == "per":  # one cluster: the clustering options change nothing
+        return xaer.replay.PrioritizedReplayBuffer, {
+            "alpha": options.alpha, "beta": options.beta, "eps": options.eps,
+            "drop": options.drop, **common}
+    return xaer.replay.XAReplayBuffer, {**options.to_dict(),
+                                        "labels": tuple(labels) if labels else None, **common}
 
 
 def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space: gym.Space,
@@ -94,7 +92,8 @@ def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
         buffer = custom(observation_space, action_space, **kwargs, **config.replay_buffer_kwargs)
     except TypeError as exc:
         raise ConfigError(f"replay_buffer_class {custom.__qualname__} does not take the "
-                          f"arguments of replay {config.replay!r} ({cls.__name__}'s): {exc}"
+                          f"arguments of replay {config.replay_options.scheme!r} "
+                          f"({cls.__name__}'s): {exc}"
                           ) from None
     if not isinstance(buffer, ReplayBufferProtocol):
         members = {*ReplayBufferProtocol.__annotations__, *(

@@ -10,35 +10,30 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import logging
-import math
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 
 from xaer.explainers import EXPLAINERS
+from xaer.replay.options import ReplayOptions
 
 ALGOS = ("dqn", "td3", "sac")
-REPLAYS = ("uniform", "per", "none", "how", "why", "how+why")
-CLUSTER_PRIORITIES = ("sum", "avg", "weighted_avg", None)
-CLUSTER_CHOICES = ("min", "max", "random")
-DROPS = ("oldest", "lowest_priority")
-EVICTIONS = ("bounded", "reference")
-HOW_MEANS = ("window", "decay")
 INSERT_PRIORITIES = ("max", "computed", "one")
 TIMEOUTS = ("bootstrap", "terminal")
 PRESETS = ("modern", "paper")
 # Table I's variants: name -> (replay scheme, cluster priority strategy).
 VARIANTS: dict[str, tuple[str, str | None]] = {
-    "baseline": ("none", "sum"),
+    "baseline": ("per", "sum"),
     "how": ("how", "sum"),
     "why": ("why", "sum"),
     "how+why": ("how+why", "sum"),
     "how+why-sans-simplicity": ("how+why", None),
 }
+VARIANT_ALIASES = {"per": "baseline"}  # PER is the baseline variant (one-cluster XAER)
 # The paper's ξ per algorithm (the cluster size proportion of the XAER buffer).
 XI_DEFAULTS = {"dqn": 1.0, "td3": 1.0, "sac": 3.0}
 
@@ -64,10 +59,8 @@ PRESET_AGENT: dict[str, dict[str, dict[str, Any]]] = {
 FIELD_HELP: dict[str, str] = {
     "env_id": "the Gymnasium id of the task, e.g. xaer/GridDrive-Medium-v0 or CartPole-v1",
     "algo": "dqn, td3 or sac; null picks DQN for a Discrete action space, SAC for a Box",
-    "replay": "uniform, per, or an XAER scheme: none (one cluster, i.e. PER), how, why, "
-              "how+why; null means how+why, or how for an env without explanations",
     "variant": "a Table I name (baseline, how, why, how+why, how+why-sans-simplicity, "
-               "uniform, per) that sets replay and cluster_priority together",
+               "uniform; per is baseline) that sets replay and cluster_priority together",
     "seed": "seeds Python, NumPy, torch, the vector env, the agent and the buffer",
     "total_steps": "environment steps of the whole run",
     "preset": "modern or paper: fills num_envs, eviction, how_mean, insert_priority, timeouts "
@@ -83,18 +76,6 @@ FIELD_HELP: dict[str, str] = {
     "train_every": "environment steps per gradient_steps gradient steps and per stored "
                    "rollout fragment",
     "gradient_steps": "gradient steps per train_every environment steps",
-    "xi": "XAER cluster size proportion, at least 1; null takes 1 for DQN and TD3, 3 for SAC",
-    "alpha": "priority exponent of prioritised replay",
-    "beta": "importance-sampling exponent of prioritised replay",
-    "eps": "offset added to |TD error| before the priority exponent",
-    "cluster_priority": "how a cluster's draw probability comes from its priorities: sum, "
-                        "avg, weighted_avg, or null for uniform cluster draws",
-    "cluster_choice": "the cluster of a transition with several labels: min or max (by "
-                      "size), or random",
-    "how_window": "rewards in HOW's running mean",
-    "drop": "which transition a full buffer evicts: oldest or lowest_priority",
-    "eviction": "XAER eviction rule, bounded or reference; null takes the preset's",
-    "how_mean": "HOW's running mean, window or decay; null takes the preset's",
     "insert_priority": "priority of new transitions, max, one or computed; null takes the "
                        "preset's",
     "timeouts": "whether a time limit bootstraps (bootstrap) or is stored as terminal "
@@ -128,7 +109,10 @@ class TrainConfig:
     """Every setting of one training run (the paper's defaults; see docs/training.md).
 
     ``algo=None`` picks DQN for discrete action spaces and SAC for continuous ones when the
-    environment is built; ``variant`` (a Table I name) sets ``replay`` and
+    environment is built. The buffer's options are one record, ``replay_options``
+    (:class:`xaer.replay.ReplayOptions`); in YAML, on the command line and in
+    :meth:`to_dict` / :meth:`from_dict` they are top-level keys (``replay`` for its scheme,
+    ``xi``, ``alpha``, ...). ``variant`` (a Table I name) sets the scheme and
     ``cluster_priority`` together, and is otherwise derived from them. ``preset``
     (``"modern"`` or ``"paper"``) fills the settings left unset (None): ``num_envs``,
     ``eviction``, ``how_mean``, ``insert_priority``, ``timeouts`` and, for DQN, the network
@@ -139,7 +123,6 @@ class TrainConfig:
 
     env_id: str
     algo: str | None = None
-    replay: str | None = None
     variant: str | None = None
     seed: int = 0
     total_steps: int = 40_000_000
@@ -152,16 +135,7 @@ class TrainConfig:
     batch_size: int = 256
     train_every: int = 64
     gradient_steps: int = 1
-    xi: float | None = None
-    alpha: float = 0.6
-    beta: float = 0.4
-    eps: float = 1e-6
-    cluster_priority: str | None = "sum"
-    cluster_choice: str = "min"
-    how_window: int = 256
-    drop: str = "oldest"
-    eviction: str | None = None
-    how_mean: str | None = None
+    replay_options: ReplayOptions = field(default_factory=ReplayOptions)
     insert_priority: str | None = None
     timeouts: str | None = None
     replay_buffer_class: str | type | None = None
@@ -189,33 +163,28 @@ class TrainConfig:
             raise ConfigError(f"env_id must be a non-empty string, got {self.env_id!r}")
         if self.algo is not None and self.algo not in ALGOS:
             raise ConfigError(f"unknown algo {self.algo!r}; choose one of {list(ALGOS)}")
-        if self.replay is not None and self.replay not in REPLAYS:
-            raise ConfigError(f"unknown replay {self.replay!r}; choose one of {list(REPLAYS)}")
-        if self.variant is not None and self.variant not in (*VARIANTS, "uniform", "per"):
-            names = [*VARIANTS, "uniform", "per"]
+        if not isinstance(self.replay_options, ReplayOptions):
+            raise ConfigError("replay_options must be a xaer.replay.ReplayOptions, got "
+                              f"{type(self.replay_options).__name__}")
+        if self.variant in VARIANT_ALIASES:
+            self.variant = VARIANT_ALIASES[self.variant]
+        if self.variant is not None and self.variant not in (*VARIANTS, "uniform"):
+            names = [*VARIANTS, "uniform"]
             raise ConfigError(f"unknown variant {self.variant!r}; choose one of {names}")
-        if self.cluster_priority not in CLUSTER_PRIORITIES:
-            raise ConfigError(
-                f"unknown cluster_priority {self.cluster_priority!r}; "
-                f"choose one of {list(CLUSTER_PRIORITIES)} (None = uniform cluster draws)"
-            )
-        _choice("cluster_choice", self.cluster_choice, CLUSTER_CHOICES)
-        _choice("drop", self.drop, DROPS)
         _choice("preset", self.preset, PRESETS)
         if self.explainer is not None:
             _choice("explainer", self.explainer, tuple(EXPLAINERS))
-        for name, choices in (("eviction", EVICTIONS), ("how_mean", HOW_MEANS),
-                              ("insert_priority", INSERT_PRIORITIES), ("timeouts", TIMEOUTS)):
+        for name, choices in (("insert_priority", INSERT_PRIORITIES), ("timeouts", TIMEOUTS)):
             if getattr(self, name) is not None:
                 _choice(name, getattr(self, name), choices)
-        if self.replay == "uniform" and self.insert_priority not in (None, "max"):
+        if self.replay_options.scheme == "uniform" and self.insert_priority not in (None, "max"):
             raise ConfigError(f"insert_priority {self.insert_priority!r} needs a prioritised "
                               "replay; uniform replay has no priorities")
         _integer("seed", self.seed, minimum=0)
         if self.num_envs is not None:
             _integer("num_envs", self.num_envs, minimum=1)
         for name in ("total_steps", "buffer_size", "batch_size", "train_every",
-                     "gradient_steps", "how_window", "log_interval", "checkpoint_interval"):
+                     "gradient_steps", "log_interval", "checkpoint_interval"):
             _integer(name, getattr(self, name), minimum=1)
         _integer("learning_starts", self.learning_starts, minimum=0)
         if self.threads is not None:
@@ -229,17 +198,6 @@ class TrainConfig:
                 f"learning_starts ({self.learning_starts}) must be at least batch_size "
                 f"({self.batch_size}): the first batch needs that many stored transitions"
             )
-        if self.xi is not None:
-            _number("xi", self.xi)
-            if self.xi < 1:
-                raise ConfigError(f"xi must be >= 1, got {self.xi}")
-        for name in ("alpha", "beta"):
-            _number(name, getattr(self, name))
-            if getattr(self, name) < 0:
-                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
-        _number("eps", self.eps)
-        if self.eps <= 0:
-            raise ConfigError(f"eps must be > 0, got {self.eps}")
         _buffer_class_path(self.replay_buffer_class)
         if self.replay_buffer_kwargs and self.replay_buffer_class is None:
             raise ConfigError("replay_buffer_kwargs needs a replay_buffer_class; xaer's own "
@@ -256,17 +214,18 @@ class TrainConfig:
         self._check_variant()
 
     def _check_variant(self) -> None:
-        if self.variant is None or self.replay is None:
+        options = self.replay_options
+        if self.variant is None or options.scheme is None:
             return
-        if self.variant in ("uniform", "per"):
-            expected = (self.variant, self.cluster_priority)
+        if self.variant == "uniform":
+            expected = ("uniform", options.cluster_priority)
         else:
             expected = VARIANTS[self.variant]
-        if (self.replay, self.cluster_priority) != expected:
+        if (options.scheme, options.cluster_priority) != expected:
             raise ConfigError(
                 f"variant {self.variant!r} means replay={expected[0]!r} with "
-                f"cluster_priority={expected[1]!r}, but the config has replay={self.replay!r} "
-                f"with cluster_priority={self.cluster_priority!r}"
+                f"cluster_priority={expected[1]!r}, but the config has "
+                f"replay={options.scheme!r} with cluster_priority={options.cluster_priority!r}"
             )
 
     # -- resolution -------------------------------------------------------------------------
@@ -277,40 +236,45 @@ class TrainConfig:
         A given ``variant`` sets the other two; otherwise the variant is named from
         ``replay`` (default ``"how+why"``) and ``cluster_priority``.
         """
-        values = dataclasses.asdict(self)
-        if self.variant is not None and self.replay is None:
-            if self.variant in ("uniform", "per"):
-                values["replay"] = self.variant
+        options = self.replay_options
+        if self.variant is not None and options.scheme is None:
+            if self.variant == "uniform":
+                options = dataclasses.replace(options, scheme="uniform")
             else:
-                values["replay"], values["cluster_priority"] = VARIANTS[self.variant]
-        replay = values["replay"] or "how+why"
-        values["replay"] = replay
-        if values["variant"] is None:
-            values["variant"] = variant_name(replay, values["cluster_priority"])
-        return TrainConfig(**values)
+                scheme, priority = VARIANTS[self.variant]
+                options = dataclasses.replace(options, scheme=scheme, cluster_priority=priority)
+        if options.scheme is None:
+            options = dataclasses.replace(options, scheme="how+why")
+        variant = self.variant or variant_name(cast(str, options.scheme),
+                                                options.cluster_priority)
+        return dataclasses.replace(self, replay_options=options, variant=variant)
 
     def with_preset(self, warn: bool = True) -> TrainConfig:
         """A copy with the variant named and every setting the preset decides filled in
         (explicit values kept; with ``warn``, each one that contradicts the preset is
         logged)."""
-        values = dataclasses.asdict(self.with_variant())
+        config = self.with_variant()
+        top: dict[str, Any] = {}
+        options: dict[str, Any] = {}
         for name, value in self.preset_values().items():
-            given = values[name]
+            into = options if name in ReplayOptions.names() else top
+            given = getattr(config.replay_options if into is options else config, name)
             if given is None:
-                values[name] = value
+                into[name] = value
             elif warn and given != value and self.preset != "modern":
                 _log.warning("preset %r sets %s=%r; the explicit %s=%r is used",
                              self.preset, name, value, name, given)
-        return TrainConfig(**values)
+        return dataclasses.replace(
+            config, **top, replay_options=dataclasses.replace(config.replay_options, **options))
 
     def preset_values(self) -> dict[str, Any]:
         """The top-level settings this config's preset gives (``insert_priority`` of the
         paper preset: 1 for the PER baseline, computed for the XAER schemes)."""
         values = dict(PRESET_FIELDS[self.preset])
-        replay = self.with_variant().replay
-        if replay == "uniform":
+        scheme = self.with_variant().replay_options.scheme
+        if scheme == "uniform":
             values["insert_priority"] = "max"
-        elif self.preset == "paper" and replay in ("none", "per"):
+        elif self.preset == "paper" and scheme == "per":
             values["insert_priority"] = "one"
         return values
 
@@ -338,10 +302,12 @@ class TrainConfig:
                     f"agent hyperparameter {name}={self.agent[name]!r} differs from the "
                     f"config's {name}={getattr(self, name)!r}; set it once, at the top level"
                 )
-        values = dataclasses.asdict(self.with_preset(warn))
-        values["algo"] = algo
-        if values["xi"] is None:
-            values["xi"] = XI_DEFAULTS[algo]
+        config = self.with_preset(warn)
+        options = config.replay_options
+        if options.xi is None:
+            options = dataclasses.replace(options, xi=XI_DEFAULTS[algo])
+        values = {**{f.name: getattr(config, f.name) for f in dataclasses.fields(config)},
+                  "algo": algo, "replay_options": options}
         preset_agent = PRESET_AGENT[self.preset].get(algo, {})
         for name, value in preset_agent.items():
             if warn and name in self.agent and self.agent[name] != value:
@@ -360,23 +326,32 @@ class TrainConfig:
     # -- (de)serialisation ------------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain data (for YAML): field name -> value (a buffer class as its import path)."""
-        values = dataclasses.asdict(self)
-        values["replay_buffer_class"] = _buffer_class_path(self.replay_buffer_class)
-        return values
+        """Plain data (for YAML): key -> value, the replay options as top-level keys
+        (:func:`config_keys`), a buffer class as its import path."""
+        fields = dataclasses.asdict(self)
+        options = fields.pop("replay_options")
+        fields["replay_buffer_class"] = _buffer_class_path(self.replay_buffer_class)
+        return {key: options[REPLAY_KEYS[key]] if key in REPLAY_KEYS else fields[key]
+                for key in config_keys()}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "config") -> TrainConfig:
-        """Build from a mapping; unknown keys and ill-typed values are a :class:`ConfigError`."""
+        """Build from a mapping of :func:`config_keys`; unknown keys and ill-typed values are a
+        :class:`ConfigError`."""
         if not isinstance(data, Mapping):
             raise ConfigError(f"{source}: expected a mapping of fields, got {type(data).__name__}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
+        known = config_keys()
+        unknown = sorted(set(data) - set(known))
         if unknown:
             raise ConfigError(f"{source}: unknown field(s) {unknown}; known: {sorted(known)}")
         if "env_id" not in data:
             raise ConfigError(f"{source}: env_id is required")
         values = {k: _coerce(k, v) for k, v in data.items()}
+        options = {REPLAY_KEYS[k]: values.pop(k) for k in list(values) if k in REPLAY_KEYS}
+        try:
+            values["replay_options"] = ReplayOptions(**options)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{source}: {exc}") from None
         return cls(**values)
 
     def to_yaml(self, path: str | Path) -> None:
@@ -397,6 +372,41 @@ class TrainConfig:
         if not isinstance(data, Mapping):
             raise ConfigError(f"{path}: expected a mapping of fields, got {type(data).__name__}")
         return cls.from_dict({**data, **overrides}, source=str(path))
+
+
+# The config's keys for the replay options: "replay" names the scheme, the others are the
+# options' own names.
+REPLAY_KEYS = {("replay" if name == "scheme" else name): name for name in ReplayOptions.names()}
+
+
+def config_keys() -> tuple[str, ...]:
+    """The keys of a config in YAML, on the command line and in :meth:`TrainConfig.to_dict`:
+    the fields, with ``replay`` after ``algo`` and the other replay options in place of
+    ``replay_options``."""
+    keys: list[str] = []
+    for f in dataclasses.fields(TrainConfig):
+        if f.name == "replay_options":
+            keys += [k for k in REPLAY_KEYS if k != "replay"]
+        else:
+            keys.append(f.name)
+            if f.name == "algo":
+                keys.append("replay")
+    return tuple(keys)
+
+
+def key_help(key: str) -> str:
+    """The one-line help of a config key (``xaer train --help``)."""
+    return ReplayOptions.help(REPLAY_KEYS[key]) if key in REPLAY_KEYS else FIELD_HELP[key]
+
+
+def key_default(key: str) -> Any:
+    """The default of a config key (``dataclasses.MISSING`` for ``env_id``)."""
+    if key in REPLAY_KEYS:
+        return getattr(ReplayOptions(), REPLAY_KEYS[key])
+    f = next(f for f in dataclasses.fields(TrainConfig) if f.name == key)
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return f.default
 
 
 def import_class(path: str | type, name: str = "replay_buffer_class",
@@ -470,8 +480,8 @@ def parse_key_value(item: str, option: str) -> tuple[str, Any]:
 
 
 def variant_name(replay: str, cluster_priority: str | None) -> str:
-    """The Table I variant name of a replay scheme (``"none"`` is the PER baseline)."""
-    if replay == "none":
+    """The Table I variant name of a replay scheme (``"per"`` is the baseline)."""
+    if replay == "per":
         return "baseline"
     if replay == "how+why" and cluster_priority is None:
         return "how+why-sans-simplicity"
@@ -496,6 +506,7 @@ def _coerce(name: str, value: Any) -> Any:
     if name == "cluster_priority" and isinstance(value, str) and value.lower() in ("none", "null"):
         return None
     return value
+
 
 
 def coerce_like(value: Any, default: Any) -> Any:
@@ -552,11 +563,6 @@ def _integer(name: str, value: Any, minimum: int) -> None:
         raise ConfigError(f"{name} must be an integer, got {value!r}")
     if value < minimum:
         raise ConfigError(f"{name} must be >= {minimum}, got {value}")
-
-
-def _number(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(f"{name} must be a finite number, got {value!r}")
 
 
 def _choice(name: str, value: Any, choices: tuple) -> None:

@@ -78,8 +78,9 @@ def plan(tasks: Sequence[str], algos: Sequence[str] | str, variants: Sequence[st
                 raise ConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
             for variant in variants:
                 for seed in seeds:
-                    config = TrainConfig(env_id=task, algo=algo, variant=variant, seed=seed,
-                                         total_steps=total_steps, **base).with_variant()
+                    config = TrainConfig.from_dict(
+                        {"env_id": task, "algo": algo, "variant": variant, "seed": seed,
+                         "total_steps": total_steps, **base}, source="grid").with_variant()
                     out.append(GridRun(config, Path(root) / run_name(config)))
     names = [r.run_dir for r in out]
     if len(set(names)) != len(names):

@@ -428,12 +428,14 @@ def make_insert_priorities(config: TrainConfig, agent: AgentProtocol
 
     from xaer.replay import ReplayBatch
 
+    options = config.replay_options
+
     def computed(obs: Any, action: Any, reward: Any, next_obs: Any, done: Any) -> np.ndarray:
         ones = np.ones(len(reward), dtype=np.float32)
         batch = ReplayBatch(obs, action, reward, next_obs, done, ones,
                             np.zeros(len(reward), dtype=np.int64))
         td = np.abs(np.asarray(agent.td_errors(batch), dtype=np.float64))
-        return (td + config.eps) ** config.alpha
+        return (td + options.eps) ** options.alpha
 
     return computed
 

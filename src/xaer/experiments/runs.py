@@ -381,6 +381,15 @@ def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
     return path
 
 
+
+def _same_config(saved: Any, config: TrainConfig) -> bool:
+    """Whether a checkpoint's config is ``config``, read as a config (so a value spelled by an
+    earlier version, as replay ``none`` for ``per``, is the same value)."""
+    try:
+        return TrainConfig.from_dict(saved).to_dict() == config.to_dict()
+    except (ConfigError, TypeError):
+        return False
+
 def load_checkpoint(run_dir: str | Path, config: TrainConfig | None = None) -> dict[str, Any]:
     """Read the run's latest checkpoint; raise :class:`CheckpointError` if it is unusable.
 
@@ -450,7 +459,7 @@ def _load_checkpoint_file(path: Path, run_dir: str | Path, config: TrainConfig |
             f"{'' if checked else ' without a checksum header'}; this xaer reads versions "
             f"{', '.join(map(str, READABLE_VERSIONS))} (3 with its SHA-256 header)"
         )
-    if config is not None and payload.get("config") != config.to_dict():
+    if config is not None and not _same_config(payload.get("config"), config):
         raise CheckpointError(
             f"checkpoint {path} was written by a run with another config than "
             f"{Path(run_dir) / CONFIG}; refusing to mix them"

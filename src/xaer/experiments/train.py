@@ -18,7 +18,7 @@ Python API::
     from xaer.experiments.config import TrainConfig
     from xaer.experiments.train import train, resume
     run_dir = train(TrainConfig(env_id="xaer/GridDrive-Medium-v0", algo="dqn",
-                                replay="how+why", total_steps=200_000))
+                                variant="how+why", total_steps=200_000))
     resume(run_dir)  # continues an interrupted run exactly where its checkpoint left it
 """
 
@@ -70,10 +70,11 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
         envs = make_envs(config.env_id, num_envs, config.env_kwargs, config.explainer)
         try:
             labels = explanation_labels(envs)
-            if config.replay is None and config.variant is None and not labels:
+            if config.replay_options.scheme is None and config.variant is None and not labels:
                 _log.warning("%s emits no explanations (no explainer given): replay defaults "
                              "to 'how' instead of 'how+why'", config.env_id)
-                config = dataclasses.replace(config, replay="how")
+                config = dataclasses.replace(config, replay_options=dataclasses.replace(
+                    config.replay_options, scheme="how"))
             algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
             from xaer.agents import DEFAULTS
 
@@ -81,9 +82,9 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
             agent, buffer = build_learner(resolved, envs, labels)
             if buffer.needs_explanations and not labels:
                 raise TrainError(
-                    f"replay {resolved.replay!r} clusters by explanation, but {config.env_id} "
-                    "emits none (its vector env has no explanation_labels); use replay 'how', "
-                    "'none', 'per' or 'uniform'"
+                    f"replay {resolved.replay_options.scheme!r} clusters by explanation, but "
+                    f"{config.env_id} emits none (its vector env has no explanation_labels); "
+                    "use replay 'how', 'per' or 'uniform'"
                 )
         except BaseException:
             envs.close()

@@ -1,5 +1,6 @@
-"""The ``xaer train`` command line: one option per :class:`TrainConfig` field, plus
-``--config``, ``--resume``, ``--run-dir`` and ``--stop-at``."""
+"""The ``xaer train`` command line: one option per config key (:func:`config_keys`: the
+:class:`TrainConfig` fields, the replay options among them), plus ``--config``, ``--resume``,
+``--run-dir`` and ``--stop-at``."""
 
 from __future__ import annotations
 
@@ -13,9 +14,11 @@ import yaml
 from xaer.experiments import runs
 from xaer.experiments.builders import TrainError
 from xaer.experiments.config import (
-    FIELD_HELP,
     ConfigError,
     TrainConfig,
+    config_keys,
+    key_default,
+    key_help,
     parse_key_value,
     parse_value,
 )
@@ -42,18 +45,18 @@ def build_parser(prog: str = "xaer train") -> argparse.ArgumentParser:
     parser.add_argument("--stop-at", metavar="STEPS", help="stop with a checkpoint once this "
                         "many env steps are done; resume later with --resume")
     fields = parser.add_argument_group("config fields")
-    for f in dataclasses.fields(TrainConfig):
-        flag = "--" + f.name.replace("_", "-")
-        names = (*ALIASES.get(f.name, ()), flag)
-        text = FIELD_HELP[f.name].replace("%", "%%")
-        if f.name in DICT_FIELDS:
-            fields.add_argument(*names, dest=f.name, action="append", metavar="KEY=VALUE",
+    for key in config_keys():
+        names = (*ALIASES.get(key, ()), "--" + key.replace("_", "-"))
+        text = key_help(key).replace("%", "%%")
+        default = key_default(key)
+        if key in DICT_FIELDS:
+            fields.add_argument(*names, dest=key, action="append", metavar="KEY=VALUE",
                                 help=f"{text} (one entry per option, repeatable)")
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            fields.add_argument(*names, dest=f.name, metavar="VALUE", help=f"{text} (required)")
+        elif default is dataclasses.MISSING:
+            fields.add_argument(*names, dest=key, metavar="VALUE", help=f"{text} (required)")
         else:
-            fields.add_argument(*names, dest=f.name, metavar="VALUE",
-                                help=f"{text} (default: {_yaml_text(f.default)})")
+            fields.add_argument(*names, dest=key, metavar="VALUE",
+                                help=f"{text} (default: {_yaml_text(default)})")
     return parser
 
 
@@ -67,16 +70,16 @@ def _yaml_text(value: Any) -> str:
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """The TrainConfig an ``xaer train`` command line describes (YAML file, then options)."""
     overrides: dict[str, Any] = {}
-    for f in dataclasses.fields(TrainConfig):
-        value = getattr(args, f.name)
+    for key in config_keys():
+        value = getattr(args, key)
         if value is None:
             continue
-        if f.name in DICT_FIELDS:
-            overrides[f.name] = dict(parse_key_value(item, f.name) for item in value)
-        elif f.name in TEXT_FIELDS:
-            overrides[f.name] = None if value.lower() in ("none", "null") else value
+        if key in DICT_FIELDS:
+            overrides[key] = dict(parse_key_value(item, key) for item in value)
+        elif key in TEXT_FIELDS:
+            overrides[key] = None if value.lower() in ("none", "null") else value
         else:
-            overrides[f.name] = parse_value(value, f.name)
+            overrides[key] = parse_value(value, key)
     if args.config:
         return TrainConfig.from_yaml(args.config, **overrides)
     return TrainConfig.from_dict(overrides, source="command line")
@@ -91,8 +94,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
     try:
         stop_at = None if args.stop_at is None else int(float(args.stop_at))
         if args.resume:
-            given = [f.name for f in dataclasses.fields(TrainConfig)
-                     if getattr(args, f.name) is not None]
+            given = [key for key in config_keys() if getattr(args, key) is not None]
             if given or args.config or args.run_dir:
                 parser.error("--resume takes the run's own config; drop "
                              + ", ".join(["--config"] * bool(args.config)

@@ -37,13 +37,13 @@ except ModuleNotFoundError as exc:
     ) from exc
 from torch.nn import functional as F
 
+from xaer.replay import BUFFER_DEFAULTS, ReplayOptions
 from xaer.replay import XAReplayBuffer as _CoreBuffer
 from xaer.replay.base import check_positive_int
 
 __all__ = ["XADQN", "XASAC", "XATD3", "XAReplayBuffer", "XAReplayBufferSamples"]
 
 _SPACES = (spaces.Box, spaces.Discrete, spaces.MultiBinary, spaces.MultiDiscrete)
-_WHY_SCHEMES = ("why", "how+why")
 
 
 class XAReplayBufferSamples(NamedTuple):
@@ -103,17 +103,17 @@ class XAReplayBuffer(ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
         *,
-        scheme: str = "how+why",
-        xi: float = 1.0,
-        alpha: float = 0.6,
-        beta: float = 0.4,
-        eps: float = 1e-6,
-        cluster_priority: str | None = "sum",
-        cluster_choice: str = "min",
-        how_window: int = 256,
-        drop: str = "oldest",
-        eviction: str = "bounded",
-        how_mean: str = "window",
+        scheme: str = cast(str, BUFFER_DEFAULTS.scheme),
+        xi: float = cast(float, BUFFER_DEFAULTS.xi),
+        alpha: float = BUFFER_DEFAULTS.alpha,
+        beta: float = BUFFER_DEFAULTS.beta,
+        eps: float = BUFFER_DEFAULTS.eps,
+        cluster_priority: str | None = BUFFER_DEFAULTS.cluster_priority,
+        cluster_choice: str = BUFFER_DEFAULTS.cluster_choice,
+        how_window: int = BUFFER_DEFAULTS.how_window,
+        drop: str = BUFFER_DEFAULTS.drop,
+        eviction: str = cast(str, BUFFER_DEFAULTS.eviction),
+        how_mean: str = cast(str, BUFFER_DEFAULTS.how_mean),
         labels: Sequence[str] | None = None,
         explanation_key: str = "explanation",
         seed: int | None = None,
@@ -139,19 +139,20 @@ class XAReplayBuffer(ReplayBuffer):
         self.explanation_key = explanation_key
         if seed is None:  # SB3 seeds NumPy's global generator from the model's seed
             seed = int(np.random.randint(2**31 - 1))  # noqa: NPY002
-        self._core_args: dict[str, Any] = dict(
-            capacity=self.buffer_size * self.n_envs, scheme=scheme, xi=xi, alpha=alpha,
-            beta=beta, eps=eps, cluster_priority=cluster_priority,
-            cluster_choice=cluster_choice, how_window=how_window, drop=drop, eviction=eviction,
-            how_mean=how_mean, labels=labels, seed=seed)
+        self.options = ReplayOptions(
+            scheme=scheme, xi=xi, alpha=alpha, beta=beta, eps=eps,
+            cluster_priority=cluster_priority, cluster_choice=cluster_choice,
+            how_window=how_window, drop=drop, eviction=eviction, how_mean=how_mean)
+        self._core_args: dict[str, Any] = dict(labels=labels, seed=seed)
         self.xa_buffer = self._build_core()
-        self._needs_labels = self.xa_buffer.scheme in _WHY_SCHEMES
         self._obs_row = _row_shape(observation_space)
         self._act_row = _row_shape(action_space)
         self._act_dtype = self._maybe_cast_dtype(action_space.dtype)
 
     def _build_core(self) -> _CoreBuffer:
-        return _CoreBuffer(self.observation_space, self.action_space, **self._core_args)
+        return _CoreBuffer.from_options(self.observation_space, self.action_space,
+                                        self.buffer_size * self.n_envs, self.options,
+                                        **self._core_args)
 
     # ------------------------------------------------------------------ add
     def _explanations(self, infos: list[dict[str, Any]]) -> list[tuple[str, ...]]:
@@ -200,7 +201,8 @@ class XAReplayBuffer(ReplayBuffer):
             np.asarray(reward).reshape(n),
             np.asarray(next_obs).reshape((n, *self._obs_row)),
             terminated,
-            explanations=self._explanations(infos) if self._needs_labels else None,
+            explanations=self._explanations(infos) if self.options.needs_explanations
+            else None,
         )
         self.pos += 1
         if self.pos == self.buffer_size:
@@ -270,6 +272,11 @@ class XAReplayBuffer(ReplayBuffer):
     def __setstate__(self, state: dict[str, Any]) -> None:
         state = dict(state)
         core_state = state.pop("xa_buffer")
+        if "options" not in state:  # pickled before the options were one record
+            core = state.pop("_core_args")
+            state.pop("_needs_labels", None)
+            state["options"] = ReplayOptions(**{k: core[k] for k in ReplayOptions.names()})
+            state["_core_args"] = {"labels": core["labels"], "seed": core["seed"]}
         self.__dict__.update(state)
         self.xa_buffer = self._build_core()
         self.xa_buffer.load_state_dict(core_state)

@@ -10,9 +10,11 @@ constructors over one engine, ``clustered.ClusteredReplay``.
 
 from xaer.replay.base import ReplayBatch
 from xaer.replay.explanation_aware import XAReplayBuffer
+from xaer.replay.options import BUFFER_DEFAULTS, ReplayOptions
 from xaer.replay.prioritized import PrioritizedReplayBuffer
 from xaer.replay.protocol import ReplayBufferProtocol
 from xaer.replay.uniform import ReplayBuffer
 
-__all__ = ["PrioritizedReplayBuffer", "ReplayBatch", "ReplayBuffer", "ReplayBufferProtocol",
+__all__ = ["BUFFER_DEFAULTS", "PrioritizedReplayBuffer", "ReplayBatch", "ReplayBuffer",
+           "ReplayBufferProtocol", "ReplayOptions",
            "XAReplayBuffer"]

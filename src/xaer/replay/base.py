@@ -194,6 +194,12 @@ class BaseBuffer:
             "action": [list(self._act_shape), self._act_dtype.str],
         }
 
+    @staticmethod
+    def _comparable(config: dict[str, Any]) -> dict[str, Any]:
+        """A saved ``_config`` as it is compared with this buffer's: what loads into a buffer
+        is decided by the behaviour the settings give, not their spelling."""
+        return config
+
     def _arrays(self) -> dict[str, np.ndarray]:
         """Every array of the buffer's state, by its saved name (subclasses add theirs)."""
         return {k: getattr(self, k) for k in self._SAVED}
@@ -234,8 +240,9 @@ class BaseBuffer:
                                    "scalars, rng") from None
         mine = self._config()
         try:
-            same = json.loads(json.dumps(config)) == json.loads(json.dumps(mine))
-        except (TypeError, ValueError):
+            same = self._comparable(json.loads(json.dumps(config))) == self._comparable(
+                json.loads(json.dumps(mine)))
+        except (TypeError, ValueError, AttributeError):
             same = False
         if not same:
             raise BufferStateError(f"state was saved by a buffer configured as {config}, "

@@ -13,22 +13,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
 
 from xaer.replay import _kernels as K
 from xaer.replay import _state as S
-from xaer.replay.base import BaseBuffer, ReplayBatch, check_positive_int
+from xaer.replay.base import BaseBuffer, ReplayBatch
+from xaer.replay.options import SCHEME_ALIASES, ReplayOptions
 
-SCHEMES = ("none", "how", "why", "how+why")
 CLUSTER_PRIORITIES = {"sum": S.PRIO_SUM, "avg": S.PRIO_AVG,
                       "weighted_avg": S.PRIO_WEIGHTED_AVG, None: S.PRIO_UNIFORM}
 CLUSTER_CHOICES = {"min": S.CHOICE_MIN, "max": S.CHOICE_MAX, "random": S.CHOICE_RANDOM}
 DROPS = {"oldest": S.DROP_OLDEST, "lowest_priority": S.DROP_LOWEST}
-EVICTIONS = ("bounded", "reference")
-HOW_MEANS = ("window", "decay")
 HOW_NAMES = S.HOW_NAMES
 _FIRST_ARENA = 1024  # positions of a clustered buffer's first arena (at most the capacity)
 _NO_HOW = np.zeros(0, dtype=np.int64)
@@ -39,65 +37,60 @@ _NO_PRIO = np.zeros(0, dtype=np.float64)  # also: no choice draws
 MAX_PRIORITY = 1e100
 
 
-def _check_real(value: Any, name: str, low: float, strict: bool = False) -> float:
+def _check_real(value: Any, name: str, low: float) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise ValueError(f"{name} must be a number, got {value!r}")
     v = float(value)
-    if not math.isfinite(v) or v < low or (strict and v == low):
-        rel = ">" if strict else ">="
-        raise ValueError(f"{name} must be finite and {rel} {low}, got {value!r}")
+    if not math.isfinite(v) or v < low:
+        raise ValueError(f"{name} must be finite and >= {low}, got {value!r}")
     return v
 
 
-def _choose_option(value: Any, options: Sequence | dict, name: str) -> Any:
-    if value not in options:
-        raise ValueError(f"unknown {name} {value!r}; choose one of {list(options)}")
-    return value
+# Options that change nothing for one cluster (PER): left out when two PER states are
+# compared, so states saved under any of their values load. (how_window stays: it shapes a
+# saved array.)
+_PER_INERT = ("xi", "cluster_priority", "cluster_choice", "eviction", "how_mean", "labels")
 
 
 class ClusteredReplay(BaseBuffer):
-    """Prioritised replay over clusters of transitions (see ``XAReplayBuffer`` for the
-    options; ``scheme="none"`` is plain PER)."""
+    """Prioritised replay over clusters of transitions, configured by a complete
+    :class:`~xaer.replay.options.ReplayOptions` (see ``XAReplayBuffer`` for what each option
+    does; ``scheme="per"`` is plain PER, one cluster)."""
 
     def __init__(
         self,
         observation_space: gym.Space,
         action_space: gym.Space,
         capacity: int,
-        *,
-        scheme: str,
-        xi: float,
-        alpha: float,
-        beta: float,
-        eps: float,
-        cluster_priority: str | None,
-        cluster_choice: str,
-        how_window: int,
-        drop: str,
-        labels: Sequence[str] | None,
-        seed: int | None,
-        eviction: str,
-        how_mean: str,
+        options: ReplayOptions,
+        labels: Sequence[str] | None = None,
+        seed: int | None = None,
     ) -> None:
-        self.scheme = _choose_option(scheme, SCHEMES, "scheme")
-        self.xi = _check_real(xi, "xi", 1.0)
-        self.alpha = _check_real(alpha, "alpha", 0.0)
-        self.beta = beta
-        self.eps = _check_real(eps, "eps", 0.0, strict=True)
-        self.cluster_priority = _choose_option(cluster_priority, CLUSTER_PRIORITIES,
-                                               "cluster_priority")
-        self.cluster_choice = _choose_option(cluster_choice, CLUSTER_CHOICES, "cluster_choice")
-        self.how_window = check_positive_int(how_window, "how_window")
-        self.drop = _choose_option(drop, DROPS, "drop")
-        self.eviction = _choose_option(eviction, EVICTIONS, "eviction")
-        self.how_mean = _choose_option(how_mean, HOW_MEANS, "how_mean")
+        if not isinstance(options, ReplayOptions):
+            raise TypeError(f"options must be a ReplayOptions, got {type(options).__name__}")
+        options.require_set()
+        if options.scheme == "uniform":
+            raise ValueError("scheme 'uniform' is xaer.replay.ReplayBuffer, not a prioritised "
+                             "buffer")
+        self.options = options
+        self.scheme = str(options.scheme)
+        self.xi = float(cast(float, options.xi))
+        self.alpha = float(options.alpha)
+        self.beta = options.beta
+        self.eps = float(options.eps)
+        self.cluster_priority = options.cluster_priority
+        self.cluster_choice = options.cluster_choice
+        self.how_window = int(options.how_window)
+        self.drop = options.drop
+        self.eviction = str(options.eviction)
+        self.how_mean = str(options.how_mean)
         self.labels = self._check_labels(labels)
         super().__init__(observation_space, action_space, capacity, seed)
         n = self.capacity
-        self._bounded = self.scheme != "none"
+        self._bounded = self.scheme != "per"
         self._how_on = self.scheme in ("how", "how+why")
         self._why_on = self.scheme in ("why", "how+why")
-        self.needs_explanations = self._why_on  # WHY clusters by the explanations' labels
+        self.needs_explanations = options.needs_explanations
         rules = np.zeros(1, dtype=S.RULES)
         rules[0] = (n, self._bounded, self._bounded and self.eviction == "reference",
                     CLUSTER_CHOICES[self.cluster_choice], DROPS[self.drop],
@@ -108,7 +101,7 @@ class ClusteredReplay(BaseBuffer):
         self._max_priority = 1.0
         self._label_names: list[str] = []
         self._label_ids: dict[str, int] = {}
-        if self.scheme == "none":
+        if self.scheme == "per":
             self._cluster_names = ["all"]
             self._state = S.new_state(rules, self._stamp, 1, n)
             self._state.clusters["positions"][0] = n  # one cluster owns every position
@@ -397,7 +390,7 @@ class ClusteredReplay(BaseBuffer):
         K.sample_kernel(state, u, self.xi, self._beta, slots, clusters, weights)
         obs, action, reward, next_obs, term = self._gather(slots)
         return ReplayBatch(obs, action, reward, next_obs, term, weights, self._encode(slots),
-                           clusters if self.scheme != "none" else None)
+                           clusters if self.scheme != "per" else None)
 
     def update_priorities(self, indices, td_errors) -> None:
         """Set ``p = (|δ| + eps) ** alpha`` for sampled transitions still stored; updates
@@ -476,6 +469,18 @@ class ClusteredReplay(BaseBuffer):
                 "drop": self.drop, "eviction": self.eviction, "how_mean": self.how_mean,
                 "labels": None if self.labels is None else list(self.labels)}
 
+    @staticmethod
+    def _comparable(config: dict[str, Any]) -> dict[str, Any]:
+        """PER and XAER are one engine (``type`` and the scheme's old name "none" do not
+        matter), and one cluster ignores the clustering options."""
+        config = {k: v for k, v in config.items() if k != "type"}
+        scheme = config.get("scheme")
+        if isinstance(scheme, str):
+            config["scheme"] = SCHEME_ALIASES.get(scheme, scheme)
+        if config.get("scheme") == "per":
+            config = {k: v for k, v in config.items() if k not in _PER_INERT}
+        return config
+
     def _arrays(self) -> dict[str, np.ndarray]:
         """Storage and stamps, then the engine's arrays under their saved names
         (``_state.SAVED_NAMES``: the names saved checkpoints and buffers carry)."""
@@ -532,5 +537,5 @@ class ClusteredReplay(BaseBuffer):
             raise ValueError(f"label_names {names!r:.80} do not start with the buffer's "
                              f"labels {self.labels}")
         self._label_names, self._label_ids = [], {}
-        self._cluster_names = {"none": ["all"], "how": list(HOW_NAMES)}.get(self.scheme, [])
+        self._cluster_names = {"per": ["all"], "how": list(HOW_NAMES)}.get(self.scheme, [])
         self._register(names)

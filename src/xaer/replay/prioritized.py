@@ -1,12 +1,15 @@
 """Proportional prioritised replay (PER): the clustered engine with one cluster, so
-``XAReplayBuffer(scheme="none")`` and ``PrioritizedReplayBuffer`` are the same code, with the
+``XAReplayBuffer(scheme="per")`` and ``PrioritizedReplayBuffer`` are the same code, with the
 same draws, distribution and weights."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 
 from xaer.replay.clustered import ClusteredReplay
+from xaer.replay.options import BUFFER_DEFAULTS
 
 
 class PrioritizedReplayBuffer(ClusteredReplay):
@@ -16,7 +19,8 @@ class PrioritizedReplayBuffer(ClusteredReplay):
     ``p / Σp``; new transitions get the largest priority set so far (1 at first) unless
     ``add`` is given ``priorities``. Importance weights are ``(P_min / P(τ)) ** beta``
     with P_min the smallest probability in the buffer, so they lie in (0, 1]. When full,
-    the oldest transition is overwritten. Trees are compiled (numba) and batched.
+    the oldest transition is overwritten (``drop="lowest_priority"``: the one of lowest
+    priority). Trees are compiled (numba) and batched.
 
     Example::
 
@@ -31,12 +35,12 @@ class PrioritizedReplayBuffer(ClusteredReplay):
         observation_space: gym.Space,
         action_space: gym.Space,
         capacity: int,
-        alpha: float = 0.6,
-        beta: float = 0.4,
-        eps: float = 1e-6,
+        alpha: float = BUFFER_DEFAULTS.alpha,
+        beta: float = BUFFER_DEFAULTS.beta,
+        eps: float = BUFFER_DEFAULTS.eps,
         seed: int | None = None,
+        drop: str = BUFFER_DEFAULTS.drop,
     ) -> None:
-        super().__init__(observation_space, action_space, capacity, scheme="none", xi=1.0,
-                         alpha=alpha, beta=beta, eps=eps, cluster_priority="sum",
-                         cluster_choice="min", how_window=256, drop="oldest", labels=None,
-                         seed=seed, eviction="bounded", how_mean="window")
+        options = dataclasses.replace(BUFFER_DEFAULTS, scheme="per", alpha=alpha, beta=beta,
+                                      eps=eps, drop=drop)
+        super().__init__(observation_space, action_space, capacity, options, seed=seed)
