@@ -37,7 +37,7 @@ except ModuleNotFoundError as exc:
     ) from exc
 from torch.nn import functional as F
 
-from xaer.replay import BUFFER_DEFAULTS, ReplayOptions
+from xaer.replay import ReplayOptions
 from xaer.replay import XAReplayBuffer as _CoreBuffer
 from xaer.replay.base import check_positive_int
 
@@ -85,9 +85,10 @@ class XAReplayBuffer(ReplayBuffer):
     ``handle_timeout_termination=False``. ``optimize_memory_usage=True`` and Dict observation
     spaces are refused.
 
-    The keyword-only options are xaer's (see ``xaer.replay.XAReplayBuffer``): ``scheme``,
+    The other keyword arguments are the options of ``xaer.replay.ReplayOptions`` (``scheme``,
     ``xi``, ``alpha``, ``beta``, ``eps``, ``cluster_priority``, ``cluster_choice``,
-    ``how_window``, ``drop``, ``eviction``, ``how_mean``, ``labels``. The WHY schemes read
+    ``how_window``, ``drop``, ``eviction``, ``how_mean``; unset ones take
+    ``BUFFER_DEFAULTS``) and ``labels``. The WHY schemes read
     each step's labels from ``infos[i][explanation_key]`` (a tuple/list of label strings or
     one string). ``seed`` seeds the buffer's generator; None draws it from NumPy's global
     generator, which SB3 seeds from the model's ``seed``.
@@ -103,20 +104,10 @@ class XAReplayBuffer(ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
         *,
-        scheme: str = cast(str, BUFFER_DEFAULTS.scheme),
-        xi: float = cast(float, BUFFER_DEFAULTS.xi),
-        alpha: float = BUFFER_DEFAULTS.alpha,
-        beta: float = BUFFER_DEFAULTS.beta,
-        eps: float = BUFFER_DEFAULTS.eps,
-        cluster_priority: str | None = BUFFER_DEFAULTS.cluster_priority,
-        cluster_choice: str = BUFFER_DEFAULTS.cluster_choice,
-        how_window: int = BUFFER_DEFAULTS.how_window,
-        drop: str = BUFFER_DEFAULTS.drop,
-        eviction: str = cast(str, BUFFER_DEFAULTS.eviction),
-        how_mean: str = cast(str, BUFFER_DEFAULTS.how_mean),
         labels: Sequence[str] | None = None,
         explanation_key: str = "explanation",
         seed: int | None = None,
+        **options: Any,
     ) -> None:
         if optimize_memory_usage:
             raise ValueError("XAReplayBuffer does not support optimize_memory_usage=True: "
@@ -139,10 +130,7 @@ class XAReplayBuffer(ReplayBuffer):
         self.explanation_key = explanation_key
         if seed is None:  # SB3 seeds NumPy's global generator from the model's seed
             seed = int(np.random.randint(2**31 - 1))  # noqa: NPY002
-        self.options = ReplayOptions(
-            scheme=scheme, xi=xi, alpha=alpha, beta=beta, eps=eps,
-            cluster_priority=cluster_priority, cluster_choice=cluster_choice,
-            how_window=how_window, drop=drop, eviction=eviction, how_mean=how_mean)
+        self.options = ReplayOptions(**options).filled()  # unknown names: a TypeError
         self._core_args: dict[str, Any] = dict(labels=labels, seed=seed)
         self.xa_buffer = self._build_core()
         self._obs_row = _row_shape(observation_space)
