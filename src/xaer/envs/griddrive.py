@@ -18,6 +18,7 @@ from gymnasium import spaces
 
 from xaer.cultures import Culture, Verdict, load_culture
 from xaer.envs import griddrive_kernels as K
+from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import next_episode
 from xaer.envs.griddrive_layout import (
     DIRECTIONS,
@@ -72,7 +73,7 @@ class GridDriveEnv(gym.Env):
     ``visited`` (15x15 bool, ``[x, y]``, read-only), ``roads`` (15x15xn_road bool),
     ``steps``.
 
-    The episode lives in the arrays of a one-env ``griddrive_kernels.GridDriveState``,
+    The episode lives in the arrays of a one-env ``griddrive_kernels.EnvArrays``,
     stepped by the same compiled kernel as the vector env; the kernel draws only the cells
     next to the vehicle, and the whole map is drawn when first asked for.
     """
@@ -103,14 +104,14 @@ class GridDriveEnv(gym.Env):
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = self._make_observation_space()
 
-        self._state = K.GridDriveState(1, t.obs_size)
-        self._arrays = self._state.arrays()
+        self._state = K.EnvArrays.zeros(1, t.obs_size)
+        self._rules = t.rules
+        self._reset_one = entry_point(K.reset_one, np.uint64(0), 0, self._state, t.rules)
+        self._step_one = entry_point(K.step_one, 0, self._state, t.rules)
         self._obs = self._state.obs[0]
         self._visited = self._state.visited[0].reshape(SIZE, SIZE)  # live view of the row
         self._visited.flags.writeable = False
-        self._reset_args = (*t.draw, t.road_bits, t.neighbours, *t.offsets)
-        self._step_args = (t.verdict_id, t.id_masks, *self._reset_args)
-        self._legal = t.verdict_id < 0  # [combo, speed level]
+        self._legal = t.rules.verdict_id < 0  # [combo, speed level]
         self._vehicle_bits = (
             (np.arange(1 << self.n_vehicle)[:, None] >> np.arange(self.n_vehicle)) & 1 == 1
         )
@@ -148,7 +149,7 @@ class GridDriveEnv(gym.Env):
         self._seed_key, self.episode = next_episode(seed, self._seed_key, self.episode,
                                                     self.np_random)
         self._key = np.uint64(
-            K.reset_one(self._seed_key, self.episode, *self._arrays, *self._reset_args)
+            self._reset_one(self._seed_key, self.episode, self._state, self._rules)
         )
         self._map = None
         self._done = False
@@ -162,7 +163,7 @@ class GridDriveEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         if self._done:
             raise RuntimeError("the episode is over (terminated or truncated); call reset()")
-        reward, terminated, truncated, mask = K.step_one(a, *self._arrays, *self._step_args)
+        reward, terminated, truncated, mask = self._step_one(a, self._state, self._rules)
         self._done = terminated or truncated
         explanation = self._explanations.get(mask)
         if explanation is None:
@@ -207,8 +208,8 @@ class GridDriveEnv(gym.Env):
         follows; visited cells, speed and steps stay as they are."""
         x, y = xy
         cell = cell_index(x % SIZE, y % SIZE)
-        codes, row, t = self._road_map(), self._state.state[0], self.tables
-        _, _, roads_at, map_at, position_at = t.offsets
+        codes, row, t = self._road_map(), self._state.state[0], self._rules
+        roads_at, map_at, position_at = t.roads_off, t.map_off, t.pos_off
         self._obs[map_at + 2 * row[K.POSITION] + 1] = 0.0
         self._obs[map_at + 2 * cell + 1] = 1.0
         row[K.POSITION], row[K.CELL_CODE] = cell, codes[cell]

@@ -15,6 +15,8 @@ does not depend on the key, so it is tabulated once per index (``DrawTables``), 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
@@ -92,13 +94,6 @@ class DrawTables:
         self.vehicle_unless = np.asarray(vehicle_unless, dtype=np.int64)
         self.start_inner = inner_hashes(STREAM_START, 1)
 
-    def arrays(self) -> tuple[np.ndarray, ...]:
-        """The tables in the order the kernels take them."""
-        return (
-            self.road_inner, self.road_thresholds, self.road_unless, self.vehicle_inner,
-            self.vehicle_thresholds, self.vehicle_unless, self.start_inner,
-        )
-
 
 #: Columns of the int64 ``state`` rows: the vehicle's cell, its speed level (action speed /
 #: 10), steps taken, cells in the trail, vehicle bits shifted above the road bits (the high
@@ -107,12 +102,73 @@ POSITION, LEVEL, STEPS, TRAIL, COMBO, CELL_CODE, START = range(7)
 N_STATE = 7
 
 
-class GridDriveTables:
-    """What the kernels need to know about one culture, built once per environment.
+class Rules(NamedTuple):
+    """What the kernels know of one culture and the observation layout, read-only: the
+    verdict table and label masks, the draw tables, the road-bit rows, the neighbour table
+    and the layout's sizes and offsets (a named tuple of arrays and numbers, as the replay
+    engine's state, which numba types once and caches)."""
 
-    ``verdict_id[combo, speed level]`` is -1 where the move is legal, else the compact
-    explanation id whose label mask (bits of ``labels``) is ``id_masks[id]``.
-    """
+    verdict_id: np.ndarray      # [combo, speed level] -> -1 (legal) or explanation id
+    id_masks: np.ndarray        # explanation id -> label bit mask
+    road_inner: np.ndarray
+    road_limits: np.ndarray
+    road_unless: np.ndarray
+    vehicle_inner: np.ndarray
+    vehicle_limits: np.ndarray
+    vehicle_unless: np.ndarray
+    start_inner: np.ndarray
+    road_bits: np.ndarray       # road code -> its bits as floats
+    neighbours: np.ndarray      # [cell, direction] -> cell
+    n_road: int
+    n_vehicle: int
+    roads_off: int
+    map_off: int
+    pos_off: int
+
+
+class EnvArrays(NamedTuple):
+    """The arrays holding N GridDrive environments, changed in place by the kernels: seed
+    keys and episode numbers, ``state`` rows (columns ``POSITION`` ... ``START``), visited
+    cells, the trail of visited cells (to clear them at the next reset), the road codes of
+    the 4 neighbours, observation rows."""
+
+    seed_keys: np.ndarray
+    episodes: np.ndarray
+    state: np.ndarray
+    visited: np.ndarray
+    trail: np.ndarray
+    nb_codes: np.ndarray
+    obs: np.ndarray
+
+    @classmethod
+    def zeros(cls, n: int, obs_size: int) -> EnvArrays:
+        """The arrays of ``n`` environments before their first reset."""
+        return cls(np.zeros(n, dtype=np.uint64), np.zeros(n, dtype=np.int64),
+                   np.zeros((n, N_STATE), dtype=np.int64),
+                   np.zeros((n, N_CELLS), dtype=np.bool_),
+                   np.zeros((n, MAX_STEPS + 1), dtype=np.int64),
+                   np.zeros((n, N_DIRECTIONS), dtype=np.int64),
+                   np.zeros((n, obs_size), dtype=np.float32))
+
+
+class StepOutputs(NamedTuple):
+    """What one vector step writes besides the env arrays: the envs waiting for a reset (next
+    step), rewards, terminated, truncated, label masks, whether each has an explanation, and
+    (same-step autoreset) final observations and their flags."""
+
+    needs_reset: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    masks: np.ndarray
+    has_explanation: np.ndarray
+    final_obs: np.ndarray
+    has_final: np.ndarray
+
+
+class GridDriveTables:
+    """What the kernels need to know about one culture, built once per environment: its
+    :class:`Rules`, the explanation labels and the observation layout."""
 
     def __init__(self, culture: Culture) -> None:
         compiled = culture.compiled
@@ -121,47 +177,28 @@ class GridDriveTables:
         self.layout = observation_layout(self.n_road, self.n_vehicle)
         levels = compiled.speed_intervals(SPEED_STEP * np.arange(N_SPEEDS))
         ok = compiled.ok[:, levels]
-        self.verdict_id = np.where(ok, -1, compiled.explanation_id[:, levels]).astype(np.int32)
+        verdict_id = np.where(ok, -1, compiled.explanation_id[:, levels]).astype(np.int32)
         bit = {label: i for i, label in enumerate(self.labels)}
         tickets = [tuple(ticket_label(a) for a in e) for e in compiled.explanations]
-        self.id_masks = np.array(
+        id_masks = np.array(
             [sum(1 << bit[x] for x in e) if set(e) <= bit.keys() else 0 for e in tickets],
             dtype=np.uint64,
         )
-        self.draw = DrawTables(*culture.road_draw_tables, *culture.vehicle_draw_tables).arrays()
-        self.road_bits = (
+        draw = DrawTables(*culture.road_draw_tables, *culture.vehicle_draw_tables)
+        road_bits = (
             (np.arange(1 << self.n_road)[:, None] >> np.arange(self.n_road)) & 1
         ).astype(np.float32)
-        self.neighbours = neighbour_table()
         lay = self.layout
-        #: (n_road, n_vehicle, roads offset, map offset, position offset) of the kernels
-        self.offsets = (self.n_road, self.n_vehicle, lay["roads"].start, lay["map"].start,
-                        lay["position"].start)
+        self.rules = Rules(
+            verdict_id, id_masks, draw.road_inner, draw.road_thresholds, draw.road_unless,
+            draw.vehicle_inner, draw.vehicle_thresholds, draw.vehicle_unless, draw.start_inner,
+            road_bits, neighbour_table(), self.n_road, self.n_vehicle, lay["roads"].start,
+            lay["map"].start, lay["position"].start)
 
     @property
     def obs_size(self) -> int:
         """Length of the flat observation."""
         return self.layout["position"].stop
-
-
-class GridDriveState:
-    """The arrays holding N GridDrive environments: seed keys and episode numbers, ``state``
-    rows (columns ``POSITION`` ... ``START``), visited cells, the trail of visited cells (to
-    clear them at the next reset), the road codes of the 4 neighbours, observation rows."""
-
-    def __init__(self, n: int, obs_size: int) -> None:
-        self.seed_keys = np.zeros(n, dtype=np.uint64)
-        self.episodes = np.zeros(n, dtype=np.int64)
-        self.state = np.zeros((n, N_STATE), dtype=np.int64)
-        self.visited = np.zeros((n, N_CELLS), dtype=np.bool_)
-        self.trail = np.zeros((n, MAX_STEPS + 1), dtype=np.int64)
-        self.nb_codes = np.zeros((n, N_DIRECTIONS), dtype=np.int64)
-        self.obs = np.zeros((n, obs_size), dtype=np.float32)
-
-    def arrays(self) -> tuple[np.ndarray, ...]:
-        """The arrays in the order the kernels take them."""
-        return (self.seed_keys, self.episodes, self.state, self.visited, self.trail,
-                self.nb_codes, self.obs)
 
 
 @nb.njit(cache=True, inline="always")
@@ -207,8 +244,7 @@ def _draw_episode(key, vehicle_inner, vehicle_limits, vehicle_unless, start_inne
 
 
 @nb.njit(cache=True)
-def episode_draws(seed_keys, episodes, vehicle_inner, vehicle_limits, vehicle_unless,
-                  start_inner):
+def episode_draws(seed_keys, episodes, rules):
     """(vehicle codes, start cells) of each env's current episode (to check a loaded state
     against what its episode keys give)."""
     n = seed_keys.shape[0]
@@ -216,20 +252,17 @@ def episode_draws(seed_keys, episodes, vehicle_inner, vehicle_limits, vehicle_un
     starts = np.empty(n, dtype=np.int64)
     for i in range(n):
         key = episode_key_of(seed_keys[i], episodes[i])
-        vcodes[i], starts[i] = _draw_episode(key, vehicle_inner, vehicle_limits, vehicle_unless,
-                                             start_inner)
+        vcodes[i], starts[i] = _draw_episode(key, rules.vehicle_inner, rules.vehicle_limits,
+                                             rules.vehicle_unless, rules.start_inner)
     return vcodes, starts
 
 
-@nb.njit(cache=True, inline="always")  # inlined: a call would refcount its 16 arrays
-def reset_env(
-    i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-    road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
-    start_inner, road_bits, neighbours,
-    n_road, n_vehicle, roads_off, map_off, pos_off,
-):
-    """Start episode ``episodes[i]`` of env ``i``: clear the last episode's map floats, draw
-    vehicle, start cell and its 4 neighbours, and write the observation row."""
+@nb.njit(cache=True, inline="always")
+def reset_env(i, env, rules):
+    """Start episode ``env.episodes[i]`` of env ``i``: clear the last episode's map floats,
+    draw vehicle, start cell and its 4 neighbours, and write the observation row."""
+    state, visited, trail, obs = env.state, env.visited, env.trail, env.obs
+    map_off = rules.map_off
     pos = state[i, POSITION]
     for k in range(state[i, TRAIL]):
         c = trail[i, k]
@@ -237,118 +270,82 @@ def reset_env(
         obs[i, map_off + 2 * c] = 0.0
     obs[i, map_off + 2 * pos + 1] = 0.0
 
-    key = episode_key_of(seed_keys[i], episodes[i])
-    vcode, start = _draw_episode(key, vehicle_inner, vehicle_limits, vehicle_unless, start_inner)
+    key = episode_key_of(env.seed_keys[i], env.episodes[i])
+    vcode, start = _draw_episode(key, rules.vehicle_inner, rules.vehicle_limits,
+                                 rules.vehicle_unless, rules.start_inner)
     state[i, POSITION] = start
     state[i, LEVEL] = 0
     state[i, STEPS] = 0
     state[i, TRAIL] = 1
-    state[i, COMBO] = vcode << n_road
+    state[i, COMBO] = vcode << rules.n_road
     state[i, CELL_CODE] = 0
     state[i, START] = start
     trail[i, 0] = start
     visited[i, start] = True
     obs[i, map_off + 2 * start] = 1.0
     obs[i, map_off + 2 * start + 1] = 1.0
-    for j in range(n_vehicle):
+    for j in range(rules.n_vehicle):
         obs[i, j] = np.float32((vcode >> j) & 1)
-    obs[i, n_vehicle] = 0.0
+    obs[i, rules.n_vehicle] = 0.0
     for d in range(4):
-        nb_codes[i, d] = _cell_code(
-            key, neighbours[start, d], start, road_inner, road_limits, road_unless
-        )
-    _write_roads(obs, i, roads_off, n_road, nb_codes[i], road_bits)
-    obs[i, pos_off] = np.float32((start // SIZE) / (SIZE - 1))
-    obs[i, pos_off + 1] = np.float32((start % SIZE) / (SIZE - 1))
+        env.nb_codes[i, d] = _cell_code(key, rules.neighbours[start, d], start,
+                                        rules.road_inner, rules.road_limits, rules.road_unless)
+    _write_roads(obs, i, rules.roads_off, rules.n_road, env.nb_codes[i], rules.road_bits)
+    obs[i, rules.pos_off] = np.float32((start // SIZE) / (SIZE - 1))
+    obs[i, rules.pos_off + 1] = np.float32((start % SIZE) / (SIZE - 1))
 
 
 @nb.njit(cache=True)
-def reset_all(
-    seed_keys, episodes, state, visited, trail, nb_codes, obs,
-    road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
-    start_inner, road_bits, neighbours,
-    n_road, n_vehicle, roads_off, map_off, pos_off,
-):
-    """Reset every env to its episode ``episodes[i]``."""
-    for i in range(seed_keys.shape[0]):
-        reset_env(
-            i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-            road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
-            start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
-        )
+def reset_all(env, rules):
+    """Reset every env to its episode ``env.episodes[i]``."""
+    for i in range(env.seed_keys.shape[0]):
+        reset_env(i, env, rules)
 
 
 @nb.njit(cache=True)
-def reset_one(
-    seed_key, episode, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-    road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
-    start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
-):
+def reset_one(seed_key, episode, env, rules):
     """Start episode ``episode`` of ``seed_key`` in env 0; returns the episode key."""
-    seed_keys[0] = seed_key
-    episodes[0] = episode
-    reset_env(
-        0, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-        road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
-        start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
-    )
+    env.seed_keys[0] = seed_key
+    env.episodes[0] = episode
+    reset_env(0, env, rules)
     return episode_key_of(seed_key, episode)
 
 
 @nb.njit(cache=True)
-def step_one(
-    a, seed_keys, episodes, state, visited, trail, nb_codes, obs, verdict_id, id_masks,
-    road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits, vehicle_unless,
-    start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off, pos_off,
-):
+def step_one(a, env, rules):
     """Step env 0 (no autoreset): :func:`step_all` with N = 1; returns (reward, terminated,
     truncated, label mask)."""
-    rewards = np.zeros(1)
-    terminated = np.zeros(1, dtype=np.bool_)
-    truncated = np.zeros(1, dtype=np.bool_)
-    masks = np.zeros(1, dtype=np.uint64)
-    no_final = np.zeros((1, 0), dtype=obs.dtype)
     flags = np.zeros(3, dtype=np.bool_)  # needs_reset, has_explanation, has_final
-    step_all(
-        np.array([a]), False, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-        flags[0:1], rewards, terminated, truncated, masks, flags[1:2], no_final, flags[2:3],
-        verdict_id, id_masks, road_inner, road_limits, road_unless, vehicle_inner,
-        vehicle_limits, vehicle_unless, start_inner, road_bits, neighbours, n_road, n_vehicle,
-        roads_off, map_off, pos_off,
-    )
-    return rewards[0], terminated[0], truncated[0], masks[0]
+    out = StepOutputs(flags[0:1], np.zeros(1), np.zeros(1, dtype=np.bool_),
+                      np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.uint64), flags[1:2],
+                      np.zeros((1, 0), dtype=env.obs.dtype), flags[2:3])
+    step_all(np.array([a]), False, env, out, rules)
+    return out.rewards[0], out.terminated[0], out.truncated[0], out.masks[0]
 
 
 @nb.njit(cache=True)
-def step_all(
-    actions, same_step, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-    needs_reset, rewards, terminated, truncated, masks, has_explanation, final_obs, has_final,
-    verdict_id, id_masks, road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits,
-    vehicle_unless, start_inner, road_bits, neighbours, n_road, n_vehicle, roads_off, map_off,
-    pos_off,
-):
+def step_all(actions, same_step, env, out, rules):
     """Step every env once (actions already validated).
 
-    With ``same_step`` a finished env's last observation goes to ``final_obs`` and it resets
-    at once; otherwise it is flagged in ``needs_reset`` and resets at its next step (which
-    then ignores its action).
+    With ``same_step`` a finished env's last observation goes to ``out.final_obs`` and it
+    resets at once; otherwise it is flagged in ``out.needs_reset`` and resets at its next
+    step (which then ignores its action).
     """
+    state, visited, trail, nb_codes, obs = (env.state, env.visited, env.trail, env.nb_codes,
+                                            env.obs)
+    rewards, terminated, truncated, masks = out.rewards, out.terminated, out.truncated, out.masks
+    neighbours, map_off, pos_off = rules.neighbours, rules.map_off, rules.pos_off
     n_obs = obs.shape[1]
     for i in range(actions.shape[0]):
-        if needs_reset[i]:
-            needs_reset[i] = False
-            episodes[i] += 1
-            reset_env(
-                i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-                road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits,
-                vehicle_unless, start_inner, road_bits, neighbours, n_road, n_vehicle,
-                roads_off, map_off, pos_off,
-            )
+        if out.needs_reset[i]:
+            out.needs_reset[i] = False
+            env.episodes[i] += 1
+            reset_env(i, env, rules)
             rewards[i] = 0.0
             terminated[i] = False
             truncated[i] = False
             masks[i] = 0
-            has_explanation[i] = False
+            out.has_explanation[i] = False
             continue
         a = actions[i]
         direction = a // N_SPEEDS
@@ -356,7 +353,7 @@ def step_all(
         prev = state[i, POSITION]
         cell = neighbours[prev, direction]
         code = nb_codes[i, direction]
-        v = verdict_id[code | state[i, COMBO], level]
+        v = rules.verdict_id[code | state[i, COMBO], level]
         obs[i, map_off + 2 * prev + 1] = 0.0
         steps = state[i, STEPS] + 1
         state[i, POSITION] = cell
@@ -365,7 +362,7 @@ def step_all(
         if v >= 0:
             rewards[i] = -1.0
             terminated[i] = True
-            masks[i] = id_masks[v]
+            masks[i] = rules.id_masks[v]
         elif visited[i, cell]:
             rewards[i] = 0.0
             terminated[i] = False
@@ -384,30 +381,26 @@ def step_all(
 
         prev_code = state[i, CELL_CODE]
         state[i, CELL_CODE] = code
-        key = episode_key_of(seed_keys[i], episodes[i])
+        key = episode_key_of(env.seed_keys[i], env.episodes[i])
         start = state[i, START]
         for d in range(4):
             other = neighbours[cell, d]
             if other == prev:
                 nb_codes[i, d] = prev_code
             else:
-                nb_codes[i, d] = _cell_code(key, other, start, road_inner, road_limits, road_unless)
-        _write_roads(obs, i, roads_off, n_road, nb_codes[i], road_bits)
-        obs[i, n_vehicle] = np.float32(SPEED_STEP * level / MAX_SPEED)
+                nb_codes[i, d] = _cell_code(key, other, start, rules.road_inner,
+                                            rules.road_limits, rules.road_unless)
+        _write_roads(obs, i, rules.roads_off, rules.n_road, nb_codes[i], rules.road_bits)
+        obs[i, rules.n_vehicle] = np.float32(SPEED_STEP * level / MAX_SPEED)
         obs[i, pos_off] = np.float32((cell // SIZE) / (SIZE - 1))
         obs[i, pos_off + 1] = np.float32((cell % SIZE) / (SIZE - 1))
-        has_explanation[i] = True
+        out.has_explanation[i] = True
         if terminated[i] or truncated[i]:
             if same_step:
                 for k in range(n_obs):
-                    final_obs[i, k] = obs[i, k]
-                has_final[i] = True
-                episodes[i] += 1
-                reset_env(
-                    i, seed_keys, episodes, state, visited, trail, nb_codes, obs,
-                    road_inner, road_limits, road_unless, vehicle_inner, vehicle_limits,
-                    vehicle_unless, start_inner, road_bits, neighbours, n_road, n_vehicle,
-                    roads_off, map_off, pos_off,
-                )
+                    out.final_obs[i, k] = obs[i, k]
+                out.has_final[i] = True
+                env.episodes[i] += 1
+                reset_env(i, env, rules)
             else:
-                needs_reset[i] = True
+                out.needs_reset[i] = True

@@ -17,6 +17,7 @@ from gymnasium.vector.utils import batch_space
 from xaer.cultures import Culture, load_culture
 from xaer.envs import griddrive_kernels as k
 from xaer.envs.array_state import ArrayStateMixin, require
+from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import (
     check_vector_options,
     expand_seeds,
@@ -90,15 +91,29 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
         self._allocate()
 
     def _build_tables(self, t: k.GridDriveTables) -> None:
-        self._verdict_id, self._id_masks, self._draw = t.verdict_id, t.id_masks, t.draw
-        self._road_bits, self._neighbours, self._offsets = t.road_bits, t.neighbours, t.offsets
+        self._rules = t.rules
 
     def _allocate(self) -> None:
         n = self.num_envs
+        # One record of the envs' arrays for the kernels; the attributes (what a saved state
+        # holds, by name) are the same arrays, and a loaded state is written into them.
+        self._arrays = k.EnvArrays.zeros(n, self.layout["position"].stop)
         (self._seed_keys, self._episodes, self._state, self._visited, self._trail,
-         self._nb_codes, self._obs) = k.GridDriveState(n, self.layout["position"].stop).arrays()
+         self._nb_codes, self._obs) = self._arrays
         self._needs_reset = np.zeros(n, dtype=np.bool_)
         self._started = False
+        self._reset_all = entry_point(k.reset_all, self._arrays, self._rules)
+        example = self._outputs(True)[0]
+        self._step_all = entry_point(k.step_all, np.zeros(n, np.int64), True, self._arrays,
+                                     example, self._rules)
+
+    def _outputs(self, same_step: bool) -> tuple[k.StepOutputs, np.ndarray]:
+        """Fresh output arrays of one step, and its has-explanation flags."""
+        rewards, terminated, truncated, masks, final_obs, has_final = step_outputs(
+            self._obs, same_step)
+        has_explanation = np.empty(self.num_envs, dtype=np.bool_)
+        return k.StepOutputs(self._needs_reset, rewards, terminated, truncated, masks,
+                             has_explanation, final_obs, has_final), has_explanation
 
     # -- API -----------------------------------------------------------------------------
 
@@ -113,11 +128,7 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
         start_episodes(self._seed_keys, self._episodes, seeds, self.np_random,
                        first=not self._started)
         self._needs_reset[:] = False
-        k.reset_all(
-            self._seed_keys, self._episodes, self._state, self._visited, self._trail,
-            self._nb_codes, self._obs, *self._draw, self._road_bits, self._neighbours,
-            *self._offsets,
-        )
+        self._reset_all(self._arrays, self._rules)
         self._started = True
         return self._observations(self._obs), {}
 
@@ -128,22 +139,14 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
         actions = self._check_actions(actions)
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        has_explanation = np.empty(self.num_envs, dtype=np.bool_)
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
-        rewards, terminated, truncated, masks, final_obs, has_final = step_outputs(
-            self._obs, same_step
-        )
-        k.step_all(
-            actions, same_step, self._seed_keys, self._episodes, self._state, self._visited,
-            self._trail, self._nb_codes, self._obs, self._needs_reset, rewards, terminated,
-            truncated, masks, has_explanation, final_obs, has_final, self._verdict_id,
-            self._id_masks, *self._draw, self._road_bits, self._neighbours, *self._offsets,
-        )
-        infos: dict[str, Any] = {"explanation": masks, "_explanation": has_explanation}
+        out, has_explanation = self._outputs(same_step)
+        self._step_all(actions, same_step, self._arrays, out, self._rules)
+        infos: dict[str, Any] = {"explanation": out.masks, "_explanation": has_explanation}
         if same_step:
-            infos["final_obs"] = self._observations(final_obs, copy=False)
-            infos["_final_obs"] = has_final
-        return self._observations(self._obs), rewards, terminated, truncated, infos
+            infos["final_obs"] = self._observations(out.final_obs, copy=False)
+            infos["_final_obs"] = out.has_final
+        return self._observations(self._obs), out.rewards, out.terminated, out.truncated, infos
 
     def _check_actions(self, actions: Any) -> np.ndarray:
         """The actions as an int64 array, or a clear error (nothing is stepped)."""
@@ -162,7 +165,7 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
                 f"action {arr[bad]} of env {bad} is outside Discrete({N_ACTIONS}) "
                 f"(0..{N_ACTIONS - 1})"
             )
-        return arr.astype(np.int64, copy=False)
+        return np.ascontiguousarray(arr, dtype=np.int64)  # the kernel's entry takes C int64
 
     def _observations(self, flat: np.ndarray, copy: bool | None = None) -> Any:
         copy = self.copy if copy is None else copy
@@ -193,7 +196,7 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
 
     def _check_state(self, arrays: dict[str, np.ndarray], started: bool) -> None:
         state, trail, visited = arrays["_state"], arrays["_trail"], arrays["_visited"]
-        n_road, n_vehicle = self._offsets[0], self._offsets[1]
+        n_road, n_vehicle = self._rules.n_road, self._rules.n_vehicle
         position, level, steps, length, combo, cell_code, start = state.T
         cells = k.N_CELLS
         require(((position >= 0) & (position < cells) & (start >= 0) & (start < cells)).all(),
@@ -225,8 +228,8 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
                 "_needs_reset", "marks envs waiting for a reset, which same-step autoreset "
                 "never leaves")
         if started:
-            draw = self._draw
-            vcodes, starts = k.episode_draws(arrays["_seed_keys"], arrays["_episodes"], *draw[3:])
+            vcodes, starts = k.episode_draws(arrays["_seed_keys"], arrays["_episodes"],
+                                             self._rules)
             require(np.array_equal(start, starts) and np.array_equal(combo, vcodes << n_road),
                     "_state", "holds start cells or vehicles other than the episode keys draw")
 
