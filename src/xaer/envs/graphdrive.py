@@ -19,6 +19,7 @@ from gymnasium import spaces
 
 from xaer.cultures import Culture, load_culture
 from xaer.envs import graphdrive_kernels as K
+from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import next_episode
 from xaer.envs.graphdrive_render import render_frame
 from xaer.envs.labels import decode
@@ -80,14 +81,12 @@ class GraphDriveEnv(gym.Env):
         self.observation_space = spaces.Box(
             -1.0, 1.0, shape=(self.tables.obs_size,), dtype=np.float32
         )
-        self.state = K.GraphDriveState(1)
-        self._arrays = self.state.arrays()
+        self.state = K.EnvArrays.zeros(1)
         self._obs = np.zeros((1, self.tables.obs_size), dtype=np.float32)
-        t = self.tables
-        self._reset_args = (t.road_probs, t.road_unless, t.vehicle_probs, t.vehicle_unless,
-                            t.n_road, t.n_vehicle)
-        self._step_args = (t.ok, t.ticket_masks, t.thresholds, t.bits, t.n_road, t.n_vehicle,
-                           t.sparse)
+        self._rules = self.tables.rules
+        self._reset_one = entry_point(K.reset_one, np.uint64(0), self._obs[0], self.state,
+                                      self._rules)
+        self._step_one = entry_point(K.step_one, 0.0, 0.0, self._obs[0], self.state, self._rules)
         self._explanations: dict[int, tuple[str, ...]] = {}
         self._seed_key: np.uint64 | None = None
         self.episode = -1
@@ -106,7 +105,7 @@ class GraphDriveEnv(gym.Env):
         self._seed_key, self.episode = next_episode(seed, self._seed_key, self.episode,
                                                     self.np_random)
         self.episode_key = np.uint64(K.episode_key(self._seed_key, self.episode))
-        K.reset_one(self.episode_key, self._obs[0], *self._arrays, *self._reset_args)
+        self._reset_one(self.episode_key, self._obs[0], self.state, self._rules)
         if overrides:
             self._apply(overrides)
         self._done = False
@@ -124,9 +123,8 @@ class GraphDriveEnv(gym.Env):
         steer, acc = float(a[0]), float(a[1])
         if not (-1.0 <= steer <= 1.0 and -1.0 <= acc <= 1.0):
             raise ValueError(f"action must be finite and within [-1, 1], got {a.tolist()}")
-        reward, terminated, truncated, mask = K.step_one(
-            steer, acc, self._obs[0], *self._arrays, *self._step_args
-        )
+        reward, terminated, truncated, mask = self._step_one(steer, acc, self._obs[0], self.state,
+                                                             self._rules)
         self._done = terminated or truncated
         explanation = self._explanations.get(mask)
         if explanation is None:
@@ -311,8 +309,8 @@ class GraphDriveEnv(gym.Env):
         if "vehicle" in overrides:
             s.stat[0, K.VEHICLE] = overrides["vehicle"]
         K.place_car(0, self.episode_key, overrides.get("start", -1),
-                    overrides.get("heading", np.nan), overrides.get("road", -1), *self._arrays)
+                    overrides.get("heading", np.nan), overrides.get("road", -1), self.state)
         if "visited_roads" in overrides:
             s.vroad[0, overrides["visited_roads"]] = True
-        K.observe_env(0, self._obs[0], *self._arrays, self.tables.n_road, self.tables.n_vehicle)
+        K.observe_env(0, self._obs[0], self.state, self._rules)
 

@@ -1,6 +1,6 @@
 """Compiled GraphDrive dynamics shared by the single and the vectorised environment.
 
-The state of a batch of N environments lives in a few NumPy arrays (``GraphDriveState``);
+The state of a batch of N environments lives in a few NumPy arrays (``EnvArrays``);
 every kernel works on env ``i`` of those arrays, so a single environment is the batch of
 size one and both versions run exactly the same arithmetic. Everything random in an
 episode is a function of its episode key (``xaer.rng``): the map (``roadnet``), the vehicle
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -74,6 +75,13 @@ class GraphDriveTables:
     n_vehicle: int
 
     @property
+    def rules(self) -> Rules:
+        """The kernels' record of these tables."""
+        return Rules(self.ok, self.ticket_masks, self.thresholds, self.bits, self.road_probs,
+                     self.road_unless, self.vehicle_probs, self.vehicle_unless, self.n_road,
+                     self.n_vehicle, self.sparse)
+
+    @property
     def road_width(self) -> int:
         """Floats per road row of the observation: 2 end points, properties, visited."""
         return 4 + self.n_road + 1
@@ -125,25 +133,65 @@ class GraphDriveTables:
         )
 
 
-class GraphDriveState:
-    """The arrays holding N GraphDrive environments (maps, car, tracking, visits)."""
+class EnvArrays(NamedTuple):
+    """The arrays holding N GraphDrive environments, changed in place by the kernels: each
+    map (junction positions, road ends and property codes, the roads at each junction and
+    their number), the roads and junctions visited, the car (``X`` ... ``DIST``) and its
+    tracking counters (``NJ`` ... ``INJ``)."""
 
-    def __init__(self, n: int) -> None:
-        self.n = n
-        self.jxy = np.zeros((n, N_JUNCTIONS, 2))
-        self.ends = np.full((n, MAX_ROADS, 2), -1, dtype=np.int64)
-        self.codes = np.zeros((n, MAX_ROADS), dtype=np.int64)
-        self.jroads = np.full((n, N_JUNCTIONS, MAX_DEGREE), -1, dtype=np.int64)
-        self.jdeg = np.zeros((n, N_JUNCTIONS), dtype=np.int64)
-        self.vroad = np.zeros((n, MAX_ROADS), dtype=np.bool_)
-        self.vjunc = np.zeros((n, N_JUNCTIONS), dtype=np.bool_)
-        self.car = np.zeros((n, 6))
-        self.stat = np.zeros((n, 10), dtype=np.int64)
+    jxy: np.ndarray
+    ends: np.ndarray
+    codes: np.ndarray
+    jroads: np.ndarray
+    jdeg: np.ndarray
+    vroad: np.ndarray
+    vjunc: np.ndarray
+    car: np.ndarray
+    stat: np.ndarray
 
-    def arrays(self) -> tuple[np.ndarray, ...]:
-        """The state arrays in kernel argument order."""
-        return (self.jxy, self.ends, self.codes, self.jroads, self.jdeg, self.vroad, self.vjunc,
-                self.car, self.stat)
+    @classmethod
+    def zeros(cls, n: int) -> EnvArrays:
+        """The arrays of ``n`` environments before their first reset."""
+        return cls(np.zeros((n, N_JUNCTIONS, 2)),
+                   np.full((n, MAX_ROADS, 2), -1, dtype=np.int64),
+                   np.zeros((n, MAX_ROADS), dtype=np.int64),
+                   np.full((n, N_JUNCTIONS, MAX_DEGREE), -1, dtype=np.int64),
+                   np.zeros((n, N_JUNCTIONS), dtype=np.int64),
+                   np.zeros((n, MAX_ROADS), dtype=np.bool_),
+                   np.zeros((n, N_JUNCTIONS), dtype=np.bool_), np.zeros((n, 6)),
+                   np.zeros((n, 10), dtype=np.int64))
+
+
+class Rules(NamedTuple):
+    """What the kernels know of one culture and reward version, read-only: legal moves and
+    ticket masks per (combo, speed interval), the speed thresholds, the bits of the fixed
+    labels, the draw tables and the property counts."""
+
+    ok: np.ndarray
+    ticket_masks: np.ndarray
+    thresholds: np.ndarray
+    bits: np.ndarray
+    road_probs: np.ndarray
+    road_unless: np.ndarray
+    vehicle_probs: np.ndarray
+    vehicle_unless: np.ndarray
+    n_road: int
+    n_vehicle: int
+    sparse: bool
+
+
+class StepOutputs(NamedTuple):
+    """What one vector step writes besides the env arrays: the envs waiting for a reset (next
+    step), rewards, terminated, truncated, label masks and (same-step autoreset) final
+    observations and their flags."""
+
+    pending: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    masks: np.ndarray
+    final_obs: np.ndarray
+    has_final: np.ndarray
 
 
 @nb.njit(cache=True, inline="always")
@@ -177,13 +225,11 @@ def _road_distance(
 
 
 @nb.njit(cache=True)
-def place_car(
-    i: int, key: np.uint64, start: int, heading: float, road: int, jxy: np.ndarray,
-    ends: np.ndarray, codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray,
-    vjunc: np.ndarray, car: np.ndarray, stat: np.ndarray,
-) -> None:
+def place_car(i: int, key: np.uint64, start: int, heading: float, road: int,
+              env: EnvArrays) -> None:
     """Put the car of env ``i`` on its start junction; negative ``start``/``road`` and a NaN
     ``heading`` are drawn from the episode ``key``."""
+    jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat = env
     nj = stat[i, NJ]
     if start < 0:
         start = min(int(draw_uniform(key, STREAM_START, 0) * nj), nj - 1)
@@ -215,13 +261,11 @@ def place_car(
 
 
 @nb.njit(cache=True)
-def reset_env(
-    i: int, key: np.uint64, jxy: np.ndarray, ends: np.ndarray, codes: np.ndarray,
-    jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray,
-    stat: np.ndarray, road_probs: np.ndarray, road_unless: np.ndarray, vehicle_probs: np.ndarray,
-    vehicle_unless: np.ndarray,
-) -> None:
+def reset_env(i: int, key: np.uint64, env: EnvArrays, rules: Rules) -> None:
     """Draw episode ``key`` (map, vehicle, start) into env ``i``."""
+    jxy, ends, codes, jroads, jdeg, stat = (env.jxy, env.ends, env.codes, env.jroads, env.jdeg,
+                                            env.stat)
+    road_probs, road_unless = rules.road_probs, rules.road_unless
     n_roads, _ = draw_network_into(key, road_probs, road_unless, jxy[i], ends[i], codes[i],
                                    jroads[i], jdeg[i])
     for r in range(n_roads, MAX_ROADS):
@@ -230,18 +274,19 @@ def reset_env(
         codes[i, r] = 0
     stat[i, NJ] = N_JUNCTIONS
     stat[i, NR] = n_roads
-    stat[i, VEHICLE] = draw_property_code(key, STREAM_VEHICLE, 0, vehicle_probs, vehicle_unless)
-    place_car(i, key, -1, np.nan, -1, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat)
+    stat[i, VEHICLE] = draw_property_code(key, STREAM_VEHICLE, 0, rules.vehicle_probs,
+                                          rules.vehicle_unless)
+    place_car(i, key, -1, np.nan, -1, env)
 
 
 @nb.njit(cache=True)
-def step_env(
-    i: int, steer_action: float, acc_action: float, jxy: np.ndarray, ends: np.ndarray,
-    codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray, vjunc: np.ndarray,
-    car: np.ndarray, stat: np.ndarray, ok: np.ndarray, ticket_masks: np.ndarray,
-    thresholds: np.ndarray, bits: np.ndarray, n_road: int, sparse: bool,
-) -> tuple[float, bool, bool, np.uint64]:
+def step_env(i: int, steer_action: float, acc_action: float, env: EnvArrays,
+             rules: Rules) -> tuple[float, bool, bool, np.uint64]:
     """Advance env ``i`` by one step; returns (reward, terminated, truncated, label mask)."""
+    jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat = env
+    ok, ticket_masks, thresholds = rules.ok, rules.ticket_masks, rules.thresholds
+    bits = rules.bits
+    n_road, sparse = rules.n_road, rules.sparse
     # kinematics: speed first (clipped), then heading, then position
     acc = acc_action * MAX_ACCELERATION if acc_action >= 0.0 else acc_action * MAX_DECELERATION
     v = car[i, SPEED] + acc * DT
@@ -376,12 +421,12 @@ def _to_car_frame(
     return min(1.0, max(-1.0, lx)), min(1.0, max(-1.0, ly))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")  # inlined: a call would refcount the env's arrays
 def _write_road(
-    out: np.ndarray, base: int, i: int, r: int, first: int, jxy: np.ndarray, ends: np.ndarray,
-    codes: np.ndarray, vroad: np.ndarray, n_road: int, x: float, y: float, cos_t: float,
-    sin_t: float,
+    out: np.ndarray, base: int, i: int, r: int, first: int, env: EnvArrays, n_road: int,
+    x: float, y: float, cos_t: float, sin_t: float,
 ) -> None:
+    jxy, ends, codes, vroad = env.jxy, env.ends, env.codes, env.vroad
     second = ends[i, r, 1] if ends[i, r, 0] == first else ends[i, r, 0]
     ax, ay = _to_car_frame(jxy[i, first, 0], jxy[i, first, 1], x, y, cos_t, sin_t)
     bx, by = _to_car_frame(jxy[i, second, 0], jxy[i, second, 1], x, y, cos_t, sin_t)
@@ -396,12 +441,10 @@ def _write_road(
 
 
 @nb.njit(cache=True)
-def observe_env(
-    i: int, out: np.ndarray, jxy: np.ndarray, ends: np.ndarray, codes: np.ndarray,
-    jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray,
-    stat: np.ndarray, n_road: int, n_vehicle: int,
-) -> None:
+def observe_env(i: int, out: np.ndarray, env: EnvArrays, rules: Rules) -> None:
     """Write the flat observation of env ``i`` into ``out`` (float32, obs_size)."""
+    jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat = env
+    n_road, n_vehicle = rules.n_road, rules.n_vehicle
     x = car[i, X]
     y = car[i, Y]
     cos_t = math.cos(car[i, HEADING])
@@ -410,7 +453,7 @@ def observe_env(
     road = stat[i, ROAD]
     closest = stat[i, CLOSEST]
     other = ends[i, road, 1] if ends[i, road, 0] == closest else ends[i, road, 0]
-    _write_road(out, 0, i, road, closest, jxy, ends, codes, vroad, n_road, x, y, cos_t, sin_t)
+    _write_road(out, 0, i, road, closest, env, n_road, x, y, cos_t, sin_t)
     sort_keys = np.empty((MAX_DEGREE, 4))
     order = np.empty(MAX_DEGREE, dtype=np.int64)
     for blk in range(2):
@@ -441,8 +484,8 @@ def observe_env(
                 pos -= 1
             order[pos] = k
         for k in range(deg):
-            _write_road(out, base + width * k, i, jroads[i, jj, order[k]], jj, jxy, ends, codes,
-                        vroad, n_road, x, y, cos_t, sin_t)
+            _write_road(out, base + width * k, i, jroads[i, jj, order[k]], jj, env, n_road, x,
+                        y, cos_t, sin_t)
         for q in range(base + width * deg, base + width * MAX_DEGREE):
             out[q] = -1.0
     base = 9 * width
@@ -457,108 +500,66 @@ def observe_env(
 
 
 @nb.njit(cache=True)
-def reset_one(
-    key: np.uint64, obs: np.ndarray, jxy: np.ndarray, ends: np.ndarray, codes: np.ndarray,
-    jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray,
-    stat: np.ndarray, road_probs: np.ndarray, road_unless: np.ndarray, vehicle_probs: np.ndarray,
-    vehicle_unless: np.ndarray, n_road: int, n_vehicle: int,
-) -> None:
+def reset_one(key: np.uint64, obs: np.ndarray, env: EnvArrays, rules: Rules) -> None:
     """Reset env 0 to episode ``key`` and write its observation."""
-    reset_env(0, key, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, road_probs,
-              road_unless, vehicle_probs, vehicle_unless)
-    observe_env(0, obs, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, n_road,
-                n_vehicle)
+    reset_env(0, key, env, rules)
+    observe_env(0, obs, env, rules)
 
 
 @nb.njit(cache=True)
-def step_one(
-    steer_action: float, acc_action: float, obs: np.ndarray, jxy: np.ndarray, ends: np.ndarray,
-    codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray, vroad: np.ndarray, vjunc: np.ndarray,
-    car: np.ndarray, stat: np.ndarray, ok: np.ndarray, ticket_masks: np.ndarray,
-    thresholds: np.ndarray, bits: np.ndarray, n_road: int, n_vehicle: int, sparse: bool,
-) -> tuple[float, bool, bool, np.uint64]:
+def step_one(steer_action: float, acc_action: float, obs: np.ndarray, env: EnvArrays,
+             rules: Rules) -> tuple[float, bool, bool, np.uint64]:
     """Step env 0 and write its observation; returns (reward, terminated, truncated, mask)."""
-    result = step_env(0, steer_action, acc_action, jxy, ends, codes, jroads, jdeg, vroad, vjunc,
-                      car, stat, ok, ticket_masks, thresholds, bits, n_road, sparse)
-    observe_env(0, obs, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, n_road,
-                n_vehicle)
+    result = step_env(0, steer_action, acc_action, env, rules)
+    observe_env(0, obs, env, rules)
     return result
 
 
 @nb.njit(cache=True, inline="always")
-def start_episode(
-    i: int, seed_keys: np.ndarray, episodes: np.ndarray, obs: np.ndarray, jxy: np.ndarray,
-    ends: np.ndarray, codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray,
-    vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray, stat: np.ndarray,
-    road_probs: np.ndarray, road_unless: np.ndarray, vehicle_probs: np.ndarray,
-    vehicle_unless: np.ndarray, n_road: int, n_vehicle: int,
-) -> None:
+def start_episode(i: int, seed_keys: np.ndarray, episodes: np.ndarray, obs: np.ndarray,
+                  env: EnvArrays, rules: Rules) -> None:
     """Draw env ``i``'s episode ``episodes[i]`` of ``seed_keys[i]`` and write its first
     observation."""
-    key = episode_key(seed_keys[i], episodes[i])
-    reset_env(i, key, jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, road_probs,
-              road_unless, vehicle_probs, vehicle_unless)
-    observe_env(i, obs[i], jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, n_road,
-                n_vehicle)
+    reset_env(i, episode_key(seed_keys[i], episodes[i]), env, rules)
+    observe_env(i, obs[i], env, rules)
 
 
 @nb.njit(cache=True)
-def reset_batch(
-    indices: np.ndarray, seed_keys: np.ndarray, episodes: np.ndarray, obs: np.ndarray,
-    jxy: np.ndarray, ends: np.ndarray, codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray,
-    vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray, stat: np.ndarray,
-    road_probs: np.ndarray, road_unless: np.ndarray, vehicle_probs: np.ndarray,
-    vehicle_unless: np.ndarray, n_road: int, n_vehicle: int,
-) -> None:
+def reset_batch(indices: np.ndarray, seed_keys: np.ndarray, episodes: np.ndarray,
+                obs: np.ndarray, env: EnvArrays, rules: Rules) -> None:
     """Reset the envs ``indices`` to episode ``episodes[i]`` of ``seed_keys[i]``."""
     for q in range(indices.shape[0]):
-        i = indices[q]
-        start_episode(i, seed_keys, episodes, obs, jxy, ends, codes, jroads, jdeg, vroad, vjunc,
-                      car, stat, road_probs, road_unless, vehicle_probs, vehicle_unless, n_road,
-                      n_vehicle)
+        start_episode(indices[q], seed_keys, episodes, obs, env, rules)
 
 
 @nb.njit(cache=True)
-def step_batch(
-    actions: np.ndarray, same_step: bool, pending: np.ndarray, seed_keys: np.ndarray,
-    episodes: np.ndarray, obs: np.ndarray, rewards: np.ndarray, terminated: np.ndarray,
-    truncated: np.ndarray, masks: np.ndarray, final_obs: np.ndarray, has_final: np.ndarray,
-    jxy: np.ndarray, ends: np.ndarray, codes: np.ndarray, jroads: np.ndarray, jdeg: np.ndarray,
-    vroad: np.ndarray, vjunc: np.ndarray, car: np.ndarray, stat: np.ndarray, ok: np.ndarray,
-    ticket_masks: np.ndarray, thresholds: np.ndarray, bits: np.ndarray, road_probs: np.ndarray,
-    road_unless: np.ndarray, vehicle_probs: np.ndarray, vehicle_unless: np.ndarray, n_road: int,
-    n_vehicle: int, sparse: bool,
-) -> None:
+def step_batch(actions: np.ndarray, same_step: bool, seed_keys: np.ndarray,
+               episodes: np.ndarray, obs: np.ndarray, env: EnvArrays, out: StepOutputs,
+               rules: Rules) -> None:
     """Step every env with auto-reset (NEXT_STEP, or SAME_STEP when ``same_step``)."""
-    n = actions.shape[0]
-    for i in range(n):
+    pending, rewards, terminated, truncated, masks = (out.pending, out.rewards, out.terminated,
+                                                      out.truncated, out.masks)
+    for i in range(actions.shape[0]):
         if pending[i]:
             episodes[i] += 1
-            start_episode(i, seed_keys, episodes, obs, jxy, ends, codes, jroads, jdeg, vroad,
-                          vjunc, car, stat, road_probs, road_unless, vehicle_probs,
-                          vehicle_unless, n_road, n_vehicle)
+            start_episode(i, seed_keys, episodes, obs, env, rules)
             rewards[i] = 0.0
             terminated[i] = False
             truncated[i] = False
             masks[i] = 0
             pending[i] = False
             continue
-        r, te, tr, m = step_env(i, actions[i, 0], actions[i, 1], jxy, ends, codes, jroads, jdeg,
-                                vroad, vjunc, car, stat, ok, ticket_masks, thresholds, bits,
-                                n_road, sparse)
+        r, te, tr, m = step_env(i, actions[i, 0], actions[i, 1], env, rules)
         rewards[i] = r
         terminated[i] = te
         truncated[i] = tr
         masks[i] = m
-        observe_env(i, obs[i], jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat, n_road,
-                    n_vehicle)
+        observe_env(i, obs[i], env, rules)
         if te or tr:
             if same_step:
-                final_obs[i, :] = obs[i, :]
-                has_final[i] = True
+                out.final_obs[i, :] = obs[i, :]
+                out.has_final[i] = True
                 episodes[i] += 1
-                start_episode(i, seed_keys, episodes, obs, jxy, ends, codes, jroads, jdeg,
-                              vroad, vjunc, car, stat, road_probs, road_unless, vehicle_probs,
-                              vehicle_unless, n_road, n_vehicle)
+                start_episode(i, seed_keys, episodes, obs, env, rules)
             else:
                 pending[i] = True

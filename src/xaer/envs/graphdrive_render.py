@@ -22,7 +22,7 @@ from xaer.envs.graphdrive_kernels import (
     SPEED_RANGE,
     STEPS,
     VEHICLE,
-    GraphDriveState,
+    EnvArrays,
     GraphDriveTables,
     X,
     Y,
@@ -47,7 +47,7 @@ def _limits(culture: Culture, combo: int) -> tuple[int | None, int | None]:
     return (None, None) if low < 0 else (int(low), int(high))
 
 
-def road_legality(tables: GraphDriveTables, state: GraphDriveState, i: int) -> list[str]:
+def road_legality(tables: GraphDriveTables, state: EnvArrays, i: int) -> list[str]:
     """For each road of env ``i``: ``"legal"`` at the current speed, ``"impassable"`` for this
     vehicle at any speed (docs/cultures.md speed limits), or ``"wrong_speed"``."""
     speed = CULTURE_MAX_SPEED * (state.car[i, SPEED] - MIN_SPEED) / SPEED_RANGE
@@ -66,7 +66,7 @@ def road_legality(tables: GraphDriveTables, state: GraphDriveState, i: int) -> l
 
 
 def render_frame(
-    tables: GraphDriveTables, state: GraphDriveState, i: int = 0, size: int = 512
+    tables: GraphDriveTables, state: EnvArrays, i: int = 0, size: int = 512
 ) -> np.ndarray:
     """An RGB frame (size, size, 3) uint8 of env ``i``."""
     scale = size / (MAP_SIZE + 2 * MARGIN)

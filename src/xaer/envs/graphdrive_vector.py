@@ -19,6 +19,7 @@ from gymnasium.vector.utils import batch_space
 from xaer.cultures import Culture, load_culture
 from xaer.envs import graphdrive_kernels as K
 from xaer.envs.array_state import ArrayStateMixin, require
+from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import (
     check_vector_options,
     expand_seeds,
@@ -83,15 +84,24 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
         n = self.num_envs
-        self.state = K.GraphDriveState(n)
-        self._arrays = self.state.arrays()
-        t = self.tables
-        self._draw_args = (t.road_probs, t.road_unless, t.vehicle_probs, t.vehicle_unless)
+        self.state = K.EnvArrays.zeros(n)
+        self._rules = self.tables.rules
         self._seed_keys = np.zeros(n, dtype=np.uint64)
         self._episodes = np.zeros(n, dtype=np.int64)
-        self._obs = np.zeros((n, t.obs_size), dtype=np.float32)
+        self._obs = np.zeros((n, self.tables.obs_size), dtype=np.float32)
         self._pending = np.zeros(n, dtype=np.bool_)
         self._started = False
+        # the kernels' compiled entries (the arrays are allocated once; a loaded state is
+        # written into them), and an example step output for their types
+        lanes = (self._seed_keys, self._episodes, self._obs, self.state)
+        self._reset_batch = entry_point(K.reset_batch, np.zeros(n, np.int64), *lanes,
+                                        self._rules)
+        self._step_batch = entry_point(K.step_batch, np.zeros((n, 2)), True, *lanes,
+                                       self._outputs(True), self._rules)
+
+    def _outputs(self, same_step: bool) -> K.StepOutputs:
+        """Fresh output arrays of one step."""
+        return K.StepOutputs(self._pending, *step_outputs(self._obs, same_step))
 
     # -- API -----------------------------------------------------------------------------
 
@@ -120,9 +130,8 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
         start_episodes(self._seed_keys, self._episodes, seeds, self.np_random,
                        first=not self._started, which=which)
         self._pending[which] = False
-        t = self.tables
-        K.reset_batch(np.flatnonzero(which).astype(np.int64), self._seed_keys, self._episodes,
-                      self._obs, *self._arrays, *self._draw_args, t.n_road, t.n_vehicle)
+        self._reset_batch(np.flatnonzero(which).astype(np.int64), self._seed_keys,
+                          self._episodes, self._obs, self.state, self._rules)
         self._started = True
         return self._observations(self._obs), {}
 
@@ -136,21 +145,14 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
             raise RuntimeError("call reset() before step()")
         has_explanation = ~self._pending
         same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
-        rewards, terminated, truncated, masks, final_obs, has_final = step_outputs(
-            self._obs, same_step
-        )
-        t = self.tables
-        K.step_batch(
-            actions, same_step, self._pending, self._seed_keys, self._episodes, self._obs,
-            rewards, terminated, truncated, masks, final_obs, has_final, *self._arrays, t.ok,
-            t.ticket_masks, t.thresholds, t.bits, *self._draw_args, t.n_road, t.n_vehicle,
-            t.sparse,
-        )
-        infos: dict[str, Any] = {"explanation": masks, "_explanation": has_explanation}
+        out = self._outputs(same_step)
+        self._step_batch(actions, same_step, self._seed_keys, self._episodes, self._obs,
+                         self.state, out, self._rules)
+        infos: dict[str, Any] = {"explanation": out.masks, "_explanation": has_explanation}
         if same_step:
-            infos["final_obs"] = final_obs
-            infos["_final_obs"] = has_final
-        return self._observations(self._obs), rewards, terminated, truncated, infos
+            infos["final_obs"] = out.final_obs
+            infos["_final_obs"] = out.has_final
+        return self._observations(self._obs), out.rewards, out.terminated, out.truncated, infos
 
     def _check_actions(self, actions: Any) -> np.ndarray:
         """The actions as a float64 (num_envs, 2) array, or a clear error (nothing moves)."""
@@ -200,10 +202,10 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
         if not started:
             return  # the first reset() draws every array the kernels read
         # a map is a pure function of its episode key: draw each env's again and compare
-        drawn = K.GraphDriveState(self.num_envs)
+        drawn = K.EnvArrays.zeros(self.num_envs)
         for i in range(self.num_envs):
             key = np.uint64(K.episode_key(arrays["_seed_keys"][i], arrays["_episodes"][i]))
-            K.reset_env(i, key, *drawn.arrays(), *self._draw_args)
+            K.reset_env(i, key, drawn, self._rules)
         for name in ("jxy", "ends", "codes", "jroads", "jdeg"):
             require(np.array_equal(arrays[f"state.{name}"], getattr(drawn, name)),
                     f"state.{name}", "differs from the map its episode key draws")
