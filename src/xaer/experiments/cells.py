@@ -13,7 +13,7 @@ from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from xaer.experiments.config import ConfigError, TrainConfig
+from xaer.experiments.config import BOOKKEEPING_FIELDS, ConfigError, TrainConfig
 from xaer.experiments.results import Result
 
 VARIANTS = ("baseline", "how", "why", "how+why", "how+why-sans-simplicity")
@@ -54,9 +54,6 @@ def task_title(algo: str, env_id: str) -> str:
 Arm = tuple[tuple[str, str], ...]  # (config field, value) pairs that tell a cell's runs apart
 Cell = tuple[str, Arm]  # (variant, arm)
 LABEL_AUTO = "auto"
-# fields that differ between runs without changing what is learned
-BOOKKEEPING_FIELDS = frozenset({"seed", "device", "threads", "progress", "tensorboard",
-                                "log_interval", "checkpoint_interval"})
 
 
 def flat_config(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:

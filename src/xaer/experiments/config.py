@@ -522,6 +522,9 @@ def coerce_like(value: Any, default: Any) -> Any:
     return value
 
 
+# Config keys that differ between runs without changing what is learned.
+BOOKKEEPING_FIELDS = frozenset({"seed", "device", "threads", "progress", "tensorboard",
+                                "log_interval", "checkpoint_interval"})
 # Fields the agent also takes as a hyperparameter: the top-level value is passed on.
 _SHARED_WITH_AGENT = ("batch_size",)
 _FLOAT_FIELDS = {"xi", "alpha", "beta", "eps"}

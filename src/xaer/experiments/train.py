@@ -35,7 +35,7 @@ import gymnasium as gym
 
 from xaer.experiments import runs
 from xaer.experiments.builders import TrainError, build_learner, pick_algo
-from xaer.experiments.config import TrainConfig
+from xaer.experiments.config import BOOKKEEPING_FIELDS, TrainConfig
 from xaer.experiments.loop import (
     Callback,
     Checkpoints,
@@ -195,7 +195,6 @@ def stored_differences(config: TrainConfig, run_dir: Path) -> list[str]:
     if not (run_dir / runs.CONFIG).exists():
         return []
     from xaer.agents import DEFAULTS
-    from xaer.experiments.cells import BOOKKEEPING_FIELDS
 
     stored = runs.read_config(run_dir).to_dict()
     algo = config.algo or stored["algo"]
