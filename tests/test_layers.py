@@ -3,15 +3,18 @@ own layer or below, with no import cycles.
 
 Layers, lowest first:
 
-0. ``xaer.rng``, ``xaer.cultures``: randomness and rulesets, no environment.
+0. ``xaer.rng``, ``xaer.cultures``, ``xaer.cli_text``: randomness and rulesets, no
+   environment; docstrings as command-line help.
 1. ``xaer.envs`` and the ``xaer`` package itself (whose ``__init__`` imports ``xaer.envs`` to
    register the task ids).
 2. ``xaer.replay``, ``xaer.agents``, ``xaer.wrappers`` and ``xaer.explainers``: replay and
    learning, and the wrappers that attach labels to other libraries' environments
    (``wrappers`` imports ``xaer.envs.labels``; ``explainers`` imports ``wrappers``).
-3. ``xaer.experiments`` and ``xaer.integrations`` (``integrations.sb3`` builds on
-   ``xaer.replay``): runs, scoring, bridges to other libraries.
-4. ``xaer.bench``, ``xaer.cli``, ``xaer.__main__``: benchmarks and the command line.
+3. ``xaer.training`` and ``xaer.integrations`` (``integrations.sb3`` builds on
+   ``xaer.replay``): one run from config to checkpoints, and bridges to other libraries.
+4. ``xaer.analysis``: reading runs back, the paper's score, statistics, tables and plots.
+5. ``xaer.grid``: grids of runs, on local processes or Ray.
+6. ``xaer.bench``, ``xaer.cli``, ``xaer.__main__``: benchmarks and the command line.
 
 Every import counts, at the top of a module or inside a function (imported on demand is
 still a dependency), except the package's lazy exports: ``xaer.__getattr__`` hands out the
@@ -33,10 +36,12 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("xaer.rng", "xaer.cultures"),
+    ("xaer.rng", "xaer.cultures", "xaer.cli_text"),
     ("xaer", "xaer.envs"),
     ("xaer.replay", "xaer.agents", "xaer.wrappers", "xaer.explainers"),
-    ("xaer.experiments", "xaer.integrations"),
+    ("xaer.training", "xaer.integrations"),
+    ("xaer.analysis",),
+    ("xaer.grid",),
     ("xaer.bench", "xaer.cli", "xaer.__main__"),
 )
 
@@ -132,8 +137,8 @@ def test_the_import_graph_is_found() -> None:
     # guards the parser: a few imports that must be seen, top-level, lazy and typing-only
     assert "xaer.envs.griddrive_kernels" in GRAPH["xaer.envs.griddrive"]
     assert "xaer.envs.policies" in GRAPH["xaer.envs.recording"]
-    assert GRAPH["xaer.experiments.sinks"]["xaer.agents.protocol"] is True
-    assert GRAPH["xaer.experiments.grid"]["xaer.experiments.ray_backend"] is False
+    assert GRAPH["xaer.training.sinks"]["xaer.agents.protocol"] is True
+    assert GRAPH["xaer.grid.local"]["xaer.grid.ray_backend"] is False
     assert "xaer.wrappers" in GRAPH["xaer.explainers"]
 
 
@@ -203,12 +208,12 @@ def test_lazy_exports_load_on_first_use_only() -> None:
     import sys
 
     import xaer
-    from xaer.experiments.evaluate import load_agent
+    from xaer.training.evaluate import load_agent
 
-    assert xaer.LAZY_EXPORTS == {"load_agent": "xaer.experiments.evaluate"}
+    assert xaer.LAZY_EXPORTS == {"load_agent": "xaer.training.evaluate"}
     assert xaer.load_agent is load_agent
-    code = ("import sys, xaer; print(any(m.startswith('xaer.experiments') for m in "
-            "sys.modules)); xaer.load_agent; print('xaer.experiments.evaluate' in sys.modules)")
+    code = ("import sys, xaer; print(any(m.startswith('xaer.training') for m in "
+            "sys.modules)); xaer.load_agent; print('xaer.training.evaluate' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["False", "True"]

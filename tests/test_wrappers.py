@@ -10,9 +10,9 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 from xaer.envs.labels import decode_masks
-from xaer.experiments.env_state import env_state, load_env_state
-from xaer.experiments.vector_envs import explanation_labels
 from xaer.replay import XAReplayBuffer
+from xaer.training.env_state import env_state, load_env_state
+from xaer.training.vector_envs import explanation_labels
 from xaer.wrappers import Explain, ExplainVector, ExplanationError
 
 LABELS = ("left", "right", "leaning_right")

@@ -8,7 +8,7 @@ from xaer import envs as _envs  # noqa: E402,F401  (registers the xaer/ Gymnasiu
 
 # Names handed out on first use (PEP 562), so that ``import xaer`` stays light and imports
 # nothing above the environments: name -> the module that defines it.
-LAZY_EXPORTS = {"load_agent": "xaer.experiments.evaluate"}
+LAZY_EXPORTS = {"load_agent": "xaer.training.evaluate"}
 
 
 def __getattr__(name: str) -> Any:

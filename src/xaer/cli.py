@@ -9,16 +9,16 @@ import sys
 from collections.abc import Sequence
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "explain": ("xaer.experiments.explain", "roll out random and rule-aware policies per task"),
-    "render": ("xaer.experiments.render_cli",
+    "explain": ("xaer.analysis.explain", "roll out random and rule-aware policies per task"),
+    "render": ("xaer.analysis.render_cli",
                "save an episode of a task (or of a trained run) as a GIF or PNG frames"),
-    "train": ("xaer.experiments.train_cli", "train one agent on one task (or resume a run)"),
-    "evaluate": ("xaer.experiments.evaluate", "play greedy episodes with a trained run's agent"),
-    "score": ("xaer.experiments.scoring", "score runs with the paper's protocol"),
-    "table": ("xaer.experiments.table", "print the Table I layout for a folder of runs"),
-    "plot": ("xaer.experiments.plot", "plot learning curves for a folder of runs"),
-    "summarize": ("xaer.experiments.summary", "reduce run folders to compact summary folders"),
-    "grid": ("xaer.experiments.grid", "run a grid of (task, variant, seed) runs"),
+    "train": ("xaer.training.train_cli", "train one agent on one task (or resume a run)"),
+    "evaluate": ("xaer.training.evaluate", "play greedy episodes with a trained run's agent"),
+    "score": ("xaer.analysis.scoring", "score runs with the paper's protocol"),
+    "table": ("xaer.analysis.table", "print the Table I layout for a folder of runs"),
+    "plot": ("xaer.analysis.plot", "plot learning curves for a folder of runs"),
+    "summarize": ("xaer.analysis.summary", "reduce run folders to compact summary folders"),
+    "grid": ("xaer.grid.local", "run a grid of (task, variant, seed) runs"),
 }
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "culture": ("xaer.bench.culture", "culture verdicts per second, dialogue and compiled"),

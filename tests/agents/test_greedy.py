@@ -118,7 +118,7 @@ def test_bad_observation_shape() -> None:
 
 def test_off_by_default_and_on_in_the_paper_preset() -> None:
     from xaer.agents import DEFAULTS
-    from xaer.experiments.config import TrainConfig
+    from xaer.training.config import TrainConfig
 
     assert DEFAULTS["dqn"]["compiled_acting"] is False
     paper = TrainConfig(env_id="xaer/GridDrive-Medium-v0", preset="paper").resolved(

@@ -8,12 +8,12 @@ import pytest
 pytest.importorskip("highway_env")
 
 from xaer.envs.labels import decode_masks  # noqa: E402
-from xaer.experiments import runs  # noqa: E402
-from xaer.experiments.config import ConfigError, TrainConfig  # noqa: E402
-from xaer.experiments.train import resume, train  # noqa: E402
-from xaer.experiments.vector_envs import explanation_labels, make_envs  # noqa: E402
 from xaer.explainers import load_explainer  # noqa: E402
 from xaer.explainers.highway import HIGHWAY_LABELS, REWARD_TERMS, explain, make_env  # noqa: E402
+from xaer.training import runs  # noqa: E402
+from xaer.training.config import ConfigError, TrainConfig  # noqa: E402
+from xaer.training.train import resume, train  # noqa: E402
+from xaer.training.vector_envs import explanation_labels, make_envs  # noqa: E402
 from xaer.wrappers import ExplanationError  # noqa: E402
 
 
@@ -82,7 +82,7 @@ TINY = {"env_id": "highway-fast-v0", "explainer": "highway", "replay": "how+why"
 
 
 def test_train_clusters_by_highway_labels(tmp_path):
-    from xaer.experiments.train_cli import main
+    from xaer.training.train_cli import main
 
     args = ["--env", "highway-fast-v0", "--explainer", "highway", "--replay", "how+why",
             "--steps", "200", "--num-envs", "2", "--learning-starts", "64", "--batch-size", "32",

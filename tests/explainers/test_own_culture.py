@@ -9,11 +9,11 @@ import gymnasium as gym
 import yaml
 
 import xaer  # noqa: F401
+from xaer.analysis.explain import main as explain_main
 from xaer.cultures import load_culture
-from xaer.experiments import runs
-from xaer.experiments.config import TrainConfig
-from xaer.experiments.explain import main as explain_main
-from xaer.experiments.train import train
+from xaer.training import runs
+from xaer.training.config import TrainConfig
+from xaer.training.train import train
 
 ROADWORKS = "not_following_regulation:roadworks"
 

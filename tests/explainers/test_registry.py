@@ -6,11 +6,11 @@ import sys
 
 import pytest
 
-from xaer.experiments import runs
-from xaer.experiments.config import ConfigError, TrainConfig
-from xaer.experiments.train import train
-from xaer.experiments.vector_envs import make_envs
 from xaer.explainers import EXPLAINERS, load_explainer
+from xaer.training import runs
+from xaer.training.config import ConfigError, TrainConfig
+from xaer.training.train import train
+from xaer.training.vector_envs import make_envs
 
 SIDE = '''
 from xaer.explainers import Explainer
@@ -51,7 +51,7 @@ def test_missing_library_names_the_extra(module_dir, monkeypatch):
 
 
 def test_command_line_explainer_option():
-    from xaer.experiments.train_cli import build_parser, config_from_args
+    from xaer.training.train_cli import build_parser, config_from_args
 
     for text, value in (("none", None), ("highway", "highway")):
         args = build_parser().parse_args(["--env", "CartPole-v1", "--explainer", text])

@@ -9,8 +9,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from xaer.cli_text import description
 from xaer.cultures import load_culture
-from xaer.experiments.cli_text import description
 
 #: docs/design.md: the paper's reference dialogue, one verdict at a time, on this machine kind.
 REFERENCE_VERDICTS_PER_S = {"easy": 155_000, "medium": 101_000, "hard": 92_000}

@@ -1,7 +1,7 @@
 """Evidence that the agents learn: DQN on CartPole-v1, SAC and TD3 on Pendulum-v1, each beside
 Stable-Baselines3 with its tuned (rl-baselines3-zoo) settings on the same budget and seeds.
 
-Our runs go through the real training loop (``xaer.experiments.train``) with a uniform
+Our runs go through the real training loop (``xaer.training.train``) with a uniform
 buffer, the same replay ratio, batch size, learning start and hyperparameters as the zoo
 entry; both agents are then scored by the same deterministic evaluation (mean return of 10
 episodes on fixed evaluation seeds). Needs the dev extras (stable-baselines3).
@@ -27,7 +27,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from xaer.experiments.cli_text import description
+from xaer.cli_text import description
 
 EVAL_EPISODES = 10
 EVAL_SEED = 10_000  # evaluation episodes use seeds EVAL_SEED + i, never a training seed
@@ -103,12 +103,12 @@ def evaluate(policy: Callable[[np.ndarray], np.ndarray], env_id: str,
 
 def run_ours(name: str, seed: int, run_root: Path, threads: int | None = 1,
              precision: str = "fp32") -> dict[str, float]:
-    """Train our agent on task ``name`` through ``xaer.experiments.train``; evaluate it.
+    """Train our agent on task ``name`` through ``xaer.training.train``; evaluate it.
     ``precision`` is the DQN learner's (ignored by TD3 and SAC)."""
     from xaer.agents import make_agent
-    from xaer.experiments import runs
-    from xaer.experiments.config import TrainConfig
-    from xaer.experiments.train import train
+    from xaer.training import runs
+    from xaer.training.config import TrainConfig
+    from xaer.training.train import train
 
     task = TASKS[name]
     config = TrainConfig(

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-from xaer.experiments.cli_text import description
+from xaer.cli_text import description
 from xaer.replay import PrioritizedReplayBuffer, ReplayBuffer, XAReplayBuffer
 
 CHUNK = 64

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from xaer.experiments.cli_text import description
+from xaer.cli_text import description
 
 PAPER_STEPS = 40_000_000
 TASKS = {"dqn": "xaer/GridDrive-Medium-v0", "sac": "xaer/GraphDrive-Medium-v0",
@@ -53,7 +53,7 @@ class Case:
                threads: int | None, seed: int = 0) -> Any:
         """The resolved ``TrainConfig`` of a run of this case."""
         from xaer.agents import DEFAULTS
-        from xaer.experiments.config import TrainConfig
+        from xaer.training.config import TrainConfig
 
         return TrainConfig(
             env_id=TASKS[self.algo], algo=self.algo, variant="how+why", seed=seed,
@@ -108,7 +108,7 @@ def time_loop(config: Any) -> tuple[int, float]:
     """Env steps and seconds of ``xaer train`` on ``config`` once learning has started: the
     clock runs from the first loop step at or past ``learning_starts`` to the last, so
     start-up and the final checkpoint are not timed."""
-    from xaer.experiments.train import train
+    from xaer.training.train import train
 
     marks: list[tuple[int, float]] = []
 
@@ -150,7 +150,7 @@ def learner_figures(config: Any, repeats: int = 30, profile: bool = False
     import xaer  # noqa: F401 - registers the xaer/ ids
     from xaer.agents import make_agent
     from xaer.bench.roofline import gflop_per_step, matmul_rate, step_products
-    from xaer.experiments.loop import flush_denormals
+    from xaer.training.loop import flush_denormals
 
     if config.threads is not None:
         torch.set_num_threads(config.threads)

@@ -56,30 +56,42 @@ ROAD, LAST, GOAL, STEPS, VEHICLE, NJ, NR, NVISITED, CLOSEST, INJ = range(10)
 B_JUNCTION, B_NEW, B_OLD, B_UTURN, B_OFFROAD, B_VISITED, B_FORWARD = range(7)
 
 
-@dataclass(frozen=True)
-class GraphDriveTables:
-    """Everything a kernel needs to know about the culture and the reward version."""
+class Rules(NamedTuple):
+    """What the kernels know of one culture and reward version, read-only: legal moves and
+    ticket masks per (combo, speed interval), the speed thresholds, the bits of the fixed
+    labels, the draw tables and the property counts."""
 
-    culture: Culture
-    sparse: bool
-    labels: tuple[str, ...]
-    bits: np.ndarray  # (7,) int64
-    ok: np.ndarray  # (combos, intervals) bool
-    ticket_masks: np.ndarray  # (combos, intervals) uint64: label bits of the ticket
-    thresholds: np.ndarray  # (T,) float64, culture scale
+    ok: np.ndarray
+    ticket_masks: np.ndarray
+    thresholds: np.ndarray
+    bits: np.ndarray
     road_probs: np.ndarray
     road_unless: np.ndarray
     vehicle_probs: np.ndarray
     vehicle_unless: np.ndarray
     n_road: int
     n_vehicle: int
+    sparse: bool
+
+
+@dataclass(frozen=True)
+class GraphDriveTables:
+    """Everything a kernel needs to know about the culture and the reward version: the
+    kernels' :class:`Rules`, and the culture and labels they came from."""
+
+    culture: Culture
+    labels: tuple[str, ...]
+    rules: Rules
 
     @property
-    def rules(self) -> Rules:
-        """The kernels' record of these tables."""
-        return Rules(self.ok, self.ticket_masks, self.thresholds, self.bits, self.road_probs,
-                     self.road_unless, self.vehicle_probs, self.vehicle_unless, self.n_road,
-                     self.n_vehicle, self.sparse)
+    def n_road(self) -> int:
+        """Road properties of the culture."""
+        return self.rules.n_road
+
+    @property
+    def n_vehicle(self) -> int:
+        """Vehicle properties of the culture."""
+        return self.rules.n_vehicle
 
     @property
     def road_width(self) -> int:
@@ -116,21 +128,13 @@ class GraphDriveTables:
         ticket_masks = np.where(compiled.ok, np.uint64(0), expl_masks[compiled.explanation_id])
         rp, ru = culture.road_draw_tables
         vp, vu = culture.vehicle_draw_tables
-        return cls(
-            culture=culture,
-            sparse=sparse,
-            labels=labels,
-            bits=bits,
+        rules = Rules(
             ok=np.ascontiguousarray(compiled.ok),
             ticket_masks=np.ascontiguousarray(ticket_masks.astype(np.uint64)),
             thresholds=np.ascontiguousarray(compiled.speed_thresholds, dtype=np.float64),
-            road_probs=rp,
-            road_unless=ru,
-            vehicle_probs=vp,
-            vehicle_unless=vu,
-            n_road=compiled.n_road,
-            n_vehicle=compiled.n_vehicle,
-        )
+            bits=bits, road_probs=rp, road_unless=ru, vehicle_probs=vp, vehicle_unless=vu,
+            n_road=compiled.n_road, n_vehicle=compiled.n_vehicle, sparse=sparse)
+        return cls(culture=culture, labels=labels, rules=rules)
 
 
 class EnvArrays(NamedTuple):
@@ -160,24 +164,6 @@ class EnvArrays(NamedTuple):
                    np.zeros((n, MAX_ROADS), dtype=np.bool_),
                    np.zeros((n, N_JUNCTIONS), dtype=np.bool_), np.zeros((n, 6)),
                    np.zeros((n, 10), dtype=np.int64))
-
-
-class Rules(NamedTuple):
-    """What the kernels know of one culture and reward version, read-only: legal moves and
-    ticket masks per (combo, speed interval), the speed thresholds, the bits of the fixed
-    labels, the draw tables and the property counts."""
-
-    ok: np.ndarray
-    ticket_masks: np.ndarray
-    thresholds: np.ndarray
-    bits: np.ndarray
-    road_probs: np.ndarray
-    road_unless: np.ndarray
-    vehicle_probs: np.ndarray
-    vehicle_unless: np.ndarray
-    n_road: int
-    n_vehicle: int
-    sparse: bool
 
 
 class StepOutputs(NamedTuple):

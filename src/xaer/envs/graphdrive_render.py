@@ -51,12 +51,12 @@ def road_legality(tables: GraphDriveTables, state: EnvArrays, i: int) -> list[st
     """For each road of env ``i``: ``"legal"`` at the current speed, ``"impassable"`` for this
     vehicle at any speed (docs/cultures.md speed limits), or ``"wrong_speed"``."""
     speed = CULTURE_MAX_SPEED * (state.car[i, SPEED] - MIN_SPEED) / SPEED_RANGE
-    interval = int(np.searchsorted(tables.thresholds, speed, side="left"))
+    interval = int(np.searchsorted(tables.rules.thresholds, speed, side="left"))
     vehicle_bits = int(state.stat[i, VEHICLE]) << tables.n_road
     out = []
     for r in range(int(state.stat[i, NR])):
         combo = int(state.codes[i, r]) | vehicle_bits
-        if tables.ok[combo, interval]:
+        if tables.rules.ok[combo, interval]:
             out.append("legal")
         elif _limits(tables.culture, combo)[0] is None:
             out.append("impassable")

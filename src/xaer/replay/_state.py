@@ -14,7 +14,7 @@ the kernels.
 
 The arrays saved by ``state_dict`` keep the short names the engine had before its state was
 named (``_ctr``, ``_off``, ``_sum_t``, ...; see ``SAVED_NAMES``): the checkpoints xaer still
-reads (versions 2 and 3 of ``xaer.experiments.runs``) and saved ``.npz`` buffers carry them,
+reads (versions 2 and 3 of ``xaer.training.runs``) and saved ``.npz`` buffers carry them,
 so renaming them would make those files unreadable.
 """
 

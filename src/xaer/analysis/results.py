@@ -1,0 +1,300 @@
+"""Reading finished or running training runs back: their config and episode curves, or the
+compact summary folders that ``xaer summarize`` makes of them (see
+:mod:`xaer.analysis.summary`). A *result* is either a :class:`RunCurve` (a run folder, every
+episode) or a :class:`RunSummary` (a summary folder: per-region and per-bin statistics only)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+CONFIG_FILE = "config.yaml"
+EPISODES_FILE = "episodes.csv"
+STATUS_FILE = "status.json"
+REGIONS_FILE = "regions.csv"
+QUANTILES_FILE = "quantiles.csv"
+CURVE_FILE = "curve.csv"
+CLUSTERS_FILE = "clusters.csv"
+LABELS_FILE = "labels.csv"
+REGION_COLUMNS = ("region", "start_step", "end_step", "episodes", "median", "q25", "q75", "mean")
+CURVE_COLUMNS = ("end_step", "median", "q25", "q75", "mean", "count")
+QUANTILE_POINTS = 101  # order statistics kept per region, so that summaries can be pooled
+
+
+@dataclass(frozen=True)
+class BinStats:
+    """Episode-return statistics per equal span of training steps (an episode counts in the span
+    of the step at which it ended); NaN where a span has no episode."""
+
+    total_steps: int
+    episodes: np.ndarray
+    mean: np.ndarray
+    median: np.ndarray
+    q25: np.ndarray
+    q75: np.ndarray
+    quantiles: np.ndarray | None = None  # (bins, QUANTILE_POINTS): see quantile_ranks
+
+    @property
+    def bins(self) -> int:
+        """How many spans the steps are split into."""
+        return len(self.episodes)
+
+    @property
+    def edges(self) -> np.ndarray:
+        """The bins + 1 step boundaries of the spans."""
+        return np.arange(self.bins + 1) * self.total_steps / self.bins
+
+
+def quantile_ranks(n: int) -> np.ndarray:
+    """The ranks (0-based, in ascending order of return) of a span's ``n`` episodes whose returns
+    ``BinStats.quantiles`` keeps: QUANTILE_POINTS evenly spaced ones, so every rank when
+    ``n <= QUANTILE_POINTS``."""
+    return np.rint(np.linspace(0, max(n - 1, 0), QUANTILE_POINTS)).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class RunCurve:
+    """A run's identity (task, algo, variant, seed) and its episode-return curve."""
+
+    path: Path
+    env_id: str
+    algo: str
+    variant: str
+    seed: int
+    total_steps: int
+    steps_done: int
+    complete: bool
+    steps: np.ndarray
+    returns: np.ndarray
+    lengths: np.ndarray
+    config: dict[str, Any] = field(repr=False)
+    provenance: list[dict[str, Any]] = field(default_factory=list, repr=False)
+
+    @property
+    def task(self) -> tuple[str, str]:
+        """The (algo, env_id) pair that names a row of the results table."""
+        return self.algo, self.env_id
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """A summary folder: a run's identity, its per-region statistics (``regions.csv`` and
+    ``quantiles.csv``) and its binned learning curve (``curve.csv``)."""
+
+    path: Path
+    env_id: str
+    algo: str
+    variant: str
+    seed: int
+    total_steps: int
+    steps_done: int
+    complete: bool
+    regions: BinStats = field(repr=False)
+    curve: BinStats = field(repr=False)
+    config: dict[str, Any] = field(repr=False)
+    provenance: list[dict[str, Any]] = field(default_factory=list, repr=False)
+
+    @property
+    def task(self) -> tuple[str, str]:
+        """The (algo, env_id) pair that names a row of the results table."""
+        return self.algo, self.env_id
+
+
+Result = RunCurve | RunSummary
+
+
+def is_run_dir(path: Path) -> bool:
+    """Whether ``path`` holds a run (a config and an episodes file)."""
+    return (path / CONFIG_FILE).is_file() and (path / EPISODES_FILE).is_file()
+
+
+def is_summary_dir(path: Path) -> bool:
+    """Whether ``path`` holds a run summary (a config, a regions file and a curve file)."""
+    return all((path / name).is_file() for name in (CONFIG_FILE, REGIONS_FILE, CURVE_FILE))
+
+
+def find_runs(root: str | Path) -> list[Path]:
+    """Every run folder at or below ``root``, sorted."""
+    root = Path(root)
+    if not root.exists():
+        raise FileNotFoundError(f"no such folder: {root}")
+    if is_run_dir(root):
+        return [root]
+    return sorted(p.parent for p in root.rglob(CONFIG_FILE) if is_run_dir(p.parent))
+
+
+def find_results(root: str | Path) -> list[Path]:
+    """Every run folder and summary folder at or below ``root``, sorted."""
+    root = Path(root)
+    if not root.exists():
+        raise FileNotFoundError(f"no such folder: {root}")
+    if is_run_dir(root) or is_summary_dir(root):
+        return [root]
+    return sorted(p.parent for p in root.rglob(CONFIG_FILE)
+                  if is_run_dir(p.parent) or is_summary_dir(p.parent))
+
+
+def _identity(path: Path) -> dict[str, Any]:
+    """The config and status of a run or summary folder, as :class:`RunCurve` fields."""
+    config = yaml.safe_load((path / CONFIG_FILE).read_text()) or {}
+    missing = [k for k in ("env_id", "algo", "total_steps") if k not in config]
+    if missing:
+        raise ValueError(f"{path / CONFIG_FILE}: missing {missing}")
+    status: dict[str, Any] = {}
+    if (path / STATUS_FILE).is_file():
+        try:
+            status = json.loads((path / STATUS_FILE).read_text())
+        except ValueError as exc:
+            raise ValueError(f"{path / STATUS_FILE} is not valid JSON ({exc})") from None
+        steps = status.get("steps_done", 0) if isinstance(status, dict) else None
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
+            raise ValueError(f"{path / STATUS_FILE} is malformed: it needs a non-negative "
+                             f"integer steps_done, got {str(status)[:200]}")
+    try:
+        total_steps = float(config["total_steps"])
+    except (TypeError, ValueError):
+        total_steps = math.nan
+    if not math.isfinite(total_steps) or total_steps < 1 or not total_steps.is_integer():
+        raise ValueError(f"{path / CONFIG_FILE}: total_steps must be a positive whole number, "
+                         f"got {config['total_steps']!r}")
+    return {
+        "path": path,
+        "env_id": str(config["env_id"]),
+        "algo": str(config["algo"]),
+        "variant": str(config.get("variant", config.get("replay", "?"))),
+        "seed": int(config.get("seed", 0)),
+        "total_steps": int(total_steps),
+        "complete": bool(status.get("complete", False)),
+        "config": config,
+        "provenance": list(status.get("provenance") or []),
+        "status": status,
+    }
+
+
+def load_run(path: str | Path) -> RunCurve:
+    """Load a run folder's config, status and episode curve."""
+    path = Path(path)
+    if not is_run_dir(path):
+        raise FileNotFoundError(f"{path} is not a run folder (needs {CONFIG_FILE} and "
+                                f"{EPISODES_FILE})")
+    ident = _identity(path)
+    status = ident.pop("status")
+    with open(path / EPISODES_FILE, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None or header[:3] != ["step", "return", "length"]:
+            raise ValueError(f"{path / EPISODES_FILE}: header must start with step,return,length")
+        rows = [r[:3] for r in reader if r]
+    try:
+        table = np.array(rows, dtype=np.float64).reshape(-1, 3)
+    except ValueError as exc:
+        raise ValueError(f"{path / EPISODES_FILE}: not numbers ({exc})") from None
+    bad = np.flatnonzero(~np.isfinite(table).all(axis=1))
+    if len(bad):
+        raise ValueError(f"{path / EPISODES_FILE}, row {int(bad[0]) + 2}: step, return and "
+                         f"length must be finite numbers, got {rows[int(bad[0])]}")
+    return RunCurve(
+        **ident,
+        steps_done=int(status.get("steps_done", table[-1, 0] if len(table) else 0)),
+        steps=table[:, 0].astype(np.int64),
+        returns=table[:, 1],
+        lengths=table[:, 2].astype(np.int64),
+    )
+
+
+def load_summary(path: str | Path) -> RunSummary:
+    """Load a summary folder's config, status, region statistics and binned curve."""
+    path = Path(path)
+    if not is_summary_dir(path):
+        raise FileNotFoundError(f"{path} is not a summary folder (needs {CONFIG_FILE}, "
+                                f"{REGIONS_FILE} and {CURVE_FILE})")
+    ident = _identity(path)
+    status = ident.pop("status")
+    total = ident["total_steps"]
+    regions = read_csv_columns(path / REGIONS_FILE, REGION_COLUMNS)
+    quantiles = None
+    if (path / QUANTILES_FILE).is_file():
+        names = ("region", *(f"q{k}" for k in range(QUANTILE_POINTS)))
+        table = read_csv_columns(path / QUANTILES_FILE, names)
+        quantiles = np.stack([table[n] for n in names[1:]], axis=1)
+    curve = read_csv_columns(path / CURVE_FILE, CURVE_COLUMNS)
+    for name, table, counts in ((REGIONS_FILE, regions, "episodes"), (CURVE_FILE, curve, "count")):
+        _check_bins(path / name, table, counts)
+    return RunSummary(
+        **ident,
+        steps_done=int(status.get("steps_done", 0)),
+        regions=BinStats(total, regions["episodes"].astype(np.int64), regions["mean"],
+                         regions["median"], regions["q25"], regions["q75"], quantiles),
+        curve=BinStats(total, curve["count"].astype(np.int64), curve["mean"], curve["median"],
+                       curve["q25"], curve["q75"]),
+    )
+
+
+def _check_bins(path: Path, table: dict[str, np.ndarray], counts: str) -> None:
+    """Counts finite and non-negative; every statistic finite where a bin has episodes."""
+    n = table[counts]
+    if not np.all(np.isfinite(n)) or np.any(n < 0):
+        row = int(np.flatnonzero(~np.isfinite(n) | (n < 0))[0])
+        raise ValueError(f"{path}, row {row + 2}: {counts} must be a non-negative count, "
+                         f"got {n[row]}")
+    for column in ("mean", "median", "q25", "q75"):
+        bad = np.flatnonzero((n > 0) & ~np.isfinite(table[column]))
+        if len(bad):
+            raise ValueError(f"{path}, row {int(bad[0]) + 2}: {column} must be finite where "
+                             f"episodes ended, got {table[column][bad[0]]}")
+
+
+def load_result(path: str | Path) -> Result:
+    """Load a run folder or a summary folder (a folder that is both loads as the run)."""
+    path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(f"no such folder: {path}")
+    if is_run_dir(path):
+        return load_run(path)
+    if is_summary_dir(path):
+        return load_summary(path)
+    raise ValueError(f"{path} is neither a run folder ({CONFIG_FILE} and {EPISODES_FILE}) nor "
+                     f"a summary folder ({CONFIG_FILE}, {REGIONS_FILE} and {CURVE_FILE})")
+
+
+def load_results(roots: Iterable[str | Path]) -> list[Result]:
+    """Every run and summary folder under ``roots``; a summary of a run also given is an error,
+    since its seed would count twice."""
+    paths = [p for root in roots for p in find_results(root)]
+    results = [load_result(p) for p in dict.fromkeys(paths)]
+    runs = {yaml.safe_dump(r.config): r.path for r in results if isinstance(r, RunCurve)}
+    for r in results:
+        twin = runs.get(yaml.safe_dump(r.config)) if isinstance(r, RunSummary) else None
+        if twin is not None:
+            raise ValueError(f"{r.path} is a summary of {twin} (same config.yaml); give roots "
+                             f"that hold each run once")
+    return results
+
+
+def read_csv(path: str | Path) -> tuple[list[str], list[list[str]]]:
+    """A CSV file's header and its non-empty rows, as text."""
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None) or []
+        return header, [r for r in reader if r]
+
+
+def read_csv_columns(path: Path, columns: Iterable[str]) -> dict[str, np.ndarray]:
+    """Float columns of a CSV file by name (an empty cell is NaN); every name must be there."""
+    header, rows = read_csv(path)
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise ValueError(f"{path}: missing columns {missing}")
+    out = {}
+    for name in columns:
+        i = header.index(name)
+        out[name] = np.array([float(r[i]) if r[i] else np.nan for r in rows], dtype=np.float64)
+    return out

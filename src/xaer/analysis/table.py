@@ -1,0 +1,225 @@
+"""The paper's Table I layout: tasks × variants, our scores beside the paper's (runs grouped
+into cells by :mod:`xaer.analysis.cells`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from xaer.analysis.cells import (
+    LABEL_AUTO,
+    PAPER_TABLE,
+    ROW_ORDER,
+    VARIANT_TITLES,
+    VARIANTS,
+    Cell,
+    cell_title,
+    group_runs,
+    mixed_provenance,
+    ordered_cells,
+    ordered_tasks,
+    task_title,
+)
+from xaer.analysis.results import Result, load_results
+from xaer.analysis.scoring import REGIONS, Score, best_mean, best_region, pooled_region_stats
+from xaer.cli_text import description
+
+
+def results_table(
+    runs: Sequence[Result], regions: int = REGIONS, mean: bool = False,
+    label_by: str = LABEL_AUTO,
+) -> str:
+    """Markdown table: one row per task, for each cell ours (pooled over seeds) | paper; with
+    ``mean``, also the best region mean (pooled) beside ours."""
+    groups = group_runs(runs, label_by)
+    order = ordered_tasks(groups)
+    cells = ordered_cells(c for t in order for c in groups[t])
+    head = "| task | seeds | " + " | ".join(
+        f"{cell_title(c)} (ours)" + (f" | {cell_title(c)} (mean)" if mean else "")
+        + f" | {cell_title(c)} (paper)" for c in cells) + " |"
+    rule = "|---|---|" + ("---|---|---|" if mean else "---|---|") * len(cells)
+    lines = [head, rule]
+    for task in order:
+        seeds = sorted({r.seed for rs in groups[task].values() for r in rs})
+        row = []
+        stats = {c: pooled_region_stats(groups[task][c], regions) for c in cells
+                 if c in groups[task]}
+        scores: dict[Cell, Score] = {c: best_region(st) for c, st in stats.items()}
+        best = max(scores.values(), key=lambda s: s.median).median if scores else None
+        for c in cells:
+            if c in scores:
+                text = str(scores[c])
+                row.append(f"**{text}**" if scores[c].median == best else text)
+            else:
+                row.append("—")
+            if mean:
+                row.append(str(best_mean(stats[c])) if c in stats else "—")
+            paper = PAPER_TABLE.get(task)
+            row.append(f"{paper[VARIANTS.index(c[0])]:.2f}" if paper and c[0] in VARIANTS
+                       else "—")
+        lines.append(f"| {task} | {len(seeds)} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def table1(runs: Sequence[Result], regions: int = REGIONS, label_by: str = LABEL_AUTO,
+           with_stats: bool = False, reps: int | None = None) -> str:
+    """The paper's Table I, whole: its 15 rows × 5 variants, each cell our pooled score with
+    its seed count ("—" where we have no runs) beside the paper's figure, the best of each
+    row in bold (ours among ours, the paper's among the paper's); ``with_stats`` adds each
+    cell's IQM [CI] and, against the baseline, P(> baseline) and its exact p."""
+    groups = group_runs(runs, label_by)
+    for task, cells in groups.items():
+        for variant in VARIANTS:
+            arms = [c for c in cells if c[0] == variant]
+            if len(arms) > 1:
+                titles = ", ".join(cell_title(a) for a in arms)
+                raise ValueError(f"--table1 shows one setting per cell, but {task} "
+                                 f"{variant} has {len(arms)} ({titles}); give the roots of "
+                                 "one setting")
+    figures: dict[tuple[str, str], Any] = {}
+    if with_stats and runs:
+        from xaer.analysis import stats
+
+        baseline_tasks = {t for t, cells in groups.items() if any(c[0] == "baseline"
+                                                                    for c in cells)}
+        chosen = [r for r in runs if task_title(r.algo, r.env_id) in baseline_tasks]
+        if chosen:
+            for cell in stats.study_stats(chosen, label_by=label_by, regions=regions,
+                                          reps=reps or stats.REPS, measures=("score",)):
+                figures[(cell.task, cell.variant)] = cell.measures["score"]
+    head = "| task | " + " | ".join(f"{t} (ours) | {t} (paper)" for t in VARIANT_TITLES) + " |"
+    lines = [head, "|---|" + "---|---|" * len(VARIANTS)]
+    for task in [*ROW_ORDER, *sorted(t for t in groups if t not in ROW_ORDER)]:
+        cells = {c[0]: c for c in groups.get(task, {})}
+        scores = {v: best_region(pooled_region_stats(groups[task][cells[v]], regions))
+                  for v in VARIANTS if v in cells}
+        best = max(s.median for s in scores.values()) if scores else None
+        paper = PAPER_TABLE.get(task)
+        paper_best = max(paper) if paper else None
+        row = []
+        for i, variant in enumerate(VARIANTS):
+            if variant in scores:
+                seeds = len(groups[task][cells[variant]])
+                text = f"{scores[variant]}, {seeds} seed{'s' if seeds != 1 else ''}"
+                if scores[variant].median == best:
+                    text = f"**{text}**"
+                m = figures.get((task, variant))
+                if m is not None:
+                    text += f"; IQM {m.iqm}"
+                    if m.improvement is not None:
+                        text += f", P {m.improvement.estimate:.2f} (p {m.p:.3f})"
+                row.append(text)
+            else:
+                row.append("—")
+            if paper is None:
+                row.append("—")
+            else:
+                figure = f"{paper[i]:.2f}"
+                row.append(f"**{figure}**" if paper[i] == paper_best else figure)
+        lines.append(f"| {task} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
+    """``xaer table ROOT...``: print the Table I layout, with ``--stats`` the IQM and
+    probability-of-improvement table, or with ``--labels`` the label rates, for every run and
+    summary under the folders."""
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
+    parser.add_argument("roots", nargs="+", metavar="ROOT",
+                        help="folders holding run or summary folders (searched recursively)")
+    parser.add_argument("--regions", type=int, default=REGIONS,
+                        help=f"equal spans of steps a run is split into (default {REGIONS}: "
+                             "the paper's regions of 5%% each)")
+    parser.add_argument("--out", help="also write the markdown table to this file")
+    parser.add_argument("--mean", action="store_true",
+                        help="also report the best region mean (read it where the median is "
+                             "pinned, e.g. at -1)")
+    parser.add_argument("--label-by", default=LABEL_AUTO, metavar="auto|FIELD[,FIELD]",
+                        help="config fields that tell runs of one variant apart into cells "
+                             "(default auto: those whose values differ)")
+    parser.add_argument("--stats", action="store_true",
+                        help="per cell over seeds and measure: IQM and P(> baseline) with 95%% "
+                             "stratified bootstrap CIs (rliable), an exact permutation "
+                             "p-value, and notes on what the intervals cannot show")
+    parser.add_argument("--table1", action="store_true",
+                        help="the paper's whole Table I: 15 rows x 5 variants, ours (with seed "
+                             "counts, '—' where there are no runs) beside the paper's, the best "
+                             "of each row in bold; with --stats also IQM, P(> baseline) and p")
+    parser.add_argument("--labels", action="store_true",
+                        help="instead: how often each explanation label occurs, per 1,000 "
+                             "environment steps, per cell (seeds pooled)")
+    parser.add_argument("--last", type=float, metavar="FRACTION",
+                        help="with --labels: only episodes that ended in this last fraction "
+                             "of each run's steps (default 1: all of training)")
+    parser.add_argument("--measures", metavar="NAME[,NAME]",
+                        help="with --stats: the measures, of score (the paper's: the best "
+                             "region's median), mean (the best region mean), auc (the area "
+                             "under the learning curve: learning early counts), final (the "
+                             "mean return over the last 10%% of steps); default all four")
+    parser.add_argument("--complete-only", action="store_true",
+                        help="leave out runs that have not finished their step budget (by "
+                             "default they are included, and listed under the table)")
+    parser.add_argument("--baseline-variant", metavar="VARIANT",
+                        help="with --stats: the variant others are compared with "
+                             "(default baseline)")
+    parser.add_argument("--reps", type=int, metavar="N",
+                        help="with --stats: bootstrap resamples (default 2000)")
+    args = parser.parse_args(argv)
+    if not args.stats and (args.baseline_variant is not None or args.reps is not None
+                           or args.measures is not None):
+        parser.error("--measures, --baseline-variant and --reps go with --stats")
+    if args.last is not None and not args.labels:
+        parser.error("--last goes with --labels")
+    if args.labels and (args.stats or args.mean):
+        parser.error("--labels is a table of its own; leave out --stats and --mean")
+    if args.stats and args.mean:
+        parser.error("--stats reports the best mean already (see --measures); --mean is for "
+                     "the Table I layout")
+    if args.last is not None and not 0 < args.last <= 1:
+        parser.error(f"--last must be a fraction in (0, 1], got {args.last}")
+    if args.reps is not None and args.reps < 1:
+        parser.error("--reps must be at least 1")
+    runs = load_results(args.roots)
+    if not runs:
+        parser.error(f"no run or summary folders under {args.roots}")
+    incomplete = [r for r in runs if not r.complete]
+    if args.complete_only:
+        runs = [r for r in runs if r.complete]
+        if not runs:
+            parser.error(f"no complete runs under {args.roots} ({len(incomplete)} incomplete)")
+        incomplete = []
+    for warning in mixed_provenance(runs, args.label_by):
+        print(f"warning: {warning}", file=sys.stderr)
+    if args.table1 and (args.labels or args.mean or args.measures):
+        parser.error("--table1 is a table of its own; leave out --labels, --mean and --measures")
+    if args.table1:
+        try:
+            table = table1(runs, args.regions, args.label_by, args.stats, args.reps)
+        except ValueError as exc:
+            parser.exit(2, f"{prog}: error: {exc}\n")
+    elif args.labels:
+        from xaer.analysis.labels import labels_table
+
+        table = labels_table(runs, 1.0 if args.last is None else args.last, args.label_by)
+    elif args.stats:
+        from xaer.analysis import stats
+
+        cells = stats.study_stats(
+            runs, baseline_variant=args.baseline_variant or stats.BASELINE,
+            label_by=args.label_by, regions=args.regions, reps=args.reps or stats.REPS,
+            measures=stats.MEASURE_NAMES if args.measures is None else
+            [m.strip() for m in args.measures.split(",") if m.strip()])
+        table = stats.stats_table(cells, args.baseline_variant or stats.BASELINE)
+    else:
+        table = results_table(runs, args.regions, mean=args.mean, label_by=args.label_by)
+    if incomplete:
+        table += "\n\nIncomplete runs, included above (--complete-only leaves them out):\n" + \
+            "\n".join(f"- {r.path}: incomplete: {r.steps_done:,}/{r.total_steps:,} steps"
+                      for r in incomplete)
+    print(table)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(table + "\n")
+    return 0

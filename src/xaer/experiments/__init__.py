@@ -1,1 +1,0 @@
-"""Experiments: training runs, the paper's scoring protocol, tables and plots."""

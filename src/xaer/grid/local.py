@@ -1,0 +1,539 @@
+"""A grid of independent runs (task × algo × variant × seed), spread over processes.
+
+``xaer grid --tasks xaer/GridDrive-Medium-v0 --variants baseline,how+why --seeds 3
+--steps 2e6 --workers 2 --root runs/grid``: one run folder per combination, named
+``<task>__<algo>__<variant>__seed<seed>`` under ``--root``; complete runs are skipped,
+interrupted ones resumed from their checkpoint, so the same command can be rerun until the
+whole grid is done. ``--backend ray`` runs the cells as Ray Tune trials on a cluster
+(``xaer.grid.ray_backend``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import shlex
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from multiprocessing.connection import wait
+from pathlib import Path
+from typing import Any
+
+from xaer.cli_text import description
+from xaer.training import runs
+from xaer.training.config import (
+    ALGOS,
+    VARIANTS,
+    ConfigError,
+    TrainConfig,
+    parse_key_value,
+)
+from xaer.training.runs import GridRun
+from xaer.training.train import run_one, stored_differences
+
+BACKENDS = ("local", "ray")
+# Env steps/s of one-thread runs (HOW+WHY) as ``xaer bench train --threads 1`` measured
+# them, by (algo, preset): what ``xaer grid`` projects a grid's wall time from. Runs side by
+# side on a busy machine go slower; re-measure on another machine.
+REFERENCE_MACHINE = "2-core Intel Xeon (AVX-512, AMX), torch 2.13.0, 2026-12-17"
+REFERENCE_RATES = {("dqn", "modern"): 4073.0, ("dqn", "paper"): 1729.0,
+                   ("sac", "modern"): 5337.0, ("sac", "paper"): 2326.0,
+                   ("td3", "modern"): 4871.0, ("td3", "paper"): 2682.0}
+# The ray backend's own options (None when not given) and their defaults.
+RAY_OPTIONS = {"address": None, "cpus_per_run": 1.0, "gpus_per_run": 0.0, "retries": 3}
+
+
+def auto_algos(env_id: str) -> tuple[str, ...]:
+    """The paper's agents for a task: DQN on GridDrive, TD3 and SAC on GraphDrive."""
+    if "GridDrive" in env_id:
+        return ("dqn",)
+    if "GraphDrive" in env_id:
+        return ("td3", "sac")
+    raise ConfigError(f"--algos auto knows GridDrive and GraphDrive tasks, not {env_id!r}; "
+                      f"name the algorithms ({', '.join(ALGOS)})")
+
+
+def plan(tasks: Sequence[str], algos: Sequence[str] | str, variants: Sequence[str],
+         seeds: Sequence[int], total_steps: int, root: str | Path,
+         base: dict[str, Any] | None = None) -> list[GridRun]:
+    """Every run of the grid, in a stable order; ``base`` holds the other config fields."""
+    from xaer.training.train import run_name
+
+    base = dict(base or {})
+    for name in ("env_id", "algo", "variant", "seed", "total_steps", "replay",
+                 "cluster_priority"):
+        if name in base:
+            raise ConfigError(f"the grid sets {name} itself; drop it from the base config")
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        raise ConfigError(f"unknown variant(s) {unknown}; choose from {list(VARIANTS)}")
+    out = []
+    for task in tasks:
+        task_algos = auto_algos(task) if algos == "auto" else tuple(algos)
+        for algo in task_algos:
+            if algo not in ALGOS:
+                raise ConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+            for variant in variants:
+                for seed in seeds:
+                    config = TrainConfig.from_dict(
+                        {"env_id": task, "algo": algo, "variant": variant, "seed": seed,
+                         "total_steps": total_steps, **base}, source="grid").with_variant()
+                    out.append(GridRun(config, Path(root) / run_name(config)))
+    names = [r.run_dir for r in out]
+    if len(set(names)) != len(names):
+        raise ConfigError("the grid names the same run twice; remove duplicate tasks, "
+                          "algorithms, variants or seeds")
+    return out
+
+
+class GridInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a grid; ``outcomes`` holds what its runs did until then."""
+
+    def __init__(self, outcomes: dict[Path, str]) -> None:
+        super().__init__("interrupted")
+        self.outcomes = outcomes
+
+
+def _worker(config_dict: dict[str, Any], run_dir: str, force: bool, conn: Any) -> None:
+    """One run in its own spawned process; its outcome goes back through ``conn``."""
+    try:
+        outcome = run_one(TrainConfig.from_dict(config_dict), Path(run_dir), force=force)
+    except KeyboardInterrupt:  # a second Ctrl-C: stopped at once, no checkpoint
+        outcome = "interrupted (resumes from its last checkpoint)"
+    except Exception as exc:  # reported, and the other runs go on
+        outcome = f"failed: {type(exc).__name__}: {exc}"
+    conn.send(outcome)
+    conn.close()
+
+
+def last_step(run_dir: Path) -> int:
+    """The step of the last episode row of a run's episodes.csv (0 when it has none): how far
+    a running run is, read from the end of the file."""
+    path = run_dir / runs.EPISODES
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 4096))
+            lines = f.read().splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines):
+        head = line.split(b",", 1)[0]
+        if head.isdigit():
+            return int(head)
+    return 0
+
+
+class Progress:
+    """What a grid's running runs are doing (steps, steps/s, time left), from a thread, so a
+    long grid is never silent. On a terminal: tqdm's nested bars, one per running run under
+    a bar of runs done. Otherwise (a log file, ``make run`` piped): a plain line every
+    ``interval`` seconds. Rates are measured from when the grid first saw each run's step
+    count, so they are real from the second reading on."""
+
+    POLL = 1.0  # seconds between readings of the runs' step counts
+
+    def __init__(self, total: int, interval: float, live: bool | None = None,
+                 file: Any = None) -> None:
+        self.total, self.interval = total, interval
+        self.file = sys.stdout if file is None else file
+        self.live = (interval > 0 and getattr(self.file, "isatty", lambda: False)()
+                     if live is None else live)
+        self.running: dict[Path, int] = {}  # run folder -> its step budget
+        self.done = 0
+        self._first: dict[Path, tuple[float, int]] = {}  # first sighting: (time, steps)
+        self._bars: dict[Path, Any] = {}
+        self._total_bar: Any = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def __enter__(self) -> Progress:
+        if self.interval > 0:
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5)
+        for bar in [*self._bars.values(), self._total_bar]:
+            if bar is not None:
+                bar.close()
+
+    def report(self, text: str) -> None:
+        """Print a grid message (a run's outcome) without breaking the live display."""
+        if self.live:
+            from tqdm import tqdm
+
+            tqdm.write(text, file=self.file)
+        else:
+            print(text, file=self.file, flush=True)
+
+    def readings(self) -> list[tuple[Path, int, int, float]]:
+        """(run folder, steps, budget, steps/s) of every running run (rate 0 until a run
+        has been seen twice)."""
+        now, out = time.monotonic(), []
+        for run_dir, budget in list(self.running.items()):
+            steps = last_step(run_dir)
+            then, before = self._first.setdefault(run_dir, (now, steps))
+            rate = (steps - before) / (now - then) if now > then else 0.0
+            out.append((run_dir, steps, budget, rate))
+        return out
+
+    def line(self) -> str:
+        """One line: every running run's steps, rate and time left, and the runs done."""
+        parts = []
+        for run_dir, steps, budget, rate in self.readings():
+            left = f", {_clock((budget - steps) / rate)} left" if rate > 0 else ""
+            parts.append(f"{run_dir.name} {steps:,}/{budget:,} ({rate:,.0f} steps/s{left})")
+        return f"progress: {self.done} of {self.total} runs done; " + "; ".join(parts)
+
+    def draw(self) -> None:
+        """Update the live bars to the runs' current step counts."""
+        from tqdm import tqdm
+
+        if self._total_bar is None:
+            self._total_bar = tqdm(total=self.total, desc="runs done", unit="run",
+                                   position=0, file=self.file, dynamic_ncols=True)
+        self._total_bar.n = self.done
+        self._total_bar.refresh()
+        readings = self.readings()
+        for run_dir in [d for d in self._bars if d not in self.running]:
+            self._bars.pop(run_dir).close()
+        for run_dir, steps, budget, _ in readings:
+            bar = self._bars.get(run_dir)
+            if bar is None:
+                bar = self._bars[run_dir] = tqdm(
+                    total=budget, initial=steps, desc=run_dir.name, unit="step",
+                    unit_scale=True,
+                    position=len(self._bars) + 1, leave=False, file=self.file,
+                    dynamic_ncols=True)
+            bar.update(steps - bar.n)  # tqdm's own rate and time left follow
+
+    def _loop(self) -> None:
+        next_line = time.monotonic() + self.interval
+        while not self._stop.wait(self.POLL if self.live else min(self.POLL * 10,
+                                                                  self.interval)):
+            if self.live:
+                self.draw()
+            elif time.monotonic() >= next_line:
+                next_line += self.interval
+                if self.running:
+                    print(self.line(), file=self.file, flush=True)
+            else:
+                self.readings()  # first sightings, for the rates
+
+
+def _clock(seconds: float) -> str:
+    minutes = int(seconds // 60)
+    return f"{minutes // 60} h {minutes % 60:02d} min" if minutes >= 60 else f"{minutes} min"
+
+
+def run_grid(grid: Sequence[GridRun], workers: int = 1, force: bool = False,
+             progress_interval: float = 0.0) -> dict[Path, str]:
+
+    """Run every cell (``workers`` spawned processes, one per run; 1 = in this process);
+    outcome per run.
+
+    A run that fails is reported as ``"failed: <error>"`` and the others go on, and so does a
+    worker process that dies (killed, out of memory): only its own run fails. A folder holding
+    a run of other settings is reported as ``"differs: ..."`` and left alone, or with
+    ``force`` replaced. Ctrl-C reaches the runs too: each checkpoints and stops, no new run
+    starts, and once they have stopped ``KeyboardInterrupt`` is raised; a second Ctrl-C
+    stops the workers at once. ``progress_interval`` > 0 prints a progress line that often.
+    """
+    with Progress(len(grid), progress_interval) as progress:
+        return _run_grid(grid, workers, force, progress)
+
+
+def _run_grid(grid: Sequence[GridRun], workers: int, force: bool, progress: Progress
+              ) -> dict[Path, str]:
+    outcomes: dict[Path, str] = {}
+    if workers == 1:
+        for cell in grid:
+            progress.running[cell.run_dir] = cell.config.total_steps
+            try:
+                outcomes[cell.run_dir] = run_one(cell.config, cell.run_dir, force=force)
+            except Exception as exc:  # reported, and the other runs go on
+                outcomes[cell.run_dir] = f"failed: {type(exc).__name__}: {exc}"
+            progress.report(f"{cell.run_dir}: {outcomes[cell.run_dir]}")
+            progress.running.pop(cell.run_dir, None)
+            progress.done += 1
+            if "stopped at step" in outcomes[cell.run_dir]:
+                # a grid's runs stop early only at Ctrl-C (the loop checkpointed and
+                # stopped): no further run starts
+                raise GridInterrupted(outcomes)
+        return outcomes
+    context = multiprocessing.get_context("spawn")
+    queue = list(grid)
+    running: dict[Any, tuple[GridRun, Any]] = {}
+    interrupted = False
+
+    def collect(process: Any) -> None:
+        cell, conn = running.pop(process)
+        try:
+            outcome = conn.recv()
+        except EOFError:  # it died before it could say how its run went
+            outcome = (f"failed: its worker process died (exit code {process.exitcode}); "
+                       "the other runs go on")
+        conn.close()
+        outcomes[cell.run_dir] = outcome
+        progress.running.pop(cell.run_dir, None)
+        progress.done += 1
+        progress.report(f"{cell.run_dir}: {outcome}")
+
+    try:
+        while running or (queue and not interrupted):
+            try:
+                while queue and len(running) < workers and not interrupted:
+                    cell = queue.pop(0)
+                    parent, child = context.Pipe(duplex=False)
+                    process = context.Process(target=_worker, args=(
+                        cell.config.to_dict(), str(cell.run_dir), force, child))
+                    process.start()
+                    child.close()
+                    running[process] = (cell, parent)
+                    progress.running[cell.run_dir] = cell.config.total_steps
+                wait([p.sentinel for p in running], timeout=1.0)
+                for process in [p for p in running if not p.is_alive()]:
+                    process.join()
+                    collect(process)
+            except KeyboardInterrupt:
+                if interrupted:
+                    raise
+                interrupted = True  # the runs got it too: wait for their checkpoints
+                print(f"interrupted: no new run starts; waiting for {len(running)} running "
+                      "run(s) to checkpoint and stop (Ctrl-C again to stop them at once)",
+                      file=sys.stderr, flush=True)
+    except KeyboardInterrupt:
+        for process in running:
+            process.terminate()
+        for process in list(running):
+            process.join()
+            collect(process)
+        raise GridInterrupted(outcomes) from None
+    if interrupted:
+        raise GridInterrupted(outcomes)
+    return outcomes
+
+
+def machine_plan(runs_left: int, cores: int) -> tuple[int, int]:
+    """Workers and torch threads per run that fill ``cores`` without oversubscription: one
+    worker per core (no more than there are runs), the cores left over shared out as
+    threads."""
+    workers = max(1, min(cores, runs_left))
+    return workers, max(1, cores // workers)
+
+
+def projected_hours(grid: Sequence[GridRun], workers: int) -> float | None:
+    """The grid's projected wall time at the training benchmark's one-thread rates
+    (``REFERENCE_RATES``), from the steps each run has left; None when a
+    run's algorithm and preset have no rate there. Runs share ``workers`` processes, so the
+    time is the longer of the longest run and the total over the workers."""
+    hours = []
+    for cell in grid:
+        rate = REFERENCE_RATES.get((cell.config.algo, cell.config.preset))
+        if rate is None:
+            return None
+        try:
+            done = int(runs.read_status(cell.run_dir)["steps_done"])
+        except (KeyError, TypeError, ValueError, OSError):  # unreadable: counted as not begun
+            done = 0
+        hours.append(max(0, cell.config.total_steps - done) / rate / 3600)
+    if not hours:
+        return 0.0
+    return max(max(hours), sum(hours) / workers)
+
+
+def _workers(text: str | None) -> int | str | None:
+    """``--workers``: a positive count, ``auto``, or None (not given)."""
+    if text is None or text == "auto":
+        return text
+    try:
+        workers = int(text)
+    except ValueError:
+        raise ConfigError(f"--workers takes a positive count or auto, got {text!r}") from None
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    return workers
+
+
+def _split(text: str) -> list[str]:
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"3"`` → seeds 0, 1, 2; ``"0,4,7"`` → exactly those."""
+    try:
+        seeds = [int(s) for s in _split(text)] if "," in text else list(range(int(text)))
+    except ValueError:
+        raise ConfigError(f"--seeds expects a count or a comma list of seeds, got {text!r}"
+                          ) from None
+    if not seeds or min(seeds) < 0:
+        raise ConfigError(f"--seeds must name at least one non-negative seed, got {text!r}")
+    return seeds
+
+
+def build_parser(prog: str = "xaer grid") -> argparse.ArgumentParser:
+    """``xaer grid``'s options."""
+    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
+    parser.add_argument("--tasks", required=True, help="comma list of env ids")
+    parser.add_argument("--algos", default="auto",
+                        help="comma list of dqn,td3,sac, or auto (DQN on GridDrive, TD3 and "
+                             "SAC on GraphDrive; the default)")
+    parser.add_argument("--variants", default=",".join(VARIANTS),
+                        help=f"comma list of {', '.join(VARIANTS)} (default: all)")
+    parser.add_argument("--seeds", default="1", help="a count N (seeds 0..N-1) or a comma list")
+    parser.add_argument("--steps", required=True, help="env steps per run, e.g. 2e6")
+    parser.add_argument("--workers", default=None, metavar="N|auto",
+                        help="local: processes (default 1), or auto: one per core up to "
+                             "the runs left, the spare cores as torch threads; ray: most "
+                             "trials at once (default: as many as the cluster's resources "
+                             "hold)")
+    parser.add_argument("--root", default="runs/grid",
+                        help="folder of the run folders (ray on several nodes: a folder "
+                             "every node sees at the same path)")
+    parser.add_argument("--backend", choices=BACKENDS, default="local",
+                        help='local: a process pool on this machine (the default); ray: one '
+                             'Ray Tune trial per run (pip install "xaer[ray]")')
+    ray = parser.add_argument_group("ray backend")
+    ray.add_argument("--address", metavar="auto|HOST:PORT",
+                     help="the Ray cluster to join: auto (RAY_ADDRESS or the one `ray start` "
+                          "began here) or HOST:PORT; default: start a local Ray instance")
+    ray.add_argument("--cpus-per-run", type=float, metavar="N",
+                     help="CPUs each trial reserves, also its torch threads (default 1)")
+    ray.add_argument("--gpus-per-run", type=float, metavar="N",
+                     help="GPUs each trial reserves, fractions allowed; above 0 the runs "
+                          "default to device=cuda (default 0)")
+    ray.add_argument("--retries", type=int, metavar="N",
+                     help="times Tune restarts a failed trial, which resumes from its "
+                          "checkpoint (default 3)")
+    parser.add_argument("--config", metavar="FILE.yaml",
+                        help="other config fields shared by every run (YAML)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="another config field shared by every run (repeatable)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace run folders that hold a run of other settings than the "
+                             "grid's (by default they are reported as 'differs' and left "
+                             "alone; local backend)")
+    parser.add_argument("--progress-every", type=float, default=60.0, metavar="SECONDS",
+                        help="on a terminal, live bars of the running runs (steps, steps/s, "
+                             "time left) and of the runs done; otherwise a progress line this "
+                             "often (local backend; 0: neither; default 60)")
+    parser.add_argument("--dry-run", action="store_true", help="list the runs and exit")
+    return parser
+
+
+def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
+    """``xaer grid --tasks ... --steps S [--algos ...] [--variants ...] [--seeds N] ...``."""
+    import yaml
+
+
+    args = build_parser(prog).parse_args(argv)
+    try:
+        ray_options = _ray_options(args)
+        workers = _workers(args.workers)
+        if args.force and ray_options is not None:
+            raise ConfigError("--force is for the local backend")
+        if workers == "auto" and ray_options is not None:
+            raise ConfigError("--workers auto is for the local backend; with ray, leave it "
+                              "out to run as many trials as the cluster holds")
+        base: dict[str, Any] = {}
+        if args.config:
+            base.update(yaml.safe_load(Path(args.config).read_text()) or {})
+        base.update(dict(parse_key_value(item, "set") for item in args.set))
+        base.setdefault("progress", False)
+        cores = os.cpu_count() or 1
+        if ray_options is None and workers != "auto":
+            base.setdefault("threads", max(1, cores // (workers or 1)))
+        elif ray_options is not None:
+            base.setdefault("threads", max(1, int(ray_options["cpus_per_run"])))
+            if ray_options["gpus_per_run"] > 0:
+                base.setdefault("device", "cuda")
+        algos = "auto" if args.algos == "auto" else _split(args.algos)
+
+        def make_plan() -> list[GridRun]:
+            return plan(_split(args.tasks), algos, _split(args.variants),
+                        parse_seeds(args.seeds), int(float(args.steps)), args.root,
+                        {k: v for k, v in TrainConfig.from_dict(
+                            {"env_id": "-", **base}).to_dict().items() if k in base})
+
+        if workers == "auto":
+            left = sum(1 for cell in make_plan() if not runs.is_complete(cell.run_dir))
+            workers, threads = machine_plan(left, cores)
+            if "threads" in base:
+                workers = max(1, min(workers, cores // max(1, int(base["threads"]))))
+            base.setdefault("threads", threads)
+            print(f"plan: {left} run(s) to do, {workers} worker(s) × {base['threads']} torch "
+                  f"thread(s) on {cores} core(s)", flush=True)
+        grid = make_plan()
+        started = False
+        if ray_options is not None and not args.dry_run:
+            from xaer.grid import ray_backend
+
+            ray_backend.check_resources(ray_options["cpus_per_run"],
+                                        ray_options["gpus_per_run"], ray_options["retries"],
+                                        workers)
+            started = ray_backend.connect(ray_options["address"])
+    except (ConfigError, OSError, ValueError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{len(grid)} runs under {args.root}", flush=True)
+    if ray_options is None:
+        hours = projected_hours(grid, workers or 1)
+        if hours is not None:
+            print(f"projected wall time: about {hours:.1f} h at the training benchmark's "
+                  f"one-thread rates ({REFERENCE_MACHINE})", flush=True)
+    if args.dry_run:
+        for cell in grid:
+            state = runs.read_status(cell.run_dir) if cell.run_dir.exists() else None
+            done = "complete" if state and state["complete"] else (
+                f"at step {state['steps_done']}" if state else "not started")
+            differences = stored_differences(cell.config, cell.run_dir)
+            if differences:
+                done += f", differs: {'; '.join(differences)}"
+            print(f"{cell.run_dir}: {done}")
+        return 0
+    try:
+        if ray_options is None:
+            Path(args.root).mkdir(parents=True, exist_ok=True)
+            with runs.run_lock(args.root, "grid"):
+                outcomes = run_grid(grid, workers or 1, args.force, args.progress_every)
+        else:
+            outcomes = ray_backend.run_grid_ray(
+                grid, ray_options["cpus_per_run"], ray_options["gpus_per_run"],
+                ray_options["retries"], workers)
+    except KeyboardInterrupt as stop:
+        done = getattr(stop, "outcomes", {})
+        finished = sum(1 for o in done.values() if "complete" in o)
+        command = shlex.join(["xaer", "grid", *(sys.argv[1:] if argv is None else argv)])
+        print(f"interrupted: {finished} of {len(grid)} runs complete; continue with: "
+              f"{command}", file=sys.stderr)
+        return 130
+    except (runs.RunBusyError, runs.LinkError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
+    failed = [p for p, o in outcomes.items() if o.startswith(("failed", "differs"))]
+    print(f"{len(grid) - len(failed)} of {len(grid)} runs ok", flush=True)
+    return 1 if failed else 0
+
+
+def _ray_options(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The ray backend's options with their defaults (None for the local backend, where
+    giving one is an error)."""
+    given = {name: getattr(args, name) for name in RAY_OPTIONS
+             if getattr(args, name) is not None}
+    if args.backend != "ray":
+        if given:
+            flags = ", ".join("--" + name.replace("_", "-") for name in given)
+            raise ConfigError(f"{flags} belong(s) to --backend ray")
+        return None
+    return {**RAY_OPTIONS, **given}

@@ -1,0 +1,122 @@
+"""The learning pieces of a run: its algorithm, its agent and its replay buffer."""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import gymnasium as gym
+
+from xaer.training.config import ConfigError, TrainConfig, import_class
+
+if TYPE_CHECKING:  # xaer.agents imports torch and xaer.replay numba: only once a run starts
+    from xaer.agents.protocol import AgentProtocol
+    from xaer.replay.protocol import ReplayBufferProtocol
+
+_log = logging.getLogger("xaer.train")
+
+
+class TrainError(RuntimeError):
+    """A run that cannot start: algorithm and task do not fit, a folder already in use, ..."""
+
+
+def pick_algo(algo: str | None, action_space: gym.Space, env_id: str) -> str:
+    """The algorithm of a run: ``algo`` checked against the action space, or chosen by it."""
+    discrete = isinstance(action_space, gym.spaces.Discrete)
+    continuous = isinstance(action_space, gym.spaces.Box)
+    if algo is None:
+        if discrete:
+            return "dqn"
+        if continuous:
+            return "sac"
+        raise TrainError(f"{env_id} has action space {action_space}; no algorithm fits it")
+    if algo == "dqn" and not discrete:
+        raise TrainError(
+            f"algo 'dqn' needs a Discrete action space, but {env_id} has {action_space}; "
+            "use td3 or sac"
+        )
+    if algo in ("td3", "sac") and not continuous:
+        raise TrainError(
+            f"algo {algo!r} needs a continuous (Box) action space, but {env_id} has "
+            f"{action_space}; use dqn"
+        )
+    return algo
+
+
+def buffer_arguments(config: TrainConfig, labels: Sequence[str]) -> tuple[type, dict[str, Any]]:
+    """The xaer buffer class a resolved config's ``replay`` names (uniform, per, or XAER) and
+    the keyword arguments it is built with, besides the two spaces."""
+    import xaer.replay
+
+    options = config.replay_options.require_set()
+    common = {"capacity": config.buffer_size, "seed": config.seed}
+    if options.scheme == "uniform":
+        return xaer.replay.ReplayBuffer, common
+    if options.scheme == "per":  # one cluster: the clustering options change nothing
+        return xaer.replay.PrioritizedReplayBuffer, {
+            "alpha": options.alpha, "beta": options.beta, "eps": options.eps,
+            "drop": options.drop, **common}
+    return xaer.replay.XAReplayBuffer, {**options.to_dict(),
+                                        "labels": tuple(labels) if labels else None, **common}
+
+
+def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space: gym.Space,
+                labels: Sequence[str], run_folder: str | Path | None = None
+                ) -> ReplayBufferProtocol:
+    """The replay buffer a resolved config asks for: xaer's for its ``replay``, or
+    ``replay_buffer_class`` built with the same arguments plus ``replay_buffer_kwargs``.
+
+    ``run_folder``: the folder whose ``config.yaml`` the config came from (a resume); its
+    ``replay_buffer_class`` is then imported from installed packages only, never from that
+    folder or the current directory, and named in the log."""
+    from xaer.replay.protocol import ReplayBufferProtocol
+
+    cls, kwargs = buffer_arguments(config, labels)
+    if config.replay_buffer_class is None:
+        return cls(observation_space, action_space, **kwargs)
+    untrusted = () if run_folder is None else (run_folder, os.getcwd())
+    custom = import_class(config.replay_buffer_class, untrusted=untrusted)
+    if run_folder is not None:
+        _log.warning("%s names replay_buffer_class %s: using %s from %s", run_folder,
+                     config.replay_buffer_class, custom.__qualname__,
+                     getattr(sys.modules.get(custom.__module__), "__file__", "?"))
+    twice = sorted(set(kwargs) & set(config.replay_buffer_kwargs))
+    if twice:
+        raise ConfigError(f"replay_buffer_kwargs sets {twice}, which the config sets already; "
+                          "set them once, as config fields")
+    try:
+        buffer = custom(observation_space, action_space, **kwargs, **config.replay_buffer_kwargs)
+    except TypeError as exc:
+        raise ConfigError(f"replay_buffer_class {custom.__qualname__} does not take the "
+                          f"arguments of replay {config.replay_options.scheme!r} "
+                          f"({cls.__name__}'s): {exc}"
+                          ) from None
+    if not isinstance(buffer, ReplayBufferProtocol):
+        members = {*ReplayBufferProtocol.__annotations__, *(
+            name for name, value in vars(ReplayBufferProtocol).items()
+            if callable(value) and (not name.startswith("_") or name == "__len__"))}
+        missing = sorted(name for name in members if not hasattr(buffer, name))
+        raise ConfigError(f"replay_buffer_class {custom.__qualname__} lacks {missing} of "
+                          "xaer.replay.ReplayBufferProtocol; subclass one of xaer's buffers")
+    return buffer
+
+
+def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Sequence[str],
+                  run_folder: str | Path | None = None
+                  ) -> tuple[AgentProtocol, ReplayBufferProtocol]:
+    """The agent and the replay buffer of a resolved config (errors before any file);
+    ``run_folder`` as for :func:`make_buffer`."""
+    import torch
+
+    from xaer.agents import make_agent
+
+    if config.threads is not None:
+        torch.set_num_threads(config.threads)
+    obs_space, act_space = envs.single_observation_space, envs.single_action_space
+    agent = make_agent(config.algo, obs_space, act_space, seed=config.seed,
+                       device=config.device, **config.agent)
+    return agent, make_buffer(config, obs_space, act_space, labels, run_folder)

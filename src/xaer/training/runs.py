@@ -1,0 +1,496 @@
+"""The run folder: its layout, its writers and readers, and checkpoints.
+
+A run folder holds (see docs/training.md, "Run folder")::
+
+    config.yaml         the full resolved TrainConfig
+    episodes.csv        step,return,length,<one column per explanation label>
+    clusters.csv        step,cluster,size,priority_mass,p_cluster,samples
+    metrics.csv         step,gradient_steps,loss,q_mean,td_error_mean,td_error_max,...
+    status.json         {"steps_done": int, "total_steps": int, "complete": bool}
+    checkpoints/latest.pt
+    tb/                 TensorBoard scalars (when tensorboard is installed)
+
+The CSV files are appended to as training runs and flushed at every checkpoint; a checkpoint
+records their byte lengths so that a resumed run first cuts away rows written after it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import errno
+import fcntl
+import hashlib
+import io
+import json
+import logging
+import os
+import pickle
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from xaer.training.config import ConfigError, TrainConfig
+
+_log = logging.getLogger("xaer.train")
+
+CONFIG = "config.yaml"
+EPISODES = "episodes.csv"
+CLUSTERS = "clusters.csv"
+METRICS = "metrics.csv"
+STATUS = "status.json"
+CHECKPOINTS = "checkpoints"
+LATEST = "latest.pt"
+PREVIOUS = "previous.pt"  # the checkpoint before the latest, kept as a fallback
+TENSORBOARD = "tb"
+EPISODE_COLUMNS = ("step", "return", "length")
+CLUSTER_COLUMNS = ("step", "cluster", "size", "priority_mass", "p_cluster", "samples")
+# One row per log_interval (docs/training.md, "Run folder"); the learner's columns are empty
+# before the first gradient step, the episode columns when no episode ended since the last row.
+METRIC_COLUMNS = ("step", "gradient_steps", "loss", "q_mean", "td_error_mean", "td_error_max",
+                  "importance_weight_mean", "buffer_fill", "clusters", "episode_return",
+                  "episode_length", "steps_per_second")
+_METRIC_INTS = ("step", "gradient_steps", "clusters")
+CHECKPOINT_FORMAT = "xaer-checkpoint"
+# 3: version 2 behind a header line carrying the SHA-256 of the rest of the file; 2: only
+# tensors, arrays and plain values (read with torch's weights_only), env state as arrays (still
+# read, without a checksum to verify); 1 pickled the vector env (refused).
+CHECKPOINT_VERSION = 3
+READABLE_VERSIONS = (2, 3)
+HEADER = b"XAER-CHECKPOINT 3 sha256="
+
+
+
+@dataclass(frozen=True)
+class GridRun:
+    """One run of a grid: its config and its folder (both grid backends take these)."""
+
+    config: TrainConfig
+    run_dir: Path
+
+
+class RunBusyError(RuntimeError):
+    """The run folder is held by another process (its lock names the holder's PID)."""
+
+
+class LinkError(OSError):
+    """A file xaer would write in a run folder is a symbolic link: refused, not followed."""
+
+
+LOCK = ".lock"
+
+
+@contextlib.contextmanager
+def run_lock(folder: str | Path, what: str = "run") -> Iterator[None]:
+    """Hold ``folder``'s lock file for the block: one writer per run (or per grid root).
+
+    ``fcntl.flock`` on ``folder/.lock``, so a process that dies frees it; a second holder is
+    a :class:`RunBusyError` naming the first one's PID. The lock file records the holder's
+    PID and stays behind (empty of meaning once unlocked).
+    """
+    path = Path(folder) / LOCK
+    fd = _open_no_follow(path, os.O_RDWR | os.O_CREAT)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            raise RunBusyError(f"{folder} is in use by process {holder} (another xaer "
+                               f"{what}); wait for it to finish or stop it") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
+
+
+def _open_no_follow(path: Path, flags: int) -> int:
+    """``os.open`` that refuses a symbolic link at ``path`` (a :class:`LinkError`)."""
+    try:
+        return os.open(path, flags | os.O_NOFOLLOW, 0o644)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise LinkError(f"{path} is a symbolic link; xaer does not write through links "
+                            "in a run folder (remove it, or use another folder)") from None
+        raise
+
+
+def open_for_writing(path: str | Path, append: bool = False) -> Any:
+    """A text file opened for writing (or appending) without following a symbolic link."""
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_APPEND if append else os.O_TRUNC)
+    return os.fdopen(_open_no_follow(Path(path), flags), "a" if append else "w", newline="")
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that is missing, unreadable, corrupt or belongs to another run."""
+
+
+class DamagedCheckpointError(CheckpointError):
+    """A checkpoint that fails its checksum, or cannot be read at all: damage, not intent,
+    so resume may fall back to the checkpoint before it."""
+
+
+# -- config and status -----------------------------------------------------------------------
+
+
+def write_config(run_dir: str | Path, config: TrainConfig) -> None:
+    """Write the run's resolved config to ``config.yaml`` (atomically, never through a link)."""
+    import yaml
+
+    _atomic_write_bytes(Path(run_dir) / CONFIG,
+                        yaml.safe_dump(config.to_dict(), sort_keys=False).encode())
+
+
+def read_config(run_dir: str | Path) -> TrainConfig:
+    """The :class:`TrainConfig` stored in a run folder."""
+    path = Path(run_dir) / CONFIG
+    if not path.is_file():
+        raise ConfigError(f"{run_dir} is not a run folder: {CONFIG} is missing")
+    return TrainConfig.from_yaml(path)
+
+
+def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complete: bool,
+                 provenance: list[dict[str, Any]] | None = None) -> None:
+    """Write ``status.json`` atomically (a reader never sees half a file), with the run's
+    provenance entries (``xaer.training.provenance``) where given."""
+    data: dict[str, Any] = {"steps_done": int(steps_done), "total_steps": int(total_steps),
+                            "complete": bool(complete)}
+    if provenance is not None:
+        data["provenance"] = provenance
+    _atomic_write_bytes(Path(run_dir) / STATUS, json.dumps(data).encode())
+
+
+def read_status(run_dir: str | Path) -> dict[str, Any]:
+    """``status.json`` of a run folder; a folder without one has done nothing yet."""
+    path = Path(run_dir) / STATUS
+    if path.is_symlink():
+        raise LinkError(f"{path} is a symbolic link; xaer does not read or write run-folder "
+                        "state through links (remove it, or use another folder)")
+    if not path.is_file():
+        return {"steps_done": 0, "total_steps": None, "complete": False}
+    try:
+        status = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{path} is not valid JSON ({exc})") from None
+    if not isinstance(status, dict) or not isinstance(status.get("steps_done"), int) or \
+            isinstance(status.get("steps_done"), bool) or \
+            not isinstance(status.get("complete"), bool):
+        raise CheckpointError(f"{path} is malformed: it needs an integer steps_done and a "
+                              f"boolean complete, got {str(status)[:200]}")
+    return status
+
+
+def is_complete(run_dir: str | Path) -> bool:
+    """Whether the run in ``run_dir`` has finished its step budget."""
+    return bool(read_status(run_dir)["complete"])
+
+
+# -- episodes.csv, clusters.csv and metrics.csv ---------------------------------------------
+
+
+class CsvLog:
+    """An append-only CSV file with a fixed header, cut back to a byte length on resume."""
+
+    def __init__(self, path: str | Path, columns: Sequence[str], truncate_to: int | None = None):
+        self.path = Path(path)
+        self.columns = tuple(columns)
+        header = ",".join(self.columns) + "\n"
+        if truncate_to is None:
+            self._file = open_for_writing(self.path)
+            self._file.write(header)
+        else:
+            if self.path.is_symlink():
+                raise LinkError(f"{self.path} is a symbolic link; xaer does not write through "
+                                "links in a run folder (remove it, or use another folder)")
+            if not self.path.is_file():
+                raise CheckpointError(f"{self.path} is missing; cannot resume the run")
+            with open(self.path, "rb") as f:
+                first = f.readline().decode()
+            if first != header:
+                raise CheckpointError(
+                    f"{self.path} has header {first.strip()!r}, expected {header.strip()!r}"
+                )
+            if self.path.stat().st_size < truncate_to:
+                raise CheckpointError(
+                    f"{self.path} is shorter ({self.path.stat().st_size} bytes) than the "
+                    f"checkpoint recorded ({truncate_to} bytes)"
+                )
+            fd = _open_no_follow(self.path, os.O_WRONLY)
+            try:
+                os.ftruncate(fd, truncate_to)
+            finally:
+                os.close(fd)
+            self._file = open_for_writing(self.path, append=True)
+
+    def write_text(self, text: str) -> None:
+        """Append already formatted rows (each ending in a newline)."""
+        self._file.write(text)
+
+    def flush(self) -> int:
+        """Flush to disk; return the file's byte length (recorded by checkpoints)."""
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        return self._file.tell()
+
+    def close(self) -> None:
+        """Flush and close the file."""
+        if not self._file.closed:
+            self._file.flush()
+            self._file.close()
+
+
+def format_episode_rows(
+    step: int, returns: np.ndarray, lengths: np.ndarray, label_counts: np.ndarray
+) -> str:
+    """CSV rows of finished episodes that ended at global env step ``step``.
+
+    ``returns`` (E,), ``lengths`` (E,), ``label_counts`` (E, L) integer counts of steps that
+    carried each label. Returns are written with 7 significant digits.
+    """
+    if len(returns) == 0:
+        return ""
+    head = [f"{step},{r:.7g},{n}" for r, n in zip(returns.tolist(), lengths.tolist(), strict=True)]
+    if label_counts.shape[1] == 0:
+        return "\n".join(head) + "\n"
+    tails = label_counts.astype(str)
+    rows = [h + "," + ",".join(t) for h, t in zip(head, tails.tolist(), strict=True)]
+    return "\n".join(rows) + "\n"
+
+
+def format_cluster_rows(step: int, stats: Mapping[str, Mapping[str, Any]]) -> str:
+    """CSV rows of one snapshot of cluster statistics: cluster name -> its figures."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    for name, s in stats.items():
+        writer.writerow([step, name, int(s["size"]), f"{float(s['priority_mass']):.7g}",
+                         f"{float(s['p_cluster']):.7g}", int(s["samples"])])
+    return out.getvalue()
+
+
+def format_metrics_row(values: Mapping[str, float | int | None]) -> str:
+    """One ``metrics.csv`` row: integers as they are, floats with 7 significant digits,
+    a missing (None) value as an empty field."""
+    cells = []
+    for name in METRIC_COLUMNS:
+        value = values.get(name)
+        if value is None:
+            cells.append("")
+        elif name in _METRIC_INTS:
+            cells.append(str(int(value)))
+        else:
+            cells.append(f"{float(value):.7g}")
+    return ",".join(cells) + "\n"
+
+
+def read_episodes(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """``episodes.csv`` as columns: ``step``, ``return``, ``length`` and each label's counts."""
+    return _read_csv(Path(run_dir) / EPISODES, floats=("return",))
+
+
+def read_clusters(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """``clusters.csv`` as columns (``cluster`` as strings)."""
+    return _read_csv(Path(run_dir) / CLUSTERS, floats=("priority_mass", "p_cluster"),
+                     strings=("cluster",))
+
+
+def read_metrics(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """``metrics.csv`` as columns (``step``, ``gradient_steps``, ``clusters`` as integers, the
+    others as floats with NaN for empty fields)."""
+    with open(Path(run_dir) / METRICS, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        rows = list(reader)
+    columns: dict[str, np.ndarray] = {}
+    for i, name in enumerate(header):
+        values = [row[i] for row in rows]
+        if name in _METRIC_INTS:
+            columns[name] = np.array(values, dtype=np.int64)
+        else:
+            columns[name] = np.array([v if v else "nan" for v in values], dtype=np.float64)
+    return columns
+
+
+def _read_csv(path: Path, floats: Sequence[str] = (), strings: Sequence[str] = ()
+              ) -> dict[str, np.ndarray]:
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        rows = list(reader)
+    columns: dict[str, np.ndarray] = {}
+    for i, name in enumerate(header):
+        values = [row[i] for row in rows]
+        if name in strings:
+            columns[name] = np.array(values, dtype=str)
+        elif name in floats:
+            columns[name] = np.array(values, dtype=np.float64)
+        else:
+            columns[name] = np.array(values, dtype=np.int64)
+    return columns
+
+
+# -- checkpoints -----------------------------------------------------------------------------
+
+
+def checkpoint_path(run_dir: str | Path) -> Path:
+    """Where the latest checkpoint of a run lives."""
+    return Path(run_dir) / CHECKPOINTS / LATEST
+
+
+def has_checkpoint(run_dir: str | Path) -> bool:
+    """Whether ``run_dir`` holds a checkpoint to resume from (the latest, or the one
+    before it)."""
+    path = checkpoint_path(run_dir)
+    return path.is_file() or path.with_name(PREVIOUS).is_file()
+
+
+def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
+    """Write ``state`` as the run's latest checkpoint, atomically (old one kept until done).
+
+    ``state`` may hold only what :func:`load_checkpoint` reads back without running code:
+    tensors, NumPy arrays and scalars, and containers of plain Python values; anything else
+    is a :class:`CheckpointError` here, before a file is written.
+    """
+    import torch
+
+    path = checkpoint_path(run_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **state}
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    data = buffer.getvalue()
+    try:
+        _safe_load(io.BytesIO(data))
+    except Exception as exc:  # the unpickler names the type it refused
+        raise CheckpointError(
+            f"cannot checkpoint {run_dir}: the state holds something other than tensors, "
+            f"arrays and plain values ({exc}); agents, buffers and envs must return those "
+            "from state_dict()") from None
+    header = HEADER + hashlib.sha256(data).hexdigest().encode() + b"\n"
+    tmp = path.with_name(path.name + ".tmp")
+    with os.fdopen(_open_no_follow(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC), "wb") as f:
+        f.write(header)
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    if path.is_file() and not path.is_symlink():
+        os.replace(path, path.with_name(PREVIOUS))
+    os.replace(tmp, path)
+    return path
+
+
+
+def _same_config(saved: Any, config: TrainConfig) -> bool:
+    """Whether a checkpoint's config is ``config``, read as a config (so a value spelled by an
+    earlier version, as replay ``none`` for ``per``, is the same value)."""
+    try:
+        return TrainConfig.from_dict(saved).to_dict() == config.to_dict()
+    except (ConfigError, TypeError):
+        return False
+
+def load_checkpoint(run_dir: str | Path, config: TrainConfig | None = None) -> dict[str, Any]:
+    """Read the run's latest checkpoint; raise :class:`CheckpointError` if it is unusable.
+
+    The file's SHA-256 is checked against the one its header records (a checkpoint changed
+    or damaged after it was written is refused), then it is read with torch's
+    ``weights_only`` unpickler, NumPy's array and scalar reconstructors allowed besides:
+    tensors, arrays and plain values only, so that opening someone else's run folder cannot
+    run code. With ``config``, the checkpoint must have been written by a run of that same
+    config. If the latest checkpoint fails, the one before it (``previous.pt``) is used when
+    it passes, with a warning.
+    """
+    path = checkpoint_path(run_dir)
+    previous = path.with_name(PREVIOUS)
+    if not path.is_file() and not previous.is_file():
+        raise CheckpointError(f"no checkpoint at {path}; nothing to resume")
+    try:
+        return _load_checkpoint_file(path, run_dir, config)
+    except DamagedCheckpointError as exc:
+        if not previous.is_file():
+            raise
+        try:
+            payload = _load_checkpoint_file(previous, run_dir, config)
+        except CheckpointError:
+            raise exc from None
+        _log.warning("%s; resuming from the checkpoint before it, %s", exc, previous)
+        return payload
+
+
+def _load_checkpoint_file(path: Path, run_dir: str | Path, config: TrainConfig | None
+                          ) -> dict[str, Any]:
+    """One checkpoint file, its checksum verified (version 3), read as tensors and arrays."""
+    if path.is_symlink():
+        raise CheckpointError(f"{path} is a symbolic link; not read")
+    if not path.is_file():
+        raise DamagedCheckpointError(f"no checkpoint at {path}")
+    raw = path.read_bytes()
+    if not raw:
+        raise DamagedCheckpointError(f"checkpoint {path} is empty (0 bytes)")
+    checked = raw.startswith(HEADER)
+    if checked:
+        line, _, data = raw.partition(b"\n")
+        expected = line[len(HEADER):].decode(errors="replace")
+        if hashlib.sha256(data).hexdigest() != expected:
+            raise DamagedCheckpointError(f"checkpoint {path} fails its SHA-256 check: the "
+                                         "file was changed or damaged after it was written")
+    else:
+        data = raw
+    try:
+        payload = _safe_load(io.BytesIO(data))
+    except pickle.UnpicklingError as exc:
+        if "Unsupported global" in str(exc):  # a real pickle naming code to run
+            raise CheckpointError(
+                f"{path} holds objects beyond tensors, arrays and plain values; it is not "
+                "loaded, since reading it could run code (a checkpoint of an older xaer, or "
+                f"not an xaer checkpoint): {exc}") from None
+        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: "
+                                     f"{exc or type(exc).__name__}") from None
+    except Exception as exc:  # a truncated or overwritten file raises many kinds of errors
+        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: "
+                                     f"{exc or type(exc).__name__}") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path} is not an xaer checkpoint")
+    version = payload.get("version")
+    if version not in READABLE_VERSIONS or (version == CHECKPOINT_VERSION) != checked:
+        raise CheckpointError(
+            f"{path} has checkpoint version {version!r}"
+            f"{'' if checked else ' without a checksum header'}; this xaer reads versions "
+            f"{', '.join(map(str, READABLE_VERSIONS))} (3 with its SHA-256 header)"
+        )
+    if config is not None and not _same_config(payload.get("config"), config):
+        raise CheckpointError(
+            f"checkpoint {path} was written by a run with another config than "
+            f"{Path(run_dir) / CONFIG}; refusing to mix them"
+        )
+    return payload
+
+
+def _safe_load(source: Any) -> Any:
+    """``torch.load`` of tensors, NumPy arrays and scalars, and plain Python values only."""
+    import torch
+
+    with torch.serialization.safe_globals(_numpy_globals()):
+        return torch.load(source, map_location="cpu", weights_only=True)
+
+
+def _numpy_globals() -> list[Any]:
+    """What pickles of NumPy arrays, dtypes and scalars name: their reconstructors, which
+    build arrays of plain numbers from bytes (an object array's items need other globals,
+    which stay refused), and ``bytes``, which pickle calls for an empty array's data."""
+    if np.lib.NumpyVersion(np.__version__) >= "2.0.0":
+        from numpy._core import multiarray
+    else:  # NumPy 1.26, where numpy._core (once another library imports it) is only a shim
+        from numpy.core import multiarray
+    dtypes = [type(np.dtype(code)) for code in "?bBhHiIlLqQefdgFDGSU"]
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtypes, bytes]
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with os.fdopen(_open_no_follow(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC), "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)

@@ -1,0 +1,185 @@
+"""Where a run's figures go: episodes.csv, clusters.csv, metrics.csv, TensorBoard and the
+progress bar (the file formats themselves live in ``runs``)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from xaer.training import runs
+from xaer.training.config import TrainConfig
+
+if TYPE_CHECKING:  # xaer.agents imports torch and xaer.replay numba: not needed to log
+    from xaer.agents.protocol import LearnMetrics
+    from xaer.replay.protocol import ReplayBufferProtocol
+
+_log = logging.getLogger("xaer.train")
+
+
+@dataclass(frozen=True)
+class Learned:
+    """The last gradient step: the agent's record of it, the batch's importance weights and
+    the |TD errors| it gave."""
+
+    metrics: LearnMetrics
+    weights: np.ndarray
+    td_errors: np.ndarray
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What one row of the logs reports, as the training loop hands it over: the env and
+    gradient steps done, the last ``RECENT_EPISODES`` returns (the progress bar), the
+    episodes that ended since the last row, and the last gradient step (None before it)."""
+
+    step: int
+    gradient_steps: int
+    recent_returns: np.ndarray
+    episode_returns: Sequence[float]
+    episode_lengths: Sequence[int]
+    learned: Learned | None
+
+
+class RunLogs:
+    """The run folder's CSV logs, TensorBoard and the progress bar, opened together.
+
+    ``offsets`` (from :meth:`flush`, stored in a checkpoint) reopens the CSV files of a
+    resumed run cut back to where that checkpoint left them.
+    """
+
+    def __init__(self, run_dir: Path, config: TrainConfig, labels: Sequence[str],
+                 steps_done: int, offsets: dict[str, int] | None = None) -> None:
+        cut = offsets or {}
+        self.episodes = runs.CsvLog(run_dir / runs.EPISODES, (*runs.EPISODE_COLUMNS, *labels),
+                                    truncate_to=cut.get("episodes"))
+        self.clusters = runs.CsvLog(run_dir / runs.CLUSTERS, runs.CLUSTER_COLUMNS,
+                                    truncate_to=cut.get("clusters"))
+        self.metrics = runs.CsvLog(run_dir / runs.METRICS, runs.METRIC_COLUMNS,
+                                   truncate_to=cut.get("metrics"))
+        self.total_steps = config.total_steps
+        self.tensorboard = _tensorboard(run_dir, config,
+                                        purge_step=steps_done if offsets else None)
+        self.bar = _progress(config, steps_done)
+        self._clock, self._steps_at_clock = time.perf_counter(), steps_done
+
+    def write_episodes(self, step: int, returns: np.ndarray, lengths: np.ndarray,
+                       label_counts: np.ndarray) -> None:
+        """Rows of episodes.csv for the episodes that ended at env step ``step``."""
+        self.episodes.write_text(runs.format_episode_rows(step, returns, lengths, label_counts))
+
+    def write_snapshot(self, snapshot: Snapshot, buffer: ReplayBufferProtocol) -> None:
+        """One row of metrics.csv, the clusters' rows of clusters.csv, the TensorBoard
+        scalars and the progress bar's figures, at ``snapshot.step``."""
+        step = snapshot.step
+        stats = cluster_stats(buffer)
+        self.clusters.write_text(runs.format_cluster_rows(step, stats))
+        now = time.perf_counter()
+        rate = (step - self._steps_at_clock) / max(now - self._clock, 1e-9)
+        self._clock, self._steps_at_clock = now, step
+        self.metrics.write_text(runs.format_metrics_row(
+            metrics_row(snapshot, buffer, stats, rate)))
+        if self.tensorboard is not None:
+            _log_scalars(self.tensorboard, snapshot, stats, rate)
+        if self.bar is not None:
+            self.bar.set_postfix(_postfix(snapshot.recent_returns, len(stats)), refresh=False)
+
+    def advance(self, steps: int) -> None:
+        """Move the progress bar on by ``steps`` env steps."""
+        if self.bar is not None:
+            self.bar.update(min(steps, self.total_steps - self.bar.n))
+
+    def flush(self) -> dict[str, int]:
+        """Flush the CSV files to disk; their byte lengths, for a checkpoint."""
+        return {"episodes": self.episodes.flush(), "clusters": self.clusters.flush(),
+                "metrics": self.metrics.flush()}
+
+    def close(self) -> None:
+        """Close every sink."""
+        for log in (self.episodes, self.clusters, self.metrics):
+            log.close()
+        if self.tensorboard is not None:
+            self.tensorboard.close()
+        if self.bar is not None:
+            self.bar.close()
+
+
+def cluster_stats(buffer: ReplayBufferProtocol) -> dict[str, dict[str, Any]]:
+    """Per-cluster figures of ``buffer.cluster_stats()`` under the clusters.csv names."""
+    clusters = buffer.cluster_stats()["clusters"]
+    return {
+        str(name): {"size": s["size"], "priority_mass": s["priority_mass"],
+                    "p_cluster": s["probability"], "samples": s["times_sampled"]}
+        for name, s in clusters.items()
+    }
+
+
+def metrics_row(snapshot: Snapshot, buffer: ReplayBufferProtocol,
+                stats: dict[str, dict[str, Any]], rate: float) -> dict[str, float | int | None]:
+    """One ``metrics.csv`` row (``runs.METRIC_COLUMNS``): the last gradient step's loss, Q
+    mean, |TD error| and importance weights, the buffer's fill and non-empty clusters, the
+    episodes since the last row, and the steps per second."""
+    row: dict[str, float | int | None] = {
+        "step": snapshot.step, "gradient_steps": snapshot.gradient_steps,
+        "buffer_fill": len(buffer) / buffer.capacity,
+        "clusters": sum(1 for s in stats.values() if s["size"] > 0),
+        "steps_per_second": rate,
+    }
+    learned = snapshot.learned
+    if learned is not None:
+        row["loss"], row["q_mean"] = learned.metrics.loss, learned.metrics.q_mean
+        row["td_error_mean"] = float(np.mean(learned.td_errors))
+        row["td_error_max"] = float(np.max(learned.td_errors))
+        row["importance_weight_mean"] = float(np.mean(learned.weights))
+    if snapshot.episode_returns:
+        row["episode_return"] = float(np.mean(snapshot.episode_returns))
+        row["episode_length"] = float(np.mean(snapshot.episode_lengths))
+    return row
+
+
+def _postfix(recent: np.ndarray, n_clusters: int) -> dict[str, Any]:
+    mean = float(np.nanmean(recent)) if np.isfinite(recent).any() else float("nan")
+    return {"return": f"{mean:.3g}", "clusters": n_clusters}
+
+
+def _log_scalars(tb: Any, snapshot: Snapshot, stats: dict[str, dict[str, Any]],
+                 rate: float) -> None:
+    step = snapshot.step
+    tb.add_scalar("charts/steps_per_second", rate, step)
+    tb.add_scalar("charts/gradient_steps", snapshot.gradient_steps, step)
+    if snapshot.episode_returns:
+        tb.add_scalar("charts/episode_return", float(np.mean(snapshot.episode_returns)), step)
+        tb.add_scalar("charts/episode_length", float(np.mean(snapshot.episode_lengths)), step)
+    tb.add_scalar("replay/clusters", len(stats), step)
+    if snapshot.learned is not None:
+        for name, value in snapshot.learned.metrics.scalars.items():
+            tb.add_scalar(f"agent/{name}", float(value), step)
+
+
+def _tensorboard(run_dir: Path, config: TrainConfig, purge_step: int | None) -> Any:
+    if not config.tensorboard:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        _log.warning("tensorboard is not installed, so %s gets no TensorBoard scalars "
+                     "(metrics.csv has the same figures); pip install tensorboard to get "
+                     "them, or set tensorboard: false to silence this", run_dir)
+        return None
+    return SummaryWriter(str(run_dir / runs.TENSORBOARD), purge_step=purge_step)
+
+
+def _progress(config: TrainConfig, steps_done: int) -> Any:
+    if not config.progress:
+        return None
+    from tqdm import tqdm
+
+    # whole step counts with thousands separators (unit_scale would print "8.00/200")
+    return tqdm(total=config.total_steps, initial=steps_done, unit="step", dynamic_ncols=True,
+                mininterval=0.5, bar_format="{l_bar}{bar}| {n:,}/{total:,} [{elapsed}<"
+                "{remaining}, {rate_fmt}{postfix}]")

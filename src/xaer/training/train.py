@@ -1,0 +1,239 @@
+"""Train one agent on one task with one replay scheme and one seed (``xaer train``).
+
+This module starts and resumes runs; the work is split by job:
+
+* ``vector_envs``: the vector env of a task (:func:`make_envs`, :func:`explanation_labels`);
+* ``builders``: the algorithm, the agent and the replay buffer (a user's own buffer class
+  too, ``replay_buffer_class``);
+* ``loop``: the training loop, its one :class:`~xaer.training.loop.LoopState`, and
+  checkpoints;
+* ``env_state``: a vector env's state as arrays, so that checkpoints hold no code;
+* ``sinks``: episodes.csv, clusters.csv, metrics.csv, TensorBoard, the progress bar;
+* ``runs``: the run folder's files and the checkpoint file format;
+* ``provenance``: the code, libraries and CPU that made a run (in status.json);
+* ``train_cli``: the ``xaer train`` command line (it imports this module, not the reverse).
+
+Python API::
+
+    from xaer.training.config import TrainConfig
+    from xaer.training.train import train, resume
+    run_dir = train(TrainConfig(env_id="xaer/GridDrive-Medium-v0", algo="dqn",
+                                variant="how+why", total_steps=200_000))
+    resume(run_dir)  # continues an interrupted run exactly where its checkpoint left it
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import shutil
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+from xaer.training import runs
+from xaer.training.builders import TrainError, build_learner, pick_algo
+from xaer.training.config import BOOKKEEPING_FIELDS, TrainConfig
+from xaer.training.loop import (
+    Callback,
+    Checkpoints,
+    LoopState,
+    flush_denormals,
+    restore_checkpoint,
+    run_loop,
+    seed_everything,
+)
+from xaer.training.provenance import differs, provenance
+from xaer.training.sinks import RunLogs
+from xaer.training.vector_envs import explanation_labels, make_envs
+
+_log = logging.getLogger("xaer.train")
+
+__all__ = ["resume", "run_name", "run_one", "run_provenance", "stored_differences", "train"]
+
+
+def train(config: TrainConfig, run_dir: str | Path | None = None,
+          stop_at: int | None = None, callback: Callback | None = None) -> Path:
+    """Train one run from scratch into ``run_dir`` (default ``runs/<name>``); return it.
+
+    ``stop_at``: stop (with a checkpoint, the run left incomplete and resumable) once that
+    many env steps are done — for time-sliced jobs; :func:`resume` continues the run.
+    ``callback(steps_done)`` is called after every vector step; returning True stops the run
+    the same way (early stopping, custom logging, timing).
+    """
+    if run_dir is not None and (Path(run_dir) / runs.CONFIG).exists():
+        raise TrainError(f"{run_dir} already holds a run; resume it or pick another folder")
+    with flush_denormals():  # from before torch's worker threads start: they inherit it
+        num_envs = config.with_preset(warn=False).num_envs
+        envs = make_envs(config.env_id, num_envs, config.env_kwargs, config.explainer)
+        try:
+            labels = explanation_labels(envs)
+            if config.replay_options.scheme is None and config.variant is None and not labels:
+                _log.warning("%s emits no explanations (no explainer given): replay defaults "
+                             "to 'how' instead of 'how+why'", config.env_id)
+                config = dataclasses.replace(config, replay_options=dataclasses.replace(
+                    config.replay_options, scheme="how"))
+            algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
+            from xaer.agents import DEFAULTS
+
+            resolved = config.resolved(algo, DEFAULTS[algo])
+            agent, buffer = build_learner(resolved, envs, labels)
+            if buffer.needs_explanations and not labels:
+                raise TrainError(
+                    f"replay {resolved.replay_options.scheme!r} clusters by explanation, but "
+                    f"{config.env_id} emits none (its vector env has no explanation_labels); "
+                    "use replay 'how', 'per' or 'uniform'"
+                )
+        except BaseException:
+            envs.close()
+            raise
+        run_dir = _new_run_dir(resolved) if run_dir is None else Path(run_dir)
+        with contextlib.ExitStack() as held:
+            try:
+                run_dir.mkdir(parents=True, exist_ok=True)
+                held.enter_context(runs.run_lock(run_dir, "train or resume"))
+                if (run_dir / runs.CONFIG).exists():  # another process started it meanwhile
+                    raise TrainError(f"{run_dir} already holds a run; resume it or pick "
+                                     "another folder")
+            except BaseException:
+                envs.close()
+                raise
+            runs.write_config(run_dir, resolved)
+            seed_everything(resolved.seed)
+            obs, _ = envs.reset(seed=resolved.seed)
+            state = LoopState.start(resolved, obs, len(labels))
+            _run(resolved, run_dir, envs, agent, buffer, state, None, stop_at, callback)
+        return run_dir
+
+
+def resume(run_dir: str | Path, stop_at: int | None = None,
+           callback: Callback | None = None) -> Path:
+    """Continue the run in ``run_dir`` from its latest checkpoint, as if never stopped.
+
+    The vector env is built afresh from ``config.yaml`` and given the checkpoint's env state;
+    an env whose state could not be saved as arrays (see ``xaer.training.env_state``) is
+    reset instead, starting new episodes. ``stop_at`` and ``callback`` as for :func:`train`.
+    """
+    run_dir = Path(run_dir)
+    config = runs.read_config(run_dir)
+    with runs.run_lock(run_dir, "train or resume"):
+        return _resume_locked(run_dir, config, stop_at, callback)
+
+
+def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
+                   callback: Callback | None) -> Path:
+    if runs.is_complete(run_dir):
+        return run_dir
+    checkpoint = runs.load_checkpoint(run_dir, config)
+    with flush_denormals():
+        envs = make_envs(config.env_id, config.num_envs, config.env_kwargs, config.explainer)
+        try:
+            agent, buffer = build_learner(config, envs, explanation_labels(envs), run_dir)
+            state, offsets = restore_checkpoint(checkpoint, run_dir, config, agent, buffer, envs)
+        except BaseException:
+            envs.close()
+            raise
+        _run(config, run_dir, envs, agent, buffer, state, offsets, stop_at, callback)
+        return run_dir
+
+
+def _run(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv, agent: Any,
+         buffer: Any, state: LoopState, offsets: dict[str, int] | None, stop_at: int | None,
+         callback: Callback | None) -> None:
+    """Open the run's logs and run the loop; close everything however it ends."""
+    labels = explanation_labels(envs)
+    try:
+        logs = RunLogs(run_dir, config, labels, state.steps_done, offsets)
+    except BaseException:
+        envs.close()
+        raise
+    history = run_provenance(run_dir, config, state.steps_done)
+    runs.write_status(run_dir, state.steps_done, config.total_steps, complete=False,
+                      provenance=history)
+    try:
+        run_loop(config, envs, agent, buffer, state, logs,
+                 Checkpoints(run_dir, config, history), stop_at, callback)
+    finally:
+        logs.close()
+        envs.close()
+
+
+def run_provenance(run_dir: Path, config: TrainConfig, steps_done: int) -> list[dict[str, Any]]:
+    """The run's provenance entries: those its status.json holds, and this process's from
+    ``steps_done`` on where it differs from the last (a resume on another machine, or with
+    other code or libraries)."""
+    history = runs.read_status(run_dir).get("provenance") or []
+    now = {"from_step": int(steps_done),
+           **provenance(config.agent.get("precision", "fp32"), config.device)}
+    if not history or differs(history[-1], now):
+        history = [*history, now]
+    return history
+
+
+def _new_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:
+    base = Path(root) / run_name(config)
+    path, k = base, 1
+    while path.exists():
+        k += 1
+        path = base.with_name(f"{base.name}-{k}")
+    return path
+
+
+def run_name(config: TrainConfig) -> str:
+    """A stable folder name for a run: ``<task>__<algo>__<variant>__seed<seed>``."""
+    resolved = config.with_variant()
+    task = resolved.env_id.split("/")[-1]
+    return f"{task}__{resolved.algo or 'auto'}__{resolved.variant}__seed{resolved.seed}"
+
+
+def stored_differences(config: TrainConfig, run_dir: Path) -> list[str]:
+    """``field old → new`` for each setting of ``config`` (resolved as a run would be) that
+    differs from the run stored in ``run_dir`` (bookkeeping fields aside); empty when the
+    folder holds no run or the same one."""
+    if not (run_dir / runs.CONFIG).exists():
+        return []
+    from xaer.agents import DEFAULTS
+
+    stored = runs.read_config(run_dir).to_dict()
+    algo = config.algo or stored["algo"]
+    planned = config.resolved(algo, DEFAULTS[algo], warn=False).to_dict()
+    return [f"{k} {stored.get(k)!r} → {planned.get(k)!r}"
+            for k in sorted(set(stored) | set(planned))
+            if k not in BOOKKEEPING_FIELDS and stored.get(k) != planned.get(k)]
+
+
+def run_one(config: TrainConfig, run_dir: Path, callback: Callback | None = None,
+            force: bool = False) -> str:
+    """Bring one run to completion: skip it if complete, resume it, or start it afresh (what
+    each cell of ``xaer grid`` runs, on either backend).
+
+    A folder holding a run of other settings than ``config`` is left alone and reported
+    (``"differs: field old → new, ..."``), unless ``force``: then it is replaced by a new
+    run. ``callback`` as for ``train``: returning True stops the run with a checkpoint (the
+    Ray backend's stop request).
+    """
+    differences = stored_differences(config, run_dir)
+    if differences and not force:
+        return f"differs: {'; '.join(differences)} (rerun with --force to replace it)"
+    if differences:
+        shutil.rmtree(run_dir)
+        train(config, run_dir, callback=callback)
+        status = runs.read_status(run_dir)
+        return f"replaced ({'; '.join(differences)}), " + (
+            "complete" if status["complete"] else f"stopped at step {status['steps_done']}")
+    if runs.is_complete(run_dir):
+        return "skipped (complete)"
+    if runs.has_checkpoint(run_dir):
+        resume(run_dir, callback=callback)
+        how = "resumed"
+    else:
+        if run_dir.exists():  # started but stopped before its first checkpoint
+            shutil.rmtree(run_dir)
+        train(config, run_dir, callback=callback)
+        how = "trained"
+    status = runs.read_status(run_dir)
+    if status["complete"]:
+        return f"{how}, complete"
+    return f"{how}, stopped at step {status['steps_done']}"

@@ -1,0 +1,122 @@
+"""The ``xaer train`` command line: one option per config key (:func:`config_keys`: the
+:class:`TrainConfig` fields, the replay options among them), plus ``--config``, ``--resume``,
+``--run-dir`` and ``--stop-at``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from typing import Any
+
+import yaml
+
+from xaer.training import runs
+from xaer.training.builders import TrainError
+from xaer.training.config import (
+    ConfigError,
+    TrainConfig,
+    config_keys,
+    key_default,
+    key_help,
+    parse_key_value,
+    parse_value,
+)
+
+ALIASES = {"env_id": ("--env",), "total_steps": ("--steps",)}
+# Fields given as repeatable KEY=VALUE options, and fields taken as text (null for None).
+DICT_FIELDS = ("env_kwargs", "agent", "replay_buffer_kwargs")
+TEXT_FIELDS = ("env_id", "algo", "replay", "variant", "cluster_priority", "cluster_choice",
+               "drop", "device", "explainer", "replay_buffer_class")
+
+
+def build_parser(prog: str = "xaer train") -> argparse.ArgumentParser:
+    """``xaer train``'s options: one per config field, plus ``--config`` and ``--resume``."""
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="Train one agent on one task; every TrainConfig field is an option "
+                    "(values are YAML: 2e6, true, null). See docs/training.md.",
+    )
+    parser.add_argument("--config", metavar="FILE.yaml", help="read fields from a YAML file "
+                        "(options given here override it)")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run")
+    parser.add_argument("--run-dir", metavar="DIR", help="where to write the run "
+                        "(default runs/<task>__<algo>__<variant>__seed<seed>)")
+    parser.add_argument("--stop-at", metavar="STEPS", help="stop with a checkpoint once this "
+                        "many env steps are done; resume later with --resume")
+    fields = parser.add_argument_group("config fields")
+    for key in config_keys():
+        names = (*ALIASES.get(key, ()), "--" + key.replace("_", "-"))
+        text = key_help(key).replace("%", "%%")
+        default = key_default(key)
+        if key in DICT_FIELDS:
+            fields.add_argument(*names, dest=key, action="append", metavar="KEY=VALUE",
+                                help=f"{text} (one entry per option, repeatable)")
+        elif default is dataclasses.MISSING:
+            fields.add_argument(*names, dest=key, metavar="VALUE", help=f"{text} (required)")
+        else:
+            fields.add_argument(*names, dest=key, metavar="VALUE",
+                                help=f"{text} (default: {_yaml_text(default)})")
+    return parser
+
+
+def _yaml_text(value: Any) -> str:
+    """A default as it would be typed on the command line (YAML: null, true, 16384)."""
+    if value is None or isinstance(value, bool):
+        return yaml.safe_dump(value).split("\n")[0]
+    return str(value)
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The TrainConfig an ``xaer train`` command line describes (YAML file, then options)."""
+    overrides: dict[str, Any] = {}
+    for key in config_keys():
+        value = getattr(args, key)
+        if value is None:
+            continue
+        if key in DICT_FIELDS:
+            overrides[key] = dict(parse_key_value(item, key) for item in value)
+        elif key in TEXT_FIELDS:
+            overrides[key] = None if value.lower() in ("none", "null") else value
+        else:
+            overrides[key] = parse_value(value, key)
+    if args.config:
+        return TrainConfig.from_yaml(args.config, **overrides)
+    return TrainConfig.from_dict(overrides, source="command line")
+
+
+def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
+    """``xaer train [--config FILE.yaml] [--FIELD VALUE ...] | --resume RUN_DIR``."""
+    from xaer.training.train import resume, train
+
+    parser = build_parser(prog)
+    args = parser.parse_args(argv)
+    try:
+        stop_at = None if args.stop_at is None else int(float(args.stop_at))
+        if args.resume:
+            given = [key for key in config_keys() if getattr(args, key) is not None]
+            if given or args.config or args.run_dir:
+                parser.error("--resume takes the run's own config; drop "
+                             + ", ".join(["--config"] * bool(args.config)
+                                         + ["--run-dir"] * bool(args.run_dir)
+                                         + ["--" + g.replace("_", "-") for g in given]))
+            run_dir = resume(args.resume, stop_at=stop_at)
+        else:
+            run_dir = train(config_from_args(args), args.run_dir, stop_at=stop_at)
+    except (runs.RunBusyError, runs.LinkError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 1
+    except (ConfigError, TrainError, runs.CheckpointError, ValueError, TypeError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    status = runs.read_status(run_dir)
+    state = "complete" if status["complete"] else "stopped (resume with --resume)"
+    done, total = status["steps_done"], status["total_steps"]
+    over = ""
+    if done > total:
+        num_envs = runs.read_config(run_dir).num_envs
+        over = (f" ({done - total} past the budget: the vector env steps its {num_envs} "
+                "copies together, so a run ends at the first multiple of num_envs at or past "
+                "total_steps)")
+    print(f"{run_dir}: {done:,} of {total:,} steps, {state}{over}")
+    return 0

@@ -1,0 +1,292 @@
+"""Scoring protocol, the results table and the plots, on synthetic run folders."""
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from xaer import cli
+from xaer.analysis import cells, plot, scoring, table
+from xaer.analysis.results import find_runs, load_run
+from xaer.analysis.scoring import score_returns, score_runs
+
+
+def write_run(folder: Path, env_id, algo, variant, seed, steps, returns, total, complete=True):
+    folder.mkdir(parents=True)
+    config = {"env_id": env_id, "algo": algo, "variant": variant,
+              "seed": seed, "total_steps": total}
+    (folder / "config.yaml").write_text(yaml.safe_dump(config))
+    lines = ["step,return,length,moving_forward"]
+    lines += [f"{s},{r},5,3" for s, r in zip(steps, returns, strict=True)]
+    (folder / "episodes.csv").write_text("\n".join(lines) + "\n")
+    status = {"steps_done": total if complete else int(steps[-1]), "total_steps": total,
+              "complete": complete}
+    (folder / "status.json").write_text(json.dumps(status))
+    return folder
+
+
+def test_best_region_by_median_with_iqr():
+    # 4 regions of 25 steps; region 2 (steps 50..74) has the highest median
+    steps = np.array([5, 10, 30, 40, 55, 60, 65, 70, 80, 99, 100])
+    returns = np.array([1, 2, 3, 3, 7, 9, 8, 10, 4, 4, 6.0])
+    score = score_returns(steps, returns, total_steps=100, regions=4)
+    assert score.region == 2
+    assert score.median == 8.5
+    assert (score.q25, score.q75) == (7.75, 9.25)
+    assert score.episodes == 4
+    assert str(score) == "8.50 (7.75–9.25)"
+
+
+def test_last_step_belongs_to_last_region_and_median_beats_mean():
+    steps = np.array([0, 1, 2, 99, 100])
+    returns = np.array([0, 0, 100.0, 1, 1])  # region 0 mean 33 but median 0
+    score = score_returns(steps, returns, total_steps=100, regions=20)
+    assert score.region == 19 and score.median == 1.0
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="no finished episodes"):
+        score_returns(np.array([]), np.array([]), 10)
+    with pytest.raises(ValueError, match="equal-length"):
+        score_returns(np.array([1, 2]), np.array([1.0]), 10)
+    with pytest.raises(ValueError, match="total_steps"):
+        score_returns(np.array([1]), np.array([1.0]), 0)
+
+
+def _grid(root: Path):
+    rng = np.random.default_rng(0)
+    for seed in range(2):
+        for variant, level in (("baseline", 2.0), ("how+why", 3.0)):
+            steps = np.sort(rng.integers(0, 1000, 200))
+            returns = level * steps / 1000 + rng.normal(0, 0.1, 200)
+            write_run(root / f"grid-medium-{variant}-{seed}", "xaer/GridDrive-Medium-v0", "dqn",
+                      variant, seed, steps, returns, 1000)
+    write_run(root / "sparse", "xaer/GraphDrive-Hard-Sparse-v0", "sac", "why", 0,
+              np.array([10, 900]), np.array([0.5, 1.5]), 1000, complete=False)
+
+
+def test_pooled_seeds_and_table(tmp_path: Path, capsys):
+    _grid(tmp_path)
+    runs = [load_run(p) for p in find_runs(tmp_path)]
+    assert len(runs) == 5
+    baseline = [r for r in runs if r.variant == "baseline"]
+    pooled = score_runs(baseline)
+    assert pooled.episodes == sum(int((r.steps >= 950).sum()) for r in baseline)
+    assert 1.8 < pooled.median < 2.1
+    md = table.results_table(runs)
+    lines = md.splitlines()
+    assert lines[0].startswith("| task | seeds | baseline (ours) | baseline (paper) |")
+    medium = next(line for line in lines if line.startswith("| DQN Grid Medium |"))
+    assert "| 2 |" in medium and "7.99" in medium and "11.62" in medium
+    assert medium.count("**") == 2  # the best variant is bold
+    assert any(line.startswith("| SAC Graph Hard (sparse) | 1 |") for line in lines)
+    assert table.main([str(tmp_path)]) == 0
+    assert "DQN Grid Medium" in capsys.readouterr().out
+
+
+def test_task_titles():
+    assert cells.task_title("dqn", "xaer/GridDrive-Easy-v0") == "DQN Grid Easy"
+    title = cells.task_title("td3", "xaer/GraphDrive-Medium-Sparse-v0")
+    assert title == "TD3 Graph Medium (sparse)"
+
+
+def test_score_command(tmp_path: Path, capsys):
+    _grid(tmp_path)
+    assert scoring.main([str(tmp_path / "sparse"), "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["median"] == 1.5 and record["complete"] is False
+    assert cli.main(["score", str(tmp_path / "empty-nothing")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+
+
+def test_plot_writes_png(tmp_path: Path):
+    _grid(tmp_path / "runs")
+    out = tmp_path / "curves.png"
+    assert plot.main([str(tmp_path / "runs"), "--out", str(out), "--bins", "10"]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    x, median, q25, q75 = plot.binned_curve([load_run(tmp_path / "runs" / "sparse")], 10)
+    assert np.isnan(median[1]) and median[0] == 0.5 and median[9] == 1.5
+
+
+def _summaries(tmp_path: Path) -> tuple[Path, Path]:
+    """The grid's run folders and a folder of their summaries."""
+    from xaer.analysis.summary import summarize
+
+    _grid(tmp_path / "runs")
+    for path in find_runs(tmp_path / "runs"):
+        summarize(path, tmp_path / "results")
+    return tmp_path / "runs", tmp_path / "results"
+
+
+def test_score_and_table_accept_summaries(tmp_path: Path, capsys):
+    runs, results = _summaries(tmp_path)
+    assert scoring.main([str(runs)]) == 0
+    from_runs = capsys.readouterr().out.replace(str(runs), "ROOT")
+    assert scoring.main([str(results)]) == 0
+    assert capsys.readouterr().out.replace(str(results), "ROOT") == from_runs
+    assert "best mean" in from_runs
+    # about 10 episodes a region: pooled seeds from summaries are exact too
+    assert table.main([str(results)]) == 0
+    summary_table = capsys.readouterr().out.replace(str(results), "ROOT")
+    assert table.main([str(runs)]) == 0
+    assert capsys.readouterr().out.replace(str(runs), "ROOT") == summary_table
+    assert table.main([str(results), "--mean"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("| task | seeds | baseline (ours) | baseline (mean) | "
+                               "baseline (paper) | WHY (ours) | WHY (mean) | WHY (paper) |")
+    medium = next(line for line in lines if line.startswith("| DQN Grid Medium |"))
+    baseline = [load_run(p) for p in find_runs(runs) if "baseline" in p.name]
+    mean = scoring.best_mean(scoring.pooled_region_stats(baseline))
+    assert medium.split(" | ")[3] == f"{mean.mean:.2f}"
+
+
+def test_plot_accepts_summaries(tmp_path: Path):
+    from xaer.analysis.results import load_result
+
+    runs, results = _summaries(tmp_path)
+    out = tmp_path / "from-summaries.png"
+    assert plot.main([str(results), "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    run = load_run(runs / "grid-medium-baseline-0")
+    summary = load_result(results / "grid-medium-baseline-0")
+    x, median, q25, q75 = plot.binned_curve([summary], 10)  # a summary keeps its own 100 bins
+    expected = scoring.bin_stats(run.steps, run.returns, run.total_steps, 100)
+    np.testing.assert_array_equal(median, expected.median)
+    np.testing.assert_array_equal(q25, expected.q25)
+    np.testing.assert_allclose(x, (np.arange(100) + 0.5) * 10)
+    # two seeds from summaries: bin quantiles averaged by episode counts
+    other = load_result(results / "grid-medium-baseline-1")
+    _, pooled, _, _ = plot.binned_curve([summary, other], 10)
+    both = np.isfinite(summary.curve.median) & np.isfinite(other.curve.median)
+    w = summary.curve.episodes / (summary.curve.episodes + other.curve.episodes)
+    np.testing.assert_allclose(pooled[both], (w * summary.curve.median
+                                              + (1 - w) * other.curve.median)[both])
+
+
+def test_mean_curve_pools_episodes_and_spans_seed_means(tmp_path: Path):
+    from xaer.analysis.results import load_result
+
+    runs, results = _summaries(tmp_path)
+    pair = [load_run(runs / f"grid-medium-how+why-{seed}") for seed in range(2)]
+    x, mean, low, high = plot.binned_mean_curve(pair, 10)
+    steps = np.concatenate([r.steps for r in pair])
+    returns = np.concatenate([r.returns for r in pair])
+    in_bin = np.minimum(steps * 10 // 1000, 9) == 3
+    assert mean[3] == pytest.approx(returns[in_bin].mean())
+    seed_means = [r.returns[np.minimum(r.steps * 10 // 1000, 9) == 3].mean() for r in pair]
+    assert (low[3], high[3]) == pytest.approx((min(seed_means), max(seed_means)))
+    np.testing.assert_allclose(x, (np.arange(10) + 0.5) * 100)
+    # from summaries: the same pooled mean on their 100 bins, exact
+    summaries = [load_result(results / f"grid-medium-how+why-{seed}") for seed in range(2)]
+    _, from_summaries, _, _ = plot.binned_mean_curve(summaries, 10)
+    _, from_runs, _, _ = plot.binned_mean_curve(pair, 100)
+    np.testing.assert_allclose(from_summaries, from_runs, equal_nan=True)
+    # a sparse run: empty bins are gaps, not zeros
+    _, sparse, lo, _ = plot.binned_mean_curve([load_run(runs / "sparse")], 10)
+    assert sparse[0] == 0.5 and np.isnan(sparse[1]) and np.isnan(lo[1]) and sparse[9] == 1.5
+    out = tmp_path / "means.png"
+    assert plot.main([str(results), "--mean", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit):
+        plot.main([str(results), "--mean", "--clusters", "--out", str(out)])
+    with pytest.raises(ValueError, match="measure must be one of"):
+        plot.plot_runs(pair, out, measure="mode")
+
+
+def test_cluster_share_plot(tmp_path: Path):
+    runs, results = _summaries(tmp_path)
+    clusters = ["step,cluster,size,priority_mass,p_cluster,samples"]
+    for k, step in enumerate(range(100, 1001, 100)):
+        for i, name in enumerate(["moving_forward", "ticket", "stop", *"abcdefgh"]):
+            clusters.append(f"{step},{name},{10 * (i + 1)},1.0,0.1,{k * (12 - i)}")
+    for seed in range(2):
+        path = runs / f"grid-medium-how+why-{seed}" / "clusters.csv"
+        path.write_text("\n".join(clusters) + "\n")
+    from xaer.analysis.summary import summarize
+
+    for seed in range(2):
+        summarize(runs / f"grid-medium-how+why-{seed}", results)
+    for root in (runs, results):
+        out = tmp_path / f"shares-{root.name}.png"
+        assert plot.main([str(root), "--clusters", "--out", str(out)]) == 0
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    shares = plot.mean_shares([s for s in (
+        plot.read_cluster_shares(runs / f"grid-medium-how+why-{seed}") for seed in range(2)) if s])
+    np.testing.assert_allclose(shares.buffer.sum(axis=1), 1.0)
+    with pytest.raises(ValueError, match="no cluster statistics"):
+        plot.plot_cluster_shares([load_run(runs / "sparse")], tmp_path / "none.png")
+    with pytest.raises(SystemExit):
+        plot.main([str(runs), "--clusters", "--bins", "5", "--out", str(tmp_path / "x.png")])
+
+
+def test_table1_has_every_row_and_variant_of_the_paper(tmp_path: Path, capsys):
+    _grid(tmp_path)
+    runs = [load_run(p) for p in find_runs(tmp_path)]
+    md = table.table1(runs)
+    lines = md.splitlines()
+    assert lines[0] == ("| task | baseline (ours) | baseline (paper) | HOW (ours) | HOW (paper) "
+                        "| WHY (ours) | WHY (paper) | HOW+WHY (ours) | HOW+WHY (paper) | "
+                        "HOW+WHY sans simp. (ours) | HOW+WHY sans simp. (paper) |")
+    rows = {line.split(" | ")[0][2:]: line.split(" | ")[1:] for line in lines[2:]}
+    assert list(rows) == list(cells.ROW_ORDER)  # all 15 rows, in the paper's order
+    medium = rows["DQN Grid Medium"]
+    assert medium[0].endswith(", 2 seeds") and not medium[0].startswith("**")
+    assert medium[6].startswith("**") and medium[6].endswith(", 2 seeds**")  # ours: best
+    assert medium[1] == "7.99" and medium[7] == "**11.62**"  # the paper's best is bold too
+    assert medium[2] == "—" and rows["DQN Grid Easy"][0] == "—"
+    assert rows["SAC Graph Hard (sparse)"][4].endswith(", 1 seed**")
+    with_stats = table.table1(runs, with_stats=True, reps=100)
+    line = next(x for x in with_stats.splitlines() if x.startswith("| DQN Grid Medium |"))
+    assert "; IQM " in line and ", P 1.00 (p 0.333)" in line  # 2 against 2 seeds
+    assert table.main([str(tmp_path), "--table1"]) == 0
+    assert "| TD3 Graph Hard | — | -0.01 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        table.main([str(tmp_path), "--table1", "--labels"])
+
+
+def test_incomplete_runs_are_listed_and_can_be_left_out(tmp_path: Path, capsys):
+    _grid(tmp_path)
+    assert table.main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "Incomplete runs, included above (--complete-only leaves them out):" in out
+    assert f"- {tmp_path / 'sparse'}: incomplete: 900/1,000 steps" in out
+    assert table.main([str(tmp_path), "--complete-only"]) == 0
+    out = capsys.readouterr().out
+    assert "SAC Graph Hard (sparse)" not in out and "Incomplete" not in out
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda f: (f / "episodes.csv").write_text("step,return,length\n10,nan,5\n"),
+     r"episodes.csv, row 2: step, return and length must be finite numbers"),
+    (lambda f: (f / "status.json").write_text("[1, 2]"),
+     r"status.json is malformed: it needs a non-negative integer steps_done"),
+    (lambda f: (f / "status.json").write_text("{"), r"status.json is not valid JSON"),
+    (lambda f: (f / "config.yaml").write_text(
+        (f / "config.yaml").read_text().replace("total_steps: 1000", "total_steps: 1e400")),
+     r"total_steps must be a positive whole number, got '1e400'"),
+])
+def test_bad_numbers_are_clear_errors(tmp_path: Path, capsys, edit, message):
+    _grid(tmp_path)
+    edit(tmp_path / "grid-medium-baseline-0")
+    for command in (["table"], ["score"], ["plot", "--out", str(tmp_path / "p.png")]):
+        args = [*command[:1], str(tmp_path / "grid-medium-baseline-0"), *command[1:]]
+        assert cli.main(args) == 2
+        err = capsys.readouterr().err
+        assert re.search(message, err), err
+
+
+def test_bad_numbers_in_a_summary(tmp_path: Path, capsys):
+    from xaer.analysis.summary import summarize
+
+    _grid(tmp_path / "runs")
+    summary = summarize(tmp_path / "runs" / "grid-medium-baseline-0", tmp_path / "results")
+    text = (summary / "regions.csv").read_text().splitlines()
+    cells_ = text[5].split(",")
+    cells_[7] = "nan"  # a region with episodes gets a NaN mean
+    (summary / "regions.csv").write_text("\n".join(text[:5] + [",".join(cells_)] + text[6:]) + "\n")
+    assert cli.main(["table", str(summary)]) == 2
+    assert "regions.csv, row 6: mean must be finite where episodes ended" in \
+        capsys.readouterr().err

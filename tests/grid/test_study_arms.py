@@ -1,0 +1,62 @@
+"""Every arm of the study under results/study/ is re-runnable by one command: its ARM_ line
+in the Makefile plans exactly the runs its summaries hold, with their settings."""
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+import yaml
+
+from xaer.grid.local import build_parser, parse_seeds, plan
+from xaer.training.config import TrainConfig, parse_key_value
+
+ROOT = Path(__file__).resolve().parents[2]
+STUDY = ROOT / "results" / "study"
+FIELDS = ("env_id", "algo", "variant", "seed", "total_steps", "preset", "num_envs", "xi",
+          "eviction", "how_mean", "insert_priority", "timeouts")
+
+
+def arms() -> dict[str, list[str]]:
+    """ARM_<name> -> its xaer grid arguments, from the Makefile (continuations joined,
+    make variables expanded)."""
+    text = (ROOT / "Makefile").read_text().replace("\\\n", " ")
+    variables = dict(re.findall(r"^([A-Za-z_][\w-]*) :=(.*)$", text, flags=re.M))
+    expand = re.compile(r"\$\(([\w-]+)\)")
+
+    def value(name: str) -> str:
+        return expand.sub(lambda m: value(m.group(1)), variables[name]).strip()
+
+    return {name[4:]: shlex.split(value(name)) for name in variables if name.startswith("ARM_")}
+
+
+ARMS = arms()
+
+
+def test_every_arm_folder_has_a_command():
+    folders = sorted(p.name for p in STUDY.iterdir() if p.is_dir())
+    assert folders and not [f for f in folders if f not in ARMS], \
+        f"add an ARM_ line to the Makefile for {[f for f in folders if f not in ARMS]}"
+
+
+@pytest.mark.parametrize("arm", sorted(p.name for p in STUDY.iterdir() if p.is_dir()))
+def test_the_command_plans_the_arm_s_runs(arm):
+    args = build_parser().parse_args([*ARMS[arm], "--root", "runs/study/" + arm])
+    base = dict(parse_key_value(item, "set") for item in args.set)
+    grid = plan(args.tasks.split(","), args.algos.split(","), args.variants.split(","),
+                parse_seeds(args.seeds), int(float(args.steps)), args.root, base)
+    kept = sorted(p.name for p in (STUDY / arm).iterdir() if p.is_dir())
+    assert sorted(cell.run_dir.name for cell in grid) == kept
+    for cell in grid:
+        stored = yaml.safe_load((STUDY / arm / cell.run_dir.name / "config.yaml").read_text())
+        planned = TrainConfig.from_dict(cell.config.to_dict()).resolved(
+            stored["algo"], stored["agent"], warn=False).to_dict()
+        for field in FIELDS:
+            assert _plain(planned[field]) == _plain(stored[field]), (
+                arm, cell.run_dir.name, field)
+
+
+def _plain(value):
+    """Numbers as floats (YAML keeps 1e6 and 1000000, 3 and 3.0 apart), the rest as is."""
+    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) \
+        else value

@@ -1,0 +1,146 @@
+"""Run folder writers and readers, and checkpoint files."""
+
+import json
+
+import numpy as np
+import pytest
+
+from xaer.training import runs
+from xaer.training.config import ConfigError, TrainConfig
+
+
+def test_episode_rows_and_reader(tmp_path):
+    log = runs.CsvLog(tmp_path / runs.EPISODES, (*runs.EPISODE_COLUMNS, "a", "b:c"))
+    log.write_text(runs.format_episode_rows(
+        64, np.array([1.5, -1.0]), np.array([3, 1]), np.array([[2, 1], [0, 1]])))
+    log.write_text(runs.format_episode_rows(128, np.array([]), np.array([]),
+                                            np.zeros((0, 2), int)))
+    log.write_text(runs.format_episode_rows(192, np.array([1 / 3]), np.array([7]),
+                                            np.array([[7, 0]])))
+    log.close()
+    text = (tmp_path / runs.EPISODES).read_text()
+    assert text == ("step,return,length,a,b:c\n64,1.5,3,2,1\n64,-1,1,0,1\n"
+                    "192,0.3333333,7,7,0\n")
+    cols = runs.read_episodes(tmp_path)
+    assert cols["step"].tolist() == [64, 64, 192]
+    assert cols["return"].tolist() == [1.5, -1.0, 0.3333333]
+    assert cols["b:c"].tolist() == [1, 1, 0]
+
+
+def test_episode_rows_without_labels():
+    assert runs.format_episode_rows(5, np.array([2.0]), np.array([4]),
+                                    np.zeros((1, 0), int)) == "5,2,4\n"
+
+
+def test_csv_log_truncates_on_resume(tmp_path):
+    path = tmp_path / "x.csv"
+    log = runs.CsvLog(path, ("step", "v"))
+    log.write_text("1,2\n")
+    size = log.flush()
+    log.write_text("3,4\n")
+    log.close()
+    resumed = runs.CsvLog(path, ("step", "v"), truncate_to=size)
+    resumed.write_text("5,6\n")
+    resumed.close()
+    assert path.read_text() == "step,v\n1,2\n5,6\n"
+    with pytest.raises(runs.CheckpointError, match="header"):
+        runs.CsvLog(path, ("step", "w"), truncate_to=size)
+    with pytest.raises(runs.CheckpointError, match="shorter"):
+        runs.CsvLog(path, ("step", "v"), truncate_to=10_000)
+    with pytest.raises(runs.CheckpointError, match="missing"):
+        runs.CsvLog(tmp_path / "none.csv", ("step",), truncate_to=5)
+
+
+def test_cluster_rows(tmp_path):
+    text = runs.format_cluster_rows(100, {
+        "worse|moving_forward": {"size": 3, "priority_mass": 1.25, "p_cluster": 0.5,
+                                 "samples": 9},
+        "better": {"size": 1, "priority_mass": 0.5, "p_cluster": 0.2, "samples": 0},
+    })
+    assert text == "100,worse|moving_forward,3,1.25,0.5,9\n100,better,1,0.5,0.2,0\n"
+    (tmp_path / runs.CLUSTERS).write_text(",".join(runs.CLUSTER_COLUMNS) + "\n" + text)
+    cols = runs.read_clusters(tmp_path)
+    assert cols["cluster"].tolist() == ["worse|moving_forward", "better"]
+    assert cols["p_cluster"].tolist() == [0.5, 0.2]
+
+
+def test_status_and_config(tmp_path):
+    assert runs.read_status(tmp_path) == {"steps_done": 0, "total_steps": None,
+                                          "complete": False}
+    runs.write_status(tmp_path, 10, 20, complete=False)
+    assert json.loads((tmp_path / runs.STATUS).read_text()) == {
+        "steps_done": 10, "total_steps": 20, "complete": False}
+    assert not runs.is_complete(tmp_path)
+    runs.write_status(tmp_path, 20, 20, complete=True)
+    assert runs.is_complete(tmp_path)
+    with pytest.raises(ConfigError, match="not a run folder"):
+        runs.read_config(tmp_path)
+    config = TrainConfig(env_id="CartPole-v1", seed=3)
+    runs.write_config(tmp_path, config)
+    assert runs.read_config(tmp_path) == config
+
+
+def test_a_checkpoint_spells_its_config_as_its_version_did(tmp_path):
+    """Checkpoints of versions that named PER's scheme "none" belong to the same config."""
+    config = TrainConfig.from_dict({"env_id": "CartPole-v1", "variant": "baseline"})
+    assert config.with_variant().to_dict()["replay"] == "per"
+    saved = {**config.with_variant().to_dict(), "replay": "none"}
+    runs.save_checkpoint(tmp_path, {"config": saved})
+    runs.load_checkpoint(tmp_path, config.with_variant())
+    with pytest.raises(runs.CheckpointError, match="another config"):
+        runs.load_checkpoint(tmp_path, TrainConfig.from_dict({**saved, "seed": 2}))
+
+
+def test_checkpoint_round_trip_and_errors(tmp_path):
+    config = TrainConfig(env_id="CartPole-v1")
+    with pytest.raises(runs.CheckpointError, match="no checkpoint"):
+        runs.load_checkpoint(tmp_path)
+    runs.save_checkpoint(tmp_path, {"config": config.to_dict(), "x": np.arange(3)})
+    assert runs.has_checkpoint(tmp_path)
+    state = runs.load_checkpoint(tmp_path, config)
+    assert state["x"].tolist() == [0, 1, 2]
+    with pytest.raises(runs.CheckpointError, match="another config"):
+        runs.load_checkpoint(tmp_path, TrainConfig(env_id="CartPole-v1", seed=1))
+    path = runs.checkpoint_path(tmp_path)
+    path.write_bytes(path.read_bytes()[:200])  # the header survives: the checksum fails
+    with pytest.raises(runs.CheckpointError, match="fails its SHA-256 check"):
+        runs.load_checkpoint(tmp_path)
+    path.write_bytes(b"\x80\x02garbage")
+    with pytest.raises(runs.CheckpointError, match="corrupt or unreadable: .+"):
+        runs.load_checkpoint(tmp_path)
+    path.write_bytes(b"")
+    with pytest.raises(runs.CheckpointError, match=r"is empty \(0 bytes\)"):
+        runs.load_checkpoint(tmp_path)
+    path.write_bytes(b"PK\x03\x04")  # an empty message from the reader: its type instead
+    with pytest.raises(runs.CheckpointError, match=r"corrupt or unreadable: \w+"):
+        runs.load_checkpoint(tmp_path)
+    import torch
+
+    torch.save({"format": "other"}, path)
+    with pytest.raises(runs.CheckpointError, match="not an xaer checkpoint"):
+        runs.load_checkpoint(tmp_path)
+    torch.save({"format": runs.CHECKPOINT_FORMAT, "version": 2, "x": np.arange(2)}, path)
+    assert runs.load_checkpoint(tmp_path)["x"].tolist() == [0, 1]  # before checksums: read
+    torch.save({"format": runs.CHECKPOINT_FORMAT, "version": 3}, path)
+    with pytest.raises(runs.CheckpointError, match="version 3 without a checksum header"):
+        runs.load_checkpoint(tmp_path)
+    torch.save({"format": runs.CHECKPOINT_FORMAT, "version": 99}, path)
+    with pytest.raises(runs.CheckpointError, match="version 99"):
+        runs.load_checkpoint(tmp_path)
+
+
+def test_numpy_values_load_once_another_library_imported_numpy_core():
+    """NumPy 1.26.3 and later have ``numpy._core``, a shim for NumPy 2 pickles without
+    ``multiarray`` until that is imported: once any library imports it, the loader must still
+    allow NumPy 1's own reconstructors (found installing xaer beside NumPy 1.26.4)."""
+    import contextlib
+    import io
+
+    import torch
+
+    with contextlib.suppress(ImportError):
+        import numpy._core  # noqa: F401
+    buffer = io.BytesIO()
+    torch.save({"array": np.arange(3), "scalar": np.float32(0.5)}, buffer)
+    loaded = runs._safe_load(io.BytesIO(buffer.getvalue()))
+    assert loaded["array"].tolist() == [0, 1, 2] and loaded["scalar"] == np.float32(0.5)
