@@ -135,7 +135,7 @@ def layer_of(module: str) -> int:
 
 def test_the_import_graph_is_found() -> None:
     # guards the parser: a few imports that must be seen, top-level, lazy and typing-only
-    assert "xaer.envs.griddrive_kernels" in GRAPH["xaer.envs.griddrive"]
+    assert "xaer.envs.griddrive.kernels" in GRAPH["xaer.envs.griddrive.env"]
     assert "xaer.envs.policies" in GRAPH["xaer.envs.recording"]
     assert GRAPH["xaer.training.sinks"]["xaer.agents.protocol"] is True
     assert GRAPH["xaer.grid.local"]["xaer.grid.ray_backend"] is False

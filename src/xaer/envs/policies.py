@@ -8,7 +8,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from xaer.envs.griddrive import N_DIRECTIONS, N_SPEEDS, SPEED_STEP, GridDriveEnv
+from xaer.envs.griddrive.env import N_DIRECTIONS, N_SPEEDS, SPEED_STEP, GridDriveEnv
 
 
 def random_policy(env: gym.Env, obs: Any, rng: np.random.Generator) -> Any:

@@ -26,15 +26,15 @@ def register_all() -> None:
         culture = level.lower()
         _register(
             f"xaer/GridDrive-{level}-v0",
-            "xaer.envs.griddrive:GridDriveEnv",
-            "xaer.envs.griddrive_vector:GridDriveVectorEnv",
+            "xaer.envs.griddrive.env:GridDriveEnv",
+            "xaer.envs.griddrive.vector:GridDriveVectorEnv",
             culture=culture,
         )
         for suffix, sparse in (("", False), ("-Sparse", True)):
             _register(
                 f"xaer/GraphDrive-{level}{suffix}-v0",
-                "xaer.envs.graphdrive:GraphDriveEnv",
-                "xaer.envs.graphdrive_vector:GraphDriveVectorEnv",
+                "xaer.envs.graphdrive.env:GraphDriveEnv",
+                "xaer.envs.graphdrive.vector:GraphDriveVectorEnv",
                 culture=culture,
                 sparse=sparse,
             )

@@ -71,6 +71,18 @@ def _is_exhausted_generator(value: Any) -> bool:
             and inspect.getgeneratorstate(value) == inspect.GEN_CLOSED)
 
 
+# xaer's env classes by the names checkpoints of earlier versions give them (before the
+# environments became the packages xaer.envs.griddrive and xaer.envs.graphdrive).
+MOVED = {
+    "xaer.envs.griddrive.GridDriveEnv": "xaer.envs.griddrive.env.GridDriveEnv",
+    "xaer.envs.griddrive_vector.GridDriveVectorEnv":
+        "xaer.envs.griddrive.vector.GridDriveVectorEnv",
+    "xaer.envs.graphdrive.GraphDriveEnv": "xaer.envs.graphdrive.env.GraphDriveEnv",
+    "xaer.envs.graphdrive_vector.GraphDriveVectorEnv":
+        "xaer.envs.graphdrive.vector.GraphDriveVectorEnv",
+}
+
+
 def _type_name(value: Any) -> str:
     return f"{type(value).__module__}.{type(value).__qualname__}"
 
@@ -129,7 +141,7 @@ def _put(target: Any, node: dict[str, Any], path: str) -> Any:
         for key, child in node["entries"].items():
             target[key] = _put(target[key], child, f"{path}[{key!r}]")
         return target
-    if _type_name(target) != node["type"]:
+    if _type_name(target) != MOVED.get(node["type"], node["type"]):
         raise EnvStateError(f"{path}: the state is of a {node['type']}, the env has a "
                             f"{_type_name(target)}")
     if "state_dict" in node:

@@ -9,7 +9,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from xaer.cultures import Culture
-from xaer.envs.griddrive_layout import N_SPEEDS, SIZE, SPEED_STEP
+from xaer.envs.griddrive.layout import N_SPEEDS, SIZE, SPEED_STEP
 
 CELL = 40
 FOOTER = 18

@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 
 import xaer  # noqa: F401  (registers the ids)
 from xaer.cultures import load_culture
-from xaer.envs.griddrive import (
+from xaer.envs.griddrive.env import (
     MAX_STEPS,
     N_CELLS,
     SIZE,
@@ -19,8 +19,8 @@ from xaer.envs.griddrive import (
     episode_key,
     observation_layout,
 )
-from xaer.envs.griddrive_layout import MOVING_FORWARD_MASK, NOT_VISITING_NEW_ROADS_MASK
-from xaer.envs.griddrive_render import IMPASSABLE, LEGAL, VEHICLE, speed_limit_table
+from xaer.envs.griddrive.layout import MOVING_FORWARD_MASK, NOT_VISITING_NEW_ROADS_MASK
+from xaer.envs.griddrive.render import IMPASSABLE, LEGAL, VEHICLE, speed_limit_table
 from xaer.envs.labels import MOVING_FORWARD, NOT_VISITING_NEW_ROADS, ticket_label
 from xaer.rng import draw_property_code, seed_key
 

@@ -21,7 +21,7 @@ import numba as nb
 import numpy as np
 
 from xaer.cultures import Culture
-from xaer.envs.griddrive_layout import (
+from xaer.envs.griddrive.layout import (
     MAX_SPEED,
     MAX_STEPS,
     MOVING_FORWARD_MASK,

@@ -3,8 +3,8 @@ road network, visiting new roads without leaving the road, turning back, or gett
 ticket (docs/graphdrive.md).
 
 The map, the vehicle and the start are pure functions of the episode key (``xaer.rng``);
-the dynamics run in compiled kernels (``xaer.envs.graphdrive_kernels``) shared with the
-vectorised version (``xaer.envs.graphdrive_vector``), so both produce identical episodes.
+the dynamics run in compiled kernels (``xaer.envs.graphdrive.kernels``) shared with the
+vectorised version (``xaer.envs.graphdrive.vector``), so both produce identical episodes.
 """
 
 from __future__ import annotations
@@ -18,12 +18,12 @@ import numpy as np
 from gymnasium import spaces
 
 from xaer.cultures import Culture, load_culture
-from xaer.envs import graphdrive_kernels as K
 from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import next_episode
-from xaer.envs.graphdrive_render import render_frame
+from xaer.envs.graphdrive import kernels as K
+from xaer.envs.graphdrive.render import render_frame
+from xaer.envs.graphdrive.roadnet import N_JUNCTIONS, RoadNetwork, fill_junction_roads
 from xaer.envs.labels import decode
-from xaer.envs.roadnet import N_JUNCTIONS, RoadNetwork, fill_junction_roads
 
 OPTION_KEYS = ("network", "vehicle", "start", "heading", "road", "visited_roads")
 

@@ -5,8 +5,8 @@ import pytest
 from scipy.spatial import Delaunay
 
 from xaer.cultures import load_culture
-from xaer.envs import roadnet
-from xaer.envs.roadnet import (
+from xaer.envs.graphdrive import roadnet
+from xaer.envs.graphdrive.roadnet import (
     MAP_SIZE,
     MAX_DEGREE,
     MAX_ROADS,

@@ -9,9 +9,9 @@ from gymnasium.vector import AutoresetMode
 
 import xaer  # noqa: F401  (registers the ids)
 from xaer.cultures import load_culture
-from xaer.envs.griddrive import STREAM_ROADS, STREAM_VEHICLE, GridDriveEnv
-from xaer.envs.griddrive_kernels import DrawTables, _draw_code, episode_key_of, thresholds
-from xaer.envs.griddrive_vector import GridDriveVectorEnv
+from xaer.envs.griddrive.env import STREAM_ROADS, STREAM_VEHICLE, GridDriveEnv
+from xaer.envs.griddrive.kernels import DrawTables, _draw_code, episode_key_of, thresholds
+from xaer.envs.griddrive.vector import GridDriveVectorEnv
 from xaer.envs.labels import decode_masks, encode
 from xaer.rng import draw_property_code, episode_keys
 

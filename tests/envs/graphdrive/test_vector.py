@@ -7,8 +7,8 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import xaer  # noqa: F401  (registers the ids)
-from xaer.envs.graphdrive import GraphDriveEnv
-from xaer.envs.graphdrive_vector import GraphDriveVectorEnv
+from xaer.envs.graphdrive.env import GraphDriveEnv
+from xaer.envs.graphdrive.vector import GraphDriveVectorEnv
 from xaer.envs.labels import decode_masks
 
 

@@ -17,14 +17,14 @@ import numba as nb
 import numpy as np
 
 from xaer.cultures import Culture
-from xaer.envs.labels import MOVING_FORWARD, NOT_VISITING_NEW_ROADS, ticket_label
-from xaer.envs.roadnet import (
+from xaer.envs.graphdrive.roadnet import (
     MAP_SIZE,
     MAX_DEGREE,
     MAX_ROADS,
     N_JUNCTIONS,
     draw_network_into,
 )
+from xaer.envs.labels import MOVING_FORWARD, NOT_VISITING_NEW_ROADS, ticket_label
 from xaer.rng import draw_property_code, draw_uniform, mix64
 
 WHEELBASE = 0.35

@@ -15,7 +15,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from xaer.cultures import Culture, load_culture
-from xaer.envs import griddrive_kernels as k
 from xaer.envs.array_state import ArrayStateMixin, require
 from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import (
@@ -24,8 +23,9 @@ from xaer.envs.episodes import (
     start_episodes,
     step_outputs,
 )
-from xaer.envs.griddrive import GridDriveEnv
-from xaer.envs.griddrive_layout import (
+from xaer.envs.griddrive import kernels as k
+from xaer.envs.griddrive.env import GridDriveEnv
+from xaer.envs.griddrive.layout import (
     MAX_STEPS,
     N_ACTIONS,
     N_DIRECTIONS,

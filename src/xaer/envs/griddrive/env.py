@@ -3,8 +3,8 @@
 Every cell is a road drawn by a culture (docs/cultures.md); each step moves one cell in one of
 4 directions at one of 12 speeds, and the culture judges the destination. The map, the
 vehicle and the start cell are pure functions of the episode key (``xaer.rng``); the
-dynamics run in compiled kernels (``xaer.envs.griddrive_kernels``) shared with the vectorised
-version (``xaer.envs.griddrive_vector``), so both produce identical episodes.
+dynamics run in compiled kernels (``xaer.envs.griddrive.kernels``) shared with the vectorised
+version (``xaer.envs.griddrive.vector``), so both produce identical episodes.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ import numpy as np
 from gymnasium import spaces
 
 from xaer.cultures import Culture, Verdict, load_culture
-from xaer.envs import griddrive_kernels as K
 from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import next_episode
-from xaer.envs.griddrive_layout import (
+from xaer.envs.griddrive import kernels as K
+from xaer.envs.griddrive.layout import (
     DIRECTIONS,
     MAX_SPEED,
     MAX_STEPS,
@@ -40,7 +40,7 @@ from xaer.envs.griddrive_layout import (
     explanation_labels,
     observation_layout,
 )
-from xaer.envs.griddrive_render import GridDriveRenderer
+from xaer.envs.griddrive.render import GridDriveRenderer
 from xaer.envs.labels import decode
 from xaer.rng import draw_property_codes, episode_keys
 
@@ -73,7 +73,7 @@ class GridDriveEnv(gym.Env):
     ``visited`` (15x15 bool, ``[x, y]``, read-only), ``roads`` (15x15xn_road bool),
     ``steps``.
 
-    The episode lives in the arrays of a one-env ``griddrive_kernels.EnvArrays``,
+    The episode lives in the arrays of a one-env ``xaer.envs.griddrive.kernels.EnvArrays``,
     stepped by the same compiled kernel as the vector env; the kernel draws only the cells
     next to the vehicle, and the whole map is drawn when first asked for.
     """

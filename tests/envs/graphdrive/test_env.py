@@ -10,9 +10,9 @@ from gymnasium.utils.env_checker import check_env
 
 import xaer  # noqa: F401  (registers the ids)
 from xaer.cultures import load_culture
-from xaer.envs.graphdrive import GraphDriveEnv, observation_layout
-from xaer.envs.graphdrive_render import IMPASSABLE, LEGAL, _limits, road_legality
-from xaer.envs.roadnet import RoadNetwork, draw_network
+from xaer.envs.graphdrive.env import GraphDriveEnv, observation_layout
+from xaer.envs.graphdrive.render import IMPASSABLE, LEGAL, _limits, road_legality
+from xaer.envs.graphdrive.roadnet import RoadNetwork, draw_network
 from xaer.rng import episode_keys, seed_key
 
 MOTORWAY, STOP = 1, 2  # Easy road property bits

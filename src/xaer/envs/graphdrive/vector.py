@@ -2,7 +2,7 @@
 
 Sub-environment ``i`` of ``reset(seed=s)`` plays episodes 0, 1, 2, ... of seed ``s + i``,
 exactly as a ``GraphDriveEnv`` reset with ``seed=s + i`` and then reset without a seed after
-each episode: both run the same kernels (``xaer.envs.graphdrive_kernels``) on the same
+each episode: both run the same kernels (``xaer.envs.graphdrive.kernels``) on the same
 episode keys, so trajectories are identical step for step. Explanations come as uint64 bit
 masks over ``explanation_labels`` (decode with ``xaer.envs.labels.decode_masks``).
 """
@@ -17,7 +17,6 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from xaer.cultures import Culture, load_culture
-from xaer.envs import graphdrive_kernels as K
 from xaer.envs.array_state import ArrayStateMixin, require
 from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import (
@@ -26,8 +25,9 @@ from xaer.envs.episodes import (
     start_episodes,
     step_outputs,
 )
-from xaer.envs.graphdrive import observation_layout
-from xaer.envs.graphdrive_render import render_frame
+from xaer.envs.graphdrive import kernels as K
+from xaer.envs.graphdrive.env import observation_layout
+from xaer.envs.graphdrive.render import render_frame
 
 
 class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):

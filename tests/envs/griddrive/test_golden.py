@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from xaer.envs.griddrive import GridDriveEnv
-from xaer.envs.griddrive_vector import GridDriveVectorEnv
+from xaer.envs.griddrive.env import GridDriveEnv
+from xaer.envs.griddrive.vector import GridDriveVectorEnv
 from xaer.envs.policies import rule_aware_policy
 
 STEPS = 500

@@ -1,8 +1,8 @@
 """GridDrive's fixed rules and layouts: grid and action sizes, counter streams, where each
 part lies in the flat observation, and the order (hence the mask bits) of the labels.
 
-The environment (``xaer.envs.griddrive``), its compiled kernels
-(``xaer.envs.griddrive_kernels``) and its renderer (``xaer.envs.griddrive_render``) all
+The environment (``xaer.envs.griddrive.env``), its compiled kernels
+(``xaer.envs.griddrive.kernels``) and its renderer (``xaer.envs.griddrive.render``) all
 import these from here, so none of them imports another for a constant.
 """
 

@@ -9,7 +9,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from xaer.cultures import Culture
-from xaer.envs.graphdrive_kernels import (
+from xaer.envs.graphdrive.kernels import (
     CLOSEST,
     CULTURE_MAX_SPEED,
     GOAL,
@@ -27,7 +27,7 @@ from xaer.envs.graphdrive_kernels import (
     X,
     Y,
 )
-from xaer.envs.roadnet import MAP_SIZE
+from xaer.envs.graphdrive.roadnet import MAP_SIZE
 
 LEGAL = (40, 160, 70)
 WRONG_SPEED = (240, 150, 20)
