@@ -149,6 +149,8 @@ class TrainConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
+        if self.variant in VARIANT_ALIASES:
+            self.variant = VARIANT_ALIASES[self.variant]
         self.validate()
         # YAML has no tuples: keep only plain lists so config.yaml reads back equal.
         self.agent = _plain(self.agent)
@@ -166,8 +168,6 @@ class TrainConfig:
         if not isinstance(self.replay_options, ReplayOptions):
             raise ConfigError("replay_options must be a xaer.replay.ReplayOptions, got "
                               f"{type(self.replay_options).__name__}")
-        if self.variant in VARIANT_ALIASES:
-            self.variant = VARIANT_ALIASES[self.variant]
         if self.variant is not None and self.variant not in (*VARIANTS, "uniform"):
             names = [*VARIANTS, "uniform"]
             raise ConfigError(f"unknown variant {self.variant!r}; choose one of {names}")
