@@ -101,19 +101,23 @@ ARM_sac-5m-xi100 := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants how
 	--steps 5e6 --set xi=100
 ARM_sac-easy-5m := --tasks xaer/GraphDrive-Easy-v0 --algos sac --variants baseline,how+why \
 	--seeds 3 --steps 5e6
-ARM_paper-5m := $(GRID_DQN_MEDIUM) --variants baseline,how+why --seeds 3 --steps 5e6 --set preset=paper
+ARM_paper-5m := $(GRID_DQN_MEDIUM) --variants baseline,how+why --seeds 2 --steps 5e6 --set preset=paper
 # Table I breadth at 10^6 steps (modern preset, xi null: 1 for DQN and TD3, 3 for SAC).
 SPARSE := -Sparse-v0
-GRAPH_SPARSE := xaer/GraphDrive-Easy$(SPARSE),xaer/GraphDrive-Medium$(SPARSE),xaer/GraphDrive-Hard$(SPARSE)
 OTHER_VARIANTS := --variants how,why,how+why-sans-simplicity --seeds 3 --steps 1e6
-ARM_table1-dqn-easy := --tasks xaer/GridDrive-Easy-v0 --algos dqn --variants baseline,how+why \
-	--seeds 3 --steps 1e6
+# One arm per Table I row never run before: baseline and HOW+WHY, 3 seeds each.
 ROWS := --variants baseline,how+why --seeds 3 --steps 1e6
+ARM_table1-dqn-easy := --tasks xaer/GridDrive-Easy-v0 --algos dqn $(ROWS)
+ARM_table1-td3-easy := --tasks xaer/GraphDrive-Easy-v0 --algos td3 $(ROWS)
+ARM_table1-td3-medium := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(ROWS)
 ARM_table1-td3-hard := --tasks xaer/GraphDrive-Hard-v0 --algos td3 $(ROWS)
-ARM_table1-td3 := --tasks xaer/GraphDrive-Easy-v0,xaer/GraphDrive-Medium-v0,$(GRAPH_SPARSE) \
-	--algos td3 $(ROWS)
+ARM_table1-td3-easy-sparse := --tasks xaer/GraphDrive-Easy$(SPARSE) --algos td3 $(ROWS)
+ARM_table1-td3-medium-sparse := --tasks xaer/GraphDrive-Medium$(SPARSE) --algos td3 $(ROWS)
+ARM_table1-td3-hard-sparse := --tasks xaer/GraphDrive-Hard$(SPARSE) --algos td3 $(ROWS)
 ARM_table1-sac-hard := --tasks xaer/GraphDrive-Hard-v0 --algos sac $(ROWS)
-ARM_table1-sac := --tasks $(GRAPH_SPARSE) --algos sac $(ROWS)
+ARM_table1-sac-easy-sparse := --tasks xaer/GraphDrive-Easy$(SPARSE) --algos sac $(ROWS)
+ARM_table1-sac-medium-sparse := --tasks xaer/GraphDrive-Medium$(SPARSE) --algos sac $(ROWS)
+ARM_table1-sac-hard-sparse := --tasks xaer/GraphDrive-Hard$(SPARSE) --algos sac $(ROWS)
 ARM_table1-variants-dqn := $(GRID_DQN_MEDIUM) $(OTHER_VARIANTS)
 ARM_table1-variants-sac := --tasks xaer/GraphDrive-Medium-v0 --algos sac $(OTHER_VARIANTS)
 ARM_table1-variants-td3 := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(OTHER_VARIANTS)
@@ -132,8 +136,7 @@ ABLATION := $(wildcard $(STUDY)/xi3 $(STUDY)/xi100 $(STUDY)/eviction-reference \
 HARD := $(STUDY)/hard $(wildcard $(STUDY)/hard-paper)
 SAC := $(STUDY)/sac $(wildcard $(STUDY)/sac-xi100)
 TABLE1 := $(wildcard $(STUDY)/table1-*)
-TABLE1_ROWS := $(wildcard $(STUDY)/table1-dqn-easy $(STUDY)/table1-td3 $(STUDY)/table1-td3-hard \
-	$(STUDY)/table1-sac $(STUDY)/table1-sac-hard)
+TABLE1_ROWS := $(wildcard $(STUDY)/table1-dqn-easy $(STUDY)/table1-td3-* $(STUDY)/table1-sac-*)
 SAC_5M := $(STUDY)/sac $(wildcard $(STUDY)/sac-5m $(STUDY)/sac-5m-xi100 $(STUDY)/sac-easy-5m)
 report: $(VENV)/.runtime
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac $(TABLE1) --table1
