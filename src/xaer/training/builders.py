@@ -108,7 +108,8 @@ def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
 def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Sequence[str],
                   run_folder: str | Path | None = None
                   ) -> tuple[AgentProtocol, ReplayBufferProtocol]:
-    """The agent and the replay buffer of a resolved config (errors before any file);
+    """The agent and the replay buffer of a resolved config (errors before any file: a
+    buffer that clusters by explanation for a task without them is a :class:`TrainError`);
     ``run_folder`` as for :func:`make_buffer`."""
     import torch
 
@@ -119,4 +120,11 @@ def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Seque
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     agent = make_agent(config.algo, obs_space, act_space, seed=config.seed,
                        device=config.device, **config.agent)
-    return agent, make_buffer(config, obs_space, act_space, labels, run_folder)
+    buffer = make_buffer(config, obs_space, act_space, labels, run_folder)
+    if buffer.needs_explanations and not labels:
+        raise TrainError(
+            f"replay {config.replay_options.scheme!r} clusters by explanation, but "
+            f"{config.env_id} emits none (its vector env has no explanation_labels); "
+            "use replay 'how', 'per' or 'uniform'"
+        )
+    return agent, buffer

@@ -14,7 +14,7 @@ import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import yaml
 
@@ -229,6 +229,9 @@ class TrainConfig:
             )
 
     # -- resolution -------------------------------------------------------------------------
+    #
+    # Each resolving method works out every value it changes first (``_variant_settings``,
+    # ``_preset_settings``) and builds the copy once (``_replaced``): no intermediate configs.
 
     def with_variant(self) -> TrainConfig:
         """A copy whose ``replay``, ``cluster_priority`` and ``variant`` agree.
@@ -236,47 +239,29 @@ class TrainConfig:
         A given ``variant`` sets the other two; otherwise the variant is named from
         ``replay`` (default ``"how+why"``) and ``cluster_priority``.
         """
-        options = self.replay_options
-        if self.variant is not None and options.scheme is None:
-            if self.variant == "uniform":
-                options = dataclasses.replace(options, scheme="uniform")
-            else:
-                scheme, priority = VARIANTS[self.variant]
-                options = dataclasses.replace(options, scheme=scheme, cluster_priority=priority)
-        if options.scheme is None:
-            options = dataclasses.replace(options, scheme="how+why")
-        variant = self.variant or variant_name(cast(str, options.scheme),
-                                                options.cluster_priority)
-        return dataclasses.replace(self, replay_options=options, variant=variant)
+        top, options = self._variant_settings()
+        return self._replaced(top, options)
 
     def with_preset(self, warn: bool = True) -> TrainConfig:
         """A copy with the variant named and every setting the preset decides filled in
         (explicit values kept; with ``warn``, each one that contradicts the preset is
         logged)."""
-        config = self.with_variant()
-        top: dict[str, Any] = {}
-        options: dict[str, Any] = {}
-        for name, value in self.preset_values().items():
-            into = options if name in ReplayOptions.names() else top
-            given = getattr(config.replay_options if into is options else config, name)
-            if given is None:
-                into[name] = value
-            elif warn and given != value and self.preset != "modern":
-                _log.warning("preset %r sets %s=%r; the explicit %s=%r is used",
-                             self.preset, name, value, name, given)
-        return dataclasses.replace(
-            config, **top, replay_options=dataclasses.replace(config.replay_options, **options))
+        return self._replaced(*self._preset_settings(warn))
+
+    def run_value(self, name: str) -> Any:
+        """The value a run of this config takes for the field or replay option ``name``
+        before its algorithm is known (the variant and preset applied, nothing built)."""
+        top, options = self._preset_settings(warn=False)
+        if name in ReplayOptions.names():
+            return options.get(name, getattr(self.replay_options, name))
+        if name not in {f.name for f in dataclasses.fields(self)}:
+            raise ConfigError(f"unknown field {name!r}")
+        return top.get(name, getattr(self, name))
 
     def preset_values(self) -> dict[str, Any]:
         """The top-level settings this config's preset gives (``insert_priority`` of the
         paper preset: 1 for the PER baseline, computed for the XAER schemes)."""
-        values = dict(PRESET_FIELDS[self.preset])
-        scheme = self.with_variant().replay_options.scheme
-        if scheme == "uniform":
-            values["insert_priority"] = "max"
-        elif self.preset == "paper" and scheme == "per":
-            values["insert_priority"] = "one"
-        return values
+        return self._preset_values(self._variant_settings()[1]["scheme"])
 
     def resolved(self, algo: str, agent_defaults: Mapping[str, Any],
                  warn: bool = True) -> TrainConfig:
@@ -302,26 +287,65 @@ class TrainConfig:
                     f"agent hyperparameter {name}={self.agent[name]!r} differs from the "
                     f"config's {name}={getattr(self, name)!r}; set it once, at the top level"
                 )
-        config = self.with_preset(warn)
-        options = config.replay_options
-        if options.xi is None:
-            options = dataclasses.replace(options, xi=XI_DEFAULTS[algo])
-        values = {**{f.name: getattr(config, f.name) for f in dataclasses.fields(config)},
-                  "algo": algo, "replay_options": options}
+        top, options = self._preset_settings(warn)
+        if options.get("xi", self.replay_options.xi) is None:
+            options["xi"] = XI_DEFAULTS[algo]
         preset_agent = PRESET_AGENT[self.preset].get(algo, {})
         for name, value in preset_agent.items():
             if warn and name in self.agent and self.agent[name] != value:
                 _log.warning("preset %r sets %s hyperparameter %s=%r; the explicit %s=%r is "
                              "used", self.preset, algo, name, value, name, self.agent[name])
-        values["agent"] = {
+        agent = {
             **dict(agent_defaults),
             **preset_agent,
             **{k: coerce_like(v, agent_defaults[k]) for k, v in self.agent.items()},
         }
         for name in _SHARED_WITH_AGENT:
             if name in agent_defaults:
-                values["agent"][name] = values[name]
-        return TrainConfig(**values)
+                agent[name] = top.get(name, getattr(self, name))
+        return self._replaced({**top, "algo": algo, "agent": agent}, options)
+
+    def _variant_settings(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The top-level and replay-option values that name the variant and its scheme."""
+        options = self.replay_options
+        scheme, priority = options.scheme, options.cluster_priority
+        if self.variant is not None and scheme is None:
+            if self.variant == "uniform":
+                scheme = "uniform"
+            else:
+                scheme, priority = VARIANTS[self.variant]
+        if scheme is None:
+            scheme = "how+why"
+        variant = self.variant or variant_name(scheme, priority)
+        return {"variant": variant}, {"scheme": scheme, "cluster_priority": priority}
+
+    def _preset_settings(self, warn: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+        """:meth:`_variant_settings` and the values the preset fills in (see
+        :meth:`with_preset`)."""
+        top, options = self._variant_settings()
+        for name, value in self._preset_values(options["scheme"]).items():
+            into, source = ((options, self.replay_options) if name in ReplayOptions.names()
+                            else (top, self))
+            given = into[name] if name in into else getattr(source, name)
+            if given is None:
+                into[name] = value
+            elif warn and given != value and self.preset != "modern":
+                _log.warning("preset %r sets %s=%r; the explicit %s=%r is used",
+                             self.preset, name, value, name, given)
+        return top, options
+
+    def _preset_values(self, scheme: str) -> dict[str, Any]:
+        values = dict(PRESET_FIELDS[self.preset])
+        if scheme == "uniform":
+            values["insert_priority"] = "max"
+        elif self.preset == "paper" and scheme == "per":
+            values["insert_priority"] = "one"
+        return values
+
+    def _replaced(self, top: Mapping[str, Any], options: Mapping[str, Any]) -> TrainConfig:
+        """One copy with ``top`` fields and ``options`` replay options changed."""
+        return dataclasses.replace(self, **top, replay_options=dataclasses.replace(
+            self.replay_options, **options))
 
     # -- (de)serialisation ------------------------------------------------------------------
 

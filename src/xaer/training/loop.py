@@ -287,22 +287,22 @@ class Checkpoints:
     checkpointed without it, with one warning: a resumed run resets it.
     """
 
-    def __init__(self, run_dir: Path, config: TrainConfig,
-                 provenance: list[dict[str, Any]] | None = None) -> None:
-        self.run_dir, self.config, self.provenance = run_dir, config, provenance
+    def __init__(self, run_dir: Path, record: runs.RunRecord) -> None:
+        self.run_dir, self.record = run_dir, record
+        self._total_steps = int(record.config["total_steps"])
         self._warned = False
 
     def save(self, state: LoopState, agent: AgentProtocol, buffer: ReplayBufferProtocol,
              envs: gym.vector.VectorEnv, logs: RunLogs) -> None:
         """Write the latest checkpoint, then status.json."""
         runs.save_checkpoint(self.run_dir, {
-            "config": self.config.to_dict(), "loop": state.state_dict(), "rng": rng_state(),
+            "config": self.record.config, "loop": state.state_dict(), "rng": rng_state(),
             "agent": agent.state_dict(), "buffer": buffer.state_dict(),
             "envs": self._env_state(envs), "logs": logs.flush(),
         })
-        runs.write_status(self.run_dir, state.steps_done, self.config.total_steps,
-                          complete=state.steps_done >= self.config.total_steps,
-                          provenance=self.provenance)
+        runs.write_status(self.run_dir, state.steps_done, self._total_steps,
+                          complete=state.steps_done >= self._total_steps,
+                          provenance=self.record.provenance)
 
     def _env_state(self, envs: gym.vector.VectorEnv) -> dict[str, Any] | None:
         try:

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from xaer.training.config import ConfigError, TrainConfig
+from xaer.training.provenance import differs, provenance
 
 _log = logging.getLogger("xaer.train")
 
@@ -70,6 +71,15 @@ class GridRun:
 
     config: TrainConfig
     run_dir: Path
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What a run folder records of a run, as its checkpoints repeat it: the resolved
+    config as plain data (``TrainConfig.to_dict``) and the provenance entries."""
+
+    config: dict[str, Any]
+    provenance: list[dict[str, Any]]
 
 
 class RunBusyError(RuntimeError):
@@ -138,10 +148,14 @@ class DamagedCheckpointError(CheckpointError):
 
 def write_config(run_dir: str | Path, config: TrainConfig) -> None:
     """Write the run's resolved config to ``config.yaml`` (atomically, never through a link)."""
+    _write_config_record(run_dir, config.to_dict())
+
+
+def _write_config_record(run_dir: str | Path, record: Mapping[str, Any]) -> None:
     import yaml
 
-    _atomic_write_bytes(Path(run_dir) / CONFIG,
-                        yaml.safe_dump(config.to_dict(), sort_keys=False).encode())
+    _atomic_write_bytes(Path(run_dir) / CONFIG, yaml.safe_dump(dict(record), sort_keys=False
+                                                               ).encode())
 
 
 def read_config(run_dir: str | Path) -> TrainConfig:
@@ -161,6 +175,24 @@ def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complet
     if provenance is not None:
         data["provenance"] = provenance
     _atomic_write_bytes(Path(run_dir) / STATUS, json.dumps(data).encode())
+
+
+def record_start(run_dir: str | Path, config: TrainConfig, steps_done: int,
+                 new: bool) -> RunRecord:
+    """Record in the run folder that this process trains the run from ``steps_done`` on: a
+    ``new`` run's ``config.yaml``, then ``status.json`` with the run's provenance entries
+    (those the folder holds, and this process's where it differs from the last: a resume
+    on another machine, or with other code or libraries)."""
+    record = config.to_dict()
+    if new:
+        _write_config_record(run_dir, record)
+    history = read_status(run_dir).get("provenance") or []
+    now = {"from_step": int(steps_done),
+           **provenance(config.agent.get("precision", "fp32"), config.device)}
+    if not history or differs(history[-1], now):
+        history = [*history, now]
+    write_status(run_dir, steps_done, config.total_steps, complete=False, provenance=history)
+    return RunRecord(record, history)
 
 
 def read_status(run_dir: str | Path) -> dict[str, Any]:

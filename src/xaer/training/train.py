@@ -29,7 +29,7 @@ import dataclasses
 import logging
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 
@@ -45,13 +45,16 @@ from xaer.training.loop import (
     run_loop,
     seed_everything,
 )
-from xaer.training.provenance import differs, provenance
 from xaer.training.sinks import RunLogs
 from xaer.training.vector_envs import explanation_labels, make_envs
 
+if TYPE_CHECKING:
+    from xaer.agents.protocol import AgentProtocol
+    from xaer.replay.protocol import ReplayBufferProtocol
+
 _log = logging.getLogger("xaer.train")
 
-__all__ = ["resume", "run_name", "run_one", "run_provenance", "stored_differences", "train"]
+__all__ = ["resume", "run_name", "run_one", "stored_differences", "train"]
 
 
 def train(config: TrainConfig, run_dir: str | Path | None = None,
@@ -66,8 +69,8 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
     if run_dir is not None and (Path(run_dir) / runs.CONFIG).exists():
         raise TrainError(f"{run_dir} already holds a run; resume it or pick another folder")
     with flush_denormals():  # from before torch's worker threads start: they inherit it
-        num_envs = config.with_preset(warn=False).num_envs
-        envs = make_envs(config.env_id, num_envs, config.env_kwargs, config.explainer)
+        envs = make_envs(config.env_id, config.run_value("num_envs"), config.env_kwargs,
+                         config.explainer)
         try:
             labels = explanation_labels(envs)
             if config.replay_options.scheme is None and config.variant is None and not labels:
@@ -80,12 +83,6 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
 
             resolved = config.resolved(algo, DEFAULTS[algo])
             agent, buffer = build_learner(resolved, envs, labels)
-            if buffer.needs_explanations and not labels:
-                raise TrainError(
-                    f"replay {resolved.replay_options.scheme!r} clusters by explanation, but "
-                    f"{config.env_id} emits none (its vector env has no explanation_labels); "
-                    "use replay 'how', 'per' or 'uniform'"
-                )
         except BaseException:
             envs.close()
             raise
@@ -100,11 +97,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
             except BaseException:
                 envs.close()
                 raise
-            runs.write_config(run_dir, resolved)
-            seed_everything(resolved.seed)
-            obs, _ = envs.reset(seed=resolved.seed)
-            state = LoopState.start(resolved, obs, len(labels))
-            _run(resolved, run_dir, envs, agent, buffer, state, None, stop_at, callback)
+            _run(resolved, run_dir, envs, agent, buffer, None, stop_at, callback)
         return run_dir
 
 
@@ -131,45 +124,36 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
         envs = make_envs(config.env_id, config.num_envs, config.env_kwargs, config.explainer)
         try:
             agent, buffer = build_learner(config, envs, explanation_labels(envs), run_dir)
-            state, offsets = restore_checkpoint(checkpoint, run_dir, config, agent, buffer, envs)
+            resumed = restore_checkpoint(checkpoint, run_dir, config, agent, buffer, envs)
         except BaseException:
             envs.close()
             raise
-        _run(config, run_dir, envs, agent, buffer, state, offsets, stop_at, callback)
+        _run(config, run_dir, envs, agent, buffer, resumed, stop_at, callback)
         return run_dir
 
 
-def _run(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv, agent: Any,
-         buffer: Any, state: LoopState, offsets: dict[str, int] | None, stop_at: int | None,
+def _run(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
+         agent: AgentProtocol, buffer: ReplayBufferProtocol,
+         resumed: tuple[LoopState, dict[str, int]] | None, stop_at: int | None,
          callback: Callback | None) -> None:
-    """Open the run's logs and run the loop; close everything however it ends."""
-    labels = explanation_labels(envs)
-    try:
-        logs = RunLogs(run_dir, config, labels, state.steps_done, offsets)
-    except BaseException:
-        envs.close()
-        raise
-    history = run_provenance(run_dir, config, state.steps_done)
-    runs.write_status(run_dir, state.steps_done, config.total_steps, complete=False,
-                      provenance=history)
-    try:
+    """Record the start in the run folder, open its logs and run the loop, closing
+    everything however it ends. ``resumed``: a checkpoint's loop state and log-file lengths
+    (:func:`restore_checkpoint`); None starts a new run from seeded, freshly reset envs."""
+    with contextlib.ExitStack() as cleanup:
+        cleanup.callback(envs.close)
+        labels = explanation_labels(envs)
+        steps_done = 0 if resumed is None else resumed[0].steps_done
+        record = runs.record_start(run_dir, config, steps_done, new=resumed is None)
+        logs = RunLogs(run_dir, config, labels, steps_done, None if resumed is None else resumed[1])
+        cleanup.callback(logs.close)
+        if resumed is None:
+            seed_everything(config.seed)
+            obs, _ = envs.reset(seed=config.seed)
+            state = LoopState.start(config, obs, len(labels))
+        else:
+            state = resumed[0]
         run_loop(config, envs, agent, buffer, state, logs,
-                 Checkpoints(run_dir, config, history), stop_at, callback)
-    finally:
-        logs.close()
-        envs.close()
-
-
-def run_provenance(run_dir: Path, config: TrainConfig, steps_done: int) -> list[dict[str, Any]]:
-    """The run's provenance entries: those its status.json holds, and this process's from
-    ``steps_done`` on where it differs from the last (a resume on another machine, or with
-    other code or libraries)."""
-    history = runs.read_status(run_dir).get("provenance") or []
-    now = {"from_step": int(steps_done),
-           **provenance(config.agent.get("precision", "fp32"), config.device)}
-    if not history or differs(history[-1], now):
-        history = [*history, now]
-    return history
+                 Checkpoints(run_dir, record), stop_at, callback)
 
 
 def _new_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:
