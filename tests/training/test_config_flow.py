@@ -48,8 +48,15 @@ def test_the_config_enters_each_training_module_once(tmp_path):
                          threads=1, agent={"hidden_sizes": [16]})
     calls = _follow(config, tmp_path / "run")
     visits = _visits(calls)
-    for module in ("builders", "runs", "sinks", "loop"):
-        assert visits.count(f"xaer.training.{module}") == 1, visits
+    for module in ("training.builders", "training.runs", "training.sinks", "training.loop",
+                   "replay.explanation_aware", "replay.clustered"):
+        assert visits.count(f"xaer.{module}") == 1, visits
+    # The replay options are built with the resolved config, and checked once, by the
+    # buffer's engine, which takes the record itself.
+    checking = {(caller, function) for module, function, caller in calls
+                if module == "xaer.replay.options" and caller not in (module, "dataclasses")}
+    assert checking == {("xaer.replay.clustered", "require_set"),
+                        ("xaer.replay.clustered", "needs_explanations")}, checking
     # Resolution builds the run's config once, with no intermediate copies.
     built = [c for c in calls if c[0] == "xaer.training.config" and c[1] == "__init__"]
     assert len(built) == 1, built
@@ -61,8 +68,7 @@ def test_the_config_enters_each_training_module_once(tmp_path):
     assert entering == {("xaer.training.train", "run_value"),
                         ("xaer.training.train", "resolved"),
                         ("xaer.training.runs", "to_dict")}, entering
-    # Each module other than config, the replay options and train is entered from one
-    # other module only.
+    # Every other module is entered from one module only.
     callers = {}
     for module, _, caller in calls:
         if caller != module and caller != "dataclasses":

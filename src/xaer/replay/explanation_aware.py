@@ -81,6 +81,13 @@ class XAReplayBuffer(ClusteredReplay):
                      capacity: int, options: ReplayOptions,
                      labels: Sequence[str] | None = None, seed: int | None = None
                      ) -> XAReplayBuffer:
-        """The buffer of a :class:`ReplayOptions` record (every option set)."""
-        return cls(observation_space, action_space, capacity,
-                   **options.require_set().to_dict(), labels=labels, seed=seed)
+        """The buffer of a :class:`ReplayOptions` record (every option set), which the
+        engine takes as it is; a subclass with an ``__init__`` of its own is built through it,
+        with the record's options as keyword arguments."""
+        if cls.__init__ is not XAReplayBuffer.__init__:
+            return cls(observation_space, action_space, capacity,
+                       **options.require_set().to_dict(), labels=labels, seed=seed)
+        buffer = cls.__new__(cls)
+        ClusteredReplay.__init__(buffer, observation_space, action_space, capacity, options,
+                                 labels, seed)
+        return buffer

@@ -7,7 +7,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 
@@ -52,7 +52,7 @@ def buffer_arguments(config: TrainConfig, labels: Sequence[str]) -> tuple[type, 
     the keyword arguments it is built with, besides the two spaces."""
     import xaer.replay
 
-    options = config.replay_options.require_set()
+    options = config.replay_options
     common = {"capacity": config.buffer_size, "seed": config.seed}
     if options.scheme == "uniform":
         return xaer.replay.ReplayBuffer, common
@@ -60,7 +60,7 @@ def buffer_arguments(config: TrainConfig, labels: Sequence[str]) -> tuple[type, 
         return xaer.replay.PrioritizedReplayBuffer, {
             "alpha": options.alpha, "beta": options.beta, "eps": options.eps,
             "drop": options.drop, **common}
-    return xaer.replay.XAReplayBuffer, {**options.to_dict(),
+    return xaer.replay.XAReplayBuffer, {**options.require_set().to_dict(),
                                         "labels": tuple(labels) if labels else None, **common}
 
 
@@ -75,9 +75,9 @@ def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
     folder or the current directory, and named in the log."""
     from xaer.replay.protocol import ReplayBufferProtocol
 
-    cls, kwargs = buffer_arguments(config, labels)
     if config.replay_buffer_class is None:
-        return cls(observation_space, action_space, **kwargs)
+        return _own_buffer(config, observation_space, action_space, labels)
+    cls, kwargs = buffer_arguments(config, labels)
     untrusted = () if run_folder is None else (run_folder, os.getcwd())
     custom = import_class(config.replay_buffer_class, untrusted=untrusted)
     if run_folder is not None:
@@ -103,6 +103,20 @@ def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
         raise ConfigError(f"replay_buffer_class {custom.__qualname__} lacks {missing} of "
                           "xaer.replay.ReplayBufferProtocol; subclass one of xaer's buffers")
     return buffer
+
+
+def _own_buffer(config: TrainConfig, observation_space: gym.Space, action_space: gym.Space,
+                labels: Sequence[str]) -> ReplayBufferProtocol:
+    """xaer's buffer for a resolved config; an XAER buffer takes the config's
+    :class:`~xaer.replay.ReplayOptions` record itself."""
+    import xaer.replay
+
+    if config.replay_options.scheme in ("uniform", "per"):
+        cls, kwargs = buffer_arguments(config, labels)
+        return cast("ReplayBufferProtocol", cls(observation_space, action_space, **kwargs))
+    return xaer.replay.XAReplayBuffer.from_options(
+        observation_space, action_space, config.buffer_size, config.replay_options,
+        tuple(labels) if labels else None, config.seed)
 
 
 def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Sequence[str],
