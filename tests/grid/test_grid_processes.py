@@ -21,6 +21,12 @@ def grid_command(root: Path, seeds: int, steps: str = "3e4") -> list[str]:
             "--set", "checkpoint_interval=2000", "--set", "agent={hidden_sizes: [16]}"]
 
 
+def terminal_signals() -> None:
+    """In the child, SIGINT as a terminal's shell leaves it (a background pytest, e.g. under
+    nohup, starts with SIGINT ignored, which its children inherit)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def wait_for(condition, timeout: float = 120.0) -> None:
     end = time.monotonic() + timeout
     while not condition():
@@ -40,7 +46,8 @@ def test_ctrl_c_stops_the_grid_and_the_same_command_continues_it(tmp_path):
     root = tmp_path / "g"
     first, second, third = run_dirs(root)
     grid = subprocess.Popen(grid_command(root, 3), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=terminal_signals)
     wait_for(lambda: started(first) and started(second))
     os.killpg(grid.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole group
     out, err = grid.communicate(timeout=120)

@@ -146,6 +146,7 @@ def test_sigint_checkpoints_and_stops(tmp_path, monkeypatch):
 
     make_agent = xaer.agents.make_agent
     calls = []
+    handler = signal.getsignal(signal.SIGINT)  # SIG_IGN where pytest runs in the background
 
     def interrupting_agent(*args, **kwargs):
         agent = make_agent(*args, **kwargs)
@@ -166,7 +167,7 @@ def test_sigint_checkpoints_and_stops(tmp_path, monkeypatch):
     monkeypatch.setattr(xaer.agents, "make_agent", make_agent)
     status = runs.read_status(part)
     assert calls == [128] and status["steps_done"] == 128 and not status["complete"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is handler  # the run put it back
     resume(part)
     assert (part / runs.EPISODES).read_text() == (full / runs.EPISODES).read_text()
 
