@@ -2,12 +2,13 @@
 no file written through a symbolic link."""
 
 import os
+import shutil
 
 import pytest
 
 from xaer.grid.local import main as grid_main
 from xaer.training import runs
-from xaer.training.train import resume, train
+from xaer.training.train import resume, run_one, train
 from xaer.training.train_cli import main as train_main
 
 from .test_train import cartpole as train_cartpole
@@ -34,6 +35,21 @@ def test_a_second_writer_is_refused_with_the_holder_s_pid(tmp_path, capsys):
     assert not (fresh / runs.CONFIG).exists()
     assert runs.read_status(run_dir)["steps_done"] == 200  # nothing written meanwhile
     resume(run_dir)  # the lock is free again
+    assert runs.is_complete(run_dir)
+
+
+def test_a_grid_cell_never_clears_a_run_another_process_is_training(tmp_path):
+    """A run started by another process (config.yaml written, no checkpoint yet) is what
+    run_one clears and restarts once that process has stopped, and never while it holds the
+    folder; a run of other settings is replaced under the same rule."""
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    shutil.rmtree(runs.checkpoint_path(run_dir).parent)  # as if stopped before the first one
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
+    for config in (cartpole(), cartpole(seed=0, buffer_size=2048)):
+        with runs.run_lock(run_dir, "train or resume"), pytest.raises(runs.RunBusyError):
+            run_one(config, run_dir, force=True)
+        assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()} == before
+    assert run_one(cartpole(), run_dir) == "trained, complete"  # the folder is free again
     assert runs.is_complete(run_dir)
 
 

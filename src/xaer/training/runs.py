@@ -117,6 +117,22 @@ def run_lock(folder: str | Path, what: str = "run") -> Iterator[None]:
         os.close(fd)  # closing releases the lock
 
 
+def clear_run(run_dir: str | Path) -> None:
+    """Empty a run folder for a new run, holding its lock meanwhile: a run that another
+    process is training there is never deleted (a :class:`RunBusyError` instead)."""
+    import shutil
+
+    run_dir = Path(run_dir)
+    with run_lock(run_dir, "train or resume"):
+        for entry in run_dir.iterdir():
+            if entry.name == LOCK:
+                continue
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+
+
 def _open_no_follow(path: Path, flags: int) -> int:
     """``os.open`` that refuses a symbolic link at ``path`` (a :class:`LinkError`)."""
     try:

@@ -27,7 +27,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
-import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -202,7 +201,7 @@ def run_one(config: TrainConfig, run_dir: Path, callback: Callback | None = None
     if differences and not force:
         return f"differs: {'; '.join(differences)} (rerun with --force to replace it)"
     if differences:
-        shutil.rmtree(run_dir)
+        runs.clear_run(run_dir)
         train(config, run_dir, callback=callback)
         status = runs.read_status(run_dir)
         return f"replaced ({'; '.join(differences)}), " + (
@@ -214,7 +213,7 @@ def run_one(config: TrainConfig, run_dir: Path, callback: Callback | None = None
         how = "resumed"
     else:
         if run_dir.exists():  # started but stopped before its first checkpoint
-            shutil.rmtree(run_dir)
+            runs.clear_run(run_dir)
         train(config, run_dir, callback=callback)
         how = "trained"
     status = runs.read_status(run_dir)
