@@ -138,8 +138,10 @@ SAC := $(STUDY)/sac $(wildcard $(STUDY)/sac-xi100)
 TABLE1 := $(wildcard $(STUDY)/table1-*)
 TABLE1_ROWS := $(wildcard $(STUDY)/table1-dqn-easy $(STUDY)/table1-td3-* $(STUDY)/table1-sac-*)
 SAC_5M := $(STUDY)/sac $(wildcard $(STUDY)/sac-5m $(STUDY)/sac-5m-xi100 $(STUDY)/sac-easy-5m)
+PAPER_5M := $(STUDY)/paper $(wildcard $(STUDY)/paper-5m)
 report: $(VENV)/.runtime
-	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac $(TABLE1) --table1
+	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac $(TABLE1) --table1 \
+		--into docs/reproduction.md --block table1
 	$(if $(TABLE1_ROWS),$(VENV)/bin/xaer table $(TABLE1_ROWS) $(STATS))
 	$(VENV)/bin/xaer table $(STUDY)/sac $(wildcard $(STUDY)/table1-variants-sac) $(STATS)
 	$(if $(wildcard $(STUDY)/table1-variants-td3),$(VENV)/bin/xaer table \
@@ -166,3 +168,7 @@ report: $(VENV)/.runtime
 	$(VENV)/bin/xaer table $(SAC_5M) --labels --last 0.1 --label-by total_steps,xi
 	$(VENV)/bin/xaer plot $(SAC_5M) --mean --label-by total_steps,xi \
 		--out docs/figures/sac-5m-curves.png
+	$(VENV)/bin/xaer table $(PAPER_5M) $(STATS) --label-by total_steps
+	$(VENV)/bin/xaer table $(wildcard $(STUDY)/paper-5m) --labels --last 0.1
+	$(VENV)/bin/xaer plot $(PAPER_5M) --mean --label-by total_steps \
+		--out docs/figures/paper-5m-curves.png

@@ -247,6 +247,27 @@ def test_table1_has_every_row_and_variant_of_the_paper(tmp_path: Path, capsys):
         table.main([str(tmp_path), "--table1", "--labels"])
 
 
+def test_table_goes_into_its_block_of_a_markdown_file(tmp_path: Path, capsys):
+    _grid(tmp_path / "runs")
+    doc = tmp_path / "doc.md"
+    begin, end = table.block_markers("table1")
+    doc.write_text(f"# Study\n\nbefore\n{begin}\nan old table\n{end}\nafter\n")
+    argv = [str(tmp_path / "runs"), "--table1", "--into", str(doc), "--block", "table1"]
+    assert table.main(argv) == 0
+    printed = capsys.readouterr().out.strip()
+    text = doc.read_text()
+    assert text == f"# Study\n\nbefore\n{begin}\n{printed}\n{end}\nafter\n"
+    assert table.main(argv) == 0 and doc.read_text() == text  # again: the same file
+    for broken in ("no markers\n", f"{end}\n{begin}\n", f"{begin}\n{begin}\n{end}\n"):
+        doc.write_text(broken)
+        with pytest.raises(SystemExit):
+            table.main(argv)
+        assert "must hold the lines" in capsys.readouterr().err
+        assert doc.read_text() == broken  # left as it was
+    with pytest.raises(SystemExit):
+        table.main([str(tmp_path / "runs"), "--into", str(doc)])  # no --block
+
+
 def test_incomplete_runs_are_listed_and_can_be_left_out(tmp_path: Path, capsys):
     _grid(tmp_path)
     assert table.main([str(tmp_path)]) == 0

@@ -4,8 +4,10 @@ into cells by :mod:`xaer.analysis.cells`)."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from xaer.analysis.cells import (
@@ -122,6 +124,32 @@ def table1(runs: Sequence[Result], regions: int = REGIONS, label_by: str = LABEL
     return "\n".join(lines)
 
 
+def block_markers(name: str) -> tuple[str, str]:
+    """The two comment lines that bound a generated table named ``name`` in a markdown file
+    (invisible when rendered)."""
+    return f"<!-- begin xaer table {name} -->", f"<!-- end xaer table {name} -->"
+
+
+def write_block(path: str | Path, name: str, text: str) -> None:
+    """Replace what lies between the block's markers in ``path`` with ``text``, atomically.
+
+    Each marker must be there once, the begin before the end; otherwise a ``ValueError``
+    names what is wrong and the file is left as it was."""
+    path = Path(path)
+    content = path.read_text()
+    begin, end = block_markers(name)
+    counts = (content.count(begin), content.count(end))
+    if counts != (1, 1) or content.index(begin) > content.index(end):
+        raise ValueError(f"{path} must hold the lines {begin!r} and {end!r} once each, in "
+                         f"that order (found {counts[0]} and {counts[1]}); add them where "
+                         "the table goes")
+    head, rest = content.split(begin)
+    tail = rest.split(end)[1]
+    temporary = path.with_name(f".{path.name}.xaer-tmp")
+    temporary.write_text(f"{head}{begin}\n{text.strip()}\n{end}{tail}")
+    os.replace(temporary, path)
+
+
 def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     """``xaer table ROOT...``: print the Table I layout, with ``--stats`` the IQM and
     probability-of-improvement table, or with ``--labels`` the label rates, for every run and
@@ -133,6 +161,11 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                         help=f"equal spans of steps a run is split into (default {REGIONS}: "
                              "the paper's regions of 5%% each)")
     parser.add_argument("--out", help="also write the markdown table to this file")
+    parser.add_argument("--into", metavar="MARKDOWN",
+                        help="also put the table into this markdown file, between the lines "
+                             "'<!-- begin xaer table NAME -->' and '<!-- end xaer table NAME "
+                             "-->' (NAME: --block), replacing what was there")
+    parser.add_argument("--block", metavar="NAME", help="with --into: the block's name")
     parser.add_argument("--mean", action="store_true",
                         help="also report the best region mean (read it where the median is "
                              "pinned, e.g. at -1)")
@@ -181,6 +214,10 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
         parser.error(f"--last must be a fraction in (0, 1], got {args.last}")
     if args.reps is not None and args.reps < 1:
         parser.error("--reps must be at least 1")
+    if (args.into is None) != (args.block is None):
+        parser.error("--into and --block go together")
+    if args.block is not None and not args.block.replace("-", "").replace("_", "").isalnum():
+        parser.error(f"--block must be letters, digits, '-' or '_', got {args.block!r}")
     runs = load_results(args.roots)
     if not runs:
         parser.error(f"no run or summary folders under {args.roots}")
@@ -222,4 +259,9 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     if args.out:
         with open(args.out, "w") as f:
             f.write(table + "\n")
+    if args.into:
+        try:
+            write_block(args.into, args.block, table)
+        except (OSError, ValueError) as exc:
+            parser.exit(2, f"{prog}: error: {exc}\n")
     return 0
