@@ -101,7 +101,7 @@ ARM_sac-5m-xi100 := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants how
 	--steps 5e6 --set xi=100
 ARM_sac-easy-5m := --tasks xaer/GraphDrive-Easy-v0 --algos sac --variants baseline,how+why \
 	--seeds 3 --steps 5e6
-ARM_paper-5m := $(GRID_DQN_MEDIUM) --variants baseline,how+why --seeds 2 --steps 5e6 --set preset=paper
+ARM_paper-5m := $(GRID_DQN_MEDIUM) --variants baseline,how+why --seeds 3 --steps 5e6 --set preset=paper
 # Table I breadth at 10^6 steps (modern preset, xi null: 1 for DQN and TD3, 3 for SAC).
 SPARSE := -Sparse-v0
 OTHER_VARIANTS := --variants how,why,how+why-sans-simplicity --seeds 3 --steps 1e6
