@@ -26,6 +26,7 @@ import json
 import logging
 import os
 import pickle
+import shutil
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,8 +121,6 @@ def run_lock(folder: str | Path, what: str = "run") -> Iterator[None]:
 def clear_run(run_dir: str | Path) -> None:
     """Empty a run folder for a new run, holding its lock meanwhile: a run that another
     process is training there is never deleted (a :class:`RunBusyError` instead)."""
-    import shutil
-
     run_dir = Path(run_dir)
     with run_lock(run_dir, "train or resume"):
         for entry in run_dir.iterdir():
