@@ -38,7 +38,20 @@ def test_load_agent_acts_like_the_checkpointed_agent(run_dir):
     obs = np.random.default_rng(0).uniform(-1, 1, (4, *obs_shape)).astype(np.float32)
     batch = trained.act(obs)
     single = trained.act(obs[0])
-    assert batch.shape[0] == 4 and np.array_equal(single, batch[0])
+    assert batch.shape[0] == 4
+    # A batch of one and a batch of four are different matrix shapes, for which the CPU's
+    # kernels may sum in another order (they do on AMD Zen 4): equal only to float32
+    # rounding. Actions lie in [-1, 1] and pass a few small layers, so 1e-5 is hundreds of
+    # units in the last place, and far below any difference that would change a step.
+    # A discrete action is an argmax, stable unless two Q-values tie within that rounding.
+    if trained.config.algo == "dqn":
+        q_single, q_batch = trained.agent.q_values(obs[:1])[0], trained.agent.q_values(obs)[0]
+        np.testing.assert_allclose(q_single, q_batch, rtol=0, atol=1e-5)
+        top_two = np.sort(q_batch)[-2:]
+        assert top_two[1] - top_two[0] > 1e-5, "a near tie: draw another observation"
+        assert single == batch[0]
+    else:
+        np.testing.assert_allclose(single, batch[0], rtol=0, atol=1e-5)
     np.testing.assert_array_equal(trained.act(obs), batch)  # greedy: no randomness
     again = load_agent(run_dir)
     np.testing.assert_array_equal(again.act(obs), batch)
