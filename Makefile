@@ -97,6 +97,9 @@ ARM_sac-xi100 := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants how+wh
 	--steps 1e6 --set xi=100
 ARM_sac-5m := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants baseline,how+why --seeds 5 \
 	--steps 5e6
+# Declared in docs/reproduction.md before its first run: sac-5m on fresh seeds.
+ARM_sac-5m-replication := --tasks xaer/GraphDrive-Medium-v0 --algos sac \
+	--variants baseline,how+why --seeds 5,6,7,8,9 --steps 5e6
 ARM_sac-5m-xi100 := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants how+why --seeds 3 \
 	--steps 5e6 --set xi=100
 ARM_sac-easy-5m := --tasks xaer/GraphDrive-Easy-v0 --algos sac --variants baseline,how+why \
