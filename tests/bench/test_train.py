@@ -1,15 +1,18 @@
 """xaer bench train: the FLOP count of each learner's step, a smoke run with tiny budgets (no
-timing asserted), its table and JSON."""
+timing asserted), its table and JSON, the CPU it names and the warning for emulated bf16."""
 
 import json
 
 import numpy as np
 import pytest
+import torch
 from gymnasium import spaces
 
 from xaer.agents import make_agent
+from xaer.bench import train as bench_train
 from xaer.bench.roofline import Product, backward, forward, gflop_per_step, step_products
-from xaer.bench.train import Measurement, cases_of, main, report
+from xaer.bench.train import BF16_EMULATED, Measurement, cases_of, main, report
+from xaer.training import provenance
 
 BOX = spaces.Box(-1, 1, (10,), np.float32)
 
@@ -47,15 +50,18 @@ def test_td3_actor_products_are_shared_by_the_policy_delay():
 
 def test_report_and_projection():
     ms = [Measurement("XADQN HOW+WHY, modern", "dqn", "modern", "xaer/GridDrive-Medium-v0", 1,
-                      4000.0, 62.5, 70.0, 1.0, 70.0, 140.0, 0.5, 2.0),
+                      4000.0, 62.5, 70.0, 1.0, 70.0, 140.0, 0.5, 2.0, precision="bf16"),
           Measurement("SB3 DQN", "dqn", None, "xaer/GridDrive-Medium-v0", 1, 2000.0, 31.25,
                       vs_sb3=1.0)]
     lines = report(ms).splitlines()
-    assert lines[2] == ("| GridDrive-Medium-v0 | XADQN HOW+WHY, modern | 1 | 4,000 | 62.5 | 70.0 "
-                        "| 1.000 | 70.0 | 140.0 | 50% | 2.00× | 2.8 h |")
-    assert lines[3] == ("| GridDrive-Medium-v0 | SB3 DQN | 1 | 2,000 | 31.2 | - | - | - | - | - "
-                        "| 1.00× | 5.6 h |")
+    assert lines[0].startswith("| task | implementation | threads | precision | env steps/s |")
+    assert lines[0].endswith("| × SB3 | projected wall time of a 4·10⁷-step run |")
+    assert lines[2] == ("| GridDrive-Medium-v0 | XADQN HOW+WHY, modern | 1 | bf16 | 4,000 | 62.5 "
+                        "| 70.0 | 1.000 | 70.0 | 140.0 | 50% | 2.00× | 2.8 h |")
+    assert lines[3] == ("| GridDrive-Medium-v0 | SB3 DQN | 1 | fp32 | 2,000 | 31.2 | - | - | - | "
+                        "- | - | 1.00× | 5.6 h |")
     assert ms[0].as_dict()["hours_per_4e7"] == pytest.approx(40_000_000 / 4000 / 3600)
+    assert ms[0].as_dict()["precision"] == "bf16" and ms[1].as_dict()["precision"] == "fp32"
 
 
 def test_cases():
@@ -76,16 +82,22 @@ def test_smoke(capsys):
     argv = ["--algos", "dqn,td3", "--preset", "modern", "--xaer-steps", "256",
             "--sb3-steps", "128", "--learning-starts", "256", "--threads", "1", "--json"]
     assert main(argv) == 0
-    rows = json.loads(capsys.readouterr().out)
+    out = json.loads(capsys.readouterr().out)
+    assert out["cpu"] == bench_train.cpu_record(1)
+    rows = out["cases"]
     assert [r["name"] for r in rows] == ["XADQN HOW+WHY, modern", "XATD3 HOW+WHY, modern",
                                          "SB3 DQN", "SB3 TD3"]
     for row in rows[:2]:
         assert row["gflop_per_grad_step"] > 0 and row["efficiency"] > 0
         assert row["efficiency"] == pytest.approx(row["learner_gflops"] / row["matmul_gflops"])
         assert row["vs_sb3"] > 0 and row["hours_per_4e7"] > 0
+    assert [r["precision"] for r in rows] == ["fp32"] * 4
     assert main(["--algos", "sac", "--preset", "paper", "--xaer-steps", "128",
                  "--learning-starts", "256", "--threads", "1", "--no-sb3"]) == 0
-    assert "| GraphDrive-Medium-v0 | XASAC HOW+WHY, paper | 1 |" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert captured.out.startswith(bench_train.cpu_line(bench_train.cpu_record(1)) + "\n\n|")
+    assert "| GraphDrive-Medium-v0 | XASAC HOW+WHY, paper | 1 | fp32 |" in captured.out
+    assert BF16_EMULATED not in captured.err  # no bf16 case
 
 
 def test_profile(capsys):
@@ -94,7 +106,7 @@ def test_profile(capsys):
     argv = ["--algos", "sac", "--preset", "modern", "--xaer-steps", "128",
             "--learning-starts", "256", "--threads", "1", "--no-sb3", "--profile"]
     assert main([*argv, "--json"]) == 0
-    (row,) = json.loads(capsys.readouterr().out)
+    (row,) = json.loads(capsys.readouterr().out)["cases"]
     profile = row["profile"]
     shares = [share for _, share in profile["top_ops"]]
     assert 0 < profile["matmul_share"] < 1 and profile["matmul_gflops_in_step"] > 0
@@ -102,6 +114,66 @@ def test_profile(capsys):
     assert {"aten::addmm", "aten::baddbmm"} & {name for name, _ in profile["top_ops"]}
     assert main(argv) == 0
     assert "XASAC HOW+WHY, modern: matrix products " in capsys.readouterr().out
+
+
+def test_cpu_record_and_line():
+    cpu = bench_train.cpu_record(3)
+    assert cpu == {"model": provenance.cpu_model(), "isa": list(provenance.cpu_isa()),
+                   "native_bf16": provenance.native_bf16(),
+                   "torch_capability": torch.backends.cpu.get_cpu_capability(),
+                   "torch_threads": 3}
+    assert bench_train.cpu_record(None)["torch_threads"] == torch.get_num_threads()
+    line = bench_train.cpu_line({"model": "AMD EPYC", "isa": ["AVX2"], "native_bf16": False,
+                                 "torch_capability": "AVX2", "torch_threads": 1})
+    assert line == ("CPU: AMD EPYC; ISA: AVX2; bf16: emulated (no AVX512_BF16 or AMX); "
+                    "torch kernels: AVX2; torch threads: 1")
+    line = bench_train.cpu_line({"model": "Xeon", "isa": ["AVX2", "AVX-512", "AVX512_BF16",
+                                 "AMX"], "native_bf16": True, "torch_capability": "AVX512",
+                                 "torch_threads": 2})
+    assert "ISA: AVX2, AVX-512, AVX512_BF16, AMX; bf16: native;" in line
+    assert "ISA: none known;" in bench_train.cpu_line({**cpu, "isa": []})
+
+
+def test_case_precision(monkeypatch):
+    """Each case runs and reports in its agent's precision (the run itself faked here)."""
+    fp32, bf16 = cases_of(["sac"], ["modern"], ["bf16"])
+    assert (bf16.precision, fp32.precision) == ("bf16", "fp32")
+    monkeypatch.setattr(bench_train, "time_loop", lambda config: (640, 1.0))
+    seen = []
+
+    def learner(config, profile=False):
+        seen.append(config.agent["precision"])
+        return 10.0, 1.0, 10.0, 20.0, None
+
+    monkeypatch.setattr(bench_train, "learner_figures", learner)
+    ms = [bench_train.measure_case(c, 256, 256, None, 1) for c in (fp32, bf16)]
+    assert [m.precision for m in ms] == seen == ["fp32", "bf16"]
+    assert ms[1].env_steps_per_s == 640 and ms[1].efficiency == 0.5
+
+
+@pytest.mark.parametrize("native", [False, True])
+@pytest.mark.parametrize("extra", ["bf16", ""])
+def test_emulated_bf16_warns_but_runs(monkeypatch, capsys, native, extra):
+    """A bf16 case on a CPU without native bf16: one warning line on stderr, then the run as
+    asked; none on a bf16-capable CPU or without a bf16 case (the measurements faked)."""
+    monkeypatch.setattr(provenance, "native_bf16", lambda: native)
+    asked = []
+
+    def run(algos, presets, *args, **kwargs):
+        asked.append(args[6])  # the extras
+        return [Measurement("XADQN HOW+WHY, modern, bf16", "dqn", "modern",
+                            "xaer/GridDrive-Medium-v0", 1, 4000.0, 62.5, precision="bf16")]
+
+    monkeypatch.setattr(bench_train, "run", run)
+    assert main(["--algos", "dqn", "--preset", "modern", "--extra", extra, "--no-sb3",
+                 "--threads", "1", "--json"]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert out["cpu"]["native_bf16"] is native and out["cases"][0]["precision"] == "bf16"
+    assert asked == [[extra] if extra else []]
+    warned = not native and extra == "bf16"
+    assert captured.err == (BF16_EMULATED + "\n" if warned else "")
+    assert "\n" not in BF16_EMULATED
 
 
 @pytest.mark.parametrize("argv", [["--algos", "ppo"], ["--preset", "old"], ["--extra", "fp8"],

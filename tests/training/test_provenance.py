@@ -3,6 +3,7 @@ entry per stretch of training that ran differently."""
 
 import json
 
+import pytest
 import torch
 
 from xaer.training import provenance as prov
@@ -49,3 +50,83 @@ def test_status_records_the_run_and_each_different_resume(tmp_path, monkeypatch)
     assert status["complete"]
     assert [e["cpu"] for e in status["provenance"]] == [machine["cpu"], "Another CPU"]
     assert status["provenance"][1]["from_step"] == 400
+
+
+def cpuinfo(model, flags, processors=2):
+    """A /proc/cpuinfo text of ``processors`` alike x86 processors."""
+    block = (f"processor\t: {{}}\nvendor_id\t: x\nmodel name\t: {model}\n"
+             f"flags\t\t: fpu sse sse2 {flags}\nbogomips\t: 4800.00\n\n")
+    return "".join(block.format(i) for i in range(processors))
+
+
+AARCH64 = ("processor\t: 0\nBogoMIPS\t: 243.75\nFeatures\t: fp asimd evtstrm aes pmull sha1 "
+           "sha2 crc32 atomics fphp asimdhp cpuid asimdrdm lrcpc dcpop asimddp bf16\n"
+           "CPU implementer\t: 0x41\nCPU part\t: 0xd0c\n\n")
+
+CPUS = {  # name: (/proc/cpuinfo, model, ISA levels, native bf16, recorded flags)
+    "AVX2-only AMD": (cpuinfo("AMD EPYC 7B13", "avx avx2 fma bmi2"), "AMD EPYC 7B13", ("AVX2",),
+                      False, ["avx2"]),
+    "Zen 4": (cpuinfo("AMD EPYC 9R14 96-Core Processor",
+                      "avx2 avx512f avx512dq avx512_bf16 avx512vnni"),
+              "AMD EPYC 9R14 96-Core Processor", ("AVX2", "AVX-512", "AVX512_BF16"), True,
+              ["avx2", "avx512f", "avx512_bf16"]),
+    "Sapphire Rapids": (cpuinfo("Intel(R) Xeon(R) Platinum 8488C",
+                                "avx2 avx512f avx512_bf16 avx512_fp16 amx_bf16 amx_tile amx_int8"),
+                        "Intel(R) Xeon(R) Platinum 8488C",
+                        ("AVX2", "AVX-512", "AVX512_BF16", "AMX"), True,
+                        ["avx2", "avx512f", "avx512_bf16", "avx512_fp16", "amx_tile",
+                         "amx_bf16"]),
+    "aarch64, no flags": (AARCH64, "aarch64", (), False, []),
+}
+
+
+@pytest.fixture
+def fake_cpu(monkeypatch):
+    """Make this process read a given /proc/cpuinfo text (the caches cleared around it)."""
+    def use(text):
+        monkeypatch.setattr(prov, "_cpuinfo_text", lambda: text)
+        prov._cpuinfo.cache_clear()
+        prov._machine.cache_clear()
+
+    monkeypatch.setattr(prov.platform, "machine", lambda: "aarch64")
+    yield use
+    prov._cpuinfo.cache_clear()
+    prov._machine.cache_clear()
+
+
+@pytest.mark.parametrize("name", list(CPUS))
+def test_isa_levels_and_native_bf16_from_cpuinfo(fake_cpu, name):
+    text, model, isa, bf16, flags = CPUS[name]
+    parsed_model, parsed_flags = prov._parse_cpuinfo(text)
+    assert parsed_model == model and set(flags) <= parsed_flags
+    fake_cpu(text)
+    assert prov.cpu_model() == model
+    assert prov.cpu_isa() == isa
+    assert prov.native_bf16() is bf16
+    entry = prov.provenance("fp32", "cpu")
+    assert entry["cpu"] == model and entry["cpu_flags"] == flags
+
+
+def test_amx_without_bf16_is_not_native_bf16(fake_cpu):
+    fake_cpu(cpuinfo("An AMX-INT8 part", "avx2 avx512f amx_tile amx_int8"))
+    assert prov.cpu_isa() == ("AVX2", "AVX-512", "AMX") and not prov.native_bf16()
+
+
+def test_cpuinfo_read_once_and_without_proc(fake_cpu, monkeypatch):
+    """Without /proc/cpuinfo: platform's word for the model, no flags; read once a process."""
+    reads = []
+
+    def no_proc():
+        reads.append(1)
+
+    fake_cpu(None)
+    monkeypatch.setattr(prov, "_cpuinfo_text", no_proc)
+    monkeypatch.setattr(prov.platform, "processor", lambda: "arm")
+    assert prov.cpu_model() == "arm" and prov.cpu_isa() == () and not prov.native_bf16()
+    assert len(reads) == 1
+
+
+def test_this_machine():
+    isa = prov.cpu_isa()
+    assert set(isa) <= {name for name, _ in prov.ISA_LEVELS}
+    assert not prov.native_bf16() or {"AVX512_BF16", "AMX"} & set(isa)

@@ -8,13 +8,16 @@ steps per second of the learner alone on a fixed batch; the FLOPs of one gradien
 counted from the networks' shapes (``xaer.bench.roofline``); the rate of bare matrix
 products of exactly those shapes in the same thread count; their ratio, the learner's
 efficiency; a paper-budget (4·10⁷ steps) run's projected wall time; and the ratio to
-Stable-Baselines3's DQN, SAC or TD3 at one gradient step of 256 per 64 env steps.
+Stable-Baselines3's DQN, SAC or TD3 at one gradient step of 256 per 64 env steps. Each case
+names its precision (fp32 or bf16), and the output starts with the CPU it ran on: its model,
+instruction-set levels, whether it runs bf16 natively, torch's kernel level and threads.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -43,6 +46,10 @@ class Case:
     preset: str
     label: str = ""
     agent: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def precision(self) -> str:
+        return dict(self.agent).get("precision", "fp32")
 
     @property
     def name(self) -> str:
@@ -78,7 +85,8 @@ class LearnerProfile:
 
 @dataclass(frozen=True)
 class Measurement:
-    """One case's figures (the peer's have no learner or roofline figures: None)."""
+    """One case's figures (the peer's have no learner or roofline figures: None), in
+    ``precision``, the learner's (SB3 runs fp32)."""
 
     name: str
     algo: str
@@ -94,6 +102,7 @@ class Measurement:
     efficiency: float | None = None
     vs_sb3: float | None = None
     profile: LearnerProfile | None = None
+    precision: str = "fp32"
 
     @property
     def hours_per_4e7(self) -> float:
@@ -190,7 +199,8 @@ def measure_case(case: Case, steps: int, learning_starts: int, num_envs: int | N
     learner_rate, gflop, learner_gflops, roof, found = learner_figures(config, profile=profile)
     return Measurement(case.name, case.algo, case.preset, config.env_id, threads, rate,
                        rate * config.gradient_steps / config.train_every, learner_rate,
-                       gflop, learner_gflops, roof, learner_gflops / roof, profile=found)
+                       gflop, learner_gflops, roof, learner_gflops / roof, profile=found,
+                       precision=config.agent.get("precision", "fp32"))
 
 
 def time_sb3(algo: str, steps: int, learning_starts: int, threads: int | None,
@@ -270,18 +280,44 @@ def run(algos: Sequence[str], presets: Sequence[str], xaer_steps: int, sb3_steps
     return out
 
 
+BF16_EMULATED = ("warning: this CPU has no native bf16 (neither AVX512_BF16 nor AMX), so torch "
+                 "emulates it: the bf16 cases run many times slower than fp32, not as they "
+                 "would on a bf16-capable CPU")
+
+
+def cpu_record(threads: int | None) -> dict[str, Any]:
+    """The CPU the cases run on: model, instruction-set levels, whether bf16 is native,
+    torch's kernel level and the torch threads of the cases (``threads``, else torch's)."""
+    import torch
+
+    from xaer.training import provenance
+
+    return {"model": provenance.cpu_model(), "isa": list(provenance.cpu_isa()),
+            "native_bf16": provenance.native_bf16(),
+            "torch_capability": torch.backends.cpu.get_cpu_capability(),
+            "torch_threads": threads if threads is not None else torch.get_num_threads()}
+
+
+def cpu_line(cpu: dict[str, Any]) -> str:
+    """``cpu_record``'s facts in one line."""
+    bf16 = "native" if cpu["native_bf16"] else "emulated (no AVX512_BF16 or AMX)"
+    return (f"CPU: {cpu['model']}; ISA: {', '.join(cpu['isa']) or 'none known'}; bf16: {bf16}; "
+            f"torch kernels: {cpu['torch_capability']}; torch threads: {cpu['torch_threads']}")
+
+
 def report(measurements: Sequence[Measurement]) -> str:
     """A markdown table of the measurements."""
     def number(value: float | None, digits: int = 0, suffix: str = "") -> str:
         return "-" if value is None else f"{value:,.{digits}f}{suffix}"
 
-    lines = ["| task | implementation | threads | env steps/s | grad steps/s | learner "
-             "grad steps/s | GFLOP/step | learner GFLOP/s | matmul GFLOP/s | efficiency | "
-             "× SB3 | 4·10⁷-step run |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| task | implementation | threads | precision | env steps/s | grad steps/s | "
+             "learner grad steps/s | GFLOP/step | learner GFLOP/s | matmul GFLOP/s | "
+             "efficiency | × SB3 | projected wall time of a 4·10⁷-step run |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for m in measurements:
         lines.append(
             f"| {m.env_id.split('/')[-1]} | {m.name} | {m.threads or 'default'} | "
+            f"{m.precision} | "
             f"{number(m.env_steps_per_s)} | {number(m.grad_steps_per_s, 1)} | "
             f"{number(m.learner_grad_steps_per_s, 1)} | {number(m.gflop_per_grad_step, 3)} | "
             f"{number(m.learner_gflops, 1)} | {number(m.matmul_gflops, 1)} | "
@@ -340,7 +376,8 @@ def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
                         help="profile 20 learner steps per case: the share of time in matrix "
                              "products, their GFLOP/s inside the step, the top operators")
     parser.add_argument("--json", action="store_true",
-                        help="print the measurements as JSON instead of a markdown table")
+                        help='print JSON instead of a markdown table: {"cpu": {...}, '
+                             '"cases": [one object per case]}')
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
@@ -349,11 +386,18 @@ def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
     algos = _names(args.algos, tuple(TASKS), "--algos", parser)
     presets = _names(args.preset, PRESETS, "--preset", parser)
     extras = _names(args.extra, tuple(EXTRAS), "--extra", parser)
+    cpu = cpu_record(args.threads)
+    if not args.json:
+        print(cpu_line(cpu) + "\n", flush=True)
+    if not cpu["native_bf16"] and any(c.precision == "bf16"
+                                      for c in cases_of(algos, presets, extras)):
+        print(BF16_EMULATED, file=sys.stderr, flush=True)
     measurements = run(algos, presets, int(args.xaer_steps), int(args.sb3_steps),
                        int(args.learning_starts), args.num_envs, args.threads, args.repeats,
                        extras, sb3=not args.no_sb3, profile=args.profile)
     if args.json:
-        print(json.dumps([m.as_dict() for m in measurements], indent=2))
+        print(json.dumps({"cpu": cpu, "cases": [m.as_dict() for m in measurements]},
+                         indent=2))
     else:
         print(report(measurements))
     return 0
