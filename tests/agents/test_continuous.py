@@ -1,12 +1,13 @@
 """TD3 and SAC: action scaling and exploration, exact critic targets (terminated vs truncated),
-IS weights, policy delay, soft target updates and the entropy coefficient."""
+IS weights, policy delay, soft target updates (TD3's every step or delayed) and the entropy
+coefficient."""
 
 import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
 
-from xaer.agents import SACAgent, TD3Agent, make_agent
+from xaer.agents import EARLIER_DEFAULTS, SACAgent, TD3Agent, make_agent
 
 OBS = spaces.Box(-np.inf, np.inf, (3,), np.float32)
 ACT = spaces.Box(np.array([-2.0, 0.0], np.float32), np.array([2.0, 1.0], np.float32))
@@ -142,7 +143,7 @@ def test_critic_loss_weighted_by_importance_weights(algo: str) -> None:
 
 
 def test_td3_policy_delay_and_soft_update() -> None:
-    agent = small("td3", policy_delay=2, tau=0.25)
+    agent = small("td3", policy_delay=2, tau=0.25, target_update="delayed")
     actor0 = [p.clone() for p in agent.actor.parameters()]
     critic0 = [p.clone() for p in agent.critic.parameters()]
     agent.learn(batch(8), step=0)  # gradient step 1: critic only
@@ -157,6 +158,59 @@ def test_td3_policy_delay_and_soft_update() -> None:
                                 agent.critic_target.parameters(), strict=True):
         torch.testing.assert_close(target, 0.75 * old + 0.25 * new)
     assert "actor_loss" in agent.metrics
+
+
+@pytest.mark.parametrize("target_update, policy_delay", [("every_step", 2), ("delayed", 2),
+                                                         ("every_step", 3), ("delayed", 3)])
+def test_td3_target_update_every_step_or_with_the_actor(target_update: str,
+                                                        policy_delay: int) -> None:
+    """``every_step`` (RLlib 1.2's TD3): both targets move by τ after every gradient step;
+    ``delayed`` (the TD3 paper's): only after the steps that train the actor. Either way the
+    actor itself trains every ``policy_delay`` steps."""
+    tau = 0.25
+    agent = small("td3", policy_delay=policy_delay, tau=tau, target_update=target_update)
+    nets = ((agent.actor, agent.actor_target), (agent.critic, agent.critic_target))
+    for k in range(1, 3 * policy_delay + 1):
+        targets = [[p.clone() for p in target.parameters()] for _, target in nets]
+        actor = [p.clone() for p in agent.actor.parameters()]
+        agent.learn(batch(8, seed=k), step=0)
+        assert agent.gradient_steps == k
+        actor_step = k % policy_delay == 0
+        assert actor_step != all(torch.equal(p, q) for p, q in
+                                 zip(actor, agent.actor.parameters(), strict=True))
+        moved = target_update == "every_step" or actor_step
+        for (online, target), before in zip(nets, targets, strict=True):
+            for old, new, now in zip(before, online.parameters(), target.parameters(),
+                                     strict=True):
+                if moved:  # target ← (1 − τ)·target + τ·online, as soft_update computes it
+                    torch.testing.assert_close(now, (1 - tau) * old + tau * new)
+                    assert torch.equal(now, torch.lerp(old, new, tau))
+                else:
+                    assert torch.equal(now, old)
+
+
+def test_td3_delayed_target_update_is_the_earlier_behaviour() -> None:
+    """An agent state saved before ``target_update`` existed (its config lacks it) means
+    ``"delayed"``: it loads into a delayed agent and continues exactly, not into a default one."""
+    assert make_agent("td3", OBS, ACT).config["target_update"] == "every_step"
+    assert EARLIER_DEFAULTS == {"dqn": {}, "td3": {"target_update": "delayed"}, "sac": {}}
+    agent = small("td3", target_update="delayed", tau=0.5)
+    agent.learn(batch(8, seed=1), step=0)
+    state = agent.state_dict()
+    del state["config"]["target_update"]
+    twin = small("td3", target_update="delayed", tau=0.5)
+    twin.load_state_dict(state)
+    for k in (2, 3, 4):
+        np.testing.assert_array_equal(agent.learn(batch(8, seed=k), step=k),
+                                      twin.learn(batch(8, seed=k), step=k))
+    with pytest.raises(ValueError, match="different hyperparameters: target_update"):
+        small("td3", tau=0.5).load_state_dict(state)
+
+
+def test_td3_target_update_is_checked() -> None:
+    with pytest.raises(ValueError, match=r"td3 target_update must be one of every_step, "
+                                         r"delayed, got 'sometimes'"):
+        small("td3", target_update="sometimes")
 
 
 def test_sac_soft_update_every_step() -> None:
@@ -176,6 +230,7 @@ def test_paper_defaults() -> None:
     assert td3.critic.layers[0].weight.shape == (2, 5, 400)
     assert td3.config["gamma"] == 0.999 and td3.config["tau"] == 1e-4
     assert td3.config["random_steps"] == 10_000 and td3.config["policy_delay"] == 2
+    assert td3.config["target_update"] == "every_step"  # RLlib 1.2's TD3, the paper's code
     assert sac.critic.layers[1].weight.shape == (2, 256, 256)
     assert sac.alpha == pytest.approx(1.0) and sac.target_entropy == -2.0
     assert sac.config["alpha_learning_rate"] == 3e-4

@@ -26,6 +26,12 @@ AGENTS: Mapping[str, type[Agent]] = MappingProxyType(
 DEFAULTS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
     {"dqn": DQN_DEFAULTS, "td3": TD3_DEFAULTS, "sac": SAC_DEFAULTS}
 )
+# Per algorithm, the options whose default is not what the agent did before they existed, and
+# the value that is (``Agent.earlier_defaults``): a run folder's config or an agent state that
+# lacks one was written before it existed and means that value (TD3's target_update "delayed").
+EARLIER_DEFAULTS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
+    {algo: cls.earlier_defaults for algo, cls in AGENTS.items()}
+)
 
 
 def make_agent(
@@ -47,6 +53,7 @@ __all__ = [
     "AGENTS",
     "DEFAULTS",
     "DQN_DEFAULTS",
+    "EARLIER_DEFAULTS",
     "SAC_DEFAULTS",
     "TD3_DEFAULTS",
     "Agent",

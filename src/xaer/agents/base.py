@@ -8,6 +8,7 @@ import contextlib
 import copy
 import math
 from collections.abc import Iterator, Mapping, Sequence
+from types import MappingProxyType
 from typing import Any, ClassVar, cast
 
 import numpy as np
@@ -145,6 +146,10 @@ class Agent(abc.ABC):
 
     algo: ClassVar[str]
     defaults: ClassVar[Mapping[str, Any]]
+    #: Options added with a default other than what the agent did before they existed: the
+    #: value that reproduces it, which a config or state saved by an earlier version (one
+    #: that lacks the option) means. Other options' defaults reproduce it themselves.
+    earlier_defaults: ClassVar[Mapping[str, Any]] = MappingProxyType({})
     #: The name in ``metrics`` of the loss a gradient step minimises.
     loss_metric: ClassVar[str] = "loss"
 
@@ -344,8 +349,9 @@ class Agent(abc.ABC):
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Restore a ``state_dict``; an incompatible or corrupt state raises and changes nothing.
 
-        Options added since the state was saved take their defaults, which reproduce what the
-        agent did before they existed."""
+        Options added since the state was saved take the values that reproduce what the agent
+        did before they existed: ``earlier_defaults`` where it names them, else their
+        defaults."""
         if not isinstance(state, Mapping):
             raise ValueError(f"agent state must be a mapping, got {type(state).__name__}")
         expected = {"algo", "config", "obs_shape", "networks", "optimizers", "counters",
@@ -355,8 +361,8 @@ class Agent(abc.ABC):
             raise ValueError(f"corrupt agent state: missing {', '.join(missing)}")
         if state["algo"] != self.algo:
             raise ValueError(f"agent state is for {state['algo']!r}, not {self.algo!r}")
-        config = ({**self.defaults, **state["config"]} if isinstance(state["config"], Mapping)
-                  else None)
+        config = ({**self.defaults, **self.earlier_defaults, **state["config"]}
+                  if isinstance(state["config"], Mapping) else None)
         if config != self.config:
             diff = sorted(
                 k for k in set(self.config) | set(config or {})

@@ -21,6 +21,7 @@ TD3_DEFAULTS = MappingProxyType(
         "critic_learning_rate": 1e-3,
         "tau": 1e-4,
         "policy_delay": 2,
+        "target_update": "every_step",
         "exploration_noise": 0.1,
         "target_noise": 0.2,
         "target_noise_clip": 0.5,
@@ -29,6 +30,13 @@ TD3_DEFAULTS = MappingProxyType(
         "precision": "fp32",
     }
 )
+# When the soft (τ) updates of the actor target and the critic targets run: after every
+# gradient step (RLlib 1.2's TD3, the paper's code) or with the actor, every ``policy_delay``
+# gradient steps (the TD3 paper's, Fujimoto et al. 2018).
+TARGET_UPDATES = ("every_step", "delayed")
+# Options whose default is not what TD3 did before the option existed: the value a config or
+# agent state written then, which lacks the option, ran with.
+TD3_EARLIER_DEFAULTS = MappingProxyType({"target_update": "delayed"})
 
 
 class TD3Agent(ContinuousAgent):
@@ -38,8 +46,14 @@ class TD3Agent(ContinuousAgent):
     the first ``random_steps`` environment steps, then the actor's plus Gaussian noise of standard
     deviation ``exploration_noise`` (in units of half the action range), clipped to the bounds.
     Critics regress on ``r + γ·(1 − terminated)·min(Q1', Q2')(s', π'(s') + clipped noise)``,
-    weighted by the importance weights; the actor and the soft (τ) target updates run every
-    ``policy_delay`` gradient steps. The |TD error| returned is the mean over the two critics.
+    weighted by the importance weights; the actor is trained every ``policy_delay`` gradient
+    steps. ``target_update`` says when the soft (τ) updates of the actor target and the critic
+    targets run: ``"every_step"`` (the default) after every gradient step, as RLlib 1.2's TD3
+    (the paper's code) does; ``"delayed"`` with the actor, every ``policy_delay`` gradient
+    steps, as the original TD3 (Fujimoto et al. 2018) and xaer before the option existed (a
+    run folder's config or an agent state saved without the option means ``"delayed"``:
+    ``earlier_defaults``).
+    The |TD error| returned is the mean over the two critics.
     ``precision="bf16"`` runs the learner's matrix products in bfloat16 with float32
     accumulation (``torch.autocast``); weights, gradients, Adam's state, losses, TD errors and
     ``act`` stay float32.
@@ -48,11 +62,14 @@ class TD3Agent(ContinuousAgent):
     algo = "td3"
     loss_metric = "critic_loss"
     defaults = TD3_DEFAULTS
+    earlier_defaults = TD3_EARLIER_DEFAULTS
 
     def _check_config(self, config: dict[str, Any]) -> None:
         super()._check_config(config)
         require(0.0 < config["tau"] <= 1.0, "td3 tau must be in (0, 1]")
         require(config["policy_delay"] >= 1, "td3 policy_delay must be >= 1")
+        require(config["target_update"] in TARGET_UPDATES, "td3 target_update must be one of "
+                f"{', '.join(TARGET_UPDATES)}, got {config['target_update']!r}")
         require(config["random_steps"] >= 0, "td3 random_steps must be >= 0")
         for name in ("exploration_noise", "target_noise", "target_noise_clip"):
             require(config[name] >= 0.0, f"td3 {name} must be >= 0")
@@ -132,7 +149,8 @@ class TD3Agent(ContinuousAgent):
         return self._td_errors(errors.abs().mean(dim=0))
 
     def learn(self, batch: Any, step: int) -> np.ndarray:
-        """One critic step (and every ``policy_delay`` steps one actor step and target update)."""
+        """One critic step, every ``policy_delay`` steps one actor step, and the soft target
+        updates after it (``target_update``: every step, or with the actor)."""
         c = self.config
         obs, action, reward, next_obs, not_done, weights = self._common_tensors(batch)
         action_t = self._unit_action_tensor(action, obs.shape[0])
@@ -149,13 +167,15 @@ class TD3Agent(ContinuousAgent):
 
         self.metrics["critic_loss"] = critic_loss.item()
         self.metrics["q_mean"] = float(q.detach().mean())
-        if self.gradient_steps % c["policy_delay"] == 0:
+        actor_step = self.gradient_steps % c["policy_delay"] == 0
+        if actor_step:
             with frozen(self.critic), self._autocast():
                 actor_loss = -self.critic(obs, self.actor(obs))[0].mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_optimizer.step()
+            self.metrics["actor_loss"] = actor_loss.item()
+        if actor_step or c["target_update"] == "every_step":
             soft_update(self.actor_target, self.actor, c["tau"])
             soft_update(self.critic_target, self.critic, c["tau"])
-            self.metrics["actor_loss"] = actor_loss.item()
         return self._td_errors(errors.detach().abs().mean(dim=0))
