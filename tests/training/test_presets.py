@@ -39,6 +39,18 @@ def test_paper_preset_sets_every_setting(variant, insert):
         1.0, 0.6, 0.4, 1e-6, "sum")
 
 
+def test_paper_preset_updates_td3_targets_every_step(caplog):
+    """RLlib 1.2's TD3 soft-updates its targets after every train step: the paper preset says
+    so explicitly (the default agrees), and a contradicting value is used, with a warning."""
+    config = TrainConfig.from_dict({"env_id": "Pendulum-v1", "preset": "paper"})
+    assert config.resolved("td3", DEFAULTS["td3"]).agent["target_update"] == "every_step"
+    delayed = TrainConfig.from_dict({"env_id": "Pendulum-v1", "preset": "paper",
+                                     "agent": {"target_update": "delayed"}})
+    with caplog.at_level(logging.WARNING, logger="xaer.config"):
+        assert delayed.resolved("td3", DEFAULTS["td3"]).agent["target_update"] == "delayed"
+    assert "target_update='delayed' is used" in caplog.text
+
+
 def test_modern_preset_is_the_default():
     config = resolve(variant="how+why")
     assert config.preset == "modern"

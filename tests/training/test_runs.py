@@ -91,6 +91,49 @@ def test_a_checkpoint_spells_its_config_as_its_version_did(tmp_path):
         runs.load_checkpoint(tmp_path, TrainConfig.from_dict({**saved, "seed": 2}))
 
 
+def _td3_record(**agent):
+    """A resolved TD3 config as a run folder records it, its agent hyperparameters updated by
+    ``agent`` (a value of None drops the hyperparameter, as a record written before it)."""
+    from xaer.agents import DEFAULTS
+
+    config = TrainConfig(env_id="Pendulum-v1", seed=3).resolved("td3", DEFAULTS["td3"])
+    record = config.to_dict()
+    record["agent"] = {k: v for k, v in {**record["agent"], **agent}.items() if v is not None}
+    return record
+
+
+def test_a_record_from_before_an_option_takes_its_earlier_value(tmp_path):
+    """A run folder's config.yaml holds every agent hyperparameter, so a TD3 record without
+    target_update was written before the option existed: it reads as "delayed", what that run
+    did, not today's default "every_step"; a record that has it, and other algorithms' records,
+    read back as written; a config that is no record takes today's default."""
+    import yaml
+
+    from xaer.agents import DEFAULTS
+
+    old = _td3_record(target_update=None)
+    assert set(old["agent"]) == set(DEFAULTS["td3"]) - {"target_update"}
+    (tmp_path / runs.CONFIG).write_text(yaml.safe_dump(old, sort_keys=False))
+    config = runs.read_config(tmp_path)
+    assert config.agent == {**old["agent"], "target_update": "delayed"}
+    assert config.to_dict() == {**old, "agent": config.agent}
+    runs.save_checkpoint(tmp_path, {"config": old})  # the old run's own checkpoint
+    runs.load_checkpoint(tmp_path, config)
+    with pytest.raises(runs.CheckpointError, match="another config"):
+        runs.load_checkpoint(tmp_path, runs.recorded(TrainConfig.from_dict(
+            {**old, "agent": {**old["agent"], "target_update": "every_step"}})))
+    for agent in ({"target_update": "every_step"}, {"target_update": "delayed"}):
+        record = _td3_record(**agent)
+        runs.write_config(tmp_path, TrainConfig.from_dict(record))
+        assert runs.read_config(tmp_path).to_dict() == record
+    for algo in ("dqn", "sac"):
+        resolved = TrainConfig(env_id="Pendulum-v1").resolved(algo, DEFAULTS[algo])
+        runs.write_config(tmp_path, resolved)
+        assert runs.read_config(tmp_path) == resolved and runs.recorded(resolved) is resolved
+    given = TrainConfig.from_dict({"env_id": "Pendulum-v1", "algo": "td3"})
+    assert given.resolved("td3", DEFAULTS["td3"]).agent["target_update"] == "every_step"
+
+
 def test_checkpoint_round_trip_and_errors(tmp_path):
     config = TrainConfig(env_id="CartPole-v1")
     with pytest.raises(runs.CheckpointError, match="no checkpoint"):

@@ -318,6 +318,57 @@ def test_continuous_agents_resume_exactly(tmp_path, algo):
     assert np.all(np.isfinite(runs.read_metrics(full)["loss"][2:]))  # critic_loss
 
 
+def _as_before_target_update(run_dir):
+    """Make a TD3 run folder one written before the option target_update existed: neither its
+    config.yaml nor its checkpoint (the run's config, the agent's) has the option."""
+    import yaml
+
+    path = run_dir / runs.CONFIG
+    record = yaml.safe_load(path.read_text())
+    del record["agent"]["target_update"]
+    path.write_text(yaml.safe_dump(record, sort_keys=False))
+    checkpoint = runs.load_checkpoint(run_dir)
+    del checkpoint["config"]["agent"]["target_update"]
+    del checkpoint["agent"]["config"]["target_update"]
+    runs.save_checkpoint(run_dir, {k: v for k, v in checkpoint.items()
+                                   if k not in ("format", "version")})
+    runs.checkpoint_path(run_dir).with_name(runs.PREVIOUS).unlink(missing_ok=True)
+
+
+def test_a_td3_run_from_before_target_update_resumes_as_it_ran(tmp_path):
+    """A TD3 run folder written before target_update existed resumes with the targets updated
+    with the actor ("delayed", what it did then): exactly the uninterrupted delayed run, and
+    not the run today's default ("every_step") gives. A grid asking for "delayed" resumes it;
+    one asking for the default reports it as another run."""
+    from xaer.training.train import stored_differences
+
+    fields = {"env_id": "Pendulum-v1", "algo": "td3", "replay": "how", "total_steps": 512,
+              "gradient_steps": 2}
+    agent = {"hidden_sizes": [16], "tau": 0.05, "random_steps": 200}
+    delayed = cartpole(**fields, agent={**agent, "target_update": "delayed"})
+    default = cartpole(**fields, agent=agent)
+    full = train(delayed, tmp_path / "full")
+    part = train(delayed, tmp_path / "part", stop_at=256)
+    _as_before_target_update(part)
+    assert "target_update" not in (part / runs.CONFIG).read_text()
+    assert runs.read_config(part).agent["target_update"] == "delayed"
+    assert stored_differences(delayed, part) == []
+    assert any("'target_update': 'delayed'" in d and "'target_update': 'every_step'" in d
+               for d in stored_differences(default, part))
+    resume(part)
+    for name in (runs.EPISODES, runs.CLUSTERS):
+        assert (part / name).read_text() == (full / name).read_text(), name
+    assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)
+    a, b = runs.load_checkpoint(full), runs.load_checkpoint(part)
+    for net, params in a["agent"]["networks"].items():
+        for key, value in params.items():
+            assert value.equal(b["agent"]["networks"][net][key]), (net, key)
+    new = train(default, tmp_path / "new", stop_at=256)
+    assert runs.read_config(new).agent["target_update"] == "every_step"
+    rows = _without_rate(new / runs.METRICS)
+    assert rows != _without_rate(full / runs.METRICS)[:len(rows)]
+
+
 def test_graphdrive_sac_exact_resume(tmp_path):
     config = griddrive(env_id="xaer/GraphDrive-Hard-v0", algo="sac", total_steps=1024,
                        agent={"hidden_sizes": [16, 16]})

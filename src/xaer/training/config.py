@@ -41,7 +41,9 @@ XI_DEFAULTS = {"dqn": 1.0, "td3": 1.0, "sac": 3.0}
 # default; "paper" is what the authors' public code ran (see docs/reproduction.md for the
 # source of each value). ``insert_priority`` of the paper preset depends on the replay
 # scheme (RLlib's PER baseline inserts with priority 1, the XAER buffer with the new
-# transition's computed TD error); DQN's network and clipping are agent hyperparameters.
+# transition's computed TD error); DQN's network and clipping are agent hyperparameters, and
+# so is TD3's target_update (RLlib 1.2 soft-updates TD3's targets after every train step,
+# which is also xaer's default; the preset says so, so a contradicting value is logged).
 PRESET_FIELDS: dict[str, dict[str, Any]] = {
     "modern": {"num_envs": 64, "eviction": "bounded", "how_mean": "window",
                "insert_priority": "max", "timeouts": "bootstrap"},
@@ -51,7 +53,8 @@ PRESET_FIELDS: dict[str, dict[str, Any]] = {
 PRESET_AGENT: dict[str, dict[str, dict[str, Any]]] = {
     "modern": {},
     "paper": {"dqn": {"activation": "tanh", "head_hidden": [256], "max_grad_norm": 0.0,
-                      "compiled_acting": True}},
+                      "compiled_acting": True},
+              "td3": {"target_update": "every_step"}},
 }
 
 
@@ -115,10 +118,11 @@ class TrainConfig:
     ``xi``, ``alpha``, ...). ``variant`` (a Table I name) sets the scheme and
     ``cluster_priority`` together, and is otherwise derived from them. ``preset``
     (``"modern"`` or ``"paper"``) fills the settings left unset (None): ``num_envs``,
-    ``eviction``, ``how_mean``, ``insert_priority``, ``timeouts`` and, for DQN, the network
-    and gradient clipping; a value given explicitly wins over the preset (and a warning says
-    so when it contradicts it). ``explainer`` names a ready explainer
-    (``xaer.explainers.EXPLAINERS``) that labels the transitions of a task without its own.
+    ``eviction``, ``how_mean``, ``insert_priority``, ``timeouts``, for DQN the network and
+    gradient clipping, and for TD3 ``target_update``; a value given explicitly wins over the
+    preset (and a warning says so when it contradicts it). ``explainer`` names a ready
+    explainer (``xaer.explainers.EXPLAINERS``) that labels the transitions of a task without
+    its own.
     """
 
     env_id: str

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import errno
 import fcntl
 import hashlib
@@ -174,11 +175,30 @@ def _write_config_record(run_dir: str | Path, record: Mapping[str, Any]) -> None
 
 
 def read_config(run_dir: str | Path) -> TrainConfig:
-    """The :class:`TrainConfig` stored in a run folder."""
+    """The :class:`TrainConfig` stored in a run folder, read as its record (:func:`recorded`)."""
     path = Path(run_dir) / CONFIG
     if not path.is_file():
         raise ConfigError(f"{run_dir} is not a run folder: {CONFIG} is missing")
-    return TrainConfig.from_yaml(path)
+    return recorded(TrainConfig.from_yaml(path))
+
+
+def recorded(config: TrainConfig) -> TrainConfig:
+    """``config`` as it means when a run folder records it (``config.yaml``, a checkpoint's
+    copy). A record is resolved (:meth:`TrainConfig.resolved`), so it holds every
+    hyperparameter of its agent: one it lacks was added after the run was written. Where the
+    agent's ``earlier_defaults`` (``xaer.agents.EARLIER_DEFAULTS``) name it, its default is not
+    what the run did and the record takes the value that is (TD3's ``target_update``:
+    ``"delayed"``), so the run resumes exactly as before, and ``train(read_config(run_dir))``
+    repeats it; other options' defaults do that themselves. A config that is no record (a
+    YAML file given to ``xaer train --config``, the command line, a grid's cells) is not read
+    so: a new run takes today's defaults."""
+    from xaer.agents import EARLIER_DEFAULTS
+
+    earlier = EARLIER_DEFAULTS.get(config.algo or "", {})
+    missing = {name: value for name, value in earlier.items() if name not in config.agent}
+    if not missing:
+        return config
+    return dataclasses.replace(config, agent={**config.agent, **missing})
 
 
 def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complete: bool,
@@ -430,10 +450,11 @@ def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
 
 
 def _same_config(saved: Any, config: TrainConfig) -> bool:
-    """Whether a checkpoint's config is ``config``, read as a config (so a value spelled by an
-    earlier version, as replay ``none`` for ``per``, is the same value)."""
+    """Whether a checkpoint's config is ``config``, read as a config and a record (so a value
+    spelled by an earlier version, as replay ``none`` for ``per``, is the same value, and an
+    option added since takes its earlier value, :func:`recorded`)."""
     try:
-        return TrainConfig.from_dict(saved).to_dict() == config.to_dict()
+        return recorded(TrainConfig.from_dict(saved)).to_dict() == config.to_dict()
     except (ConfigError, TypeError):
         return False
 
