@@ -56,26 +56,33 @@ def test_bad_input():
         score_returns(np.array([1]), np.array([1.0]), 0)
 
 
-def _grid(root: Path):
+def _grid(root: Path, scale: int = 1):
+    """Two seeds of two variants that learn linearly, and a sparse run of two episodes, over
+    1000 steps times ``scale`` (100: about 100 training iterations of 1024 steps)."""
     rng = np.random.default_rng(0)
+    total = 1000 * scale
     for seed in range(2):
         for variant, level in (("baseline", 2.0), ("how+why", 3.0)):
-            steps = np.sort(rng.integers(0, 1000, 200))
-            returns = level * steps / 1000 + rng.normal(0, 0.1, 200)
+            steps = np.sort(rng.integers(0, total, 200))
+            returns = level * steps / total + rng.normal(0, 0.1, 200)
             write_run(root / f"grid-medium-{variant}-{seed}", "xaer/GridDrive-Medium-v0", "dqn",
-                      variant, seed, steps, returns, 1000)
+                      variant, seed, steps, returns, total)
     write_run(root / "sparse", "xaer/GraphDrive-Hard-Sparse-v0", "sac", "why", 0,
-              np.array([10, 900]), np.array([0.5, 1.5]), 1000, complete=False)
+              np.array([10, 900]) * scale, np.array([0.5, 1.5]), total, complete=False)
 
 
 def test_pooled_seeds_and_table(tmp_path: Path, capsys):
-    _grid(tmp_path)
+    _grid(tmp_path, scale=100)
     runs = [load_run(p) for p in find_runs(tmp_path)]
     assert len(runs) == 5
     baseline = [r for r in runs if r.variant == "baseline"]
     pooled = score_runs(baseline)
-    assert pooled.episodes == sum(int((r.steps >= 950).sum()) for r in baseline)
+    assert pooled.episodes == sum(int((r.steps >= 95_000).sum()) for r in baseline)
     assert 1.8 < pooled.median < 2.1
+    # the paper's score: the last chunk of iterations, its mean returns smoothed over the last
+    # 100 episodes (about half the run): near the level reached three quarters of the way
+    paper = scoring.score_paper(baseline)
+    assert paper.chunk == 19 and 1.3 < paper.median < 1.7 and not paper.approximate
     md = table.results_table(runs)
     lines = md.splitlines()
     assert lines[0].startswith("| task | seeds | baseline (ours) | baseline (paper) |")
@@ -97,7 +104,14 @@ def test_score_command(tmp_path: Path, capsys):
     _grid(tmp_path)
     assert scoring.main([str(tmp_path / "sparse"), "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
-    assert record["median"] == 1.5 and record["complete"] is False
+    # one iteration ends at step 1 (no episode yet), the next at the end: (0.5 + 1.5) / 2
+    assert record["median"] == 1.0 and record["iterations"] == 1
+    assert record["region_median"]["median"] == 1.5 and record["complete"] is False
+    assert scoring.main([str(tmp_path / "sparse"), "--iteration-steps", "500", "--json"]) == 0
+    # ends at 1, 501, 1000: 0.5, then (0.5 + 1.5) / 2 padded to the earlier episode: median 0.75
+    assert json.loads(capsys.readouterr().out)["median"] == 0.75
+    with pytest.raises(SystemExit):
+        scoring.main([str(tmp_path / "sparse"), "--iteration-steps", "0"])
     assert cli.main(["score", str(tmp_path / "empty-nothing")]) == 2
     assert "no such folder" in capsys.readouterr().err
 
@@ -111,18 +125,18 @@ def test_plot_writes_png(tmp_path: Path):
     assert np.isnan(median[1]) and median[0] == 0.5 and median[9] == 1.5
 
 
-def _summaries(tmp_path: Path) -> tuple[Path, Path]:
+def _summaries(tmp_path: Path, scale: int = 1) -> tuple[Path, Path]:
     """The grid's run folders and a folder of their summaries."""
     from xaer.analysis.summary import summarize
 
-    _grid(tmp_path / "runs")
+    _grid(tmp_path / "runs", scale)
     for path in find_runs(tmp_path / "runs"):
         summarize(path, tmp_path / "results")
     return tmp_path / "runs", tmp_path / "results"
 
 
 def test_score_and_table_accept_summaries(tmp_path: Path, capsys):
-    runs, results = _summaries(tmp_path)
+    runs, results = _summaries(tmp_path, scale=100)
     assert scoring.main([str(runs)]) == 0
     from_runs = capsys.readouterr().out.replace(str(runs), "ROOT")
     assert scoring.main([str(results)]) == 0
@@ -223,7 +237,7 @@ def test_cluster_share_plot(tmp_path: Path):
 
 
 def test_table1_has_every_row_and_variant_of_the_paper(tmp_path: Path, capsys):
-    _grid(tmp_path)
+    _grid(tmp_path, scale=100)
     runs = [load_run(p) for p in find_runs(tmp_path)]
     md = table.table1(runs)
     lines = md.splitlines()
@@ -311,3 +325,129 @@ def test_bad_numbers_in_a_summary(tmp_path: Path, capsys):
     assert cli.main(["table", str(summary)]) == 2
     assert "regions.csv, row 6: mean must be finite where episodes ended" in \
         capsys.readouterr().err
+
+
+# -- the paper's own statistic -----------------------------------------------------------------
+
+
+def _authors_chunks(values, max_plot_size=20):
+    """The authors' plotting loop, restated: one iterator shared by every plot point, each
+    taking values until it holds data_per_plotpoint + 1 of them."""
+    length = len(values)
+    if length > max_plot_size:
+        plot_size, per_point = max_plot_size, length // max_plot_size
+    else:
+        plot_size, per_point = length, 1
+    it = iter(values)
+    chunks = []
+    for _ in range(plot_size):
+        taken = []
+        for value in it:
+            taken.append(value)
+            if len(taken) > per_point:
+                break
+        if taken:
+            chunks.append(taken)
+    return chunks
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 19, 20, 21, 40, 41, 45, 99, 100, 977, 4883])
+def test_paper_chunks_cut_as_the_authors_loop_does(n):
+    values = np.arange(n, dtype=np.float64)
+    ours = scoring.paper_chunks(values)
+    theirs = _authors_chunks(list(values))
+    assert [c.tolist() for c in ours] == theirs
+    assert len(ours) <= 20 and np.concatenate(ours).tolist() == values.tolist()
+
+
+def test_iteration_means_are_padded_to_the_last_100_episodes():
+    steps = np.array([1, 2, 3, 4, 5, 6])
+    returns = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    # three episodes of smoothing: an iteration of two episodes takes one earlier one too
+    curve = scoring.iteration_curve(steps, returns, np.array([0, 2, 4, 6, 8]), smoothing=3)
+    assert curve.episodes.tolist() == [0, 2, 2, 2, 0]
+    np.testing.assert_allclose(curve.reward_mean, [np.nan, 1.5, 3.0, 5.0, 5.0], equal_nan=True)
+    # an iteration with more episodes than the smoothing takes all of its own, no more
+    curve = scoring.iteration_curve(steps, returns, np.array([3, 6]), smoothing=2)
+    np.testing.assert_allclose(curve.reward_mean, [2.0, 5.0])
+    with pytest.raises(ValueError, match="in the order the episodes ended"):
+        scoring.iteration_curve(np.array([2, 1]), np.array([0.0, 1.0]), np.array([2]))
+
+
+def test_iterations_start_at_the_first_gradient_step():
+    assert scoring.first_iteration_end(16_384, 64) == 16_384
+    assert scoring.first_iteration_end(16_385, 64) == 16_448
+    assert scoring.first_iteration_end(16_384, 1) == 16_384
+    assert scoring.first_iteration_end(0, 64) == 64
+    ends = scoring.iteration_ends(5_000_000, 16_384)
+    assert ends[0] == 16_384 and np.all(np.diff(ends)[:-1] == 1024) and ends[-1] == 5_000_000
+    assert len(ends) == 4868
+    assert scoring.iteration_ends(100, 16_384).tolist() == [100]
+    with pytest.raises(ValueError, match="must be positive"):
+        scoring.iteration_ends(100, 10, iteration_steps=0)
+
+
+def test_paper_score_of_integer_returns_need_not_be_an_integer():
+    """Sparse tasks return whole numbers; their iteration means, and the paper's score, are
+    fractions (the paper reports -0.09 and 2.65 on them)."""
+    rng = np.random.default_rng(1)
+    steps = np.sort(rng.integers(0, 200_000, 3000))
+    returns = rng.integers(-1, 3, 3000).astype(np.float64)
+    curve = scoring.iteration_curve(steps, returns, scoring.iteration_ends(200_000, 1024))
+    score = scoring.paper_score([curve])
+    assert score.median != round(score.median)
+    values = curve.reward_mean[np.isfinite(curve.reward_mean)]
+    chunk = scoring.paper_chunks(values)[score.chunk]
+    assert (score.q25, score.median, score.q75) == tuple(np.quantile(chunk, [0.25, 0.5, 0.75]))
+    assert score.iterations == len(chunk) == len(values) // 20 + 1
+
+
+def test_the_best_chunk_is_chosen_by_medians_rounded_as_printed():
+    """Two chunks whose medians differ only past the second decimal: the first wins, as
+    the authors' code takes the argmax of the rounded medians."""
+    first, second = np.full(3, 1.001), np.full(3, 1.004)
+    values = np.concatenate([first, second, np.zeros(3 * 18)])  # 60 values: 20 chunks of 3
+    curve = scoring.IterationCurve(np.arange(1, 61), np.ones(60, dtype=np.int64), values)
+    score = scoring.paper_score([curve])
+    assert score.chunk == 0 and score.median == 1.001 and str(score) == "1.00 (1.00–1.00)"
+
+
+def test_seeds_pool_chunk_by_chunk():
+    a = scoring.IterationCurve(np.arange(1, 41), np.ones(40, np.int64), np.arange(40.0))
+    b = scoring.IterationCurve(np.arange(1, 41), np.ones(40, np.int64), np.arange(40.0) + 100)
+    pooled = scoring.paper_score([a, b])
+    # 40 iterations: 13 chunks of 3, then iteration 39 alone; pooled: 39 and 139
+    assert pooled.chunk == 13 and pooled.iterations == 2 and pooled.median == 89.0
+    assert scoring.paper_score([a]).median == 39.0
+
+
+def test_an_older_summary_is_scored_from_its_curve_and_marked(tmp_path: Path, capsys):
+    from xaer.analysis.results import load_result
+
+    runs, results = _summaries(tmp_path, scale=100)
+    exact = load_result(results / "grid-medium-how+why-0")
+    (results / "grid-medium-how+why-0" / "iterations.csv").unlink()
+    older = load_result(results / "grid-medium-how+why-0")
+    assert older.iterations is None
+    approx = scoring.score_paper([older])
+    truth = scoring.score_paper([exact])
+    assert approx.approximate and str(approx).startswith("≈") and not truth.approximate
+    assert approx.median == pytest.approx(truth.median, abs=0.1)  # a smooth curve
+    assert table.main([str(results)]) == 0
+    out = capsys.readouterr().out
+    assert "≈" in out and "made before iteration curves were kept" in out
+
+
+def test_a_malformed_iteration_curve_is_named(tmp_path: Path):
+    from xaer.analysis.results import load_result
+
+    _, results = _summaries(tmp_path)
+    path = results / "sparse" / "iterations.csv"
+    for text, problem in (("end_step,episodes,reward_mean\n0,1,1.0\n", "end_step must be"),
+                          ("end_step,episodes,reward_mean\n5,1,1.0\n5,1,1.0\n", "must increase"),
+                          ("end_step,episodes,reward_mean\n5,-1,1.0\n", "non-negative count"),
+                          ("end_step,episodes,reward_mean\n5,1,\n", "finite once an episode"),
+                          ("end_step,episodes\n5,1\n", "missing columns")):
+        path.write_text(text)
+        with pytest.raises(ValueError, match=problem):
+            load_result(results / "sparse")

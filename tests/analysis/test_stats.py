@@ -11,14 +11,14 @@ import yaml
 from xaer import cli
 from xaer.analysis import stats
 from xaer.analysis.results import load_results
-from xaer.analysis.scoring import score_runs
+from xaer.analysis.scoring import score_paper
 from xaer.analysis.summary import summarize
 
 TASK = "xaer/GridDrive-Medium-v0"
 REPS = 300  # enough for the properties tested; the command's default is 2000
 
 
-def write_run(folder: Path, variant, seed, level, total=1000, **fields):
+def write_run(folder: Path, variant, seed, level, total=100_000, **fields):
     """A run whose every episode returns about ``level`` (plus a little seeded noise)."""
     folder.mkdir(parents=True)
     config = {"env_id": TASK, "algo": "dqn", "variant": variant,
@@ -82,18 +82,18 @@ def test_study_table_compares_with_the_baseline(tmp_path: Path):
     assert by["why"].improvement.estimate == 0.5  # the very same per-seed scores
     assert by["how+why"].iqm.estimate == pytest.approx(6.0, abs=0.01)
     # the pooled paper score is the table's
-    assert by["how+why"].score == score_runs([r for r in runs if r.variant == "how+why"])
+    assert by["how+why"].score == score_paper([r for r in runs if r.variant == "how+why"])
     md = stats.stats_table(cells)
     lines = md.splitlines()
     assert lines[0] == ("| task | variant | seeds | measure | pooled | IQM [95% CI] | "
                         "P(> baseline) [95% CI] | p | notes |")
-    # one row per cell and measure: score, best mean, AUC, final 10%
-    assert [line.split(" | ")[3] for line in lines[2:14]] == [
-        "paper score", "best mean", "AUC", "final 10%"] * 3
+    # one row per cell and measure: score, region median, best mean, AUC, final 10%
+    assert [line.split(" | ")[3] for line in lines[2:17]] == [
+        "paper score", "region median", "best mean", "AUC", "final 10%"] * 3
     assert lines[2].startswith("| DQN Grid Medium | baseline | 3 | paper score | ")
     assert lines[2].endswith("| — | — | few |")
     # how+why: every seed above every baseline seed; exact p of 3 against 3 is 2/20
-    assert lines[10].endswith("| 1.00 [1.00, 1.00] | 0.100 | few, separated |")
+    assert lines[12].endswith("| 1.00 [1.00, 1.00] | 0.100 | few, separated |")
     assert by["how+why"].measures["final"].p == pytest.approx(0.1)
     assert by["why"].measures["score"].p == 1.0
     assert "- separated: complete separation" in md and "- few: fewer than 5 seeds" in md
@@ -174,7 +174,8 @@ def test_arms_from_several_roots_are_told_apart(tmp_path: Path, capsys):
     assert "| DQN Grid Medium | how+why [xi=100] | 3 |" in out and "1.00 [1.00, 1.00]" in out
     with pytest.raises(SystemExit):
         cli.main(["table", str(tmp_path / "results"), "--reps", "200"])
-    assert "--measures, --baseline-variant and --reps go with --stats" in capsys.readouterr().err
+    assert "--measures, --baseline-variant, --reps and --holm go with --stats" in \
+        capsys.readouterr().err
     assert cli.main(["table", str(tmp_path / "results"), "--stats",
                      "--baseline-variant", "nope"]) == 2
     assert "no runs of the baseline variant 'nope'" in capsys.readouterr().err
@@ -202,8 +203,8 @@ def test_a_run_without_episodes_is_named(tmp_path: Path):
 def test_area_under_the_curve_rewards_learning_early(tmp_path: Path, capsys):
     """A late peak wins the paper's score, an early plateau wins the AUC; both from summaries."""
     for seed in range(3):
-        steps = np.arange(0, 1000, 2)
-        late = np.where(steps >= 900, 10.0, 0.0) + 0.01 * seed
+        steps = np.arange(0, 100_000, 200)
+        late = np.where(steps >= 90_000, 20.0, 0.0) + 0.01 * seed
         early = np.full(len(steps), 5.0) + 0.01 * seed
         for variant, returns in (("baseline", late), ("how+why", early)):
             folder = write_run(tmp_path / "runs" / f"{variant}-{seed}", variant, seed, 0.0)
@@ -214,10 +215,11 @@ def test_area_under_the_curve_rewards_learning_early(tmp_path: Path, capsys):
     for root in ("runs", "results"):
         cells = stats.study_stats(load_results([tmp_path / root]), reps=REPS)
         base, xa = cells
-        assert base.measures["auc"].pooled == pytest.approx(1.01)
-        assert xa.measures["auc"].pooled == pytest.approx(5.01)  # 2/20 at 10
-        assert base.measures["auc"].iqm.estimate == pytest.approx(1.01)
+        assert base.measures["auc"].pooled == pytest.approx(2.01)  # 2/20 at 20
+        assert xa.measures["auc"].pooled == pytest.approx(5.01)
+        assert base.measures["auc"].iqm.estimate == pytest.approx(2.01)
         assert xa.improvement == stats.Interval(0.0, 0.0, 0.0)  # by the paper's score
+        assert xa.measures["median"].improvement == stats.Interval(0.0, 0.0, 0.0)
         assert xa.measures["auc"].improvement == stats.Interval(1.0, 1.0, 1.0)  # by the AUC
         # the late peak is where the baseline ends: it leads by the final 10%
         assert xa.measures["final"].improvement == stats.Interval(0.0, 0.0, 0.0)
@@ -225,13 +227,19 @@ def test_area_under_the_curve_rewards_learning_early(tmp_path: Path, capsys):
     md = stats.stats_table(cells)
     assert "| DQN Grid Medium | how+why | 3 | AUC | 5.01 | 5.01 [5.00, 5.02] | 1.00 [1.00, 1.00] " \
         "| 0.100 | few, separated |" in md
+    holm = stats.stats_table(cells, holm_adjusted=True)
+    assert holm.splitlines()[0].endswith("| p | p (Holm) | notes |")
+    # 5 measures, one comparison each, every p = 0.1: Holm multiplies the smallest by 5 (0.5)
+    assert "| 0.100 | 0.500 | few, separated |" in holm
+    assert "over the 5 p-values of this table" in holm
     assert cli.main(["table", str(tmp_path / "results"), "--stats", "--measures", "score,auc",
                      "--reps", "50"]) == 0
     out = capsys.readouterr().out
     assert "| AUC |" in out and "| best mean |" not in out
     with pytest.raises(SystemExit):
         cli.main(["table", str(tmp_path / "results"), "--measures", "auc"])
-    assert "--measures, --baseline-variant and --reps go with --stats" in capsys.readouterr().err
+    assert "--measures, --baseline-variant, --reps and --holm go with --stats" in \
+        capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli.main(["table", str(tmp_path / "results"), "--stats", "--mean"])
     assert "--stats reports the best mean already" in capsys.readouterr().err
@@ -249,3 +257,11 @@ def test_table_warns_where_a_cell_mixes_commits_or_cpus(tmp_path: Path, capsys):
     assert "warning: DQN Grid Medium, HOW+WHY: its runs mix git commits (aaaaaaaaaaaa, " \
         "bbbbbbbbbbbb)" in err
     assert "CPU types" not in err and "baseline" not in err
+
+
+def test_holm_adjusts_step_down():
+    adjusted = stats.holm([0.01, 0.04, 0.03, 0.005])
+    # sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1, then never decreasing
+    np.testing.assert_allclose(adjusted, [0.03, 0.06, 0.06, 0.02])
+    assert stats.holm([0.5, 0.9]).tolist() == [1.0, 1.0]
+    assert len(stats.holm([])) == 0

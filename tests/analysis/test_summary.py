@@ -77,19 +77,22 @@ def test_summary_folder_holds_compact_files_and_scores_exactly(tmp_path: Path, c
     out = summarize(run, tmp_path / "results")
     assert out == tmp_path / "results" / "medium-seed0"
     assert sorted(p.name for p in out.iterdir()) == [
-        "clusters.csv", "config.yaml", "curve.csv", "labels.csv", "quantiles.csv",
-        "regions.csv", "status.json"]
+        "clusters.csv", "config.yaml", "curve.csv", "iterations.csv", "labels.csv",
+        "quantiles.csv", "regions.csv", "status.json"]
     assert (out / "config.yaml").read_bytes() == (run / "config.yaml").read_bytes()
     assert (out / "status.json").read_bytes() == (run / "status.json").read_bytes()
     sizes = {p.name: p.stat().st_size for p in out.iterdir()}
     assert max(sizes.values()) < 1_000_000
-    assert sum(sizes.values()) < 100_000  # 20,000 episodes and 100 cluster snapshots: ~60 KB
+    # 20,000 episodes and 100 cluster snapshots: ~60 KB, and ~30 KB of 977 iterations
+    assert sum(sizes.values()) < 130_000
     assert (run / "episodes.csv").stat().st_size > 10 * sizes["regions.csv"]
 
     full, summary = load_run(run), load_result(out)
     assert summary.variant == "how+why" and summary.complete and summary.total_steps == 1_000_000
     # the same score to the last bit, from the same function, for run and summary
     assert score_runs([summary]) == score_runs([full])
+    assert scoring.score_paper([summary]) == scoring.score_paper([full])
+    assert not scoring.score_paper([summary]).approximate
     assert best_mean(result_region_stats(summary)) == best_mean(result_region_stats(full))
     stats = region_stats(full.steps, full.returns, full.total_steps)
     for name in ("episodes", "median", "q25", "q75", "mean", "quantiles"):
@@ -99,7 +102,8 @@ def test_summary_folder_holds_compact_files_and_scores_exactly(tmp_path: Path, c
     assert scoring.main([str(out), "--json"]) == 0
     a, b = (json.loads(line) for line in capsys.readouterr().out.splitlines())
     assert a.pop("run") != b.pop("run") and a == b
-    assert {"median", "q25", "q75", "region", "episodes", "best_mean"} <= set(a)
+    assert {"median", "q25", "q75", "chunk", "iterations", "approximate", "region_median",
+            "best_mean"} <= set(a)
 
 
 def test_regions_and_curve_files(tmp_path: Path):
@@ -239,7 +243,9 @@ def test_score_text_shows_best_mean_beside_a_pinned_median(tmp_path: Path, capsy
     assert asdict(best_mean(stats)) == {"mean": 2.9, "region": 19, "episodes": 10}
     assert scoring.main([str(out)]) == 0
     line = capsys.readouterr().out
-    assert "-1.00 (-1.00–6.50)  region 1/20, 10 episodes  |  best mean 2.90 (region 20)" in line
+    assert "region median -1.00 (-1.00–6.50) (region 1/20)  |  best mean 2.90 (region 20)" in line
+    # the paper's score averages each iteration's episodes, so it is not pinned at -1
+    assert line.split(": paper score ")[1].startswith("2.02 (2.01–2.04)  chunk 1, 2 iterations")
 
 
 def test_a_summary_never_lands_outside_out(tmp_path: Path):

@@ -24,6 +24,8 @@ QUANTILES_FILE = "quantiles.csv"
 CURVE_FILE = "curve.csv"
 CLUSTERS_FILE = "clusters.csv"
 LABELS_FILE = "labels.csv"
+ITERATIONS_FILE = "iterations.csv"
+ITERATION_COLUMNS = ("end_step", "episodes", "reward_mean")
 REGION_COLUMNS = ("region", "start_step", "end_step", "episodes", "median", "q25", "q75", "mean")
 CURVE_COLUMNS = ("end_step", "median", "q25", "q75", "mean", "count")
 QUANTILE_POINTS = 101  # order statistics kept per region, so that summaries can be pooled
@@ -61,6 +63,21 @@ def quantile_ranks(n: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class IterationCurve:
+    """A run's RLlib-style learning curve: per training iteration its last environment step,
+    the episodes that ended in it, and ``episode_reward_mean`` (NaN before any episode
+    ended). ``approximate`` where it was rebuilt from a binned curve, not from episodes."""
+
+    end_steps: np.ndarray
+    episodes: np.ndarray
+    reward_mean: np.ndarray
+    approximate: bool = False
+
+    def __len__(self) -> int:
+        return len(self.end_steps)
+
+
+@dataclass(frozen=True)
 class RunCurve:
     """A run's identity (task, algo, variant, seed) and its episode-return curve."""
 
@@ -87,7 +104,8 @@ class RunCurve:
 @dataclass(frozen=True)
 class RunSummary:
     """A summary folder: a run's identity, its per-region statistics (``regions.csv`` and
-    ``quantiles.csv``) and its binned learning curve (``curve.csv``)."""
+    ``quantiles.csv``), its binned learning curve (``curve.csv``) and its iteration curve
+    (``iterations.csv``; summaries made before it existed have none)."""
 
     path: Path
     env_id: str
@@ -101,6 +119,7 @@ class RunSummary:
     curve: BinStats = field(repr=False)
     config: dict[str, Any] = field(repr=False)
     provenance: list[dict[str, Any]] = field(default_factory=list, repr=False)
+    iterations: IterationCurve | None = field(default=None, repr=False)  # older: None
 
     @property
     def task(self) -> tuple[str, str]:
@@ -228,6 +247,9 @@ def load_summary(path: str | Path) -> RunSummary:
     curve = read_csv_columns(path / CURVE_FILE, CURVE_COLUMNS)
     for name, table, counts in ((REGIONS_FILE, regions, "episodes"), (CURVE_FILE, curve, "count")):
         _check_bins(path / name, table, counts)
+    iterations = None
+    if (path / ITERATIONS_FILE).is_file():
+        iterations = _read_iterations(path / ITERATIONS_FILE, total)
     return RunSummary(
         **ident,
         steps_done=int(status.get("steps_done", 0)),
@@ -235,7 +257,29 @@ def load_summary(path: str | Path) -> RunSummary:
                          regions["median"], regions["q25"], regions["q75"], quantiles),
         curve=BinStats(total, curve["count"].astype(np.int64), curve["mean"], curve["median"],
                        curve["q25"], curve["q75"]),
+        iterations=iterations,
     )
+
+
+def _read_iterations(path: Path, total_steps: int) -> IterationCurve:
+    """A summary's iteration curve: end steps increasing up to the run's total, counts
+    non-negative, a mean wherever an episode had ended by then."""
+    table = read_csv_columns(path, ITERATION_COLUMNS)
+    ends, counts, means = (table[c] for c in ITERATION_COLUMNS)
+    problems = [
+        (~np.isfinite(ends)) | (ends < 1) | (ends > total_steps) | (ends != np.rint(ends)),
+        np.concatenate([[False], np.diff(ends) <= 0]),
+        (~np.isfinite(counts)) | (counts < 0) | (counts != np.rint(counts)),
+        np.isnan(means) & (np.cumsum(np.nan_to_num(counts)) > 0) | np.isinf(means),
+    ]
+    what = ("end_step must be a whole step in [1, total_steps]", "end_step must increase",
+            "episodes must be a non-negative count",
+            "reward_mean must be finite once an episode has ended")
+    for bad, message in zip(problems, what, strict=True):
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{path}, row {row + 2}: {message}")
+    return IterationCurve(ends.astype(np.int64), counts.astype(np.int64), means)
 
 
 def _check_bins(path: Path, table: dict[str, np.ndarray], counts: str) -> None:

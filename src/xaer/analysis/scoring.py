@@ -1,14 +1,29 @@
-"""The paper's scoring protocol: the best 5% region of a learning curve, by median return.
+"""Scores of a learning curve: the paper's own statistic, and the region statistics beside it.
 
-One function, :func:`region_stats`, computes the per-region statistics (episodes, mean,
-median, quartiles, percentiles) that every score is chosen from: from a run folder's episodes
-here, and once for all into a summary folder's ``regions.csv`` by ``xaer summarize``. A
-summary is then scored from that file by the same :func:`best_region`, so both give the same
-score to the last bit. Several seeds are pooled region by region by concatenating their
-episodes (as the paper does). A summary keeps, per region, the returns at 101 evenly spaced
-ranks (``quantiles.csv``; every episode of a region of at most 101): pooled, it stands in with
-that many returns filled in between those ranks, so pooled counts and means are exact, and
-pooled quantiles are exact up to 101 episodes a region and within the 1% rank spacing above.
+**The paper's score** (:func:`paper_score`) is the statistic the authors' public code
+computes: RLlib's ``episode_reward_mean``, one value per training iteration (the mean return
+of the episodes that ended in the iteration, padded with the most recent earlier episodes up
+to :data:`SMOOTHING_EPISODES`), cut into :data:`PAPER_CHUNKS` consecutive chunks of
+``n // 20 + 1`` iterations (:func:`paper_chunks`, as their plotting loop does), each chunk
+described by its 25%, 50% and 75% quantiles; the chunk with the highest median (rounded to
+two decimals, as they print it) is reported as "median (q25–q75)". An iteration is
+:data:`ITERATION_STEPS` environment steps (:func:`iteration_ends`; see docs/experiments.md
+for why). Summaries keep each run's iteration curve (``iterations.csv``), so the score is
+exact from a summary too; an older summary without it is scored from its 100-bin curve, and
+the score is marked approximate (``≈``).
+
+**The region statistics** (:func:`region_stats`): the steps cut into 20 equal regions, each
+region's episode returns described (episodes, mean, median, quartiles). The *region median*
+(:func:`best_region`, the highest median of raw episode returns over the regions) is what
+xaer called its paper score before it computed the paper's own; the best region mean and the
+other measures of :mod:`xaer.analysis.stats` are chosen from the same regions, from a run
+folder's episodes here, and once for all into a summary folder's ``regions.csv`` by ``xaer
+summarize``, so both give the same figures to the last bit. Several seeds are pooled region
+by region by concatenating their episodes. A summary keeps, per region, the returns at 101
+evenly spaced ranks (``quantiles.csv``; every episode of a region of at most 101): pooled, it
+stands in with that many returns filled in between those ranks, so pooled counts and means
+are exact, and pooled quantiles are exact up to 101 episodes a region and within the 1% rank
+spacing above.
 """
 
 from __future__ import annotations
@@ -22,6 +37,7 @@ import numpy as np
 
 from xaer.analysis.results import (
     BinStats,
+    IterationCurve,
     Result,
     RunCurve,
     find_results,
@@ -31,6 +47,12 @@ from xaer.analysis.results import (
 from xaer.cli_text import description
 
 REGIONS = 20
+# RLlib 1.2's metrics_smoothing_episodes: an iteration's mean return takes at least this many
+# episodes, the most recent earlier ones filling in where the iteration has fewer.
+SMOOTHING_EPISODES = 100
+# Environment steps per training iteration (RLlib's result.json line); see iteration_ends.
+ITERATION_STEPS = 1024
+PAPER_CHUNKS = 20
 
 
 @dataclass(frozen=True)
@@ -180,29 +202,164 @@ def score_runs(runs: Sequence[Result], regions: int = REGIONS) -> Score:
     return best_region(pooled_region_stats(runs, regions))
 
 
+@dataclass(frozen=True)
+class PaperScore:
+    """The paper's score: the median ``episode_reward_mean`` of the best chunk of training
+    iterations, with its quartiles; which chunk, and how many iterations it holds."""
+
+    median: float
+    q25: float
+    q75: float
+    chunk: int
+    iterations: int
+    approximate: bool = False
+
+    def __str__(self) -> str:
+        mark = "≈" if self.approximate else ""
+        return f"{mark}{self.median:.2f} ({self.q25:.2f}–{self.q75:.2f})"
+
+
+def first_iteration_end(learning_starts: int, num_envs: int) -> int:
+    """The environment step at which a run's first training iteration ends: its first
+    gradient step, the first vector step at or after ``learning_starts`` (RLlib reports no
+    iteration before its replay has started, so the first covers every earlier episode)."""
+    n = max(1, int(num_envs))
+    return max(n, -(-int(learning_starts) // n) * n)
+
+
+def iteration_ends(total_steps: int, first_end: int,
+                   iteration_steps: int = ITERATION_STEPS) -> np.ndarray:
+    """The last environment step of each training iteration: ``first_end``, then every
+    ``iteration_steps``, and ``total_steps`` where the run ends inside an iteration."""
+    if total_steps < 1 or iteration_steps < 1:
+        raise ValueError(f"total_steps and iteration_steps must be positive, got "
+                         f"{total_steps} and {iteration_steps}")
+    first = min(int(first_end), int(total_steps))
+    ends = np.arange(first, total_steps + 1, iteration_steps, dtype=np.int64)
+    return ends if ends[-1] == total_steps else np.append(ends, np.int64(total_steps))
+
+
+def iteration_curve(steps: np.ndarray, returns: np.ndarray, ends: np.ndarray,
+                    smoothing: int = SMOOTHING_EPISODES,
+                    approximate: bool = False) -> IterationCurve:
+    """``episode_reward_mean`` per iteration from the episodes' end steps and returns (in the
+    order they ended): the mean over the iteration's episodes, or, where it has fewer than
+    ``smoothing``, over the last ``smoothing`` episodes that ended by its end (RLlib 1.2's
+    metrics collection)."""
+    steps = np.asarray(steps, dtype=np.float64)
+    returns = np.asarray(returns, dtype=np.float64)
+    if steps.shape != returns.shape or steps.ndim != 1:
+        raise ValueError(f"steps and returns must be equal-length 1-D arrays, got "
+                         f"{steps.shape} and {returns.shape}")
+    if np.any(np.diff(steps) < 0):
+        raise ValueError("episode end steps must be in the order the episodes ended")
+    ends = np.asarray(ends, dtype=np.int64)
+    upto = np.searchsorted(steps, ends, side="right")  # episodes ended by each iteration's end
+    since = np.concatenate([[0], upto[:-1]])
+    start = np.minimum(since, np.maximum(upto - smoothing, 0))
+    total = np.concatenate([[0.0], np.cumsum(returns)])
+    count = upto - start
+    with np.errstate(invalid="ignore", divide="ignore"):
+        means = np.where(count > 0, (total[upto] - total[start]) / count, np.nan)
+    return IterationCurve(ends, upto - since, means, approximate)
+
+
+def paper_chunks(values: np.ndarray, chunks: int = PAPER_CHUNKS) -> list[np.ndarray]:
+    """Consecutive chunks of an iteration sequence as the authors' plotting loop cuts it:
+    ``chunks`` chunks of ``n // chunks + 1`` values when ``n > chunks`` (the last ones short
+    or empty), else chunks of 2; empty chunks left out."""
+    values = np.asarray(values, dtype=np.float64)
+    n = len(values)
+    size, count = (n // chunks + 1, chunks) if n > chunks else (2, n)
+    return [c for c in (values[i * size:(i + 1) * size] for i in range(count)) if len(c)]
+
+
+def paper_score(curves: Sequence[IterationCurve], chunks: int = PAPER_CHUNKS) -> PaperScore:
+    """The paper's score of one run's iteration curve, or of several seeds' pooled chunk by
+    chunk (the values of chunk k of every seed together). Iterations before any episode
+    ended (NaN) are left out, as they have no mean return."""
+    if not curves:
+        raise ValueError("no iteration curves to score")
+    per_run = [paper_chunks(c.reward_mean[np.isfinite(c.reward_mean)], chunks) for c in curves]
+    pooled = [np.concatenate([run[k] for run in per_run if k < len(run)])
+              for k in range(max(len(run) for run in per_run))]
+    if not pooled:
+        raise ValueError("no finished episodes to score")
+    quartiles = np.array([np.quantile(values, [0.25, 0.5, 0.75]) for values in pooled])
+    best = int(np.argmax(np.round(quartiles[:, 1], 2)))
+    return PaperScore(float(quartiles[best, 1]), float(quartiles[best, 0]),
+                      float(quartiles[best, 2]), best, len(pooled[best]),
+                      any(c.approximate for c in curves))
+
+
+def run_iteration_ends(result: Result, iteration_steps: int = ITERATION_STEPS) -> np.ndarray:
+    """A run's iteration ends, from its config (learning start, number of environments)."""
+    config = result.config
+    return iteration_ends(result.total_steps,
+                          first_iteration_end(int(config.get("learning_starts") or 0),
+                                              int(config.get("num_envs") or 1)),
+                          iteration_steps)
+
+
+def result_iteration_curve(result: Result,
+                           iteration_steps: int = ITERATION_STEPS) -> IterationCurve:
+    """A result's iteration curve: exact from a run folder's episodes or from a summary's
+    ``iterations.csv`` (made at :data:`ITERATION_STEPS`); otherwise rebuilt from the summary's
+    binned curve, each bin's episodes spread evenly over its steps with the bin's mean return,
+    and marked approximate."""
+    ends = run_iteration_ends(result, iteration_steps)
+    if isinstance(result, RunCurve):
+        return iteration_curve(result.steps, result.returns, ends)
+    if result.iterations is not None and iteration_steps == ITERATION_STEPS:
+        return result.iterations
+    curve = result.curve
+    counts = curve.episodes.astype(np.int64)
+    edges = curve.edges
+    rank = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    which = np.repeat(np.arange(curve.bins), counts)
+    steps = edges[which] + (rank + 1) / counts[which] * (edges[which + 1] - edges[which])
+    returns = np.repeat(np.nan_to_num(curve.mean), counts)
+    return iteration_curve(steps, returns, ends, approximate=True)
+
+
+def score_paper(runs: Sequence[Result], iteration_steps: int = ITERATION_STEPS) -> PaperScore:
+    """The paper's score of one run, or of several seeds of one setting pooled."""
+    return paper_score([result_iteration_curve(r, iteration_steps) for r in runs])
+
+
 def main(argv: Sequence[str] | None = None, prog: str = "xaer score") -> int:
-    """``xaer score RUN_DIR...``: print each run's score and its best region mean."""
+    """``xaer score RUN_DIR...``: print each run's paper score, region median and best
+    region mean."""
     parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
     parser.add_argument("runs", nargs="+",
                         help="run or summary folders, or folders holding them")
     parser.add_argument("--regions", type=int, default=REGIONS,
-                        help=f"equal spans of steps a run is split into (default {REGIONS}: "
-                             "the paper's regions of 5%% each)")
+                        help=f"equal spans of steps the region statistics split a run into "
+                             f"(default {REGIONS}: regions of 5%% each)")
+    parser.add_argument("--iteration-steps", type=int, default=ITERATION_STEPS, metavar="N",
+                        help=f"environment steps per training iteration for the paper's score "
+                             f"(default {ITERATION_STEPS}; other values are exact from run "
+                             "folders, approximate from summaries)")
     parser.add_argument("--json", action="store_true", help="print JSON lines instead of text")
     args = parser.parse_args(argv)
+    if args.iteration_steps < 1:
+        parser.error(f"--iteration-steps must be at least 1, got {args.iteration_steps}")
     paths = [p for root in args.runs for p in find_results(root)]
     if not paths:
         parser.error(f"no run or summary folders under {args.runs}")
     for path in paths:
         run = load_result(path)
         stats = result_region_stats(run, args.regions)
-        score, mean = best_region(stats), best_mean(stats)
+        paper = paper_score([result_iteration_curve(run, args.iteration_steps)])
+        median, mean = best_region(stats), best_mean(stats)
         if args.json:
-            print(json.dumps({"run": str(path), "complete": run.complete, **asdict(score),
-                              "best_mean": mean.mean, "best_mean_region": mean.region}))
+            print(json.dumps({"run": str(path), "complete": run.complete, **asdict(paper),
+                              "region_median": asdict(median), "best_mean": mean.mean,
+                              "best_mean_region": mean.region}))
         else:
             state = "" if run.complete else f"  (incomplete: {run.steps_done}/{run.total_steps})"
-            print(f"{path}: {score}  region {score.region + 1}/{args.regions}, "
-                  f"{score.episodes} episodes  |  best mean {mean} "
+            print(f"{path}: paper score {paper}  chunk {paper.chunk + 1}, "
+                  f"{paper.iterations} iterations  |  region median {median} "
+                  f"(region {median.region + 1}/{args.regions})  |  best mean {mean} "
                   f"(region {mean.region + 1}){state}")
     return 0

@@ -10,12 +10,15 @@ Design:
   bookkeeping fields (device, threads, logging) aside; or the fields named in
   ``label_by="xi,num_envs"``. So ``xaer table ROOT1 ROOT2 --stats`` shows ``how+why`` and
   ``how+why [xi=100]`` as two rows without being told.
-* **Per-seed score.** Each run is scored on its own with the paper's protocol: the median
-  return of its best 5% region (:func:`xaer.analysis.scoring.best_region`). With ``mean``,
-  a second measure too: the run's highest region mean (``best_mean``), which moves where the
-  median is pinned (e.g. at -1 while most episodes end in a violation). With ``auc``, a
-  third: the area under the run's learning curve, the average of its region mean returns
-  (each region is an equal span of steps), which rewards learning early, not only the peak.
+* **Per-seed score.** Each run is scored on its own with the paper's statistic
+  (``score``: the median ``episode_reward_mean`` of its best chunk of 5% of its training
+  iterations, :func:`xaer.analysis.scoring.paper_score`). Beside it, measures read off the
+  20 equal regions of steps: ``median``, the region median (the highest median of raw
+  episode returns over the regions, :func:`xaer.analysis.scoring.best_region`); ``mean``,
+  the highest region mean (``best_mean``), which moves where a median is pinned (e.g. at -1
+  while most episodes end in a violation); ``auc``, the area under the learning curve, the
+  average of the region means (each region an equal span of steps), which rewards learning
+  early, not only the peak.
 * **The end of training.** ``final``: each run's mean return over the episodes that ended in
   the last 10% of its steps (:data:`FINAL_FRACTION`; the last 2 of 20 regions): where a run
   stands when its budget ends, which a best region or an AUC can hide.
@@ -31,8 +34,10 @@ Design:
 * **Significance.** Beside each P(> baseline), an exact two-sided p-value: a permutation
   test of the Mann-Whitney statistic over every way of relabelling the two cells' seeds
   (:func:`permutation_p`), so with 3 seeds against 3 the smallest p is 0.10, with 5 against
-  5 0.008. Notes flag what the intervals cannot show: fewer than 5 seeds (with 3 or fewer the
-  IQM trims nothing and is the plain mean), all seeds equal (a zero-width CI), and complete
+  5 0.008. A table of many comparisons can add Holm's adjustment over all of its p-values
+  (:func:`holm`), which keeps the chance of any false "significant" at most α. Notes flag
+  what the intervals cannot show: fewer than 5 seeds (with 3 or fewer the IQM trims nothing
+  and is the plain mean), all seeds equal (a zero-width CI), and complete
   separation (every seed above, or below, every baseline seed: the bootstrap interval of P is
   then [1, 1] or [0, 0] at any seed count; the p-value says how much that means).
 * **The baseline.** Each cell is compared with the cell of the baseline variant
@@ -65,14 +70,17 @@ from xaer.analysis.cells import (
 from xaer.analysis.results import BinStats, Result
 from xaer.analysis.scoring import (
     REGIONS,
-    Score,
+    PaperScore,
     best_mean,
     best_region,
     pooled_region_stats,
     result_region_stats,
+    score_paper,
 )
 
 BASELINE = "baseline"
+RunMeasure = Callable[[Result, int], float]
+PooledMeasure = Callable[[Sequence[Result], int], object]
 REPS = 2000
 CONFIDENCE = 0.95
 BOOTSTRAP_SEED = 0
@@ -152,7 +160,7 @@ class CellStats:
         return f"{self.variant} [{self.arm}]" if self.arm else self.variant
 
     @property
-    def score(self) -> Score:
+    def score(self) -> PaperScore:
         """The paper's score of the seeds pooled."""
         return self.measures["score"].pooled
 
@@ -209,20 +217,26 @@ def improvement_interval(x: np.ndarray, y: np.ndarray, reps: int = REPS,
     return _interval(point["x>y"], ci["x>y"])
 
 
-def seed_scores(runs: Sequence[Result], measure: Callable[[BinStats], float],
+def seed_scores(runs: Sequence[Result], measure: RunMeasure,
                 regions: int = REGIONS) -> np.ndarray:
-    """Each run's own score by ``measure`` (a function of its region statistics)."""
+    """Each run's own score by ``measure`` (a function of the run and the region count)."""
     out = []
     for run in runs:
         try:
-            out.append(measure(result_region_stats(run, regions)))
+            out.append(measure(run, regions))
         except ValueError as exc:
             raise ValueError(f"{run.path}: {exc}") from None
     return np.array(out, dtype=np.float64)
 
 
-def paper_measure(stats: BinStats) -> float:
-    """A run's paper score: the median return of its best region."""
+def paper_measure(run: Result, regions: int = REGIONS) -> float:
+    """A run's paper score: the median ``episode_reward_mean`` of its best chunk of
+    iterations (:func:`xaer.analysis.scoring.paper_score`)."""
+    return score_paper([run]).median
+
+
+def median_measure(stats: BinStats) -> float:
+    """A run's region median: the median return of its best region."""
     return best_region(stats).median
 
 
@@ -278,30 +292,51 @@ def permutation_p(x: np.ndarray, y: np.ndarray, exact_limit: int = 200_000,
     return float(extreme.mean())
 
 
-# Measures by name: (a run's value from its region statistics, the pooled figure).
-MEASURES: dict[str, tuple[Callable[[BinStats], float], Callable[[BinStats], object]]] = {
-    "score": (paper_measure, best_region),
-    "mean": (mean_measure, best_mean),
-    "auc": (auc_measure, auc_measure),
-    "final": (final_measure, final_measure),
+def holm(p_values: Sequence[float]) -> np.ndarray:
+    """Holm's step-down adjustment of ``p_values`` (Holm 1979): the family-wise error rate is
+    at most α wherever an adjusted p ≤ α, whatever the tests' dependence."""
+    p = np.asarray(p_values, dtype=np.float64)
+    m = len(p)
+    if m == 0:
+        return p
+    order = np.argsort(p, kind="stable")
+    stepped = np.maximum.accumulate((m - np.arange(m)) * p[order])
+    adjusted = np.empty(m)
+    adjusted[order] = np.minimum(stepped, 1.0)
+    return adjusted
+
+
+def _of_regions(per_run: Callable[[BinStats], float],
+                pooled: Callable[[BinStats], object]) -> tuple[RunMeasure, PooledMeasure]:
+    """A measure read off region statistics: a run's own, and its cell's pooled ones."""
+    return (lambda run, regions: per_run(result_region_stats(run, regions)),
+            lambda runs, regions: pooled(pooled_region_stats(runs, regions)))
+
+
+# Measures by name: (a run's value, the pooled figure of a cell's runs), given the regions.
+MEASURES: dict[str, tuple[RunMeasure, PooledMeasure]] = {
+    "score": (paper_measure, lambda runs, regions: score_paper(runs)),
+    "median": _of_regions(median_measure, best_region),
+    "mean": _of_regions(mean_measure, best_mean),
+    "auc": _of_regions(auc_measure, auc_measure),
+    "final": _of_regions(final_measure, final_measure),
 }
 MEASURE_NAMES = tuple(MEASURES)
-MEASURE_TITLES = {"score": "paper score", "mean": "best mean", "auc": "AUC",
-                  "final": "final 10%"}
+MEASURE_TITLES = {"score": "paper score", "median": "region median", "mean": "best mean",
+                  "auc": "AUC", "final": "final 10%"}
 
 
 def _measure_stats(members: Sequence[Result], baseline: Sequence[Result] | None,
-                   pooled: BinStats, name: str, regions: int, reps: int) -> MeasureStats:
+                   name: str, regions: int, reps: int) -> MeasureStats:
     """One measure of a cell: pooled figure, IQM [CI], P(> baseline) [CI], exact p."""
     measure, pooled_figure = MEASURES[name]
     x = seed_scores(members, measure, regions)
+    pooled = pooled_figure(members, regions)
     if baseline is None:
-        return MeasureStats(pooled_figure(pooled), iqm_interval(x, reps), None, None,
-                            tuple(x.tolist()), None)
+        return MeasureStats(pooled, iqm_interval(x, reps), None, None, tuple(x.tolist()), None)
     y = seed_scores(baseline, measure, regions)
-    return MeasureStats(pooled_figure(pooled), iqm_interval(x, reps),
-                        improvement_interval(x, y, reps), permutation_p(x, y),
-                        tuple(x.tolist()), tuple(y.tolist()))
+    return MeasureStats(pooled, iqm_interval(x, reps), improvement_interval(x, y, reps),
+                        permutation_p(x, y), tuple(x.tolist()), tuple(y.tolist()))
 
 
 def study_stats(
@@ -331,12 +366,11 @@ def study_stats(
         baselines = [c for c in cells if c[0] == baseline_variant]
         for cell in cells:
             members = groups[task][cell]
-            pooled = pooled_region_stats(members, regions)
             base = None if cell[0] == baseline_variant else \
                 _matching_baseline(members, baselines, groups[task])
             base_runs = None if base is None else groups[task][base]
             out.append(CellStats(task, cell[0], arm_label(cell[1]), len(members), {
-                name: _measure_stats(members, base_runs, pooled, name, regions, reps)
+                name: _measure_stats(members, base_runs, name, regions, reps)
                 for name in names}))
     return out
 
@@ -355,23 +389,39 @@ def _matching_baseline(members: Sequence[Result], baselines: Sequence[Cell],
     return matches[0] if len(matches) == 1 else None
 
 
-def stats_table(cells: Sequence[CellStats], baseline_variant: str = BASELINE) -> str:
+def stats_table(cells: Sequence[CellStats], baseline_variant: str = BASELINE,
+                holm_adjusted: bool = False) -> str:
     """Markdown table of :func:`study_stats`, one row per cell and measure: the pooled figure,
-    IQM [CI], P(> baseline) [CI], the exact p-value and the notes; their legend below."""
+    IQM [CI], P(> baseline) [CI], the exact p-value (with ``holm_adjusted`` also its Holm
+    adjustment over every p-value of the table) and the notes; their legend below."""
     pct = f"{CONFIDENCE:.0%}"
+    tested = [m.p for c in cells for m in c.measures.values() if m.p is not None]
+    adjusted = iter(holm(tested).tolist())
+    holm_head, holm_rule = (" p (Holm) |", "---|") if holm_adjusted else ("", "")
     lines = [f"| task | variant | seeds | measure | pooled | IQM [{pct} CI] | "
-             f"P(> {baseline_variant}) [{pct} CI] | p | notes |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             f"P(> {baseline_variant}) [{pct} CI] | p |{holm_head} notes |",
+             f"|---|---|---|---|---|---|---|---|{holm_rule}---|"]
     used: set[str] = set()
     for c in cells:
         for name, m in c.measures.items():
             pooled = f"{m.pooled:.2f}" if isinstance(m.pooled, float) else str(m.pooled)
             notes = m.notes
             used.update(notes)
+            p_text = "—" if m.p is None else f"{m.p:.3f}"
+            holm_text = ""
+            if holm_adjusted:
+                holm_text = " — |" if m.p is None else f" {next(adjusted):.3f} |"
             lines.append(f"| {c.task} | {c.title} | {c.seeds} | {MEASURE_TITLES[name]} | "
-                         f"{pooled} | {m.iqm} | {_or_dash(m.improvement)} | "
-                         f"{'—' if m.p is None else f'{m.p:.3f}'} | {', '.join(notes)} |")
+                         f"{pooled} | {m.iqm} | {_or_dash(m.improvement)} | {p_text} |"
+                         f"{holm_text} {', '.join(notes)} |")
     legend = [f"- {note}: {NOTES[note]}" for note in NOTES if note in used]
+    if holm_adjusted:
+        legend.append(f"- p (Holm): each p adjusted by Holm's method over the {len(tested)} "
+                      "p-values of this table; ≤ 0.05 holds with a family-wise error of 5%")
+    if any(isinstance(m.pooled, PaperScore) and m.pooled.approximate
+           for c in cells for m in c.measures.values()):
+        legend.append("- ≈: a paper score rebuilt from a summary's 100-bin curve (a summary "
+                      "made before iteration curves were kept), not from its episodes")
     return "\n".join(lines + ([""] + legend if legend else []))
 
 

@@ -13,6 +13,9 @@
                     sorted episodes (every episode of a region of at most 101), for pooling
                     several summaries into one score
 ``curve.csv``       end_step,median,q25,q75,mean,count: the learning curve in 100 step bins
+``iterations.csv``  end_step,episodes,reward_mean: RLlib's ``episode_reward_mean`` per
+                    training iteration (:func:`xaer.analysis.scoring.iteration_curve`), the
+                    curve the paper's score is computed from, exactly
 ``clusters.csv``    step,cluster,buffer_share,sample_share: per kept logged step (at most about
                     100) each cluster's share of the buffer (size / total size) and of the
                     batches sampled since the previous kept step (its increase in ``samples``
@@ -21,7 +24,8 @@
                     episodes that ended in the bin and how many carried each explanation label
                     (raw sums, for :mod:`xaer.analysis.labels`); only where the run logs labels
 
-No checkpoints and no per-episode rows, so a summary is tens of KB, whatever the run's length.
+No checkpoints and no per-episode rows: a summary is tens of KB, and its iteration curve about
+30 KB per 10⁶ steps of training.
 """
 
 from __future__ import annotations
@@ -42,6 +46,8 @@ from xaer.analysis.results import (
     CONFIG_FILE,
     CURVE_COLUMNS,
     CURVE_FILE,
+    ITERATION_COLUMNS,
+    ITERATIONS_FILE,
     LABELS_FILE,
     QUANTILE_POINTS,
     QUANTILES_FILE,
@@ -49,13 +55,20 @@ from xaer.analysis.results import (
     REGIONS_FILE,
     STATUS_FILE,
     BinStats,
+    IterationCurve,
     find_runs,
     is_run_dir,
     is_summary_dir,
     load_run,
     read_csv,
 )
-from xaer.analysis.scoring import REGIONS, bin_stats, region_stats
+from xaer.analysis.scoring import (
+    REGIONS,
+    bin_stats,
+    iteration_curve,
+    region_stats,
+    run_iteration_ends,
+)
 from xaer.cli_text import description
 
 CURVE_BINS = 100
@@ -153,6 +166,8 @@ def summarize(run_dir: str | Path, out_dir: str | Path) -> Path:
     (target / QUANTILES_FILE).write_text(_quantiles_csv(regions))
     curve = bin_stats(run.steps, run.returns, run.total_steps, CURVE_BINS)
     (target / CURVE_FILE).write_text(_curve_csv(curve))
+    iterations = iteration_curve(run.steps, run.returns, run_iteration_ends(run))
+    (target / ITERATIONS_FILE).write_text(_iterations_csv(iterations))
     counts = run_label_counts(run_dir, run.total_steps)
     if counts is not None:
         (target / LABELS_FILE).write_text(labels_csv(counts))
@@ -198,6 +213,13 @@ def _curve_csv(stats: BinStats) -> str:
     rows = [[f"{ends[b]:.10g}", _num(stats.median[b]), _num(stats.q25[b]), _num(stats.q75[b]),
              _num(stats.mean[b]), str(int(stats.episodes[b]))] for b in range(stats.bins)]
     return _csv(CURVE_COLUMNS, rows)
+
+
+def _iterations_csv(curve: IterationCurve) -> str:
+    rows = [[str(int(end)), str(int(n)), _num(mean)]
+            for end, n, mean in zip(curve.end_steps, curve.episodes, curve.reward_mean,
+                                    strict=True)]
+    return _csv(ITERATION_COLUMNS, rows)
 
 
 def _shares_csv(shares: ClusterShares) -> str:

@@ -24,8 +24,8 @@ from xaer.analysis.cells import (
     ordered_tasks,
     task_title,
 )
-from xaer.analysis.results import Result, load_results
-from xaer.analysis.scoring import REGIONS, Score, best_mean, best_region, pooled_region_stats
+from xaer.analysis.results import Result, RunSummary, load_results
+from xaer.analysis.scoring import REGIONS, PaperScore, best_mean, pooled_region_stats, score_paper
 from xaer.cli_text import description
 
 
@@ -33,8 +33,8 @@ def results_table(
     runs: Sequence[Result], regions: int = REGIONS, mean: bool = False,
     label_by: str = LABEL_AUTO,
 ) -> str:
-    """Markdown table: one row per task, for each cell ours (pooled over seeds) | paper; with
-    ``mean``, also the best region mean (pooled) beside ours."""
+    """Markdown table: one row per task, for each cell our paper score (seeds pooled) | the
+    paper's; with ``mean``, also the best region mean (pooled) beside ours."""
     groups = group_runs(runs, label_by)
     order = ordered_tasks(groups)
     cells = ordered_cells(c for t in order for c in groups[t])
@@ -47,8 +47,9 @@ def results_table(
         seeds = sorted({r.seed for rs in groups[task].values() for r in rs})
         row = []
         stats = {c: pooled_region_stats(groups[task][c], regions) for c in cells
-                 if c in groups[task]}
-        scores: dict[Cell, Score] = {c: best_region(st) for c, st in stats.items()}
+                 if c in groups[task]} if mean else {}
+        scores: dict[Cell, PaperScore] = {c: score_paper(groups[task][c]) for c in cells
+                                          if c in groups[task]}
         best = max(scores.values(), key=lambda s: s.median).median if scores else None
         for c in cells:
             if c in scores:
@@ -62,12 +63,13 @@ def results_table(
             row.append(f"{paper[VARIANTS.index(c[0])]:.2f}" if paper and c[0] in VARIANTS
                        else "—")
         lines.append(f"| {task} | {len(seeds)} | " + " | ".join(row) + " |")
-    return "\n".join(lines)
+    return "\n".join(lines + _approximate_note(runs))
 
 
 def table1(runs: Sequence[Result], regions: int = REGIONS, label_by: str = LABEL_AUTO,
            with_stats: bool = False, reps: int | None = None) -> str:
-    """The paper's Table I, whole: its 15 rows × 5 variants, each cell our pooled score with
+    """The paper's Table I, whole: its 15 rows × 5 variants, each cell our pooled paper score
+    (the paper's own statistic; ``≈`` where rebuilt from an older summary's binned curve) with
     its seed count ("—" where we have no runs) beside the paper's figure, the best of each
     row in bold (ours among ours, the paper's among the paper's); ``with_stats`` adds each
     cell's IQM [CI] and, against the baseline, P(> baseline) and its exact p."""
@@ -95,8 +97,7 @@ def table1(runs: Sequence[Result], regions: int = REGIONS, label_by: str = LABEL
     lines = [head, "|---|" + "---|---|" * len(VARIANTS)]
     for task in [*ROW_ORDER, *sorted(t for t in groups if t not in ROW_ORDER)]:
         cells = {c[0]: c for c in groups.get(task, {})}
-        scores = {v: best_region(pooled_region_stats(groups[task][cells[v]], regions))
-                  for v in VARIANTS if v in cells}
+        scores = {v: score_paper(groups[task][cells[v]]) for v in VARIANTS if v in cells}
         best = max(s.median for s in scores.values()) if scores else None
         paper = PAPER_TABLE.get(task)
         paper_best = max(paper) if paper else None
@@ -121,7 +122,18 @@ def table1(runs: Sequence[Result], regions: int = REGIONS, label_by: str = LABEL
                 figure = f"{paper[i]:.2f}"
                 row.append(f"**{figure}**" if paper[i] == paper_best else figure)
         lines.append(f"| {task} | " + " | ".join(row) + " |")
-    return "\n".join(lines)
+    return "\n".join(lines + _approximate_note(runs))
+
+
+def _approximate_note(runs: Sequence[Result]) -> list[str]:
+    """The line under a table that explains ``≈``, where some summary lacks its iteration
+    curve."""
+    older = sum(1 for r in runs if isinstance(r, RunSummary) and r.iterations is None)
+    if not older:
+        return []
+    return ["", f"≈: the paper score of a cell with {older} summar{'y' if older == 1 else 'ies'} "
+                "made before iteration curves were kept, rebuilt from the 100-bin learning "
+                "curve (see docs/experiments.md for how close that comes)"]
 
 
 def block_markers(name: str) -> tuple[str, str]:
@@ -187,10 +199,17 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                         help="with --labels: only episodes that ended in this last fraction "
                              "of each run's steps (default 1: all of training)")
     parser.add_argument("--measures", metavar="NAME[,NAME]",
-                        help="with --stats: the measures, of score (the paper's: the best "
-                             "region's median), mean (the best region mean), auc (the area "
-                             "under the learning curve: learning early counts), final (the "
-                             "mean return over the last 10%% of steps); default all four")
+                        help="with --stats: the measures, of score (the paper's statistic: "
+                             "the best chunk's median of per-iteration mean returns), median "
+                             "(the region median: the highest median of raw episode returns "
+                             "over 20 regions of steps), mean (the best region mean), auc "
+                             "(the area under the learning curve: learning early counts), "
+                             "final (the mean return over the last 10%% of steps); default "
+                             "all five")
+    parser.add_argument("--holm", action="store_true",
+                        help="with --stats: also each p-value adjusted by Holm's method over "
+                             "every p-value the table prints (family-wise error control for "
+                             "many comparisons)")
     parser.add_argument("--complete-only", action="store_true",
                         help="leave out runs that have not finished their step budget (by "
                              "default they are included, and listed under the table)")
@@ -201,8 +220,10 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                         help="with --stats: bootstrap resamples (default 2000)")
     args = parser.parse_args(argv)
     if not args.stats and (args.baseline_variant is not None or args.reps is not None
-                           or args.measures is not None):
-        parser.error("--measures, --baseline-variant and --reps go with --stats")
+                           or args.measures is not None or args.holm):
+        parser.error("--measures, --baseline-variant, --reps and --holm go with --stats")
+    if args.holm and args.table1:
+        parser.error("--holm is for the --stats table; leave out --table1")
     if args.last is not None and not args.labels:
         parser.error("--last goes with --labels")
     if args.labels and (args.stats or args.mean):
@@ -248,7 +269,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
             label_by=args.label_by, regions=args.regions, reps=args.reps or stats.REPS,
             measures=stats.MEASURE_NAMES if args.measures is None else
             [m.strip() for m in args.measures.split(",") if m.strip()])
-        table = stats.stats_table(cells, args.baseline_variant or stats.BASELINE)
+        table = stats.stats_table(cells, args.baseline_variant or stats.BASELINE, args.holm)
     else:
         table = results_table(runs, args.regions, mean=args.mean, label_by=args.label_by)
     if incomplete:
