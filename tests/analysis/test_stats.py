@@ -265,3 +265,17 @@ def test_holm_adjusts_step_down():
     np.testing.assert_allclose(adjusted, [0.03, 0.06, 0.06, 0.02])
     assert stats.holm([0.5, 0.9]).tolist() == [1.0, 1.0]
     assert len(stats.holm([])) == 0
+
+
+def test_an_older_td3_record_is_not_pooled_with_today_s_default(tmp_path: Path):
+    """A TD3 run written before target_update existed ran with delayed target updates: its
+    arm says so, apart from a run with today's default."""
+    old = write_run(tmp_path / "old" / "how+why-0", "how+why", 0, 1.0, algo="td3",
+                    env_id="xaer/GraphDrive-Medium-v0")
+    new = write_run(tmp_path / "new" / "how+why-0", "how+why", 0, 2.0, algo="td3",
+                    env_id="xaer/GraphDrive-Medium-v0", agent={"target_update": "every_step"})
+    from xaer.analysis.cells import full_config
+
+    runs = load_results([old, new])
+    assert [full_config(r)["agent"]["target_update"] for r in runs] == ["delayed",
+                                                                        "every_step"]

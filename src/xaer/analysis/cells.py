@@ -73,11 +73,13 @@ def flat_config(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
 def full_config(result: Result) -> dict[str, Any]:
     """A run's config with every field this version knows filled in (defaults, the preset's
     values, the agent's hyperparameters), so that runs written before a field existed
-    compare equal to runs that hold its default."""
+    compare equal to runs that hold its default; an option whose default changed since takes
+    the value the run had (``xaer.training.runs.recorded``)."""
     from xaer.agents import DEFAULTS
+    from xaer.training.runs import recorded
 
     try:
-        config = TrainConfig.from_dict(result.config, source=str(result.path))
+        config = recorded(TrainConfig.from_dict(result.config, source=str(result.path)))
         return config.resolved(result.algo, DEFAULTS[result.algo], warn=False).to_dict()
     except (ConfigError, KeyError) as exc:
         raise ValueError(f"{result.path}: its config.yaml does not load: {exc}") from None

@@ -76,7 +76,7 @@ TASKS: dict[str, Task] = {
               "train_every": 1, "gradient_steps": 1},
         agent={"gamma": 0.98, "actor_learning_rate": 1e-3, "critic_learning_rate": 1e-3,
                "tau": 0.005, "random_steps": 10_000, "exploration_noise": 0.1,
-               "hidden_sizes": (400, 300)},
+               "hidden_sizes": (400, 300), "target_update": "delayed"},  # SB3's, with the actor
         sb3={"gamma": 0.98, "buffer_size": 200_000, "learning_starts": 10_000,
              "learning_rate": 1e-3, "train_freq": 1, "gradient_steps": 1,
              "policy_kwargs": {"net_arch": [400, 300]}, "action_noise_std": 0.1},
