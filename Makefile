@@ -5,7 +5,7 @@ PYTHON ?= python3
 # The exact versions of every venv here (pyproject.toml declares ranges): see its header
 LOCK := requirements/lock.txt
 
-.PHONY: run test test-slow test-oldest lint bench report
+.PHONY: run test test-slow test-oldest test-portable lint bench report
 
 $(VENV)/.runtime: pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
@@ -67,6 +67,27 @@ $(OLDEST)/.oldest: pyproject.toml requirements/oldest.txt
 
 test-oldest: $(OLDEST)/.oldest
 	NUMBA_CACHE_DIR=$(OLDEST)/numba-cache $(OLDEST)/bin/python -m pytest
+
+# The fast suite on this machine as if its CPU had fewer instruction sets, one pass per level:
+# PyTorch's own kernels (ATEN_CPU_CAPABILITY), oneDNN's (ONEDNN_MAX_CPU_ISA), MKL's
+# (MKL_ENABLE_INSTRUCTIONS) and numba's (NUMBA_CPU_NAME, each level with a kernel cache of its
+# own) held to that level. What passes here passes on any x86-64 CPU that has the level.
+PORTABLE_LEVELS ?= baseline avx2
+PORTABLE_baseline := ATEN_CPU_CAPABILITY=default ONEDNN_MAX_CPU_ISA=SSE41 \
+	MKL_ENABLE_INSTRUCTIONS=SSE4_2 NUMBA_CPU_NAME=generic
+PORTABLE_avx2 := ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2 \
+	NUMBA_CPU_NAME=haswell
+test-portable: $(VENV)/.dev
+	@for level in $(PORTABLE_LEVELS); do \
+		case $$level in \
+			baseline) settings="$(PORTABLE_baseline)";; \
+			avx2) settings="$(PORTABLE_avx2)";; \
+			*) echo "unknown level $$level: baseline or avx2"; exit 2;; \
+		esac; \
+		echo "test-portable, $$level: $$settings"; \
+		env $$settings NUMBA_CACHE_DIR=$(VENV)/numba-cache-$$level $(PY) -m pytest -p no:cacheprovider \
+			|| exit 1; \
+	done
 
 bench: $(VENV)/.dev
 	$(VENV)/bin/xaer bench culture

@@ -107,8 +107,12 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path):
     status = runs.read_status(part)
     assert (status["steps_done"], status["total_steps"], status["complete"]) == (600, 1200, False)
     resume(part)
-    for name in (runs.EPISODES, runs.CLUSTERS, runs.STATUS):
+    for name in (runs.EPISODES, runs.CLUSTERS):
         assert (part / name).read_text() == (full / name).read_text(), name
+    resumed, whole = runs.read_status(part), runs.read_status(full)
+    assert resumed.pop("provenance")[1:] == [{**whole["provenance"][0], "from_step": 600,
+                                             "changed": []}]  # the interruption shows
+    assert resumed == {k: v for k, v in whole.items() if k != "provenance"}
     assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)
     a, b = runs.load_checkpoint(full), runs.load_checkpoint(part)
     for net, params in a["agent"]["networks"].items():

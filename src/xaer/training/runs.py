@@ -215,17 +215,19 @@ def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complet
 def record_start(run_dir: str | Path, config: TrainConfig, steps_done: int,
                  new: bool) -> RunRecord:
     """Record in the run folder that this process trains the run from ``steps_done`` on: a
-    ``new`` run's ``config.yaml``, then ``status.json`` with the run's provenance entries
-    (those the folder holds, and this process's where it differs from the last: a resume
-    on another machine, or with other code or libraries)."""
+    ``new`` run's ``config.yaml``, then ``status.json`` with the run's provenance entries:
+    those the folder holds, and this process's, appended at every start, so that each
+    interruption shows; a resume's entry names under ``changed`` what differs from the
+    entry before it (another machine, other code or libraries; empty where nothing did)."""
     record = config.to_dict()
     if new:
         _write_config_record(run_dir, record)
     history = read_status(run_dir).get("provenance") or []
     now = {"from_step": int(steps_done),
            **provenance(config.agent.get("precision", "fp32"), config.device)}
-    if not history or differs(history[-1], now):
-        history = [*history, now]
+    if history:
+        now["changed"] = differs(history[-1], now)
+    history = [*history, now]
     write_status(run_dir, steps_done, config.total_steps, complete=False, provenance=history)
     return RunRecord(record, history)
 
