@@ -5,7 +5,7 @@ PYTHON ?= python3
 # The exact versions of every venv here (pyproject.toml declares ranges): see its header
 LOCK := requirements/lock.txt
 
-.PHONY: run test test-slow test-oldest test-portable lint bench report
+.PHONY: run test test-slow test-oldest test-newest test-portable lint bench report
 
 $(VENV)/.runtime: pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
@@ -67,6 +67,23 @@ $(OLDEST)/.oldest: pyproject.toml requirements/oldest.txt
 
 test-oldest: $(OLDEST)/.oldest
 	NUMBA_CACHE_DIR=$(OLDEST)/numba-cache $(OLDEST)/bin/python -m pytest
+
+# The fast suite on the newest releases pip picks for every dependency within pyproject.toml's
+# ranges (the dev extras included), in a venv of its own, built afresh when either file
+# changes; requirements/newest.txt holds back only what a machine cannot take (torch==2.13.0,
+# the one CPU build on this project's machines). Not in CI: it tells what the next lock
+# would meet. Its venv's versions: .venv-newest/freeze.txt.
+NEWEST ?= .venv-newest
+$(NEWEST)/.newest: pyproject.toml requirements/newest.txt
+	$(PYTHON) -m venv --clear $(NEWEST)
+	$(NEWEST)/bin/python -m pip install -q --upgrade pip
+	$(NEWEST)/bin/python -m pip install -q -c requirements/newest.txt -e ".[dev]"
+	$(NEWEST)/bin/python -m pip check
+	$(NEWEST)/bin/python -m pip freeze --exclude-editable > $(NEWEST)/freeze.txt
+	touch $@
+
+test-newest: $(NEWEST)/.newest
+	NUMBA_CACHE_DIR=$(NEWEST)/numba-cache $(NEWEST)/bin/python -m pytest
 
 # The fast suite on this machine as if its CPU had fewer instruction sets, one pass per level:
 # PyTorch's own kernels (ATEN_CPU_CAPABILITY), oneDNN's (ONEDNN_MAX_CPU_ISA), MKL's
@@ -145,6 +162,21 @@ ARM_table1-sac-hard-sparse := --tasks xaer/GraphDrive-Hard$(SPARSE) --algos sac 
 ARM_table1-variants-dqn := $(GRID_DQN_MEDIUM) $(OTHER_VARIANTS)
 ARM_table1-variants-sac := --tasks xaer/GraphDrive-Medium-v0 --algos sac $(OTHER_VARIANTS)
 ARM_table1-variants-td3 := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(OTHER_VARIANTS)
+# The precision study (docs/benchmarks.md): fp32 against bf16 learners, HOW+WHY, 5 seeds of
+# 10^6 steps each, on a CPU that computes bf16 natively (AVX512_BF16 or AMX; elsewhere torch
+# emulates bf16 at a fifteenth of fp32's speed). `make study-precision` trains all four arms.
+PRECISION_DQN := $(GRID_DQN_MEDIUM) --variants how+why --seeds 5 --steps 1e6
+PRECISION_SAC := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants how+why --seeds 5 \
+	--steps 1e6
+ARM_precision-dqn-fp32 := $(PRECISION_DQN) --set 'agent={precision: fp32}'
+ARM_precision-dqn-bf16 := $(PRECISION_DQN) --set 'agent={precision: bf16}'
+ARM_precision-sac-fp32 := $(PRECISION_SAC) --set 'agent={precision: fp32}'
+ARM_precision-sac-bf16 := $(PRECISION_SAC) --set 'agent={precision: bf16}'
+study-precision:
+	@grep -qwE 'avx512_bf16|amx_bf16' /proc/cpuinfo || { echo "study-precision: this CPU has" \
+		"neither AVX512_BF16 nor AMX, so bf16 would be emulated; run it on one that has"; exit 2; }
+	$(MAKE) study-precision-dqn-fp32 study-precision-dqn-bf16 study-precision-sac-fp32 \
+		study-precision-sac-bf16
 study-%: $(VENV)/.runtime
 	@test -n "$(ARM_$*)" || { echo "no arm named $*: see the ARM_ lines of the Makefile"; exit 2; }
 	$(VENV)/bin/xaer grid $(ARM_$*) --workers 2 --root runs/study/$*
