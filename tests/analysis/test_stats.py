@@ -174,7 +174,7 @@ def test_arms_from_several_roots_are_told_apart(tmp_path: Path, capsys):
     assert "| DQN Grid Medium | how+why [xi=100] | 3 |" in out and "1.00 [1.00, 1.00]" in out
     with pytest.raises(SystemExit):
         cli.main(["table", str(tmp_path / "results"), "--reps", "200"])
-    assert "--measures, --baseline-variant, --reps and --holm go with --stats" in \
+    assert "--measures, --baseline-variant, --reps, --holm and --tally go with" in \
         capsys.readouterr().err
     assert cli.main(["table", str(tmp_path / "results"), "--stats",
                      "--baseline-variant", "nope"]) == 2
@@ -238,7 +238,7 @@ def test_area_under_the_curve_rewards_learning_early(tmp_path: Path, capsys):
     assert "| AUC |" in out and "| best mean |" not in out
     with pytest.raises(SystemExit):
         cli.main(["table", str(tmp_path / "results"), "--measures", "auc"])
-    assert "--measures, --baseline-variant, --reps and --holm go with --stats" in \
+    assert "--measures, --baseline-variant, --reps, --holm and --tally go with" in \
         capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli.main(["table", str(tmp_path / "results"), "--stats", "--mean"])
@@ -279,3 +279,32 @@ def test_an_older_td3_record_is_not_pooled_with_today_s_default(tmp_path: Path):
     runs = load_results([old, new])
     assert [full_config(r)["agent"]["target_update"] for r in runs] == ["delayed",
                                                                         "every_step"]
+
+
+def test_an_arm_of_its_own_setting_meets_the_closest_baseline(tmp_path: Path):
+    """Baselines told apart by num_envs; a how+why arm that also changes xi meets the baseline
+    it shares num_envs with, not none."""
+    study(tmp_path / "a", {"baseline": [1.0, 2.0, 3.0]}, num_envs=64)
+    study(tmp_path / "b", {"baseline": [10.0, 11.0, 12.0]}, num_envs=1)
+    study(tmp_path / "c", {"how+why": [5.0, 6.0, 7.0]}, num_envs=64, xi=3)
+    cells = stats.study_stats(load_results([tmp_path / "a", tmp_path / "b", tmp_path / "c"]),
+                              label_by="num_envs,xi", reps=REPS)
+    xa = next(c for c in cells if c.variant == "how+why")
+    assert xa.improvement.estimate == 1.0  # against num_envs=64 (1-3), not num_envs=1 (10-12)
+
+
+def test_tally_counts_every_comparison_by_every_measure(tmp_path: Path, capsys):
+    study(tmp_path, {"baseline": [1.0, 2.0, 3.0, 4.0, 5.0], "how+why": [6.0, 7.0, 8.0, 9.0, 10.0],
+                     "why": [1.1, 2.1, 3.1, 4.1, 5.1], "how": [-5.0, -4.0, -3.0, -2.0, -1.0]})
+    cells = stats.study_stats(load_results([tmp_path]), reps=REPS)
+    (row,) = stats.tally(cells)
+    # 3 cells × 5 measures; how+why ahead and how behind by all five (p = 0.008 each, Holm:
+    # 10 of 15 tests at 0.008 × at most 15 = 0.12 > 0.05... so the adjustment keeps none);
+    # why overlaps the baseline
+    assert (row.algo, row.comparisons, row.tests) == ("DQN", 3, 15)
+    assert (row.ahead, row.behind, row.not_separable) == (5, 5, 5)
+    assert (row.every_seed_above, row.every_seed_below) == (5, 5)
+    assert (row.ahead_holm, row.behind_holm) == (0, 0)
+    assert cli.main(["table", str(tmp_path), "--stats", "--tally", "--reps", "50"]) == 0
+    out = capsys.readouterr().out
+    assert "| DQN | 3 | 15 | 5 | 5 | 5 | 0 | 0 | 5 | 5 |" in out and "15 in all" in out

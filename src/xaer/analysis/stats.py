@@ -378,15 +378,78 @@ def study_stats(
 def _matching_baseline(members: Sequence[Result], baselines: Sequence[Cell],
                        groups: dict[Cell, list[Result]]) -> Cell | None:
     """The baseline cell to compare a cell (its runs ``members``) with: the only one, or the one
-    agreeing with it on the fields that tell the baseline cells apart (None where none does)."""
+    agreeing with it on the most of the fields that tell the baseline cells apart (all of them
+    where one does; None where two agree on as many), so that an arm that changes one setting
+    of its own, say a buffer option, still meets the baseline it shares the rest with."""
     if len(baselines) <= 1:
         return baselines[0] if baselines else None
     fields = {k for b in baselines for k, _ in b[1]}
     telling = [k for k in sorted(fields) if len({dict(b[1]).get(k) for b in baselines}) > 1]
     mine = flat_config(members[0].config)
-    matches = [b for b in baselines
-               if all(flat_config(groups[b][0].config).get(k) == mine.get(k) for k in telling)]
-    return matches[0] if len(matches) == 1 else None
+    agreeing = [sum(flat_config(groups[b][0].config).get(k) == mine.get(k) for k in telling)
+                for b in baselines]
+    best = max(agreeing)
+    return baselines[agreeing.index(best)] if agreeing.count(best) == 1 else None
+
+
+@dataclass(frozen=True)
+class Tally:
+    """How a set of comparisons came out, for one algorithm: the cells compared with their
+    baseline, the tests (cells × measures), and how many found the cell ahead, behind, or
+    neither at ``alpha`` (raw and Holm-adjusted p), and how many separated completely."""
+
+    algo: str
+    comparisons: int
+    tests: int
+    ahead: int
+    behind: int
+    not_separable: int
+    ahead_holm: int
+    behind_holm: int
+    every_seed_above: int
+    every_seed_below: int
+
+
+def tally(cells: Sequence[CellStats], alpha: float = 0.05) -> list[Tally]:
+    """Per algorithm, the outcome of every comparison in ``cells`` by every measure; Holm's
+    adjustment runs over all of their p-values together."""
+    tests = [(c, m) for c in cells for m in c.measures.values() if m.p is not None]
+    adjusted = holm([m.p for _, m in tests])
+    def ahead(m: MeasureStats) -> bool:
+        return m.improvement is not None and m.improvement.estimate > 0.5
+
+    def behind(m: MeasureStats) -> bool:
+        return m.improvement is not None and m.improvement.estimate < 0.5
+
+    out = []
+    for algo in dict.fromkeys(c.task.split()[0] for c, _ in tests):
+        mine = [(c, m, float(q)) for (c, m), q in zip(tests, adjusted, strict=True)
+                if c.task.split()[0] == algo]
+        raw = [m for _, m, _ in mine if m.p is not None and m.p <= alpha]
+        held = [m for _, m, q in mine if q <= alpha]
+        separated = [m for _, m, _ in mine if "separated" in m.notes]
+        out.append(Tally(
+            algo, len({id(c) for c, _, _ in mine}), len(mine),
+            sum(map(ahead, raw)), sum(map(behind, raw)), len(mine) - len(raw),
+            sum(map(ahead, held)), sum(map(behind, held)),
+            sum(map(ahead, separated)), sum(map(behind, separated))))
+    return out
+
+
+def tally_table(cells: Sequence[CellStats], baseline_variant: str = BASELINE,
+                alpha: float = 0.05) -> str:
+    """Markdown table of :func:`tally`: one row per algorithm."""
+    rows = tally(cells, alpha)
+    total = sum(t.tests for t in rows)
+    lines = [f"| algorithm | cells compared | tests | ahead of {baseline_variant} (p ≤ {alpha:g}) "
+             f"| behind (p ≤ {alpha:g}) | not separable | ahead, Holm | behind, Holm | "
+             "every seed above | every seed below |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {t.algo} | {t.comparisons} | {t.tests} | {t.ahead} | {t.behind} | "
+              f"{t.not_separable} | {t.ahead_holm} | {t.behind_holm} | {t.every_seed_above} | "
+              f"{t.every_seed_below} |" for t in rows]
+    return "\n".join(lines + ["", f"Tests: each compared cell by each measure, {total} in all; "
+                               "Holm's adjustment runs over all of them together."])
 
 
 def stats_table(cells: Sequence[CellStats], baseline_variant: str = BASELINE,

@@ -206,6 +206,10 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                              "(the area under the learning curve: learning early counts), "
                              "final (the mean return over the last 10%% of steps); default "
                              "all five")
+    parser.add_argument("--tally", action="store_true",
+                        help="with --stats: also, per algorithm, how many comparisons put the "
+                             "variant ahead, behind, or neither (p ≤ 0.05, and after Holm's "
+                             "adjustment over all of them), and how many separated completely")
     parser.add_argument("--holm", action="store_true",
                         help="with --stats: also each p-value adjusted by Holm's method over "
                              "every p-value the table prints (family-wise error control for "
@@ -220,10 +224,11 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                         help="with --stats: bootstrap resamples (default 2000)")
     args = parser.parse_args(argv)
     if not args.stats and (args.baseline_variant is not None or args.reps is not None
-                           or args.measures is not None or args.holm):
-        parser.error("--measures, --baseline-variant, --reps and --holm go with --stats")
-    if args.holm and args.table1:
-        parser.error("--holm is for the --stats table; leave out --table1")
+                           or args.measures is not None or args.holm or args.tally):
+        parser.error("--measures, --baseline-variant, --reps, --holm and --tally go with "
+                     "--stats")
+    if (args.holm or args.tally) and args.table1:
+        parser.error("--holm and --tally are for the --stats table; leave out --table1")
     if args.last is not None and not args.labels:
         parser.error("--last goes with --labels")
     if args.labels and (args.stats or args.mean):
@@ -270,6 +275,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
             measures=stats.MEASURE_NAMES if args.measures is None else
             [m.strip() for m in args.measures.split(",") if m.strip()])
         table = stats.stats_table(cells, args.baseline_variant or stats.BASELINE, args.holm)
+        if args.tally:
+            table += "\n\n" + stats.tally_table(cells, args.baseline_variant or stats.BASELINE)
     else:
         table = results_table(runs, args.regions, mean=args.mean, label_by=args.label_by)
     if incomplete:
