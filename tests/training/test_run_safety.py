@@ -83,3 +83,89 @@ def test_resume_refuses_a_link_planted_after_the_checkpoint(tmp_path):
     with pytest.raises(runs.LinkError):
         resume(run_dir)
     assert victim.read_text() == before
+
+
+def _plant(run_dir, name, tmp_path):
+    """Put a link at ``run_dir/name`` to a victim (a copy of what was there, or a file);
+    return the victim's contents, to compare after."""
+    target = run_dir / name
+    victim = tmp_path / ("victim-" + name.replace("/", "-"))
+    if target.is_dir():
+        shutil.copytree(target, victim)
+        shutil.rmtree(target)
+    elif target.exists():
+        shutil.copyfile(target, victim)
+        target.unlink()
+    else:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        victim.write_text("precious\n")
+    target.symlink_to(victim, target_is_directory=victim.is_dir())
+    return _contents(victim)
+
+
+def _contents(path):
+    if path.is_dir():
+        return {p.relative_to(path): p.read_bytes() for p in sorted(path.rglob("*"))
+                if p.is_file()}
+    return path.read_bytes()
+
+
+FOLDER_ENTRIES = [runs.EPISODES, runs.CLUSTERS, runs.METRICS, runs.STATUS, runs.CONFIG,
+                  runs.LOCK, runs.CHECKPOINTS, f"{runs.CHECKPOINTS}/{runs.LATEST}",
+                  f"{runs.CHECKPOINTS}/{runs.PREVIOUS}", f"{runs.CHECKPOINTS}/latest.pt.tmp",
+                  runs.STATUS + ".tmp", runs.CONFIG + ".tmp", runs.TENSORBOARD,
+                  f"{runs.TENSORBOARD}/events.out.tfevents.0", "evaluation.csv"]
+
+
+@pytest.mark.parametrize("name", FOLDER_ENTRIES)
+def test_resume_opens_nothing_through_a_link(tmp_path, name):
+    """Every file and folder a run folder holds, a link in its place: resume (and the
+    command line, exit 1) refuses before it reads or writes through it."""
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    (run_dir / runs.TENSORBOARD).mkdir()
+    before = _plant(run_dir, name, tmp_path)
+    with pytest.raises(runs.LinkError, match="is a symbolic link"):
+        resume(run_dir)
+    assert train_main(["--resume", str(run_dir)]) == 1
+    assert _contents(tmp_path / ("victim-" + name.replace("/", "-"))) == before
+
+
+@pytest.mark.parametrize("name", [runs.CHECKPOINTS, runs.TENSORBOARD, runs.LOCK,
+                                  runs.STATUS + ".tmp", runs.CONFIG + ".tmp"])
+def test_a_new_run_writes_no_folder_through_a_link(tmp_path, name):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (tmp_path / "victim").mkdir()
+    (tmp_path / "victim" / runs.LATEST).write_text("precious\n")
+    target = tmp_path / "victim" if name in (runs.CHECKPOINTS, runs.TENSORBOARD) else \
+        tmp_path / "victim" / runs.LATEST
+    (run_dir / name).symlink_to(target)
+    with pytest.raises(runs.LinkError, match="is a symbolic link"):
+        train(cartpole(), run_dir)
+    assert [p.name for p in (tmp_path / "victim").iterdir()] == [runs.LATEST]
+    assert (tmp_path / "victim" / runs.LATEST).read_text() == "precious\n"
+
+
+def test_evaluate_writes_no_evaluation_csv_through_a_link(tmp_path, capsys):
+    from xaer.training.evaluate import main as evaluate_main
+
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    victim = tmp_path / "victim"
+    victim.write_text("precious\n")
+    (run_dir / "evaluation.csv").symlink_to(victim)
+    with pytest.raises(SystemExit) as stop:
+        evaluate_main([str(run_dir), "--episodes", "1"])
+    assert stop.value.code == 1 and "is a symbolic link" in capsys.readouterr().err
+    assert victim.read_text() == "precious\n"
+
+
+@pytest.mark.parametrize("name", [runs.CONFIG, runs.EPISODES, runs.STATUS, runs.CLUSTERS])
+def test_analysis_reads_nothing_through_a_link(tmp_path, name):
+    from xaer.analysis.results import load_run
+    from xaer.analysis.summary import read_cluster_shares
+
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    _plant(run_dir, name, tmp_path)
+    with pytest.raises(runs.LinkError, match="is a symbolic link"):
+        load_run(run_dir)
+        read_cluster_shares(run_dir)

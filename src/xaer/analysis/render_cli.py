@@ -21,7 +21,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer render") -> int:
 
         try:
             trained = load_agent(args.policy)
-        except runs.CheckpointError as exc:
+        except (runs.CheckpointError, runs.LinkError) as exc:
             parser.exit(1, f"{prog}: error: {exc}\n")
         env_id = args.env or trained.config.env_id
         if env_id != trained.config.env_id:

@@ -5,8 +5,6 @@ episode) or a :class:`RunSummary` (a summary folder: per-region and per-bin stat
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -15,6 +13,8 @@ from typing import Any
 
 import numpy as np
 import yaml
+
+from xaer import folder_io
 
 CONFIG_FILE = "config.yaml"
 EPISODES_FILE = "episodes.csv"
@@ -163,16 +163,20 @@ def find_results(root: str | Path) -> list[Path]:
 
 def _identity(path: Path) -> dict[str, Any]:
     """The config and status of a run or summary folder, as :class:`RunCurve` fields."""
-    config = yaml.safe_load((path / CONFIG_FILE).read_text()) or {}
+    config = folder_io.load_yaml(folder_io.read_text(
+        path / CONFIG_FILE, folder_io.CONFIG_LIMIT, "a run's config.yaml holds"),
+        path / CONFIG_FILE) or {}
+    if not isinstance(config, dict):
+        raise ValueError(f"{path / CONFIG_FILE}: expected a mapping of fields, got "
+                         f"{type(config).__name__}")
     missing = [k for k in ("env_id", "algo", "total_steps") if k not in config]
     if missing:
         raise ValueError(f"{path / CONFIG_FILE}: missing {missing}")
     status: dict[str, Any] = {}
-    if (path / STATUS_FILE).is_file():
-        try:
-            status = json.loads((path / STATUS_FILE).read_text())
-        except ValueError as exc:
-            raise ValueError(f"{path / STATUS_FILE} is not valid JSON ({exc})") from None
+    if folder_io.lexists(path / STATUS_FILE):
+        status = folder_io.load_json(folder_io.read_text(
+            path / STATUS_FILE, folder_io.STATUS_LIMIT, "a run's status.json holds"),
+            path / STATUS_FILE)
         steps = status.get("steps_done", 0) if isinstance(status, dict) else None
         if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
             raise ValueError(f"{path / STATUS_FILE} is malformed: it needs a non-negative "
@@ -206,12 +210,9 @@ def load_run(path: str | Path) -> RunCurve:
                                 f"{EPISODES_FILE})")
     ident = _identity(path)
     status = ident.pop("status")
-    with open(path / EPISODES_FILE, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None or header[:3] != ["step", "return", "length"]:
-            raise ValueError(f"{path / EPISODES_FILE}: header must start with step,return,length")
-        rows = [r[:3] for r in reader if r]
+    header, rows = folder_io.read_csv_rows(path / EPISODES_FILE, columns=3)
+    if header[:3] != ["step", "return", "length"]:
+        raise ValueError(f"{path / EPISODES_FILE}: header must start with step,return,length")
     try:
         table = np.array(rows, dtype=np.float64).reshape(-1, 3)
     except ValueError as exc:
@@ -325,10 +326,7 @@ def load_results(roots: Iterable[str | Path]) -> list[Result]:
 
 def read_csv(path: str | Path) -> tuple[list[str], list[list[str]]]:
     """A CSV file's header and its non-empty rows, as text."""
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None) or []
-        return header, [r for r in reader if r]
+    return folder_io.read_csv_rows(path)
 
 
 def read_csv_columns(path: Path, columns: Iterable[str]) -> dict[str, np.ndarray]:

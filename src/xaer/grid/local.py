@@ -22,6 +22,7 @@ from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any
 
+from xaer import folder_io
 from xaer.cli_text import description
 from xaer.training import runs
 from xaer.training.config import (
@@ -114,7 +115,7 @@ def last_step(run_dir: Path) -> int:
     a running run is, read from the end of the file."""
     path = run_dir / runs.EPISODES
     try:
-        with open(path, "rb") as f:
+        with open(folder_io.open_no_follow(path, os.O_RDONLY | os.O_NONBLOCK), "rb") as f:
             f.seek(0, os.SEEK_END)
             f.seek(max(0, f.tell() - 4096))
             lines = f.read().splitlines()

@@ -18,6 +18,7 @@ from typing import Any
 
 import yaml
 
+from xaer import folder_io
 from xaer.explainers import EXPLAINERS
 from xaer.replay.options import ReplayOptions
 
@@ -391,15 +392,29 @@ class TrainConfig:
         """Read a YAML config file; ``overrides`` (field -> value) replace its values."""
         path = Path(path)
         try:
-            data = yaml.safe_load(path.read_text())
+            if path.stat().st_size > folder_io.CONFIG_LIMIT:
+                raise ConfigError(f"config file {path} is {path.stat().st_size:,} bytes, more "
+                                  f"than a config holds ({folder_io.CONFIG_LIMIT:,})")
+            text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"cannot read config file {path}: {exc}") from None
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"config file {path} is not valid YAML: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"config file {path} is not UTF-8 text ({exc.reason})") from None
+        return cls.from_yaml_text(text, path, **overrides)
+
+    @classmethod
+    def from_yaml_text(cls, text: str, source: str | Path, **overrides: Any) -> TrainConfig:
+        """A config from YAML ``text`` (read from ``source``, named in errors): a plain tree,
+        no aliases (:func:`xaer.folder_io.load_yaml`); ``overrides`` as for :meth:`from_yaml`."""
+        try:
+            data = folder_io.load_yaml(text, source)
+        except folder_io.FolderError as exc:
+            raise ConfigError(str(exc)) from None
         data = {} if data is None else data
         if not isinstance(data, Mapping):
-            raise ConfigError(f"{path}: expected a mapping of fields, got {type(data).__name__}")
-        return cls.from_dict({**data, **overrides}, source=str(path))
+            raise ConfigError(f"{source}: expected a mapping of fields, got "
+                              f"{type(data).__name__}")
+        return cls.from_dict({**data, **overrides}, source=str(source))
 
 
 # The config's keys for the replay options: "replay" names the scheme, the others are the

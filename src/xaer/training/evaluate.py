@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from xaer import folder_io
 from xaer.training import runs
 from xaer.training.config import TrainConfig
 from xaer.training.vector_envs import explanation_labels, make_envs
@@ -52,6 +53,7 @@ def load_agent(run_dir: str | Path) -> TrainedAgent:
     from xaer.agents import make_agent
 
     run_dir = Path(run_dir)
+    runs.check_no_links(run_dir)
     config = runs.read_config(run_dir)
     checkpoint = runs.load_checkpoint(run_dir, config)
     envs = make_envs(config.env_id, 1, config.env_kwargs, config.explainer)
@@ -137,8 +139,9 @@ def evaluate(trained: TrainedAgent, episodes: int = 10, seed: int = 0,
 
 
 def write_evaluation(result: Evaluation, path: Path) -> Path:
-    """One row per episode: the env copy, return, length, then one count column per label."""
-    with open(path, "w", newline="") as f:
+    """One row per episode: the env copy, return, length, then one count column per label
+    (never written through a symbolic link at ``path``: a :class:`runs.LinkError`)."""
+    with runs.open_for_writing(path) as f:
         writer = csv.writer(f)
         writer.writerow(["env", "return", "length", *result.labels])
         for i in range(len(result.returns)):
@@ -175,13 +178,18 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer evaluate") -> int:
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be at least 1, got {args.episodes}")
+    out_path = Path(args.out) if args.out else Path(args.run_dir) / EVALUATION_FILE
     try:
         trained = load_agent(args.run_dir)
-    except (runs.CheckpointError, FileNotFoundError) as exc:
+        if folder_io.lexists(out_path) and out_path.is_symlink():
+            raise folder_io.link_error(out_path)  # before the episodes, not after
+    except (runs.CheckpointError, runs.LinkError, FileNotFoundError) as exc:
         parser.exit(1, f"{prog}: error: {exc}\n")
     result = evaluate(trained, args.episodes, args.seed, deterministic=not args.explore)
-    out = write_evaluation(result, Path(args.out) if args.out else
-                           trained.run_dir / EVALUATION_FILE)
+    try:
+        out = write_evaluation(result, out_path)
+    except runs.LinkError as exc:
+        parser.exit(1, f"{prog}: error: {exc}\n")
     s = result.summary()
     print(f"{trained.run_dir}: {trained.config.algo} on {trained.config.env_id} after "
           f"{trained.steps_done:,} steps, {args.episodes} "

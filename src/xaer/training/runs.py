@@ -19,7 +19,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
-import errno
 import fcntl
 import hashlib
 import io
@@ -35,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from xaer import folder_io
 from xaer.training.config import ConfigError, TrainConfig
 from xaer.training.provenance import differs, provenance
 
@@ -84,12 +84,11 @@ class RunRecord:
     provenance: list[dict[str, Any]]
 
 
+LinkError = folder_io.LinkError  # a link in place of a run folder's file or folder: refused
+
+
 class RunBusyError(RuntimeError):
     """The run folder is held by another process (its lock names the holder's PID)."""
-
-
-class LinkError(OSError):
-    """A file xaer would write in a run folder is a symbolic link: refused, not followed."""
 
 
 LOCK = ".lock"
@@ -133,21 +132,28 @@ def clear_run(run_dir: str | Path) -> None:
                 entry.unlink()
 
 
-def _open_no_follow(path: Path, flags: int) -> int:
+def _open_no_follow(path: Path, flags: int, dir_fd: int | None = None) -> int:
     """``os.open`` that refuses a symbolic link at ``path`` (a :class:`LinkError`)."""
-    try:
-        return os.open(path, flags | os.O_NOFOLLOW, 0o644)
-    except OSError as exc:
-        if exc.errno == errno.ELOOP:
-            raise LinkError(f"{path} is a symbolic link; xaer does not write through links "
-                            "in a run folder (remove it, or use another folder)") from None
-        raise
+    return folder_io.open_no_follow(path, flags, dir_fd=dir_fd)
 
 
 def open_for_writing(path: str | Path, append: bool = False) -> Any:
-    """A text file opened for writing (or appending) without following a symbolic link."""
+    """A UTF-8 text file opened for writing (or appending) without following a symbolic
+    link."""
     flags = os.O_WRONLY | os.O_CREAT | (os.O_APPEND if append else os.O_TRUNC)
-    return os.fdopen(_open_no_follow(Path(path), flags), "a" if append else "w", newline="")
+    return os.fdopen(_open_no_follow(Path(path), flags), "a" if append else "w", newline="",
+                     encoding="utf-8")
+
+
+# Every file and folder a run folder may hold (none of them may be a link).
+RUN_FILES = (LOCK, CONFIG, CONFIG + ".tmp", EPISODES, CLUSTERS, METRICS, STATUS,
+             STATUS + ".tmp", "evaluation.csv")
+
+
+def check_no_links(run_dir: str | Path) -> None:
+    """Refuse (:class:`LinkError`) a run folder holding a symbolic link in place of any of
+    its files or folders (``checkpoints/`` and ``tb/`` and everything in them included)."""
+    folder_io.check_no_links(run_dir, RUN_FILES, trees=(CHECKPOINTS, TENSORBOARD))
 
 
 class CheckpointError(RuntimeError):
@@ -177,9 +183,13 @@ def _write_config_record(run_dir: str | Path, record: Mapping[str, Any]) -> None
 def read_config(run_dir: str | Path) -> TrainConfig:
     """The :class:`TrainConfig` stored in a run folder, read as its record (:func:`recorded`)."""
     path = Path(run_dir) / CONFIG
-    if not path.is_file():
+    if not folder_io.lexists(path):
         raise ConfigError(f"{run_dir} is not a run folder: {CONFIG} is missing")
-    return recorded(TrainConfig.from_yaml(path))
+    try:
+        text = folder_io.read_text(path, folder_io.CONFIG_LIMIT, "a run's config.yaml holds")
+    except folder_io.FolderError as exc:
+        raise ConfigError(str(exc)) from None
+    return recorded(TrainConfig.from_yaml_text(text, path))
 
 
 def recorded(config: TrainConfig) -> TrainConfig:
@@ -235,15 +245,13 @@ def record_start(run_dir: str | Path, config: TrainConfig, steps_done: int,
 def read_status(run_dir: str | Path) -> dict[str, Any]:
     """``status.json`` of a run folder; a folder without one has done nothing yet."""
     path = Path(run_dir) / STATUS
-    if path.is_symlink():
-        raise LinkError(f"{path} is a symbolic link; xaer does not read or write run-folder "
-                        "state through links (remove it, or use another folder)")
-    if not path.is_file():
+    if not folder_io.lexists(path):
         return {"steps_done": 0, "total_steps": None, "complete": False}
     try:
-        status = json.loads(path.read_text())
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"{path} is not valid JSON ({exc})") from None
+        status = folder_io.load_json(folder_io.read_text(
+            path, folder_io.STATUS_LIMIT, "a run's status.json holds"), path)
+    except folder_io.FolderError as exc:
+        raise CheckpointError(str(exc)) from None
     if not isinstance(status, dict) or not isinstance(status.get("steps_done"), int) or \
             isinstance(status.get("steps_done"), bool) or \
             not isinstance(status.get("complete"), bool):
@@ -271,28 +279,24 @@ class CsvLog:
             self._file = open_for_writing(self.path)
             self._file.write(header)
         else:
-            if self.path.is_symlink():
-                raise LinkError(f"{self.path} is a symbolic link; xaer does not write through "
-                                "links in a run folder (remove it, or use another folder)")
-            if not self.path.is_file():
+            if not folder_io.lexists(self.path):
                 raise CheckpointError(f"{self.path} is missing; cannot resume the run")
-            with open(self.path, "rb") as f:
-                first = f.readline().decode()
-            if first != header:
-                raise CheckpointError(
-                    f"{self.path} has header {first.strip()!r}, expected {header.strip()!r}"
-                )
-            if self.path.stat().st_size < truncate_to:
-                raise CheckpointError(
-                    f"{self.path} is shorter ({self.path.stat().st_size} bytes) than the "
-                    f"checkpoint recorded ({truncate_to} bytes)"
-                )
-            fd = _open_no_follow(self.path, os.O_WRONLY)
+            fd = _open_no_follow(self.path, os.O_RDWR | os.O_APPEND)
             try:
+                size = os.fstat(fd).st_size
+                first = os.pread(fd, len(header) + 1, 0).split(b"\n", 1)[0] + b"\n"
+                if first != header.encode():
+                    raise CheckpointError(f"{self.path} has header "
+                                          f"{first.decode(errors='replace').strip()!r:.200}, "
+                                          f"expected {header.strip()!r}")
+                if size < truncate_to:
+                    raise CheckpointError(f"{self.path} is shorter ({size} bytes) than the "
+                                          f"checkpoint recorded ({truncate_to} bytes)")
                 os.ftruncate(fd, truncate_to)
-            finally:
+                self._file = os.fdopen(fd, "a", newline="", encoding="utf-8")
+            except BaseException:
                 os.close(fd)
-            self._file = open_for_writing(self.path, append=True)
+                raise
 
     def write_text(self, text: str) -> None:
         """Append already formatted rows (each ending in a newline)."""
@@ -368,10 +372,7 @@ def read_clusters(run_dir: str | Path) -> dict[str, np.ndarray]:
 def read_metrics(run_dir: str | Path) -> dict[str, np.ndarray]:
     """``metrics.csv`` as columns (``step``, ``gradient_steps``, ``clusters`` as integers, the
     others as floats with NaN for empty fields)."""
-    with open(Path(run_dir) / METRICS, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader)
-        rows = list(reader)
+    header, rows = folder_io.read_csv_rows(Path(run_dir) / METRICS)
     columns: dict[str, np.ndarray] = {}
     for i, name in enumerate(header):
         values = [row[i] for row in rows]
@@ -384,10 +385,7 @@ def read_metrics(run_dir: str | Path) -> dict[str, np.ndarray]:
 
 def _read_csv(path: Path, floats: Sequence[str] = (), strings: Sequence[str] = ()
               ) -> dict[str, np.ndarray]:
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader)
-        rows = list(reader)
+    header, rows = folder_io.read_csv_rows(path)
     columns: dict[str, np.ndarray] = {}
     for i, name in enumerate(header):
         values = [row[i] for row in rows]
@@ -408,11 +406,24 @@ def checkpoint_path(run_dir: str | Path) -> Path:
     return Path(run_dir) / CHECKPOINTS / LATEST
 
 
+@contextlib.contextmanager
+def _checkpoint_dir(run_dir: str | Path, create: bool = False) -> Iterator[int]:
+    """A descriptor of the run's ``checkpoints/`` folder, opened without following a link
+    (checkpoint files are opened, renamed and removed relative to it)."""
+    fd = folder_io.open_dir(Path(run_dir) / CHECKPOINTS, create=create)
+    try:
+        yield fd
+    finally:
+        os.close(fd)
+
+
 def has_checkpoint(run_dir: str | Path) -> bool:
     """Whether ``run_dir`` holds a checkpoint to resume from (the latest, or the one
-    before it)."""
-    path = checkpoint_path(run_dir)
-    return path.is_file() or path.with_name(PREVIOUS).is_file()
+    before it); a ``checkpoints/`` that is a link is a :class:`LinkError`."""
+    if not folder_io.lexists(Path(run_dir) / CHECKPOINTS):
+        return False
+    with _checkpoint_dir(run_dir) as folder:
+        return folder_io.is_file(LATEST, folder) or folder_io.is_file(PREVIOUS, folder)
 
 
 def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
@@ -425,7 +436,6 @@ def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
     import torch
 
     path = checkpoint_path(run_dir)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **state}
     buffer = io.BytesIO()
     torch.save(payload, buffer)
@@ -438,17 +448,18 @@ def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
             f"arrays and plain values ({exc}); agents, buffers and envs must return those "
             "from state_dict()") from None
     header = HEADER + hashlib.sha256(data).hexdigest().encode() + b"\n"
-    tmp = path.with_name(path.name + ".tmp")
-    with os.fdopen(_open_no_follow(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC), "wb") as f:
-        f.write(header)
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    if path.is_file() and not path.is_symlink():
-        os.replace(path, path.with_name(PREVIOUS))
-    os.replace(tmp, path)
+    tmp = LATEST + ".tmp"
+    with _checkpoint_dir(run_dir, create=True) as folder:
+        fd = _open_no_follow(Path(tmp), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, dir_fd=folder)
+        with os.fdopen(fd, "wb") as f:
+            f.write(header)
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        if folder_io.is_file(LATEST, folder):
+            os.replace(LATEST, PREVIOUS, src_dir_fd=folder, dst_dir_fd=folder)
+        os.replace(tmp, LATEST, src_dir_fd=folder, dst_dir_fd=folder)
     return path
-
 
 
 def _same_config(saved: Any, config: TrainConfig) -> bool:
@@ -473,29 +484,33 @@ def load_checkpoint(run_dir: str | Path, config: TrainConfig | None = None) -> d
     """
     path = checkpoint_path(run_dir)
     previous = path.with_name(PREVIOUS)
-    if not path.is_file() and not previous.is_file():
+    if not has_checkpoint(run_dir):
         raise CheckpointError(f"no checkpoint at {path}; nothing to resume")
-    try:
-        return _load_checkpoint_file(path, run_dir, config)
-    except DamagedCheckpointError as exc:
-        if not previous.is_file():
-            raise
+    with _checkpoint_dir(run_dir) as folder:
         try:
-            payload = _load_checkpoint_file(previous, run_dir, config)
-        except CheckpointError:
-            raise exc from None
-        _log.warning("%s; resuming from the checkpoint before it, %s", exc, previous)
-        return payload
+            return _load_checkpoint_file(folder, path, run_dir, config)
+        except DamagedCheckpointError as exc:
+            if not folder_io.is_file(PREVIOUS, folder):
+                raise
+            try:
+                payload = _load_checkpoint_file(folder, previous, run_dir, config)
+            except CheckpointError:
+                raise exc from None
+            _log.warning("%s; resuming from the checkpoint before it, %s", exc, previous)
+            return payload
 
 
-def _load_checkpoint_file(path: Path, run_dir: str | Path, config: TrainConfig | None
-                          ) -> dict[str, Any]:
-    """One checkpoint file, its checksum verified (version 3), read as tensors and arrays."""
-    if path.is_symlink():
-        raise CheckpointError(f"{path} is a symbolic link; not read")
-    if not path.is_file():
+def _load_checkpoint_file(folder: int, path: Path, run_dir: str | Path,
+                          config: TrainConfig | None) -> dict[str, Any]:
+    """One checkpoint file of the ``checkpoints/`` folder open at ``folder``, its checksum
+    verified (version 3), read as tensors and arrays."""
+    if folder_io.lexists(path.name, folder) and not folder_io.is_file(path.name, folder):
+        if os.path.islink(path):
+            raise folder_io.link_error(path)
+        raise CheckpointError(f"{path} is not a regular file")
+    if not folder_io.is_file(path.name, folder):
         raise DamagedCheckpointError(f"no checkpoint at {path}")
-    raw = path.read_bytes()
+    raw = folder_io.read_bytes(path.name, 1 << 62, dir_fd=folder)
     if not raw:
         raise DamagedCheckpointError(f"checkpoint {path} is empty (0 bytes)")
     checked = raw.startswith(HEADER)

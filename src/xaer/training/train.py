@@ -93,6 +93,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
                 if (run_dir / runs.CONFIG).exists():  # another process started it meanwhile
                     raise TrainError(f"{run_dir} already holds a run; resume it or pick "
                                      "another folder")
+                runs.check_no_links(run_dir)
             except BaseException:
                 envs.close()
                 raise
@@ -116,6 +117,7 @@ def resume(run_dir: str | Path, stop_at: int | None = None,
 
 def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
                    callback: Callback | None) -> Path:
+    runs.check_no_links(run_dir)
     if runs.is_complete(run_dir):
         return run_dir
     checkpoint = runs.load_checkpoint(run_dir, config)
