@@ -13,7 +13,7 @@ import numpy as np
 class LearnMetrics:
     """The figures of one gradient step that a run logs: the loss the step minimised (the
     critics' loss for TD3 and SAC), the mean Q value over the batch, and every scalar the
-    agent reports, by name (TensorBoard's ``agent/`` charts)."""
+    agent reports, by name (TensorBoard's ``losses/`` charts)."""
 
     loss: float
     q_mean: float

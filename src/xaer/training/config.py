@@ -96,7 +96,8 @@ FIELD_HELP: dict[str, str] = {
                            "one on Ctrl-C",
     "threads": "torch threads, as torch.set_num_threads; null leaves torch's default",
     "device": "torch device of the agent, e.g. cpu or cuda",
-    "tensorboard": "also write TensorBoard scalars to tb/, when tensorboard is installed",
+    "tensorboard": "also write TensorBoard scalars to tb/ (CleanRL's tags: "
+                   "charts/episodic_return, losses/...)",
     "progress": "show a progress bar",
 }
 

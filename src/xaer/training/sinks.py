@@ -149,16 +149,21 @@ def _postfix(recent: np.ndarray, n_clusters: int) -> dict[str, Any]:
 
 def _log_scalars(tb: Any, snapshot: Snapshot, stats: dict[str, dict[str, Any]],
                  rate: float) -> None:
+    """The TensorBoard scalars of one row, under the tags CleanRL's scripts use (and so the
+    dashboards made for them): ``charts/episodic_return``, ``charts/episodic_length`` (means
+    over the episodes since the last row), ``charts/SPS`` (env steps per second), and every
+    figure the learner reports under ``losses/`` (``losses/q_mean``, DQN's ``losses/loss``,
+    ...); then ``charts/gradient_steps`` and ``replay/clusters``."""
     step = snapshot.step
-    tb.add_scalar("charts/steps_per_second", rate, step)
+    tb.add_scalar("charts/SPS", rate, step)
     tb.add_scalar("charts/gradient_steps", snapshot.gradient_steps, step)
     if snapshot.episode_returns:
-        tb.add_scalar("charts/episode_return", float(np.mean(snapshot.episode_returns)), step)
-        tb.add_scalar("charts/episode_length", float(np.mean(snapshot.episode_lengths)), step)
+        tb.add_scalar("charts/episodic_return", float(np.mean(snapshot.episode_returns)), step)
+        tb.add_scalar("charts/episodic_length", float(np.mean(snapshot.episode_lengths)), step)
     tb.add_scalar("replay/clusters", len(stats), step)
     if snapshot.learned is not None:
         for name, value in snapshot.learned.metrics.scalars.items():
-            tb.add_scalar(f"agent/{name}", float(value), step)
+            tb.add_scalar(f"losses/{name}", float(value), step)
 
 
 def _tensorboard(run_dir: Path, config: TrainConfig, purge_step: int | None) -> Any:
