@@ -5,7 +5,7 @@ PYTHON ?= python3
 # The exact versions of every venv here (pyproject.toml declares ranges): see its header
 LOCK := requirements/lock.txt
 
-.PHONY: run test test-slow test-oldest test-newest test-portable lint bench report
+.PHONY: run test test-slow test-oldest test-newest test-portable lint docs bench report
 
 $(VENV)/.runtime: pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
@@ -51,6 +51,14 @@ test-slow: $(VENV)/.dev
 lint: $(VENV)/.dev
 	$(VENV)/bin/ruff check src tests
 	$(VENV)/bin/mypy
+
+# The documentation site (mkdocs.yml): the guides of docs/ and an API reference from the
+# docstrings, built into build/site with --strict, so that a link to a missing page or
+# anchor, a page left out of the nav or a docstring it cannot read fails the build. CI runs
+# it after make test. (Not --quiet: with it, mkdocs 1.6 counts no warnings and --strict
+# passes everything.)
+docs: $(VENV)/.dev
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
 
 # The fast suite on the oldest versions pyproject.toml allows (requirements/oldest.txt: each
 # lower bound exactly), in a venv of its own, built afresh when either file changes; xaer goes

@@ -11,6 +11,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
 REQUIREMENT = re.compile(r"^([A-Za-z0-9_.\-]+)(\[[^\]]*\])?((?:\s*[<>=!~]=?\s*[^,;\s]+,?)*)$")
 LINTERS = {"ruff", "mypy"}  # run on the lock's versions only (make test)
+# and the documentation site's tools, on the lock's versions only too (make docs)
+DOCS_TOOLS = {"mkdocs", "mkdocs-material", "mkdocstrings"}
 
 
 def _name(name: str) -> str:
@@ -60,7 +62,7 @@ def test_oldest_pins_exactly_the_lower_bounds():
     oldest = _pins("requirements/oldest.txt")
     for requirement in PROJECT["dependencies"] + PROJECT["optional-dependencies"]["dev"]:
         name, specs = _specs(requirement)
-        if name in LINTERS:
+        if name in LINTERS | DOCS_TOOLS:
             continue
         low = dict(specs)[">="]
         assert name in oldest, f"requirements/oldest.txt lacks {name}=={low}"

@@ -35,7 +35,9 @@ def build_parser(prog: str = "xaer train") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog,
         description="Train one agent on one task; every TrainConfig field is an option "
-                    "(values are YAML: 2e6, true, null). See docs/training.md.",
+                    "(values are YAML: 2e6, true, null). See docs/training.md, the "
+                    "page \"Training runs\" (training.html) of the documentation site "
+                    "(make docs builds it into build/site).",
     )
     parser.add_argument("--config", metavar="FILE.yaml", help="read fields from a YAML file "
                         "(options given here override it)")
