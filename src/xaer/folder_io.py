@@ -294,8 +294,9 @@ def check_tree(value: Any, source: str | Path, max_nodes: int = TREE_NODES,
     bounded size: a dict, list or tuple reached twice (what a pickle memo or a YAML alias
     makes, so that printing or copying it expands), more than ``max_nodes`` values, more
     than ``max_chars`` characters of strings and bytes counted at every place they appear,
-    or a NumPy array of Python objects. Arrays and tensors are leaves (their memory is
-    already allocated and bounded by the file's size)."""
+    a NumPy array of Python objects, or a tensor larger than its storage (a stride-0 view).
+    Arrays and tensors are leaves otherwise (their memory is already allocated and bounded
+    by the file's size)."""
     seen: set[int] = set()
     stack = [value]
     nodes = chars = 0
@@ -317,9 +318,17 @@ def check_tree(value: Any, source: str | Path, max_nodes: int = TREE_NODES,
                                   "(a pickle memo or alias), which expands when copied or "
                                   "printed; refused")
             seen.add(id(item))
-            stack.extend(item.items() if isinstance(item, dict) else item)
+            if isinstance(item, dict):  # keys and values themselves: the data holds them
+                stack.extend(item.keys())
+                stack.extend(item.values())
+            else:
+                stack.extend(item)
         elif getattr(getattr(item, "dtype", None), "hasobject", False):
             raise FolderError(f"{source} holds an array of Python objects; refused")
+        elif hasattr(item, "untyped_storage") and \
+                item.numel() * item.element_size() > item.untyped_storage().nbytes():
+            raise FolderError(f"{source} holds a tensor of {item.numel():,} elements viewing "
+                              "a smaller storage (it would expand when copied); refused")
 
 
 # -- status.json -----------------------------------------------------------------------------

@@ -188,3 +188,41 @@ def test_a_mutated_state_is_a_clear_error_or_a_sound_buffer(h, kind, which, chan
     buf.update_priorities(batch.indices, rng.normal(size=4))
     if kind != "uniform":
         h.check_invariants(buf)
+
+
+@pytest.mark.parametrize("entry,header,inflate,match", [
+    ("junk.npy", None, 512 << 20, "holds an entry 'junk.npy'"),          # an unknown entry
+    ("obs.npy", ("<f4", (24, 3)), 512 << 20, "would inflate to"),        # 512 MB of obs
+    ("obs.npy", ("<f4", (10**12, 3)), 0, r"shape \(1000000000000, 3\)"),  # a header's claim
+    ("_sum_t.npy", ("<f8", (10**12,)), 0, r"shape \(1000000000000,\)"),   # a resizable one
+    ("__meta__.npy", ("<U100000000", ()), 0, "one text value"),    # 400 MB of text
+])
+def test_a_buffer_file_cannot_make_load_allocate(h, tmp_path, memory_limit, entry, header,
+                                                 inflate, match):
+    """Bombs: a small file whose entries inflate to gigabytes, or whose headers declare
+    10^12 elements, is refused from the archive's directory and the arrays' headers, before
+    anything is inflated or allocated (under a limit of 300 MB above the baseline)."""
+    import zipfile
+
+    buf = build(h, "how+why/oldest/bounded")
+    buf.save(tmp_path / "good.npz")
+    bomb = tmp_path / "bomb.npz"
+    with zipfile.ZipFile(tmp_path / "good.npz") as src, \
+            zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as out:
+        for info in src.infolist():
+            if info.filename != entry:
+                out.writestr(info.filename, src.read(info))
+        with out.open(entry, "w", force_zip64=True) as f:
+            if header is not None:
+                np.lib.format.write_array_header_1_0(
+                    f, {"descr": header[0], "fortran_order": False, "shape": header[1]})
+            chunk = bytes(1 << 20)
+            for _ in range(inflate >> 20):
+                f.write(chunk)
+    assert bomb.stat().st_size < 4 << 20
+    target = fresh(h, "how+why/oldest/bounded")
+    before = target.state_dict()
+    with memory_limit(300), pytest.raises(BufferStateError, match=match):
+        target.load(bomb)
+    assert json.dumps(target.state_dict()["scalars"]) == json.dumps(before["scalars"])
+    target.load(tmp_path / "good.npz")  # the real file still loads

@@ -169,3 +169,104 @@ def test_analysis_reads_nothing_through_a_link(tmp_path, name):
     with pytest.raises(runs.LinkError, match="is a symbolic link"):
         load_run(run_dir)
         read_cluster_shares(run_dir)
+
+
+def _cli(argv, capsys):
+    """``xaer ARGV``'s exit status and its stderr; a SystemExit counts as the status."""
+    from xaer.cli import main as xaer_main
+
+    try:
+        status = xaer_main(argv)
+    except SystemExit as stop:
+        status = stop.code
+    return status, capsys.readouterr().err
+
+
+def _commands(run_dir, tmp_path):
+    return [["score", str(run_dir)], ["table", str(run_dir)],
+            ["plot", str(run_dir), "--out", str(tmp_path / "curve.png")],
+            ["evaluate", str(run_dir), "--episodes", "1"],
+            ["render", "--policy", str(run_dir), "--out", str(tmp_path / "frames/")],
+            ["train", "--resume", str(run_dir)]]
+
+
+BILLION_LAUGHS = ("env_kwargs: {a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol], "
+                  + ", ".join(f"{chr(98 + i)}: &{chr(98 + i)} [" + ", ".join(
+                      [f"*{chr(97 + i)}"] * 9) + "]" for i in range(8)) + "}\n")
+
+
+def test_a_yaml_alias_bomb_is_refused_by_every_command(tmp_path, memory_limit, capsys):
+    """config.yaml with nested aliases (9^9 strings from 600 bytes): every command that reads
+    it refuses the aliases in one line, within 300 MB of its baseline."""
+    run_dir = train(cartpole(total_steps=200), tmp_path / "run")
+    for argv in _commands(run_dir, tmp_path):  # each works on the real folder, and warms up
+        assert _cli(argv, capsys)[0] == 0, argv
+    text = (run_dir / runs.CONFIG).read_text()
+    assert "env_kwargs: {}\n" in text and len(BILLION_LAUGHS) < 700
+    (run_dir / runs.CONFIG).write_text(text.replace("env_kwargs: {}\n", BILLION_LAUGHS))
+    for argv in _commands(run_dir, tmp_path):
+        with memory_limit(300):
+            status, err = _cli(argv, capsys)
+        assert status == 2, argv
+        assert "aliases (*name) are not accepted" in err and err.count("\n") == 1, (argv, err)
+
+
+def test_a_pickle_memo_bomb_in_a_checkpoint_is_refused(tmp_path, memory_limit, capsys):
+    """A checkpoint whose config.env_kwargs is one list referred to twice at each of 40
+    levels (2^40 strings once expanded, a few KB on disk), with a valid checksum: refused
+    before anything copies or prints it."""
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    payload = runs.load_checkpoint(run_dir)
+    bomb = ["lol"]
+    for _ in range(40):
+        bomb = [bomb, bomb]
+    payload["config"]["env_kwargs"] = {"k": bomb}
+    runs.save_checkpoint(run_dir, {k: v for k, v in payload.items()
+                                   if k not in ("format", "version")})
+    with memory_limit(300):
+        with pytest.raises(runs.CheckpointError, match="refers to one container from several"):
+            resume(run_dir)
+        for argv in _commands(run_dir, tmp_path)[3:]:
+            status, err = _cli(argv, capsys)
+            assert status in (1, 2) and "refers to one container" in err, (argv, err)
+
+
+@pytest.mark.parametrize("record", ["data.pkl", "storage"])
+def test_a_deflated_record_is_refused_unread(tmp_path, memory_limit, record):
+    """A checkpoint whose pickle or largest storage record is deflated from 512 MB more
+    (0.5 MB more file, a valid checksum): torch inflates the pickle whole; xaer refuses either
+    from the archive's directory, unread."""
+    import hashlib
+    import io
+    import zipfile
+
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    path = runs.checkpoint_path(run_dir)
+    data = path.read_bytes().partition(b"\n")[2]
+    crafted = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(data)) as src, \
+            zipfile.ZipFile(crafted, "w", zipfile.ZIP_DEFLATED, compresslevel=9) as dst:
+        records = [info for info in src.infolist() if "/data/" in info.filename]
+        biggest = max(records, key=lambda info: info.file_size).filename
+        if record == "data.pkl":
+            biggest = next(i.filename for i in src.infolist() if i.filename.endswith(record))
+        for info in src.infolist():
+            if info.filename == biggest:  # the record, then 512 MB of zeros, deflated
+                with dst.open(biggest, "w", force_zip64=True) as f:
+                    f.write(src.read(biggest))
+                    for _ in range(512):
+                        f.write(bytes(1 << 20))
+            else:
+                dst.writestr(info, src.read(info), zipfile.ZIP_STORED)
+    body = crafted.getvalue()
+    assert len(body) < len(data) + (1 << 20)
+    path.write_bytes(runs.HEADER + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
+    with memory_limit(300), pytest.raises(runs.CheckpointError, match="compressed entry"):
+        runs.load_checkpoint(run_dir)
+
+
+def test_a_checkpoint_larger_than_the_memory_left_is_refused_unread(tmp_path, monkeypatch):
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    monkeypatch.setattr(runs.folder_io, "available_memory", lambda: 3000)
+    with pytest.raises(runs.CheckpointError, match="more than 1/3 of the memory this machine"):
+        runs.load_checkpoint(run_dir)

@@ -310,15 +310,107 @@ class BaseBuffer:
             np.savez(f, __meta__=np.array(meta), **state["arrays"])
 
     def load(self, path: str | Path) -> None:
-        """Restore this buffer from a file written by ``save`` (same configuration)."""
+        """Restore this buffer from a file written by ``save`` (same configuration).
+
+        The file is read as the buffer's own state only: entries it does not name are
+        refused unread, and each entry's size (from the archive's directory) and each
+        array's dtype and shape (from its header) are checked against this buffer's before
+        anything is inflated or allocated, so a crafted file cannot make the buffer take
+        more memory than its own state; then ``load_state_dict`` checks the values."""
         try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["__meta__"]))
-                arrays = {k: data[k] for k in data.files if k != "__meta__"}
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            layouts = {k: (v.dtype, v.shape) for k, v in self._arrays().items()}
+            with zipfile.ZipFile(path) as archive:
+                entries = self._npz_entries(archive, path, set(layouts))
+                meta = json.loads(str(self._read_entry(archive, entries, "__meta__", path,
+                                                       None)))
+                if not isinstance(meta, dict):
+                    raise BufferStateError(f"{path} is not a buffer file written by save(): "
+                                           "its __meta__ is not a JSON object")
+                rows = self._row_limits(meta.get("scalars"))
+                arrays = {k: self._read_entry(archive, entries, k, path, layouts[k],
+                                              rows.get(k))
+                          for k in entries if k != "__meta__"}
+        except BufferStateError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, RecursionError, zipfile.BadZipFile,
+                NotImplementedError) as exc:
             raise BufferStateError(f"{path} is not a buffer file written by save(): "
                                    f"{type(exc).__name__}: {exc}") from None
-        if not isinstance(meta, dict):
-            raise BufferStateError(f"{path} is not a buffer file written by save(): its "
-                                   "__meta__ is not a JSON object")
         self.load_state_dict({**meta, "arrays": arrays})
+
+    # Bytes a saved file's __meta__ (config, scalars, generator state) may hold, and those an
+    # array entry may add to its data (the .npy header).
+    _META_LIMIT = 16 << 20
+    _HEADER_LIMIT = 16 << 10
+
+    @staticmethod
+    def _npz_entries(archive: zipfile.ZipFile, path: str | Path, names: set[str]
+                     ) -> dict[str, zipfile.ZipInfo]:
+        """The archive's entries by array name: exactly ``__meta__`` and the saved arrays
+        ``names``, or a :class:`BufferStateError` naming what is extra or missing."""
+        expected = {"__meta__", *names}
+        entries: dict[str, zipfile.ZipInfo] = {}
+        for info in archive.infolist():
+            name = info.filename.removesuffix(".npy")
+            if name not in expected or not info.filename.endswith(".npy") or name in entries:
+                raise BufferStateError(f"{path} holds an entry {info.filename!r:.80} that a "
+                                       "buffer file of this buffer does not; refused unread")
+            entries[name] = info
+        missing = sorted(expected - set(entries))
+        if missing:
+            raise BufferStateError(f"{path} lacks the arrays {missing}")
+        return entries
+
+    def _row_limits(self, scalars: Any) -> dict[str, int]:
+        """The most rows each resizable saved array may have (``_RESIZABLE``), given the
+        saved scalars: what this buffer's state could reach."""
+        del scalars
+        return {}
+
+    def _read_entry(self, archive: zipfile.ZipFile, entries: dict[str, zipfile.ZipInfo],
+                    name: str, path: str | Path, layout: tuple[np.dtype, tuple[int, ...]] | None,
+                    max_rows: int | None = None) -> np.ndarray:
+        """One array of a saved file, its size, dtype and shape checked before it is read:
+        ``layout``, this buffer's (up to ``max_rows`` rows for a resizable array; None for
+        ``__meta__``, a text scalar of at most ``_META_LIMIT`` bytes)."""
+        info = entries[name]
+        dtype: np.dtype | None
+        shape: tuple[int, ...] = ()
+        if layout is None:
+            dtype, limit = None, self._META_LIMIT
+        else:
+            dtype, shape = layout
+            largest = shape if max_rows is None else (max_rows, *shape[1:])
+            limit = int(np.prod(largest, dtype=np.int64)) * dtype.itemsize
+        if info.file_size > limit + self._HEADER_LIMIT:
+            raise BufferStateError(f"{path}: entry {info.filename} would inflate to "
+                                   f"{info.file_size:,} bytes, more than this buffer's "
+                                   f"{name} takes ({limit:,}); refused unread")
+        with archive.open(info) as f:
+            version = np.lib.format.read_magic(f)
+            if version not in ((1, 0), (2, 0)):
+                raise BufferStateError(f"{path}: {name} has .npy format {version}")
+            read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0) else
+                           np.lib.format.read_array_header_2_0)
+            got_shape, fortran, got_dtype = read_header(f)
+            if dtype is None:
+                if got_dtype.kind != "U" or got_shape != () or got_dtype.itemsize > limit:
+                    raise BufferStateError(f"{path}: __meta__ must be one text value of at "
+                                           f"most {limit:,} bytes")
+                dtype = got_dtype
+            if got_dtype != dtype:
+                raise BufferStateError(f"{path}: array {name} has dtype {got_dtype}, "
+                                       f"expected {dtype}")
+            fits = len(got_shape) == len(shape) and (
+                got_shape == shape if max_rows is None else
+                got_shape[1:] == shape[1:] and got_shape[0] <= max_rows)
+            if not fits:
+                want = shape if max_rows is None else (f"at most {max_rows}", *shape[1:])
+                raise BufferStateError(f"{path}: array {name} has shape {got_shape}, "
+                                       f"expected {want}")
+            count = int(np.prod(got_shape, dtype=np.int64))
+            data = f.read(count * dtype.itemsize)
+        if len(data) != count * dtype.itemsize:
+            raise BufferStateError(f"{path}: array {name} is cut short")
+        return np.frombuffer(data, dtype=dtype).reshape(got_shape, order="F" if fortran
+                                                        else "C")

@@ -500,6 +500,16 @@ class ClusteredReplay(BaseBuffer):
     _RESIZABLE = frozenset({"_off", "_cap", "_head", "_size", "_times", "_sum_t", "_min_t",
                             "_pos_slot"})
 
+    def _row_limits(self, scalars: Any) -> dict[str, int]:
+        """Two clusters per saved label and two more (HOW's), each owning at most
+        ``capacity`` arena positions, in an arena of at most their sum or twice the
+        capacity (``_resize``'s rule)."""
+        names = scalars.get("label_names") if isinstance(scalars, dict) else None
+        clusters = 2 * (len(names) if isinstance(names, list) else 0) + 2
+        positions = max(clusters * self.capacity, 2 * self.capacity) + _FIRST_ARENA
+        return {**dict.fromkeys(("_off", "_cap", "_head", "_size", "_times"), clusters),
+                "_sum_t": 2 * positions, "_min_t": 2 * positions, "_pos_slot": positions}
+
     def _check_loaded(self) -> None:
         super()._check_loaded()
         if len(self._cluster_names) != self._state.clusters.shape[0]:

@@ -27,6 +27,7 @@ import logging
 import os
 import pickle
 import shutil
+import zipfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,6 +65,9 @@ CHECKPOINT_FORMAT = "xaer-checkpoint"
 CHECKPOINT_VERSION = 3
 READABLE_VERSIONS = (2, 3)
 HEADER = b"XAER-CHECKPOINT 3 sha256="
+# Reading a checkpoint holds the file, its archive and the tensors and arrays built from it:
+# a checkpoint is refused unread when this many times its size exceeds the memory left.
+LOAD_EXPANSION = 3
 
 
 
@@ -510,7 +514,13 @@ def _load_checkpoint_file(folder: int, path: Path, run_dir: str | Path,
         raise CheckpointError(f"{path} is not a regular file")
     if not folder_io.is_file(path.name, folder):
         raise DamagedCheckpointError(f"no checkpoint at {path}")
-    raw = folder_io.read_bytes(path.name, 1 << 62, dir_fd=folder)
+    try:
+        raw = folder_io.read_bytes(path.name, folder_io.available_memory() // LOAD_EXPANSION,
+                                   f"1/{LOAD_EXPANSION} of the memory this machine has left "
+                                   "(reading a checkpoint takes about that many times its "
+                                   "size)", dir_fd=folder)
+    except folder_io.FolderError as exc:
+        raise CheckpointError(f"checkpoint {exc}") from None
     if not raw:
         raise DamagedCheckpointError(f"checkpoint {path} is empty (0 bytes)")
     checked = raw.startswith(HEADER)
@@ -522,6 +532,8 @@ def _load_checkpoint_file(folder: int, path: Path, run_dir: str | Path,
                                          "file was changed or damaged after it was written")
     else:
         data = raw
+    del raw
+    _check_archive(data, path)
     try:
         payload = _safe_load(io.BytesIO(data))
     except pickle.UnpicklingError as exc:
@@ -535,6 +547,11 @@ def _load_checkpoint_file(folder: int, path: Path, run_dir: str | Path,
     except Exception as exc:  # a truncated or overwritten file raises many kinds of errors
         raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: "
                                      f"{exc or type(exc).__name__}") from None
+    del data
+    try:
+        folder_io.check_tree(payload, path)
+    except folder_io.FolderError as exc:
+        raise CheckpointError(f"checkpoint {exc}") from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path} is not an xaer checkpoint")
     version = payload.get("version")
@@ -550,6 +567,27 @@ def _load_checkpoint_file(folder: int, path: Path, run_dir: str | Path,
             f"{Path(run_dir) / CONFIG}; refusing to mix them"
         )
     return payload
+
+
+def _check_archive(data: bytes, path: Path) -> None:
+    """Refuse, before torch reads it, a checkpoint archive whose entries could inflate past
+    the file: ``torch.save`` stores every entry uncompressed, so a compressed entry (a
+    storage record deflated from gigabytes) or entries larger in all than the file are not
+    its work."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            entries = archive.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: not a "
+                                     f"torch archive ({exc})") from None
+    for entry in entries:
+        if entry.compress_type != zipfile.ZIP_STORED or entry.compress_size != entry.file_size:
+            raise CheckpointError(f"checkpoint {path} holds a compressed entry "
+                                  f"{entry.filename!r:.80} (inflating to {entry.file_size:,} "
+                                  "bytes), which torch.save never writes; refused unread")
+    if sum(entry.file_size for entry in entries) > len(data):
+        raise CheckpointError(f"checkpoint {path} declares entries larger than the file; "
+                              "refused unread")
 
 
 def _safe_load(source: Any) -> Any:
