@@ -203,9 +203,15 @@ TABLE1 := $(wildcard $(STUDY)/table1-*)
 TABLE1_ROWS := $(wildcard $(STUDY)/table1-dqn-easy $(STUDY)/table1-td3-* $(STUDY)/table1-sac-*)
 SAC_5M := $(STUDY)/sac $(wildcard $(STUDY)/sac-5m $(STUDY)/sac-5m-xi100 $(STUDY)/sac-easy-5m)
 PAPER_5M := $(STUDY)/paper $(wildcard $(STUDY)/paper-5m)
+# Every comparison the study made, each arm against the baseline arm it agrees with most on
+# these fields (the replication and the precision study are tallied on their own).
+ARM_FIELDS := preset,num_envs,total_steps,xi,eviction,insert_priority
+TALLIED := $(filter-out $(STUDY)/sac-5m-replication $(STUDY)/precision-%,$(wildcard $(STUDY)/*))
 report: $(VENV)/.runtime
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac $(TABLE1) --table1 \
 		--into docs/reproduction.md --block table1
+	$(VENV)/bin/xaer table $(TALLIED) --stats --tally --label-by $(ARM_FIELDS) \
+		--into docs/reproduction.md --block tally
 	$(if $(TABLE1_ROWS),$(VENV)/bin/xaer table $(TABLE1_ROWS) $(STATS))
 	$(VENV)/bin/xaer table $(STUDY)/sac $(wildcard $(STUDY)/table1-variants-sac) $(STATS)
 	$(if $(wildcard $(STUDY)/table1-variants-td3),$(VENV)/bin/xaer table \

@@ -131,9 +131,9 @@ def _approximate_note(runs: Sequence[Result]) -> list[str]:
     older = sum(1 for r in runs if isinstance(r, RunSummary) and r.iterations is None)
     if not older:
         return []
-    return ["", f"≈: the paper score of a cell with {older} summar{'y' if older == 1 else 'ies'} "
-                "made before iteration curves were kept, rebuilt from the 100-bin learning "
-                "curve (see docs/experiments.md for how close that comes)"]
+    return ["", f"≈: a paper score rebuilt from the 100-bin learning curves of summaries made "
+                f"before iteration curves were kept ({older} of the summaries here; "
+                "docs/experiments.md says how close that comes)"]
 
 
 def block_markers(name: str) -> tuple[str, str]:
@@ -207,9 +207,10 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                              "final (the mean return over the last 10%% of steps); default "
                              "all five")
     parser.add_argument("--tally", action="store_true",
-                        help="with --stats: also, per algorithm, how many comparisons put the "
-                             "variant ahead, behind, or neither (p ≤ 0.05, and after Holm's "
-                             "adjustment over all of them), and how many separated completely")
+                        help="with --stats: instead of a row per cell and measure, per "
+                             "algorithm how many comparisons put the variant ahead, behind, or "
+                             "neither (p ≤ 0.05, and after Holm's adjustment over all of "
+                             "them), and how many separated completely")
     parser.add_argument("--holm", action="store_true",
                         help="with --stats: also each p-value adjusted by Holm's method over "
                              "every p-value the table prints (family-wise error control for "
@@ -269,14 +270,16 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     elif args.stats:
         from xaer.analysis import stats
 
+        # the tally reads point estimates and exact p-values only: no bootstrap to wait for
+        reps = args.reps or (1 if args.tally else stats.REPS)
         cells = stats.study_stats(
             runs, baseline_variant=args.baseline_variant or stats.BASELINE,
-            label_by=args.label_by, regions=args.regions, reps=args.reps or stats.REPS,
+            label_by=args.label_by, regions=args.regions, reps=reps,
             measures=stats.MEASURE_NAMES if args.measures is None else
             [m.strip() for m in args.measures.split(",") if m.strip()])
-        table = stats.stats_table(cells, args.baseline_variant or stats.BASELINE, args.holm)
-        if args.tally:
-            table += "\n\n" + stats.tally_table(cells, args.baseline_variant or stats.BASELINE)
+        baseline = args.baseline_variant or stats.BASELINE
+        table = stats.tally_table(cells, baseline) if args.tally else \
+            stats.stats_table(cells, baseline, args.holm)
     else:
         table = results_table(runs, args.regions, mean=args.mean, label_by=args.label_by)
     if incomplete:
