@@ -223,14 +223,21 @@ def open_text(path: str | Path, expansion: int = CSV_EXPANSION) -> Iterator[io.T
 def read_csv_rows(path: str | Path, columns: int | None = None
                   ) -> tuple[list[str], list[list[str]]]:
     """A CSV file's header and its non-empty rows as text (each cut to its first ``columns``
-    fields where given), read by :func:`open_text`; a field over the CSV limit, bad UTF-8 or
-    a NUL byte is a :class:`FolderError` naming the file and line."""
+    fields where given), read by :func:`open_text`; a row with more or fewer fields than the
+    header (two rows merged by a cut in the wrong place), a field over the CSV limit, bad
+    UTF-8 or a NUL byte is a :class:`FolderError` naming the file and line."""
     path = Path(path)
     with open_text(path) as f:
         reader = csv.reader(f)
         try:
             header = next(reader, None) or []
-            rows = [r[:columns] for r in reader if r]
+            rows = []
+            for row in reader:
+                if row and len(row) != len(header):
+                    raise FolderError(f"{path}, line {reader.line_num}: {len(row)} fields "
+                                      f"where the header has {len(header)}")
+                if row:
+                    rows.append(row[:columns])
         except csv.Error as exc:
             raise FolderError(f"{path}, line {reader.line_num}: not CSV ({exc})") from None
         except UnicodeDecodeError as exc:

@@ -270,3 +270,93 @@ def test_a_checkpoint_larger_than_the_memory_left_is_refused_unread(tmp_path, mo
     monkeypatch.setattr(runs.folder_io, "available_memory", lambda: 3000)
     with pytest.raises(runs.CheckpointError, match="more than 1/3 of the memory this machine"):
         runs.load_checkpoint(run_dir)
+
+
+def _crashed_past_its_checkpoint(tmp_path):
+    """A run stopped at 400 whose episodes.csv then gained rows past its checkpoint, as a run
+    that went on and was killed before the next checkpoint leaves it."""
+    run_dir = train(cartpole(total_steps=800), tmp_path / "run", stop_at=400)
+    with open(run_dir / runs.EPISODES, "a") as f:
+        f.write("404,11,11\n" * 30)
+    return run_dir
+
+
+def _lose_a_row(run_dir):
+    """Drop an early row of episodes.csv whose length is no multiple of the 10 bytes of the
+    rows after the checkpoint, so that the recorded cut lands inside a row."""
+    lines = (run_dir / runs.EPISODES).read_text().splitlines(keepends=True)
+    lost = next(i for i in range(1, len(lines)) if len(lines[i]) % 10)
+    (run_dir / runs.EPISODES).write_text("".join(lines[:lost] + lines[lost + 1:]))
+
+
+def _change_a_row(run_dir):
+    """Change one digit of the first row's return (the file keeps its length)."""
+    path = run_dir / runs.EPISODES
+    header, first, rest = path.read_text().split("\n", 2)
+    step, ret, length = first.split(",")[:3]
+    ret = ret[:-1] + str((int(ret[-1]) + 1) % 10)
+    path.write_text("\n".join([header, ",".join([step, ret, length, *first.split(",")[3:]]),
+                               rest]))
+
+
+def _drop_prefix_records(run_dir):
+    """Rewrite the latest checkpoint as xaer wrote them before they recorded row counts and
+    digests."""
+    payload = runs.load_checkpoint(run_dir)
+    runs.save_checkpoint(run_dir, {k: v for k, v in payload.items()
+                                   if k not in ("format", "version", "log_prefixes")})
+
+
+def test_resume_refuses_a_cut_inside_a_row(tmp_path):
+    """Rows lost before the checkpoint's byte offset: cutting there would merge two rows (a
+    19-field row that score would take); refused, naming the file, the file untouched; the
+    same for a checkpoint from before the prefix records."""
+    for old in (False, True):
+        run_dir = _crashed_past_its_checkpoint(tmp_path / str(old))
+        if old:
+            _drop_prefix_records(run_dir)
+        _lose_a_row(run_dir)
+        before = (run_dir / runs.EPISODES).read_bytes()
+        with pytest.raises(runs.CheckpointError, match=r"episodes\.csv: the checkpoint's cut at "
+                                                       r"byte [\d,]+ falls inside a row"):
+            resume(run_dir)
+        assert (run_dir / runs.EPISODES).read_bytes() == before
+
+
+def test_resume_refuses_a_prefix_other_than_the_checkpoint_s(tmp_path):
+    """A row changed before the cut (the cut still on a row boundary): the checkpoint's row
+    count and SHA-256 of the kept prefix do not match; refused. A checkpoint without those
+    records has the boundary check only and resumes (docs/training.md)."""
+    run_dir = _crashed_past_its_checkpoint(tmp_path / "new")
+    _change_a_row(run_dir)
+    with pytest.raises(runs.CheckpointError, match=r"episodes\.csv: its first [\d,]+ bytes are "
+                                                   r"not the \d+ rows the checkpoint recorded"):
+        resume(run_dir)
+    run_dir = _crashed_past_its_checkpoint(tmp_path / "old")
+    _drop_prefix_records(run_dir)
+    _change_a_row(run_dir)
+    resume(run_dir)
+    assert runs.is_complete(run_dir)
+
+
+def test_analysis_refuses_a_merged_row(tmp_path):
+    from xaer.analysis.results import load_run
+
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=400)
+    lines = (run_dir / runs.EPISODES).read_text().splitlines(keepends=True)
+    lines[2] = lines[2].rstrip("\n") + lines.pop(3)  # two rows merged into one
+    (run_dir / runs.EPISODES).write_text("".join(lines))
+    with pytest.raises(ValueError, match=r"episodes\.csv, line 3: 5 fields where the header "
+                                         r"has 3"):
+        load_run(run_dir)
+
+
+def test_prefix_records_hold_across_resumes(tmp_path):
+    run_dir = train(cartpole(total_steps=800), tmp_path / "run", stop_at=200)
+    resume(run_dir, stop_at=400)
+    resume(run_dir, stop_at=600)
+    payload = runs.load_checkpoint(run_dir)
+    rows = len((run_dir / runs.EPISODES).read_text().splitlines()) - 1
+    assert payload["log_prefixes"]["episodes"]["rows"] == rows
+    resume(run_dir)
+    assert runs.is_complete(run_dir)

@@ -299,6 +299,7 @@ class Checkpoints:
             "config": self.record.config, "loop": state.state_dict(), "rng": rng_state(),
             "agent": agent.state_dict(), "buffer": buffer.state_dict(),
             "envs": self._env_state(envs), "logs": logs.flush(),
+            "log_prefixes": {name: getattr(logs, name).prefix() for name in runs.LOG_FILES},
         })
         runs.write_status(self.run_dir, state.steps_done, self._total_steps,
                           complete=state.steps_done >= self._total_steps,

@@ -11,7 +11,9 @@ A run folder holds (see docs/training.md, "Run folder")::
     tb/                 TensorBoard scalars (when tensorboard is installed)
 
 The CSV files are appended to as training runs and flushed at every checkpoint; a checkpoint
-records their byte lengths so that a resumed run first cuts away rows written after it.
+records their byte lengths, row counts and digests so that a resumed run first cuts away rows
+written after it, and only where the kept rows are the ones it left
+(:func:`check_log_prefixes`).
 """
 
 from __future__ import annotations
@@ -282,6 +284,7 @@ class CsvLog:
         if truncate_to is None:
             self._file = open_for_writing(self.path)
             self._file.write(header)
+            self._digest, self.rows = hashlib.sha256(header.encode()), 0
         else:
             if not folder_io.lexists(self.path):
                 raise CheckpointError(f"{self.path} is missing; cannot resume the run")
@@ -296,6 +299,7 @@ class CsvLog:
                 if size < truncate_to:
                     raise CheckpointError(f"{self.path} is shorter ({size} bytes) than the "
                                           f"checkpoint recorded ({truncate_to} bytes)")
+                self._digest, self.rows = _prefix_digest(self.path, truncate_to)
                 os.ftruncate(fd, truncate_to)
                 self._file = os.fdopen(fd, "a", newline="", encoding="utf-8")
             except BaseException:
@@ -305,6 +309,13 @@ class CsvLog:
     def write_text(self, text: str) -> None:
         """Append already formatted rows (each ending in a newline)."""
         self._file.write(text)
+        self._digest.update(text.encode())
+        self.rows += text.count("\n")
+
+    def prefix(self) -> dict[str, Any]:
+        """The rows written so far and the SHA-256 of the file's bytes up to them (what a
+        checkpoint records, to check on resume that the file it cuts is the one it left)."""
+        return {"rows": self.rows, "sha256": self._digest.hexdigest()}
 
     def flush(self) -> int:
         """Flush to disk; return the file's byte length (recorded by checkpoints)."""
@@ -317,6 +328,62 @@ class CsvLog:
         if not self._file.closed:
             self._file.flush()
             self._file.close()
+
+
+LOG_FILES = {"episodes": EPISODES, "clusters": CLUSTERS, "metrics": METRICS}
+
+
+def check_log_prefixes(run_dir: str | Path, lengths: Any, prefixes: Any) -> None:
+    """Refuse (:class:`CheckpointError`, naming the file) to resume a run whose CSV logs are
+    not what its checkpoint left: each log's cut at the recorded byte length must fall on a
+    row boundary, and where the checkpoint records it (``prefixes``, from
+    :meth:`CsvLog.prefix`; checkpoints written before it hold none and get the boundary
+    check only) the kept rows must be as many as recorded with the recorded SHA-256. Checked
+    before any file is cut, so a refused resume loses nothing."""
+    if not isinstance(lengths, dict):
+        raise CheckpointError(f"the checkpoint of {run_dir} holds no log lengths")
+    for name, file in LOG_FILES.items():
+        length = lengths.get(name)
+        if isinstance(length, bool) or not isinstance(length, int) or length < 0:
+            raise CheckpointError(f"the checkpoint of {run_dir} records a length "
+                                  f"{length!r:.40} for {file}, not a byte count")
+        path = Path(run_dir) / file
+        if not folder_io.lexists(path):
+            raise CheckpointError(f"{path} is missing; cannot resume the run")
+        digest, rows = _prefix_digest(path, length)
+        record = prefixes.get(name) if isinstance(prefixes, dict) else None
+        if prefixes is not None and (not isinstance(record, dict) or record.get("rows") != rows
+                                     or record.get("sha256") != digest.hexdigest()):
+            want = record.get("rows") if isinstance(record, dict) else "?"
+            raise CheckpointError(
+                f"{path}: its first {length:,} bytes are not the {want} rows the checkpoint "
+                f"recorded (they hold {rows:,} rows with another SHA-256): the log was changed "
+                "since; refusing to resume rather than continue from other rows")
+
+
+def _prefix_digest(path: Path, length: int) -> tuple[Any, int]:
+    """The SHA-256 (a running hash) of the first ``length`` bytes of the log at ``path`` and
+    the rows they hold after the header; a cut that is not on a row boundary, or a file
+    shorter than ``length``, is a :class:`CheckpointError`."""
+    fd = _open_no_follow(path, os.O_RDONLY | os.O_NONBLOCK)
+    with os.fdopen(fd, "rb") as f:
+        size = os.fstat(fd).st_size
+        if size < length:
+            raise CheckpointError(f"{path} is shorter ({size} bytes) than the checkpoint "
+                                  f"recorded ({length} bytes)")
+        digest, lines, last, left = hashlib.sha256(), 0, b"", length
+        while left:
+            chunk = f.read(min(left, 1 << 20))
+            if not chunk:
+                raise CheckpointError(f"{path} shrank while it was read")
+            digest.update(chunk)
+            lines += chunk.count(b"\n")
+            last, left = chunk[-1:], left - len(chunk)
+    if last != b"\n":
+        raise CheckpointError(f"{path}: the checkpoint's cut at byte {length:,} falls inside "
+                              "a row (the log was changed since); refusing to resume rather "
+                              "than merge two rows")
+    return digest, lines - 1
 
 
 def format_episode_rows(

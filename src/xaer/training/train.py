@@ -121,6 +121,7 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
     if runs.is_complete(run_dir):
         return run_dir
     checkpoint = runs.load_checkpoint(run_dir, config)
+    runs.check_log_prefixes(run_dir, checkpoint.get("logs"), checkpoint.get("log_prefixes"))
     with flush_denormals():
         envs = make_envs(config.env_id, config.num_envs, config.env_kwargs, config.explainer)
         try:
