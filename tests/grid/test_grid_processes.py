@@ -64,6 +64,28 @@ def test_ctrl_c_stops_the_grid_and_the_same_command_continues_it(tmp_path):
     assert again.stdout.count("resumed, complete") == 2
 
 
+def background_signals() -> None:
+    """In the child, SIGINT as a shell leaves a command started with `&`: ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def test_a_grid_started_in_the_background_still_stops_at_sigint(tmp_path):
+    """`xaer grid ... &` inherits SIGINT ignored; a SIGINT to its group (or to its workers
+    alone) still stops it: the runs checkpoint and no new run starts."""
+    root = tmp_path / "g"
+    first, second, third = run_dirs(root)
+    grid = subprocess.Popen(grid_command(root, 3), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=background_signals)
+    wait_for(lambda: started(first) and started(second))
+    for run_dir in (first, second):  # the workers only, as `kill -INT <worker>` would
+        os.kill(int((run_dir / runs.LOCK).read_text()), signal.SIGINT)
+    out, err = grid.communicate(timeout=120)
+    assert grid.returncode == 130, err
+    assert not third.exists()  # no run started after the workers stopped
+    assert out.count("stopped at step") == 2
+
+
 def test_a_killed_worker_fails_its_own_run_only(tmp_path):
     root = tmp_path / "g"
     first, second, _ = run_dirs(root)

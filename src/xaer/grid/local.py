@@ -14,6 +14,7 @@ import argparse
 import multiprocessing
 import os
 import shlex
+import signal
 import sys
 import threading
 import time
@@ -273,7 +274,9 @@ def _run_grid(grid: Sequence[GridRun], workers: int, force: bool, progress: Prog
     running: dict[Any, tuple[GridRun, Any]] = {}
     interrupted = False
 
-    def collect(process: Any) -> None:
+    def collect(process: Any) -> bool:
+        """Record a finished worker's outcome; whether its run stopped early, which a grid's
+        runs do only at a SIGINT (their loop checkpointed and stopped)."""
         cell, conn = running.pop(process)
         try:
             outcome = conn.recv()
@@ -285,6 +288,7 @@ def _run_grid(grid: Sequence[GridRun], workers: int, force: bool, progress: Prog
         progress.running.pop(cell.run_dir, None)
         progress.done += 1
         progress.report(f"{cell.run_dir}: {outcome}")
+        return "stopped at step" in outcome
 
     try:
         while running or (queue and not interrupted):
@@ -301,7 +305,9 @@ def _run_grid(grid: Sequence[GridRun], workers: int, force: bool, progress: Prog
                 wait([p.sentinel for p in running], timeout=1.0)
                 for process in [p for p in running if not p.is_alive()]:
                     process.join()
-                    collect(process)
+                    # a run stopped by a SIGINT this process did not get (sent to the
+                    # worker only): no new run starts either
+                    interrupted = collect(process) or interrupted
             except KeyboardInterrupt:
                 if interrupted:
                     raise
@@ -500,6 +506,10 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
         return 0
     try:
         if ray_options is None:
+            if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+                # started in the background (`xaer grid ... &` leaves SIGINT ignored): a SIGINT
+                # sent to the grid stops it all the same, as it stops each run's loop
+                signal.signal(signal.SIGINT, signal.default_int_handler)
             Path(args.root).mkdir(parents=True, exist_ok=True)
             with runs.run_lock(args.root, "grid"):
                 outcomes = run_grid(grid, workers or 1, args.force, args.progress_every)
