@@ -157,19 +157,28 @@ OTHER_VARIANTS := --variants how,why,how+why-sans-simplicity --seeds 3 --steps 1
 # One arm per Table I row never run before: baseline and HOW+WHY, 3 seeds each.
 ROWS := --variants baseline,how+why --seeds 3 --steps 1e6
 ARM_table1-dqn-easy := --tasks xaer/GridDrive-Easy-v0 --algos dqn $(ROWS)
-ARM_table1-td3-easy := --tasks xaer/GraphDrive-Easy-v0 --algos td3 $(ROWS)
-ARM_table1-td3-medium := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(ROWS)
-ARM_table1-td3-hard := --tasks xaer/GraphDrive-Hard-v0 --algos td3 $(ROWS)
-ARM_table1-td3-easy-sparse := --tasks xaer/GraphDrive-Easy$(SPARSE) --algos td3 $(ROWS)
-ARM_table1-td3-medium-sparse := --tasks xaer/GraphDrive-Medium$(SPARSE) --algos td3 $(ROWS)
-ARM_table1-td3-hard-sparse := --tasks xaer/GraphDrive-Hard$(SPARSE) --algos td3 $(ROWS)
+# The TD3 arms below ran before TD3's target_update option existed, with the target updates
+# delayed with the actor: DELAYED keeps them re-runnable as they were.
+DELAYED := --set 'agent={target_update: delayed}'
+ARM_table1-td3-easy := --tasks xaer/GraphDrive-Easy-v0 --algos td3 $(ROWS) $(DELAYED)
+ARM_table1-td3-medium := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(ROWS) $(DELAYED)
+ARM_table1-td3-hard := --tasks xaer/GraphDrive-Hard-v0 --algos td3 $(ROWS) $(DELAYED)
+ARM_table1-td3-easy-sparse := --tasks xaer/GraphDrive-Easy$(SPARSE) --algos td3 $(ROWS) \
+	$(DELAYED)
+ARM_table1-td3-medium-sparse := --tasks xaer/GraphDrive-Medium$(SPARSE) --algos td3 \
+	$(ROWS) $(DELAYED)
+ARM_table1-td3-hard-sparse := --tasks xaer/GraphDrive-Hard$(SPARSE) --algos td3 \
+	$(ROWS) $(DELAYED)
 ARM_table1-sac-hard := --tasks xaer/GraphDrive-Hard-v0 --algos sac $(ROWS)
 ARM_table1-sac-easy-sparse := --tasks xaer/GraphDrive-Easy$(SPARSE) --algos sac $(ROWS)
 ARM_table1-sac-medium-sparse := --tasks xaer/GraphDrive-Medium$(SPARSE) --algos sac $(ROWS)
 ARM_table1-sac-hard-sparse := --tasks xaer/GraphDrive-Hard$(SPARSE) --algos sac $(ROWS)
 ARM_table1-variants-dqn := $(GRID_DQN_MEDIUM) $(OTHER_VARIANTS)
 ARM_table1-variants-sac := --tasks xaer/GraphDrive-Medium-v0 --algos sac $(OTHER_VARIANTS)
-ARM_table1-variants-td3 := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(OTHER_VARIANTS)
+ARM_table1-variants-td3 := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(OTHER_VARIANTS) \
+	$(DELAYED)
+# TD3 on GraphDrive-Medium again with RLlib 1.2's target updates, after every gradient step.
+ARM_td3-medium-every-step := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(ROWS)
 # The precision study (docs/benchmarks.md): fp32 against bf16 learners, HOW+WHY, 5 seeds of
 # 10^6 steps each, on a CPU that computes bf16 natively (AVX512_BF16 or AMX; elsewhere torch
 # emulates bf16 at a fifteenth of fp32's speed). `make study-precision` trains all four arms.

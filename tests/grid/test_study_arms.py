@@ -8,8 +8,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from xaer.agents import DEFAULTS, EARLIER_DEFAULTS
 from xaer.grid.local import build_parser, parse_seeds, plan
 from xaer.training.config import TrainConfig, parse_key_value
+from xaer.training.runs import recorded
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDY = ROOT / "results" / "study"
@@ -49,11 +51,18 @@ def test_the_command_plans_the_arm_s_runs(arm):
     assert sorted(cell.run_dir.name for cell in grid) == kept
     for cell in grid:
         stored = yaml.safe_load((STUDY / arm / cell.run_dir.name / "config.yaml").read_text())
+        # the stored agent over today's defaults: options added since the run was made
+        # (TD3's target_update) are known
+        defaults = {**DEFAULTS[stored["algo"]], **stored["agent"]}
         planned = TrainConfig.from_dict(cell.config.to_dict()).resolved(
-            stored["algo"], stored["agent"], warn=False).to_dict()
+            stored["algo"], defaults, warn=False).to_dict()
         for field in FIELDS:
             assert _plain(planned[field]) == _plain(stored[field]), (
                 arm, cell.run_dir.name, field)
+        # an agent option whose default changed since: the arm names the value its runs had
+        ran = recorded(TrainConfig.from_dict(stored)).agent
+        for option in EARLIER_DEFAULTS.get(stored["algo"], {}):
+            assert planned["agent"][option] == ran[option], (arm, cell.run_dir.name, option)
 
 
 def _plain(value):
