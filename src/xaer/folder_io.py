@@ -347,31 +347,31 @@ def check_status(status: Any, path: str | Path, total_steps: int | None = None) 
     that is true exactly when ``steps_done`` reached ``total_steps``, ``provenance`` a list of
     objects; with ``total_steps`` given (the run's config), the status's must equal it. Any
     breach is a :class:`FolderError` naming the file and field."""
-    def bad(field: str, want: str) -> FolderError:
-        got = status.get(field) if isinstance(status, dict) else status
-        return FolderError(f"{path}: {field} must be {want}, got {repr(got)[:80]}")
+    def bad(want: str, got: Any) -> FolderError:
+        return FolderError(f"{path} is malformed: it needs {want}, got {repr(got)[:80]}")
 
     if not isinstance(status, dict):
-        raise bad("the file", "a JSON object")
+        raise bad("a non-negative integer steps_done, a positive integer total_steps and a "
+                  "boolean complete (a JSON object)", status)
     steps, total, complete = (status.get(k) for k in ("steps_done", "total_steps", "complete"))
     if not _is_count(steps):
-        raise bad("steps_done", "a non-negative integer")
+        raise bad("a non-negative integer steps_done", steps)
     if total is not None and (not _is_count(total) or total < 1):
-        raise bad("total_steps", "a positive integer")
+        raise bad("a positive integer total_steps", total)
     if not isinstance(complete, bool):
-        raise bad("complete", "true or false")
+        raise bad("a boolean complete (true or false)", complete)
     if total_steps is not None and total is not None and total != total_steps:
         raise FolderError(f"{path}: total_steps is {total:,} but the run's config.yaml says "
                           f"{total_steps:,}")
+    if total is None and complete:
+        raise FolderError(f"{path}: complete is true without a total_steps")
     if total is not None and complete != (steps >= total):
         raise FolderError(f"{path}: complete is {str(complete).lower()} but steps_done is "
                           f"{steps:,} of total_steps {total:,}")
-    if total is None and complete:
-        raise FolderError(f"{path}: complete is true without a total_steps")
     history = status.get("provenance", [])
     if history is not None and (not isinstance(history, list) or not all(
             isinstance(entry, dict) for entry in history)):
-        raise bad("provenance", "a list of objects")
+        raise bad("a list of objects as provenance", history)
     return status
 
 

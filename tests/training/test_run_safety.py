@@ -1,7 +1,9 @@
 """Run folders under concurrency and planted links: one writer per run (and per grid root),
 no file written through a symbolic link."""
 
+import json
 import os
+import re
 import shutil
 
 import pytest
@@ -360,3 +362,43 @@ def test_prefix_records_hold_across_resumes(tmp_path):
     assert payload["log_prefixes"]["episodes"]["rows"] == rows
     resume(run_dir)
     assert runs.is_complete(run_dir)
+
+
+def _edit_status(run_dir, **fields):
+    status = json.loads((run_dir / runs.STATUS).read_text())
+    (run_dir / runs.STATUS).write_text(json.dumps({**status, **fields}))
+
+
+@pytest.mark.parametrize("fields,message", [
+    ({"complete": "false"}, r"it needs a boolean complete \(true or false\), got 'false'"),
+    ({"complete": True}, r"complete is true but steps_done is 200 of total_steps 400"),
+    ({"steps_done": -4}, r"it needs a non-negative integer steps_done, got -4"),
+    ({"steps_done": 2.5e2}, r"it needs a non-negative integer steps_done, got 250.0"),
+    ({"total_steps": 20_000}, r"total_steps is 20,000 but the run's config.yaml says 400"),
+    ({"provenance": {"cpu": "x"}}, r"it needs a list of objects as provenance"),
+    ({"provenance": ["x"]}, r"it needs a list of objects as provenance"),
+])
+def test_status_is_read_by_schema(tmp_path, capsys, fields, message):
+    """status.json's fields checked by type and against each other and the config, by resume
+    and by every analysis command (table --complete-only counted a string "false" as
+    complete; complete: true at 200 of 400 steps made --resume print complete, exit 0)."""
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    _edit_status(run_dir, **fields)
+    with pytest.raises(runs.CheckpointError, match=message):
+        resume(run_dir)
+    assert _cli(["train", "--resume", str(run_dir)], capsys)[0] == 2
+    for argv in (["table", str(run_dir), "--complete-only"], ["score", str(run_dir)]):
+        status, err = _cli(argv, capsys)
+        assert status == 2 and re.search(message, err) and err.count("\n") == 1, (argv, err)
+
+
+def test_a_status_complete_ahead_of_its_checkpoint_is_refused(tmp_path, capsys):
+    """steps_done and complete rewritten together (consistent by themselves): resume
+    compares them with the checkpoint."""
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    _edit_status(run_dir, steps_done=400, complete=True)
+    with pytest.raises(runs.CheckpointError, match=r"status.json says the run is complete, "
+                                                   r"but its checkpoint is at step 200 of 400"):
+        resume(run_dir)
+    status, err = _cli(["train", "--resume", str(run_dir)], capsys)
+    assert status == 2 and "but its checkpoint is at step 200" in err

@@ -172,34 +172,52 @@ def _identity(path: Path) -> dict[str, Any]:
     missing = [k for k in ("env_id", "algo", "total_steps") if k not in config]
     if missing:
         raise ValueError(f"{path / CONFIG_FILE}: missing {missing}")
+    total_steps = _whole(config, "total_steps", path / CONFIG_FILE, 1)
+    for name, least in (("seed", 0), ("num_envs", 1), ("learning_starts", 0)):
+        if config.get(name) is not None:
+            _whole(config, name, path / CONFIG_FILE, least)
     status: dict[str, Any] = {}
     if folder_io.lexists(path / STATUS_FILE):
-        status = folder_io.load_json(folder_io.read_text(
+        status = folder_io.check_status(folder_io.load_json(folder_io.read_text(
             path / STATUS_FILE, folder_io.STATUS_LIMIT, "a run's status.json holds"),
-            path / STATUS_FILE)
-        steps = status.get("steps_done", 0) if isinstance(status, dict) else None
-        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
-            raise ValueError(f"{path / STATUS_FILE} is malformed: it needs a non-negative "
-                             f"integer steps_done, got {str(status)[:200]}")
-    try:
-        total_steps = float(config["total_steps"])
-    except (TypeError, ValueError):
-        total_steps = math.nan
-    if not math.isfinite(total_steps) or total_steps < 1 or not total_steps.is_integer():
-        raise ValueError(f"{path / CONFIG_FILE}: total_steps must be a positive whole number, "
-                         f"got {config['total_steps']!r}")
+            path / STATUS_FILE), path / STATUS_FILE, total_steps)
     return {
         "path": path,
         "env_id": str(config["env_id"]),
         "algo": str(config["algo"]),
         "variant": str(config.get("variant", config.get("replay", "?"))),
-        "seed": int(config.get("seed", 0)),
-        "total_steps": int(total_steps),
-        "complete": bool(status.get("complete", False)),
+        "seed": _whole(config, "seed", path / CONFIG_FILE, 0) if config.get("seed") is not None
+        else 0,
+        "total_steps": total_steps,
+        "complete": status.get("complete", False),
         "config": config,
         "provenance": list(status.get("provenance") or []),
         "status": status,
     }
+
+
+# Bounds a reader accepts, so that what it prints and allocates stays bounded: steps (the
+# analysis allocates per training iteration of 1024 steps) and episode returns (no task pays
+# more; a larger mean would print as hundreds of digits).
+MAX_STEPS = 10**10
+MAX_RETURN = 1e15
+
+
+def _whole(config: dict[str, Any], name: str, path: Path, least: int) -> int:
+    """``config[name]`` as a whole number in ``[least, MAX_STEPS]`` (integral floats such as
+    ``2e6`` accepted), or a ``ValueError`` naming the file and field."""
+    value = config[name]
+    try:
+        number = float(value) if not isinstance(value, bool) else math.nan
+    except (TypeError, ValueError, OverflowError):
+        number = math.nan
+    if not math.isfinite(number) or not number.is_integer() or number < least:
+        kind = "a positive" if least else "a non-negative"
+        raise ValueError(f"{path}: {name} must be {kind} whole number, got "
+                         f"{repr(value)[:80]}")
+    if number > MAX_STEPS:
+        raise ValueError(f"{path}: {name} must be at most {MAX_STEPS:.0e}, got {value!r}")
+    return int(number)
 
 
 def load_run(path: str | Path) -> RunCurve:
@@ -221,6 +239,7 @@ def load_run(path: str | Path) -> RunCurve:
     if len(bad):
         raise ValueError(f"{path / EPISODES_FILE}, row {int(bad[0]) + 2}: step, return and "
                          f"length must be finite numbers, got {rows[int(bad[0])]}")
+    _check_episodes(path / EPISODES_FILE, table, rows, ident, status)
     return RunCurve(
         **ident,
         steps_done=int(status.get("steps_done", table[-1, 0] if len(table) else 0)),
@@ -228,6 +247,28 @@ def load_run(path: str | Path) -> RunCurve:
         returns=table[:, 1],
         lengths=table[:, 2].astype(np.int64),
     )
+
+
+def _check_episodes(path: Path, table: np.ndarray, rows: list[list[str]],
+                    ident: dict[str, Any], status: dict[str, Any]) -> None:
+    """Steps whole, non-decreasing and within the run (up to ``steps_done`` once complete,
+    else to the last vector step of ``total_steps``); lengths whole and non-negative; returns
+    within ``MAX_RETURN``; a ``ValueError`` naming the file and row otherwise."""
+    steps, returns, lengths = table.T
+    n = int(ident["config"].get("num_envs") or 1)
+    last = status["steps_done"] if ident["complete"] else -(-ident["total_steps"] // n) * n
+    problems = [
+        ((steps < 0) | (steps != np.rint(steps)), "step must be a non-negative whole number"),
+        (np.concatenate([[False], np.diff(steps) < 0]), "step must not decrease"),
+        (steps > last, f"step is beyond the run's last step ({last:,})"),
+        ((lengths < 0) | (lengths != np.rint(lengths)), "length must be a non-negative whole "
+                                                        "number"),
+        (np.abs(returns) > MAX_RETURN, f"return must lie within ±{MAX_RETURN:.0e}"),
+    ]
+    for bad, message in problems:
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{path}, row {row + 2}: {message}, got {rows[row]}")
 
 
 def load_summary(path: str | Path) -> RunSummary:
@@ -271,11 +312,12 @@ def _read_iterations(path: Path, total_steps: int) -> IterationCurve:
         (~np.isfinite(ends)) | (ends < 1) | (ends > total_steps) | (ends != np.rint(ends)),
         np.concatenate([[False], np.diff(ends) <= 0]),
         (~np.isfinite(counts)) | (counts < 0) | (counts != np.rint(counts)),
-        np.isnan(means) & (np.cumsum(np.nan_to_num(counts)) > 0) | np.isinf(means),
+        np.isnan(means) & (np.cumsum(np.nan_to_num(counts)) > 0) | np.isinf(means)
+        | (np.abs(means) > MAX_RETURN),
     ]
     what = ("end_step must be a whole step in [1, total_steps]", "end_step must increase",
             "episodes must be a non-negative count",
-            "reward_mean must be finite once an episode has ended")
+            "reward_mean must be finite once an episode has ended, within ±1e15")
     for bad, message in zip(problems, what, strict=True):
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
@@ -295,6 +337,10 @@ def _check_bins(path: Path, table: dict[str, np.ndarray], counts: str) -> None:
         if len(bad):
             raise ValueError(f"{path}, row {int(bad[0]) + 2}: {column} must be finite where "
                              f"episodes ended, got {table[column][bad[0]]}")
+        bad = np.flatnonzero(np.abs(table[column]) > MAX_RETURN)
+        if len(bad):
+            raise ValueError(f"{path}, row {int(bad[0]) + 2}: {column} must lie within "
+                             f"±{MAX_RETURN:.0e}, got {table[column][bad[0]]:.3g}")
 
 
 def load_result(path: str | Path) -> Result:
@@ -338,5 +384,9 @@ def read_csv_columns(path: Path, columns: Iterable[str]) -> dict[str, np.ndarray
     out = {}
     for name in columns:
         i = header.index(name)
-        out[name] = np.array([float(r[i]) if r[i] else np.nan for r in rows], dtype=np.float64)
+        try:
+            out[name] = np.array([float(r[i]) if r[i] else np.nan for r in rows],
+                                 dtype=np.float64)
+        except ValueError as exc:
+            raise ValueError(f"{path}: column {name} is not numbers ({exc})") from None
     return out

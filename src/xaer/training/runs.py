@@ -248,22 +248,19 @@ def record_start(run_dir: str | Path, config: TrainConfig, steps_done: int,
     return RunRecord(record, history)
 
 
-def read_status(run_dir: str | Path) -> dict[str, Any]:
-    """``status.json`` of a run folder; a folder without one has done nothing yet."""
+def read_status(run_dir: str | Path, total_steps: int | None = None) -> dict[str, Any]:
+    """``status.json`` of a run folder, read by schema (:func:`xaer.folder_io.check_status`:
+    types checked, ``complete`` exactly when ``steps_done`` reached ``total_steps``, which
+    must be the config's where given); a folder without one has done nothing yet."""
     path = Path(run_dir) / STATUS
     if not folder_io.lexists(path):
         return {"steps_done": 0, "total_steps": None, "complete": False}
     try:
         status = folder_io.load_json(folder_io.read_text(
             path, folder_io.STATUS_LIMIT, "a run's status.json holds"), path)
+        return folder_io.check_status(status, path, total_steps)
     except folder_io.FolderError as exc:
         raise CheckpointError(str(exc)) from None
-    if not isinstance(status, dict) or not isinstance(status.get("steps_done"), int) or \
-            isinstance(status.get("steps_done"), bool) or \
-            not isinstance(status.get("complete"), bool):
-        raise CheckpointError(f"{path} is malformed: it needs an integer steps_done and a "
-                              f"boolean complete, got {str(status)[:200]}")
-    return status
 
 
 def is_complete(run_dir: str | Path) -> bool:

@@ -118,9 +118,17 @@ def resume(run_dir: str | Path, stop_at: int | None = None,
 def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
                    callback: Callback | None) -> Path:
     runs.check_no_links(run_dir)
-    if runs.is_complete(run_dir):
-        return run_dir
+    status = runs.read_status(run_dir, config.total_steps)
     checkpoint = runs.load_checkpoint(run_dir, config)
+    if status["complete"]:
+        done = checkpoint.get("loop", {}).get("steps_done") if isinstance(
+            checkpoint.get("loop"), dict) else None
+        if not isinstance(done, int) or done < config.total_steps:
+            raise runs.CheckpointError(
+                f"{run_dir / runs.STATUS} says the run is complete, but its checkpoint is at "
+                f"step {done!r:.20} of {config.total_steps:,}; the status was changed or "
+                "damaged (remove status.json to resume from the checkpoint)")
+        return run_dir
     runs.check_log_prefixes(run_dir, checkpoint.get("logs"), checkpoint.get("log_prefixes"))
     with flush_denormals():
         envs = make_envs(config.env_id, config.num_envs, config.env_kwargs, config.explainer)
