@@ -402,3 +402,51 @@ def test_a_status_complete_ahead_of_its_checkpoint_is_refused(tmp_path, capsys):
         resume(run_dir)
     status, err = _cli(["train", "--resume", str(run_dir)], capsys)
     assert status == 2 and "but its checkpoint is at step 200" in err
+
+
+SMALL_RUN = ["--env", "CartPole-v1", "--algo", "dqn", "--steps", "400", "--num-envs", "4",
+             "--buffer-size", "1024", "--learning-starts", "128", "--batch-size", "32",
+             "--train-every", "16", "--threads", "1", "--tensorboard", "false",
+             "--progress", "false"]
+
+
+@pytest.mark.parametrize("option,message", [
+    (["--agent", "hidden_sizes=[100000000]"], r"hidden_sizes \[100000000\] alone"),
+    (["--buffer-size", "1e11"], r"buffer_size 100000000000 alone"),
+    (["--num-envs", "1e7"], r"num_envs must be at most 65,536"),
+    (["--threads", "100000"], r"threads 100,000 is more than this machine's \d+ cores"),
+    (["--steps", "-5"], r"total_steps must be >= 1, got -5"),
+    (["--stop-at", "-5"], r"--stop-at must be a non-negative whole number of steps"),
+])
+def test_sizes_are_checked_before_anything_is_allocated(tmp_path, capsys, memory_limit,
+                                                        option, message):
+    """Networks of 10^8 units, 10^11 buffer slots, 10^7 envs, 10^5 threads: one line naming
+    the field (a RuntimeError, MemoryError or libgomp abort before), within 500 MB."""
+    argv = [*SMALL_RUN, "--run-dir", str(tmp_path / "run"), *option]
+    with memory_limit(500):
+        status = train_main(argv)
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1 and re.search(message, err), err
+    assert not (tmp_path / "run" / runs.CONFIG).exists()
+
+
+@pytest.mark.parametrize("delay", [1.0, 2.5])
+def test_ctrl_c_while_starting_is_one_line(tmp_path, delay):
+    """SIGINT while the command imports torch and builds its run: exit status 130, one line,
+    no traceback (later, the loop's own handler stops with a checkpoint: exit status 0;
+    before, in Python's import of xaer itself, Python's own traceback: docs/training.md)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    process = subprocess.Popen([sys.executable, "-m", "xaer", "train", *SMALL_RUN,
+                                "--run-dir", str(tmp_path / "run")],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert "Traceback" not in err, err
+    assert process.returncode in (0, 130), (process.returncode, err)
+    if process.returncode == 130:
+        assert err.strip().splitlines()[-1].startswith("xaer train: interrupted")

@@ -172,6 +172,12 @@ def _identity(path: Path) -> dict[str, Any]:
     missing = [k for k in ("env_id", "algo", "total_steps") if k not in config]
     if missing:
         raise ValueError(f"{path / CONFIG_FILE}: missing {missing}")
+    for name in ("env_id", "algo", "variant", "replay"):
+        value = config.get(name)
+        if (value is not None or name in ("env_id", "algo")) and (
+                not isinstance(value, str) or not value):
+            raise ValueError(f"{path / CONFIG_FILE}: {name} must be a non-empty string, got "
+                             f"{repr(value)[:80]}")
     total_steps = _whole(config, "total_steps", path / CONFIG_FILE, 1)
     for name, least in (("seed", 0), ("num_envs", 1), ("learning_starts", 0)):
         if config.get(name) is not None:
@@ -261,8 +267,8 @@ def _check_episodes(path: Path, table: np.ndarray, rows: list[list[str]],
         ((steps < 0) | (steps != np.rint(steps)), "step must be a non-negative whole number"),
         (np.concatenate([[False], np.diff(steps) < 0]), "step must not decrease"),
         (steps > last, f"step is beyond the run's last step ({last:,})"),
-        ((lengths < 0) | (lengths != np.rint(lengths)), "length must be a non-negative whole "
-                                                        "number"),
+        ((lengths < 0) | (lengths != np.rint(lengths)) | (lengths > max(last, 1)),
+         "length must be a whole number of steps within the run"),
         (np.abs(returns) > MAX_RETURN, f"return must lie within ±{MAX_RETURN:.0e}"),
     ]
     for bad, message in problems:

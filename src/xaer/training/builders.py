@@ -119,6 +119,59 @@ def _own_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
         tuple(labels) if labels else None, config.seed)
 
 
+# What an estimate of a run's memory counts per network parameter: float32 weights, their
+# gradients and two Adam moments, for up to six networks (SAC: an actor, two critics and
+# their targets), with room to spare.
+BYTES_PER_PARAMETER = 4 * 4 * 8
+# Bytes per replay slot beside the transition itself (stamps, slot maps, trees, free bits).
+BYTES_PER_SLOT = 64
+
+
+def check_threads(threads: int | None) -> None:
+    """Refuse (:class:`TrainError`) more torch threads than this machine has cores (OpenMP
+    aborts the process when it cannot start them)."""
+    cores = os.cpu_count() or 1
+    if threads is not None and threads > cores:
+        raise TrainError(f"threads {threads:,} is more than this machine's {cores} cores; "
+                         f"set threads to {cores} or fewer (on --resume: --threads {cores})")
+
+
+def check_memory(config: TrainConfig, obs_space: gym.Space, act_space: gym.Space,
+                 buffer: bool = True) -> None:
+    """Refuse (:class:`TrainError`, naming the field that needs the most) a run whose replay
+    buffer (with ``buffer``) and networks would take more memory than this process has left
+    (``xaer.folder_io.available_memory``), estimated from the config before anything is
+    allocated: the buffer's transitions and bookkeeping, and for the networks every layer of
+    the agent's ``hidden_sizes`` and ``head_hidden`` (``BYTES_PER_PARAMETER`` per weight)."""
+    import numpy as np
+
+    from xaer import folder_io
+
+    def size(space: gym.Space) -> tuple[int, int]:
+        shape = getattr(space, "shape", None) or ()
+        return int(np.prod(shape, dtype=np.int64)), int(np.dtype(space.dtype).itemsize)
+
+    obs, obs_item = size(obs_space)
+    act, act_item = size(act_space)
+    outputs = int(getattr(act_space, "n", act)) * int(config.agent.get("num_atoms", 1) or 1)
+    widths = [int(w) for name in ("hidden_sizes", "head_hidden")
+              for w in config.agent.get(name) or () if isinstance(w, int)]
+    layers = [max(obs, 1), *widths, max(outputs, 1)]
+    parameters = sum(a * b for a, b in zip(layers, layers[1:], strict=False)) * (
+        2 if len(config.agent.get("head_hidden") or ()) else 1)
+    need = {"hidden_sizes": parameters * BYTES_PER_PARAMETER}
+    if buffer:
+        slot = 2 * obs * obs_item + act * act_item + BYTES_PER_SLOT
+        need["buffer_size"] = config.buffer_size * slot
+    field = max(need, key=lambda k: need[k])
+    left = folder_io.available_memory()
+    if sum(need.values()) > left:
+        raise TrainError(f"the run would need about {sum(need.values()) / 2**30:,.1f} GiB "
+                         f"({field} {getattr(config, field, config.agent.get(field))!r:.60} "
+                         f"alone {need[field] / 2**30:,.1f} GiB); this machine has "
+                         f"{left / 2**30:,.1f} GiB left")
+
+
 def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Sequence[str],
                   run_folder: str | Path | None = None
                   ) -> tuple[AgentProtocol, ReplayBufferProtocol]:
@@ -129,9 +182,11 @@ def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Seque
 
     from xaer.agents import make_agent
 
+    check_threads(config.threads)
     if config.threads is not None:
         torch.set_num_threads(config.threads)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
+    check_memory(config, obs_space, act_space)
     agent = make_agent(config.algo, obs_space, act_space, seed=config.seed,
                        device=config.device, **config.agent)
     buffer = make_buffer(config, obs_space, act_space, labels, run_folder)

@@ -189,6 +189,9 @@ class TrainConfig:
         _integer("seed", self.seed, minimum=0)
         if self.num_envs is not None:
             _integer("num_envs", self.num_envs, minimum=1)
+            if self.num_envs > MAX_NUM_ENVS:
+                raise ConfigError(f"num_envs must be at most {MAX_NUM_ENVS:,} (copies of the "
+                                  f"task stepped together), got {self.num_envs:,}")
         for name in ("total_steps", "buffer_size", "batch_size", "train_every",
                      "gradient_steps", "log_interval", "checkpoint_interval"):
             _integer(name, getattr(self, name), minimum=1)
@@ -566,6 +569,8 @@ def coerce_like(value: Any, default: Any) -> Any:
     return value
 
 
+# The most copies of a task one vector env steps (xaer's benchmarks use up to 4,096).
+MAX_NUM_ENVS = 2**16
 # Config keys that differ between runs without changing what is learned.
 BOOKKEEPING_FIELDS = frozenset({"seed", "device", "threads", "progress", "tensorboard",
                                 "log_interval", "checkpoint_interval"})

@@ -21,6 +21,7 @@ import numpy as np
 
 from xaer import folder_io
 from xaer.training import runs
+from xaer.training.builders import TrainError, check_memory
 from xaer.training.config import TrainConfig
 from xaer.training.vector_envs import explanation_labels, make_envs
 
@@ -58,6 +59,8 @@ def load_agent(run_dir: str | Path) -> TrainedAgent:
     checkpoint = runs.load_checkpoint(run_dir, config)
     envs = make_envs(config.env_id, 1, config.env_kwargs, config.explainer)
     try:
+        check_memory(config, envs.single_observation_space, envs.single_action_space,
+                     buffer=False)
         agent = make_agent(config.algo, envs.single_observation_space,
                            envs.single_action_space, seed=config.seed, device=config.device,
                            **config.agent)
@@ -183,7 +186,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer evaluate") -> int:
         trained = load_agent(args.run_dir)
         if folder_io.lexists(out_path) and out_path.is_symlink():
             raise folder_io.link_error(out_path)  # before the episodes, not after
-    except (runs.CheckpointError, runs.LinkError, FileNotFoundError) as exc:
+    except (runs.CheckpointError, runs.LinkError, FileNotFoundError, TrainError) as exc:
         parser.exit(1, f"{prog}: error: {exc}\n")
     result = evaluate(trained, args.episodes, args.seed, deterministic=not args.explore)
     try:

@@ -68,8 +68,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
     if run_dir is not None and (Path(run_dir) / runs.CONFIG).exists():
         raise TrainError(f"{run_dir} already holds a run; resume it or pick another folder")
     with flush_denormals():  # from before torch's worker threads start: they inherit it
-        envs = make_envs(config.env_id, config.run_value("num_envs"), config.env_kwargs,
-                         config.explainer)
+        envs = _make_envs(config, config.run_value("num_envs"))
         try:
             labels = explanation_labels(envs)
             if config.replay_options.scheme is None and config.variant is None and not labels:
@@ -131,7 +130,7 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
         return run_dir
     runs.check_log_prefixes(run_dir, checkpoint.get("logs"), checkpoint.get("log_prefixes"))
     with flush_denormals():
-        envs = make_envs(config.env_id, config.num_envs, config.env_kwargs, config.explainer)
+        envs = _make_envs(config, config.num_envs)
         try:
             agent, buffer = build_learner(config, envs, explanation_labels(envs), run_dir)
             resumed = restore_checkpoint(checkpoint, run_dir, config, agent, buffer, envs)
@@ -140,6 +139,16 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
             raise
         _run(config, run_dir, envs, agent, buffer, resumed, stop_at, callback)
         return run_dir
+
+
+def _make_envs(config: TrainConfig, num_envs: int) -> gym.vector.VectorEnv:
+    """The run's vector env; one that does not fit in memory is a :class:`TrainError`
+    naming ``num_envs``."""
+    try:
+        return make_envs(config.env_id, num_envs, config.env_kwargs, config.explainer)
+    except MemoryError:
+        raise TrainError(f"num_envs {num_envs:,}: {config.env_id}'s vector env does not fit in "
+                         "this machine's memory; use fewer copies") from None
 
 
 def _run(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import shlex
 import sys
 from typing import Any
 
@@ -87,6 +88,18 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig.from_dict(overrides, source="command line")
 
 
+def _steps(text: str) -> int:
+    """``--stop-at``'s value: a non-negative whole number of steps (``2e5`` allowed)."""
+    try:
+        steps = float(text.replace("_", ""))
+    except ValueError:
+        steps = float("nan")
+    if not steps.is_integer() or steps < 0:  # NaN and infinities are not integers
+        raise ConfigError(f"--stop-at must be a non-negative whole number of steps, got "
+                          f"{text!r}")
+    return int(steps)
+
+
 def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
     """``xaer train [--config FILE.yaml] [--FIELD VALUE ...] | --resume RUN_DIR``."""
     from xaer.training.train import resume, train
@@ -94,7 +107,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
     parser = build_parser(prog)
     args = parser.parse_args(argv)
     try:
-        stop_at = None if args.stop_at is None else int(float(args.stop_at))
+        stop_at = None if args.stop_at is None else _steps(args.stop_at)
         if args.resume:
             given = [key for key in config_keys() if getattr(args, key) is not None]
             if given or args.config or args.run_dir:
@@ -111,6 +124,13 @@ def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
     except (ConfigError, TrainError, runs.CheckpointError, ValueError, TypeError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before the loop's own handler, or a second Ctrl-C in it
+        folder = args.resume or args.run_dir
+        print(f"{prog}: interrupted; " + (
+            f"continue with: xaer train --resume {shlex.quote(folder)}" if folder else
+            "any run folder it began under runs/ continues with xaer train --resume DIR"),
+            file=sys.stderr)
+        return 130
     status = runs.read_status(run_dir)
     state = "complete" if status["complete"] else "stopped (resume with --resume)"
     done, total = status["steps_done"], status["total_steps"]
