@@ -450,3 +450,49 @@ def test_ctrl_c_while_starting_is_one_line(tmp_path, delay):
     assert process.returncode in (0, 130), (process.returncode, err)
     if process.returncode == 130:
         assert err.strip().splitlines()[-1].startswith("xaer train: interrupted")
+
+
+def _disk_full_for(monkeypatch, suffix, code):
+    """Make ``os.fsync`` fail with ``code`` (ENOSPC, EFBIG) for files whose name ends with
+    ``suffix``, as a full disk does when the data reaches it."""
+    import errno as errnos
+
+    real = os.fsync
+
+    def fsync(fd):
+        if os.readlink(f"/proc/self/fd/{fd}").endswith(suffix):
+            raise OSError(code, os.strerror(code))
+        return real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    return errnos.errorcode[code]
+
+
+@pytest.mark.parametrize("code", [28, 27])  # ENOSPC, EFBIG
+@pytest.mark.parametrize("suffix", ["latest.pt.tmp", "status.json.tmp", "episodes.csv"])
+def test_a_full_disk_names_the_file_and_leaves_no_temporary(tmp_path, monkeypatch, capsys,
+                                                            code, suffix):
+    """A write that fails (monkeypatched fsync raising ENOSPC or EFBIG): the error names the
+    file, exit status 1; no temporary file stays behind; the last good checkpoint is intact
+    and the run resumes once the disk has room."""
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    good = runs.checkpoint_path(run_dir).read_bytes()
+    with monkeypatch.context() as patch:
+        _disk_full_for(patch, suffix, code)
+        with pytest.raises(OSError, match=rf"\[Errno {code}\] .* writing {run_dir}/\S*{suffix}"):
+            resume(run_dir)
+        assert train_main(["--resume", str(run_dir)]) == 1
+    err = capsys.readouterr().err
+    assert f"[Errno {code}]" in err and suffix in err and err.count("\n") == 1, err
+    assert not list(run_dir.rglob("*.tmp"))
+    assert runs.checkpoint_path(run_dir).read_bytes() == good
+    resume(run_dir)
+    assert runs.is_complete(run_dir)
+
+
+def test_temporaries_left_by_a_killed_write_are_removed_at_the_next_start(tmp_path):
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    (run_dir / (runs.STATUS + ".tmp")).write_text("{")
+    (runs.checkpoint_path(run_dir).parent / "latest.pt.tmp").write_bytes(bytes(1 << 20))
+    resume(run_dir)
+    assert not list(run_dir.rglob("*.tmp")) and runs.is_complete(run_dir)

@@ -305,7 +305,10 @@ class CsvLog:
 
     def write_text(self, text: str) -> None:
         """Append already formatted rows (each ending in a newline)."""
-        self._file.write(text)
+        try:
+            self._file.write(text)
+        except OSError as exc:
+            raise write_error(exc, self.path) from None
         self._digest.update(text.encode())
         self.rows += text.count("\n")
 
@@ -316,15 +319,24 @@ class CsvLog:
 
     def flush(self) -> int:
         """Flush to disk; return the file's byte length (recorded by checkpoints)."""
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        try:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        except OSError as exc:
+            raise write_error(exc, self.path) from None
         return self._file.tell()
 
     def close(self) -> None:
-        """Flush and close the file."""
-        if not self._file.closed:
+        """Flush and close the file (closed even when the flush fails, which is raised)."""
+        if self._file.closed:
+            return
+        try:
             self._file.flush()
-            self._file.close()
+        except OSError as exc:
+            raise write_error(exc, self.path) from None
+        finally:
+            with contextlib.suppress(OSError):  # a failed flush fails again on close
+                self._file.close()
 
 
 LOG_FILES = {"episodes": EPISODES, "clusters": CLUSTERS, "metrics": METRICS}
@@ -518,12 +530,7 @@ def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
     header = HEADER + hashlib.sha256(data).hexdigest().encode() + b"\n"
     tmp = LATEST + ".tmp"
     with _checkpoint_dir(run_dir, create=True) as folder:
-        fd = _open_no_follow(Path(tmp), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, dir_fd=folder)
-        with os.fdopen(fd, "wb") as f:
-            f.write(header)
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+        _write_durably(path.with_name(tmp), [header, data], folder)
         if folder_io.is_file(LATEST, folder):
             os.replace(LATEST, PREVIOUS, src_dir_fd=folder, dst_dir_fd=folder)
         os.replace(tmp, LATEST, src_dir_fd=folder, dst_dir_fd=folder)
@@ -675,9 +682,47 @@ def _numpy_globals() -> list[Any]:
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename (a reader never sees
+    half a file); a failed write (a full disk) removes the temporary file and names it."""
     tmp = path.with_name(path.name + ".tmp")
-    with os.fdopen(_open_no_follow(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC), "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
+    _write_durably(tmp, [data])
     os.replace(tmp, path)
+
+
+def _write_durably(path: Path, chunks: Sequence[bytes], folder: int | None = None) -> None:
+    """Write ``chunks`` to the new file ``path`` (opened by its name in the directory open
+    at ``folder`` where given), flushed and synced; on failure remove it and raise the
+    ``OSError`` naming ``path``."""
+    where = Path(path.name) if folder is not None else path
+    fd = _open_no_follow(where, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, dir_fd=folder)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            for chunk in chunks:
+                f.write(chunk)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(where, dir_fd=folder)
+        raise write_error(exc, path) from None
+
+
+def write_error(exc: OSError, path: Path) -> OSError:
+    """``exc`` (a full disk, a file too large) as an ``OSError`` that names ``path`` and says
+    what stays."""
+    return OSError(exc.errno, f"{exc.strerror or exc} writing {path} (the run's last "
+                   "checkpoint is intact; free space, then resume)")
+
+
+def remove_temporaries(run_dir: str | Path) -> None:
+    """Remove the temporary files a write that failed or was killed left in a run folder
+    (``status.json.tmp``, ``config.yaml.tmp``, ``checkpoints/latest.pt.tmp``), so that they
+    take no space from the next attempt; called when a run starts, under its lock."""
+    run_dir = Path(run_dir)
+    for name in (STATUS + ".tmp", CONFIG + ".tmp"):
+        if folder_io.is_file(run_dir / name):
+            os.unlink(run_dir / name)
+    if folder_io.lexists(run_dir / CHECKPOINTS):
+        with _checkpoint_dir(run_dir) as folder:
+            if folder_io.is_file(LATEST + ".tmp", folder):
+                os.unlink(LATEST + ".tmp", dir_fd=folder)

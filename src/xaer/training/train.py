@@ -160,6 +160,7 @@ def _run(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
     (:func:`restore_checkpoint`); None starts a new run from seeded, freshly reset envs."""
     with contextlib.ExitStack() as cleanup:
         cleanup.callback(envs.close)
+        runs.remove_temporaries(run_dir)
         labels = explanation_labels(envs)
         steps_done = 0 if resumed is None else resumed[0].steps_done
         record = runs.record_start(run_dir, config, steps_done, new=resumed is None)

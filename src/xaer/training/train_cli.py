@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
             run_dir = resume(args.resume, stop_at=stop_at)
         else:
             run_dir = train(config_from_args(args), args.run_dir, stop_at=stop_at)
-    except (runs.RunBusyError, runs.LinkError) as exc:
+    except (runs.RunBusyError, OSError) as exc:  # a busy folder, a link, a full disk
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 1
     except (ConfigError, TrainError, runs.CheckpointError, ValueError, TypeError) as exc:
