@@ -10,6 +10,7 @@ import pytest
 
 from xaer.grid.local import main as grid_main
 from xaer.training import runs
+from xaer.training.builders import TrainError
 from xaer.training.train import resume, run_one, train
 from xaer.training.train_cli import main as train_main
 
@@ -496,3 +497,95 @@ def test_temporaries_left_by_a_killed_write_are_removed_at_the_next_start(tmp_pa
     (runs.checkpoint_path(run_dir).parent / "latest.pt.tmp").write_bytes(bytes(1 << 20))
     resume(run_dir)
     assert not list(run_dir.rglob("*.tmp")) and runs.is_complete(run_dir)
+
+
+def _started(run_dir):
+    path = run_dir / runs.EPISODES
+    return path.is_file() and path.stat().st_size > 200
+
+
+def _wait_for(condition, timeout=120.0):
+    import time
+
+    end = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < end, "timed out"
+        time.sleep(0.2)
+
+
+def test_sigterm_stops_a_run_as_ctrl_c_does(tmp_path):
+    """SIGTERM (a scheduler's stop, `kill`) stops the loop at its next step with a
+    checkpoint and prints the command that continues the run (it used to kill the run
+    without either)."""
+    import signal
+    import subprocess
+    import sys
+
+    run_dir = tmp_path / "run"
+    argv = [arg if arg != "400" else "100000" for arg in SMALL_RUN]
+    process = subprocess.Popen([sys.executable, "-m", "xaer", "train", *argv, "--run-dir",
+                                str(run_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    _wait_for(lambda: _started(run_dir))
+    process.send_signal(signal.SIGTERM)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 0 and "Traceback" not in err, err
+    assert f"stopped; continue with: xaer train --resume {run_dir}" in out
+    status = runs.read_status(run_dir)
+    assert not status["complete"] and 0 < status["steps_done"] < 100_000
+    assert runs.load_checkpoint(run_dir)["loop"]["steps_done"] == status["steps_done"]
+
+
+def _gone(pid):
+    """Whether process ``pid`` has exited (a zombie nobody reaps counts as exited)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return any(line.split()[1:2] == ["Z"] for line in f if line.startswith("State:"))
+    except FileNotFoundError:
+        return True
+
+
+def test_grid_workers_stop_when_their_grid_dies(tmp_path):
+    """kill -9 of a grid's parent process: its workers get SIGTERM from the kernel
+    (PR_SET_PDEATHSIG), checkpoint and exit, instead of training on unowned."""
+    import signal
+    import subprocess
+    import sys
+
+    root = tmp_path / "g"
+    run_dir = root / "CartPole-v1__dqn__baseline__seed0"
+    grid = subprocess.Popen(
+        [sys.executable, "-m", "xaer", "grid", "--tasks", "CartPole-v1", "--algos", "dqn",
+         "--variants", "baseline", "--seeds", "1", "--steps", "1e6", "--workers", "2",
+         "--root", str(root), "--progress-every", "0", "--set", "num_envs=4",
+         "--set", "buffer_size=512", "--set", "learning_starts=128", "--set", "batch_size=32",
+         "--set", "train_every=4", "--set", "tensorboard=false", "--set", "threads=1",
+         "--set", "agent={hidden_sizes: [16]}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_for(lambda: _started(run_dir))
+    worker = int((run_dir / runs.LOCK).read_text())
+    assert worker != grid.pid
+    grid.send_signal(signal.SIGKILL)
+    grid.wait()
+    _wait_for(lambda: _gone(worker), timeout=60)
+    assert runs.has_checkpoint(run_dir)
+    status = runs.read_status(run_dir)
+    assert not status["complete"] and status["steps_done"] > 0
+
+
+def test_a_run_killed_in_its_first_checkpoint_write_is_trained_again(tmp_path, capsys):
+    """config.yaml written, the first checkpoint not (killed while writing it): train
+    names the command, and --resume trains the run from step 0, giving the same run."""
+    whole = train(cartpole(), tmp_path / "whole")
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    shutil.rmtree(runs.checkpoint_path(run_dir).parent)
+    runs.checkpoint_path(run_dir).parent.mkdir()
+    (runs.checkpoint_path(run_dir).parent / "latest.pt.tmp").write_bytes(b"half a checkp")
+    with pytest.raises(TrainError, match=rf"stopped before its first checkpoint; xaer train "
+                                         rf"--resume {run_dir} trains it again from step 0"):
+        train(cartpole(), run_dir)
+    assert train_main(["--resume", str(run_dir)]) == 0
+    assert "400 of 400 steps, complete" in capsys.readouterr().out
+    for name in (runs.EPISODES, runs.CLUSTERS):
+        assert (run_dir / name).read_bytes() == (whole / name).read_bytes()
+    assert [e["from_step"] for e in runs.read_status(run_dir)["provenance"]] == [0, 0]

@@ -11,6 +11,7 @@ whole grid is done. ``--backend ray`` runs the cells as Ray Tune trials on a clu
 from __future__ import annotations
 
 import argparse
+import contextlib
 import multiprocessing
 import os
 import shlex
@@ -99,16 +100,52 @@ class GridInterrupted(KeyboardInterrupt):
         self.outcomes = outcomes
 
 
-def _worker(config_dict: dict[str, Any], run_dir: str, force: bool, conn: Any) -> None:
-    """One run in its own spawned process; its outcome goes back through ``conn``."""
+def _worker(config_dict: dict[str, Any], run_dir: str, force: bool, conn: Any,
+            grid_pid: int) -> None:
+    """One run in its own spawned process; its outcome goes back through ``conn``. The
+    worker stops (SIGTERM: a checkpoint, then exit) when its grid process ``grid_pid`` dies
+    (:func:`stop_with_parent`)."""
+    stop_with_parent(grid_pid)
     try:
         outcome = run_one(TrainConfig.from_dict(config_dict), Path(run_dir), force=force)
     except KeyboardInterrupt:  # a second Ctrl-C: stopped at once, no checkpoint
         outcome = "interrupted (resumes from its last checkpoint)"
     except Exception as exc:  # reported, and the other runs go on
         outcome = f"failed: {type(exc).__name__}: {exc}"
-    conn.send(outcome)
-    conn.close()
+    with contextlib.suppress(OSError):  # a grid that died reads no outcome
+        conn.send(outcome)
+        conn.close()
+
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+WATCH_INTERVAL = 1.0  # seconds between a watchdog's looks at the parent, where prctl is not
+
+
+def stop_with_parent(parent_pid: int) -> None:
+    """Send this process SIGTERM when ``parent_pid``, its parent, dies, so that a grid's
+    workers do not train on after the grid was killed (SIGTERM stops a run's loop with a
+    checkpoint, as Ctrl-C does). On Linux the kernel sends it (``prctl(PR_SET_PDEATHSIG)``:
+    no thread, no delay); elsewhere a daemon thread looks at ``os.getppid()`` every
+    ``WATCH_INTERVAL`` seconds. A parent that died before this ran is caught either way."""
+    armed = False
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:  # died before the kernel (or the thread) could watch
+        os.kill(os.getpid(), signal.SIGTERM)
+        return
+    if not armed:
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(WATCH_INTERVAL)
+            os.kill(os.getpid(), signal.SIGTERM)
+
+        threading.Thread(target=watch, name="xaer-grid-parent-watch", daemon=True).start()
 
 
 def last_step(run_dir: Path) -> int:
@@ -297,7 +334,7 @@ def _run_grid(grid: Sequence[GridRun], workers: int, force: bool, progress: Prog
                     cell = queue.pop(0)
                     parent, child = context.Pipe(duplex=False)
                     process = context.Process(target=_worker, args=(
-                        cell.config.to_dict(), str(cell.run_dir), force, child))
+                        cell.config.to_dict(), str(cell.run_dir), force, child, os.getpid()))
                     process.start()
                     child.close()
                     running[process] = (cell, parent)

@@ -197,8 +197,9 @@ def run_loop(config: TrainConfig, envs: gym.vector.VectorEnv, agent: AgentProtoc
              buffer: ReplayBufferProtocol,
              state: LoopState, logs: RunLogs, checkpoints: Checkpoints,
              stop_at: int | None = None, callback: Callback | None = None) -> None:
-    """Train until ``total_steps`` (or ``stop_at``, a callback's True, Ctrl-C), then save a
-    checkpoint. ``state`` is a new run's (:meth:`LoopState.start`) or a checkpoint's."""
+    """Train until ``total_steps`` (or ``stop_at``, a callback's True, Ctrl-C or SIGTERM),
+    then save a checkpoint. ``state`` is a new run's (:meth:`LoopState.start`) or a
+    checkpoint's."""
     n = config.num_envs
     with_masks = buffer.needs_explanations
     labelled = state.ep_labels.shape[1] > 0
@@ -395,9 +396,14 @@ def flush_denormals() -> Iterator[None]:
         torch.set_flush_denormal(before)
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
 @contextmanager
 def stop_on_sigint() -> Iterator[Callable[[], bool]]:
-    """While active, Ctrl-C asks the loop to stop after its iteration (a second one aborts)."""
+    """While active, Ctrl-C (SIGINT) or SIGTERM (a scheduler's or ``kill``'s stop, and what a
+    grid worker gets when its grid dies) asks the loop to stop after its iteration, with a
+    checkpoint; a second one aborts at once."""
     flag = {"stop": False}
 
     def handler(signum: int, frame: Any) -> None:
@@ -405,15 +411,17 @@ def stop_on_sigint() -> Iterator[Callable[[], bool]]:
             raise KeyboardInterrupt
         flag["stop"] = True
 
+    previous: dict[int, Any] = {}
     try:
-        previous = signal.signal(signal.SIGINT, handler)
+        for signum in STOP_SIGNALS:
+            previous[signum] = signal.signal(signum, handler)
     except ValueError:  # not the main thread: no handler, the loop runs to its end
-        previous = None
+        pass
     try:
         yield lambda: flag["stop"]
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+        for signum, before in previous.items():
+            signal.signal(signum, before)
 
 
 def make_insert_priorities(config: TrainConfig, agent: AgentProtocol

@@ -27,6 +27,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import shlex
+import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -66,32 +68,16 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
     the same way (early stopping, custom logging, timing).
     """
     if run_dir is not None and (Path(run_dir) / runs.CONFIG).exists():
-        raise TrainError(f"{run_dir} already holds a run; resume it or pick another folder")
+        raise TrainError(_holds_a_run(Path(run_dir)))
     with flush_denormals():  # from before torch's worker threads start: they inherit it
-        envs = _make_envs(config, config.run_value("num_envs"))
-        try:
-            labels = explanation_labels(envs)
-            if config.replay_options.scheme is None and config.variant is None and not labels:
-                _log.warning("%s emits no explanations (no explainer given): replay defaults "
-                             "to 'how' instead of 'how+why'", config.env_id)
-                config = dataclasses.replace(config, replay_options=dataclasses.replace(
-                    config.replay_options, scheme="how"))
-            algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
-            from xaer.agents import DEFAULTS
-
-            resolved = config.resolved(algo, DEFAULTS[algo])
-            agent, buffer = build_learner(resolved, envs, labels)
-        except BaseException:
-            envs.close()
-            raise
+        envs, resolved, agent, buffer = _build_new(config)
         run_dir = _new_run_dir(resolved) if run_dir is None else Path(run_dir)
         with contextlib.ExitStack() as held:
             try:
                 run_dir.mkdir(parents=True, exist_ok=True)
                 held.enter_context(runs.run_lock(run_dir, "train or resume"))
                 if (run_dir / runs.CONFIG).exists():  # another process started it meanwhile
-                    raise TrainError(f"{run_dir} already holds a run; resume it or pick "
-                                     "another folder")
+                    raise TrainError(_holds_a_run(run_dir))
                 runs.check_no_links(run_dir)
             except BaseException:
                 envs.close()
@@ -100,13 +86,49 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
         return run_dir
 
 
+def _holds_a_run(run_dir: Path) -> str:
+    """Why ``train`` does not start a run in ``run_dir``, and the command that continues the
+    run it holds."""
+    command = f"xaer train --resume {shlex.quote(str(run_dir))}"
+    if not runs.has_checkpoint(run_dir):
+        return (f"{run_dir} already holds a run that stopped before its first checkpoint; "
+                f"{command} trains it again from step 0 (the same run), or pick another "
+                "folder")
+    return f"{run_dir} already holds a run; continue it with {command}, or pick another folder"
+
+
+def _build_new(config: TrainConfig) -> tuple[gym.vector.VectorEnv, TrainConfig,
+                                              AgentProtocol, ReplayBufferProtocol]:
+    """The vector env, the resolved config, the agent and the buffer of a run started from
+    step 0 (the envs closed again if anything after them fails)."""
+    envs = _make_envs(config, config.run_value("num_envs"))
+    try:
+        labels = explanation_labels(envs)
+        if config.replay_options.scheme is None and config.variant is None and not labels:
+            _log.warning("%s emits no explanations (no explainer given): replay defaults "
+                         "to 'how' instead of 'how+why'", config.env_id)
+            config = dataclasses.replace(config, replay_options=dataclasses.replace(
+                config.replay_options, scheme="how"))
+        algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
+        from xaer.agents import DEFAULTS
+
+        resolved = config.resolved(algo, DEFAULTS[algo])
+        agent, buffer = build_learner(resolved, envs, labels)
+    except BaseException:
+        envs.close()
+        raise
+    return envs, resolved, agent, buffer
+
+
 def resume(run_dir: str | Path, stop_at: int | None = None,
            callback: Callback | None = None) -> Path:
     """Continue the run in ``run_dir`` from its latest checkpoint, as if never stopped.
 
     The vector env is built afresh from ``config.yaml`` and given the checkpoint's env state;
     an env whose state could not be saved as arrays (see ``xaer.training.env_state``) is
-    reset instead, starting new episodes. ``stop_at`` and ``callback`` as for :func:`train`.
+    reset instead, starting new episodes. A run that stopped before its first checkpoint
+    (killed while writing it) is trained again from step 0 in place, which is the same run;
+    its provenance entries are kept. ``stop_at`` and ``callback`` as for :func:`train`.
     """
     run_dir = Path(run_dir)
     config = runs.read_config(run_dir)
@@ -118,6 +140,15 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
                    callback: Callback | None) -> Path:
     runs.check_no_links(run_dir)
     status = runs.read_status(run_dir, config.total_steps)
+    if not runs.has_checkpoint(run_dir) and not status["complete"]:
+        _log.warning("%s stopped before its first checkpoint: training it again from step 0 "
+                     "(the same run)", run_dir)
+        if (run_dir / runs.TENSORBOARD).is_dir():  # its curves would show twice
+            shutil.rmtree(run_dir / runs.TENSORBOARD)
+        with flush_denormals():
+            envs, resolved, agent, buffer = _build_new(config)
+            _run(resolved, run_dir, envs, agent, buffer, None, stop_at, callback)
+        return run_dir
     checkpoint = runs.load_checkpoint(run_dir, config)
     if status["complete"]:
         done = checkpoint.get("loop", {}).get("steps_done") if isinstance(

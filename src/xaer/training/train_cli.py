@@ -132,7 +132,8 @@ def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
             file=sys.stderr)
         return 130
     status = runs.read_status(run_dir)
-    state = "complete" if status["complete"] else "stopped (resume with --resume)"
+    state = "complete" if status["complete"] else (
+        f"stopped; continue with: xaer train --resume {shlex.quote(str(run_dir))}")
     done, total = status["steps_done"], status["total_steps"]
     over = ""
     if done > total:
