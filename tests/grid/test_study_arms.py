@@ -15,6 +15,8 @@ from xaer.training.runs import recorded
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDY = ROOT / "results" / "study"
+# In an arm's folder while some of its runs are still to train: which, and from what commit.
+IN_PROGRESS = "IN_PROGRESS"
 FIELDS = ("env_id", "algo", "variant", "seed", "total_steps", "preset", "num_envs", "xi",
           "eviction", "how_mean", "insert_priority", "timeouts")
 
@@ -48,7 +50,12 @@ def test_the_command_plans_the_arm_s_runs(arm):
     grid = plan(args.tasks.split(","), args.algos.split(","), args.variants.split(","),
                 parse_seeds(args.seeds), int(float(args.steps)), args.root, base)
     kept = sorted(p.name for p in (STUDY / arm).iterdir() if p.is_dir())
-    assert sorted(cell.run_dir.name for cell in grid) == kept
+    planned = sorted(cell.run_dir.name for cell in grid)
+    if (STUDY / arm / IN_PROGRESS).is_file():  # an arm still training: part of its plan
+        assert kept and set(kept) <= set(planned), arm
+        grid = [cell for cell in grid if cell.run_dir.name in kept]
+    else:
+        assert planned == kept
     for cell in grid:
         stored = yaml.safe_load((STUDY / arm / cell.run_dir.name / "config.yaml").read_text())
         # the stored agent over today's defaults: options added since the run was made
