@@ -448,8 +448,11 @@ def test_ctrl_c_while_starting_is_one_line(tmp_path, delay):
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=120)
     assert "Traceback" not in err, err
-    assert process.returncode in (0, 130), (process.returncode, err)
-    if process.returncode == 130:
+    # 130, or killed by SIGINT (what a shell also reports as 130): CPython ends a process by
+    # SIGINT when an interrupt passed through code run by PyRun_* (torch's import does), even
+    # once caught
+    assert process.returncode in (0, 130, -signal.SIGINT), (process.returncode, err)
+    if process.returncode != 0:
         assert err.strip().splitlines()[-1].startswith("xaer train: interrupted")
 
 
@@ -589,3 +592,66 @@ def test_a_run_killed_in_its_first_checkpoint_write_is_trained_again(tmp_path, c
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (run_dir / name).read_bytes() == (whole / name).read_bytes()
     assert [e["from_step"] for e in runs.read_status(run_dir)["provenance"]] == [0, 0]
+
+
+def test_a_changed_config_is_refused_naming_the_fields(tmp_path):
+    run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
+    path = run_dir / runs.CONFIG
+    text = path.read_text()
+    assert "train_every: 16\n" in text and "  gamma: 0.99\n" in text
+    path.write_text(text.replace("train_every: 16\n", "train_every: 32\n")
+                    .replace("  gamma: 0.99\n", "  gamma: 0.9\n"))
+    with pytest.raises(runs.CheckpointError, match=r"another config than \S+config.yaml "
+                                                   r"\(train_every: 16 → 32; agent.gamma: "
+                                                   r"0.99 → 0.9\)"):
+        resume(run_dir)
+
+
+def _saves(monkeypatch):
+    """The steps of the checkpoints written from now on."""
+    steps = []
+    real = runs.save_checkpoint
+
+    def save(run_dir, state):
+        steps.append(int(state["loop"]["steps_done"]))
+        return real(run_dir, state)
+
+    monkeypatch.setattr(runs, "save_checkpoint", save)
+    return steps
+
+
+def test_run_settings_change_on_resume_and_are_recorded(tmp_path, capsys, monkeypatch):
+    """threads, progress, tensorboard and the intervals may change on resume (flags or a
+    config.yaml edited in them); config.yaml and the resume's provenance entry say so. Other
+    fields, and another device, are refused naming them."""
+    run_dir = train(cartpole(total_steps=800), tmp_path / "run", stop_at=200)
+    with pytest.raises(SystemExit):
+        train_main(["--resume", str(run_dir), "--seed", "3"])
+    assert "--resume takes the run's own config" in capsys.readouterr().err
+    assert train_main(["--resume", str(run_dir), "--device", "meta"]) == 2
+    assert "device: " in capsys.readouterr().err
+    steps = _saves(monkeypatch)
+    assert train_main(["--resume", str(run_dir), "--stop-at", "400", "--log-interval", "100",
+                       "--checkpoint-interval", "100"]) == 0
+    assert steps == [300, 400]
+    config = runs.read_config(run_dir)
+    assert (config.log_interval, config.checkpoint_interval) == (100, 100)
+    entry = runs.read_status(run_dir)["provenance"][-1]
+    assert entry["settings"] == {"log_interval": [200, 100], "checkpoint_interval": [200, 100]}
+    assert runs.read_metrics(run_dir)["step"].tolist() == [200, 300, 400]
+    path = run_dir / runs.CONFIG  # by hand, as if a resume died before its checkpoint
+    path.write_text(path.read_text().replace("log_interval: 100", "log_interval: 200"))
+    resume(run_dir)
+    assert runs.read_status(run_dir)["provenance"][-1]["settings"] == {"log_interval": [100,
+                                                                                        200]}
+    assert runs.is_complete(run_dir)
+
+
+def test_no_checkpoint_is_written_twice(tmp_path, monkeypatch):
+    """A checkpoint at stop_at is written once, not again by the stop; a resumed run writes
+    its next one at the next interval, not a vector step after the checkpoint."""
+    steps = _saves(monkeypatch)
+    run_dir = train(cartpole(total_steps=800), tmp_path / "run", stop_at=200)
+    assert steps == [200]
+    resume(run_dir)
+    assert steps == [200, 400, 600, 800]

@@ -254,7 +254,7 @@ def test_run_folder_in_use(tmp_path):
 def test_corrupt_checkpoint(tmp_path):
     run_dir = train(cartpole(), tmp_path / "run", stop_at=400)
     path = runs.checkpoint_path(run_dir)
-    path.with_name(runs.PREVIOUS).unlink()
+    path.with_name(runs.PREVIOUS).unlink(missing_ok=True)  # one checkpoint at 400: none
     path.write_bytes(path.read_bytes()[:1000])
     before = (run_dir / runs.EPISODES).read_bytes()
     with pytest.raises(runs.CheckpointError, match="fails its SHA-256 check"):

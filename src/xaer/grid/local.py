@@ -122,28 +122,39 @@ WATCH_INTERVAL = 1.0  # seconds between a watchdog's looks at the parent, where 
 
 
 def stop_with_parent(parent_pid: int) -> None:
-    """Send this process SIGTERM when ``parent_pid``, its parent, dies, so that a grid's
+    """Send this process one SIGTERM when ``parent_pid``, its parent, dies, so that a grid's
     workers do not train on after the grid was killed (SIGTERM stops a run's loop with a
-    checkpoint, as Ctrl-C does). On Linux the kernel sends it (``prctl(PR_SET_PDEATHSIG)``:
-    no thread, no delay); elsewhere a daemon thread looks at ``os.getppid()`` every
-    ``WATCH_INTERVAL`` seconds. A parent that died before this ran is caught either way."""
+    checkpoint, as Ctrl-C does). On Linux the kernel signals it (``prctl(PR_SET_PDEATHSIG)``:
+    no thread, no delay), with SIGHUP, which a handler turns into that one SIGTERM: the
+    kernel sends the parent-death signal once per thread of the dying parent the child is
+    handed to, and a second SIGTERM would abort the run without its checkpoint. Elsewhere a
+    daemon thread looks at ``os.getppid()`` every ``WATCH_INTERVAL`` seconds. A parent that
+    died before this ran is caught either way."""
+    stopped: list[bool] = []
+
+    def parent_died(signum: int = 0, frame: Any = None) -> None:
+        if not stopped:
+            stopped.append(True)
+            os.kill(os.getpid(), signal.SIGTERM)
+
     armed = False
     if sys.platform.startswith("linux"):
         import ctypes
 
+        signal.signal(signal.SIGHUP, parent_died)
         try:
             libc = ctypes.CDLL(None, use_errno=True)
-            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
+            armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGHUP), 0, 0, 0) == 0
         except (OSError, AttributeError):
             armed = False
     if os.getppid() != parent_pid:  # died before the kernel (or the thread) could watch
-        os.kill(os.getpid(), signal.SIGTERM)
+        parent_died()
         return
     if not armed:
         def watch() -> None:
             while os.getppid() == parent_pid:
                 time.sleep(WATCH_INTERVAL)
-            os.kill(os.getpid(), signal.SIGTERM)
+            parent_died()
 
         threading.Thread(target=watch, name="xaer-grid-parent-watch", daemon=True).start()
 

@@ -574,6 +574,9 @@ MAX_NUM_ENVS = 2**16
 # Config keys that differ between runs without changing what is learned.
 BOOKKEEPING_FIELDS = frozenset({"seed", "device", "threads", "progress", "tensorboard",
                                 "log_interval", "checkpoint_interval"})
+# Fields a resumed run may change (``xaer train --resume RUN --threads 2``): how it runs and
+# logs, not what it learns (other thread counts may change the last bits of torch's sums).
+RESUME_SETTINGS = ("threads", "progress", "tensorboard", "log_interval", "checkpoint_interval")
 # Fields the agent also takes as a hyperparameter: the top-level value is passed on.
 _SHARED_WITH_AGENT = ("batch_size",)
 _FLOAT_FIELDS = {"xi", "alpha", "beta", "eps"}

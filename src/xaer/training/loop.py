@@ -253,13 +253,16 @@ def run_loop(config: TrainConfig, envs: gym.vector.VectorEnv, agent: AgentProtoc
                 state.next_log = next_multiple(state.next_log, config.log_interval,
                                                state.steps_done)
             if state.steps_done >= state.next_checkpoint:
-                checkpoints.save(state, agent, buffer, envs, logs)
+                # moved on first, so the checkpoint's state does not ask for one again at
+                # the first step after a resume
                 state.next_checkpoint = next_multiple(
                     state.next_checkpoint, config.checkpoint_interval, state.steps_done)
+                checkpoints.save(state, agent, buffer, envs, logs)
             logs.advance(n)
             if callback is not None and callback(state.steps_done):
                 break
-        checkpoints.save(state, agent, buffer, envs, logs)
+        if checkpoints.saved_at != state.steps_done:  # not just written at this step
+            checkpoints.save(state, agent, buffer, envs, logs)
 
 
 def updates_due(config: TrainConfig, steps_done: int) -> int:
@@ -292,6 +295,7 @@ class Checkpoints:
         self.run_dir, self.record = run_dir, record
         self._total_steps = int(record.config["total_steps"])
         self._warned = False
+        self.saved_at: int | None = None  # the step of the last checkpoint this one wrote
 
     def save(self, state: LoopState, agent: AgentProtocol, buffer: ReplayBufferProtocol,
              envs: gym.vector.VectorEnv, logs: RunLogs) -> None:
@@ -305,6 +309,7 @@ class Checkpoints:
         runs.write_status(self.run_dir, state.steps_done, self._total_steps,
                           complete=state.steps_done >= self._total_steps,
                           provenance=self.record.provenance)
+        self.saved_at = state.steps_done
 
     def _env_state(self, envs: gym.vector.VectorEnv) -> dict[str, Any] | None:
         try:

@@ -78,9 +78,9 @@ def native_bf16() -> bool:
 
 
 def differs(a: dict[str, Any], b: dict[str, Any]) -> list[str]:
-    """The fields of two provenance entries that differ, ``from_step`` and ``changed``
-    aside."""
-    keys = (set(a) | set(b)) - {"from_step", "changed"}
+    """The fields of two provenance entries that differ, ``from_step``, ``changed`` and
+    ``settings`` (a resume's changed run settings) aside."""
+    keys = (set(a) | set(b)) - {"from_step", "changed", "settings"}
     return sorted(k for k in keys if a.get(k) != b.get(k))
 
 

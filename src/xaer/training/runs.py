@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from xaer import folder_io
-from xaer.training.config import ConfigError, TrainConfig
+from xaer.training.config import RESUME_SETTINGS, ConfigError, TrainConfig
 from xaer.training.provenance import differs, provenance
 
 _log = logging.getLogger("xaer.train")
@@ -229,18 +229,22 @@ def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complet
 
 
 def record_start(run_dir: str | Path, config: TrainConfig, steps_done: int,
-                 new: bool) -> RunRecord:
+                 new: bool, settings: Mapping[str, Sequence[Any]] | None = None) -> RunRecord:
     """Record in the run folder that this process trains the run from ``steps_done`` on: a
     ``new`` run's ``config.yaml``, then ``status.json`` with the run's provenance entries:
     those the folder holds, and this process's, appended at every start, so that each
     interruption shows; a resume's entry names under ``changed`` what differs from the
-    entry before it (another machine, other code or libraries; empty where nothing did)."""
+    entry before it (another machine, other code or libraries; empty where nothing did).
+    ``settings``: the run settings a resume changed (``RESUME_SETTINGS``, name -> [before,
+    now]), written to ``config.yaml`` and kept in the entry under ``settings``."""
     record = config.to_dict()
-    if new:
+    if new or settings:
         _write_config_record(run_dir, record)
     history = read_status(run_dir).get("provenance") or []
-    now = {"from_step": int(steps_done),
-           **provenance(config.agent.get("precision", "fp32"), config.device)}
+    now: dict[str, Any] = {"from_step": int(steps_done),
+                           **provenance(config.agent.get("precision", "fp32"), config.device)}
+    if settings:
+        now["settings"] = {name: list(values) for name, values in settings.items()}
     if history:
         now["changed"] = differs(history[-1], now)
     history = [*history, now]
@@ -537,14 +541,29 @@ def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
     return path
 
 
-def _same_config(saved: Any, config: TrainConfig) -> bool:
-    """Whether a checkpoint's config is ``config``, read as a config and a record (so a value
-    spelled by an earlier version, as replay ``none`` for ``per``, is the same value, and an
-    option added since takes its earlier value, :func:`recorded`)."""
+def config_differences(saved: Any, config: TrainConfig) -> list[str]:
+    """``field: checkpoint's → config's`` for each field where a checkpoint's config differs
+    from ``config`` (a dict field's keys one by one), both read as a config and a record (so
+    a value spelled by an earlier version, as replay ``none`` for ``per``, is the same value,
+    and an option added since takes its earlier value, :func:`recorded`); the settings a
+    resume may change (``RESUME_SETTINGS``) aside. Empty when they are the same run."""
     try:
-        return recorded(TrainConfig.from_dict(saved)).to_dict() == config.to_dict()
-    except (ConfigError, TypeError):
-        return False
+        before = recorded(TrainConfig.from_dict(saved)).to_dict()
+    except (ConfigError, TypeError) as exc:
+        return [f"its config cannot be read ({str(exc)[:200]})"]
+    after = config.to_dict()
+    out = []
+    for key in after:
+        old, new = before.get(key), after[key]
+        if key in RESUME_SETTINGS or old == new:
+            continue
+        if isinstance(old, dict) and isinstance(new, dict):
+            out += [f"{key}.{k}: {old.get(k)!r:.60} → {new.get(k)!r:.60}"
+                    for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+        else:
+            out.append(f"{key}: {old!r:.60} → {new!r:.60}")
+    return out
+
 
 def load_checkpoint(run_dir: str | Path, config: TrainConfig | None = None) -> dict[str, Any]:
     """Read the run's latest checkpoint; raise :class:`CheckpointError` if it is unusable.
@@ -632,11 +651,11 @@ def _load_checkpoint_file(folder: int, path: Path, run_dir: str | Path,
             f"{'' if checked else ' without a checksum header'}; this xaer reads versions "
             f"{', '.join(map(str, READABLE_VERSIONS))} (3 with its SHA-256 header)"
         )
-    if config is not None and not _same_config(payload.get("config"), config):
+    differences = [] if config is None else config_differences(payload.get("config"), config)
+    if differences:
         raise CheckpointError(
             f"checkpoint {path} was written by a run with another config than "
-            f"{Path(run_dir) / CONFIG}; refusing to mix them"
-        )
+            f"{Path(run_dir) / CONFIG} ({'; '.join(differences)}); refusing to mix them")
     return payload
 
 

@@ -29,14 +29,15 @@ import dataclasses
 import logging
 import shlex
 import shutil
+from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
 from xaer.training import runs
 from xaer.training.builders import TrainError, build_learner, pick_algo
-from xaer.training.config import BOOKKEEPING_FIELDS, TrainConfig
+from xaer.training.config import BOOKKEEPING_FIELDS, RESUME_SETTINGS, ConfigError, TrainConfig
 from xaer.training.loop import (
     Callback,
     Checkpoints,
@@ -121,7 +122,8 @@ def _build_new(config: TrainConfig) -> tuple[gym.vector.VectorEnv, TrainConfig,
 
 
 def resume(run_dir: str | Path, stop_at: int | None = None,
-           callback: Callback | None = None) -> Path:
+           callback: Callback | None = None, settings: Mapping[str, Any] | None = None
+           ) -> Path:
     """Continue the run in ``run_dir`` from its latest checkpoint, as if never stopped.
 
     The vector env is built afresh from ``config.yaml`` and given the checkpoint's env state;
@@ -129,11 +131,30 @@ def resume(run_dir: str | Path, stop_at: int | None = None,
     reset instead, starting new episodes. A run that stopped before its first checkpoint
     (killed while writing it) is trained again from step 0 in place, which is the same run;
     its provenance entries are kept. ``stop_at`` and ``callback`` as for :func:`train`.
+
+    ``settings`` changes how the run goes on, not what it learns: ``RESUME_SETTINGS``
+    (threads, progress, tensorboard, log and checkpoint intervals; ``device`` only to the
+    device it ran on, since results differ across devices). The change goes into
+    ``config.yaml`` and, with the values before and after, into the resume's provenance
+    entry (``settings``); anything else is a :class:`ConfigError`.
     """
     run_dir = Path(run_dir)
-    config = runs.read_config(run_dir)
+    config = with_settings(runs.read_config(run_dir), settings or {}, run_dir)
     with runs.run_lock(run_dir, "train or resume"):
         return _resume_locked(run_dir, config, stop_at, callback)
+
+
+def with_settings(config: TrainConfig, settings: Mapping[str, Any], run_dir: Path
+                  ) -> TrainConfig:
+    """``config`` with the run settings a resume may change (see :func:`resume`)."""
+    fixed = sorted(set(settings) - {*RESUME_SETTINGS, "device"})
+    if fixed:
+        raise ConfigError(f"a resume takes the run's own config; only "
+                          f"{', '.join(RESUME_SETTINGS)} may change (not {', '.join(fixed)})")
+    if settings.get("device", config.device) != config.device:
+        raise ConfigError(f"device: {run_dir} ran on {config.device!r}, and results differ "
+                          f"across devices; resume it on {config.device!r}")
+    return dataclasses.replace(config, **settings)
 
 
 def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
@@ -150,6 +171,9 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
             _run(resolved, run_dir, envs, agent, buffer, None, stop_at, callback)
         return run_dir
     checkpoint = runs.load_checkpoint(run_dir, config)
+    saved = checkpoint["config"]
+    settings = {name: [saved.get(name), getattr(config, name)] for name in RESUME_SETTINGS
+                if saved.get(name) != getattr(config, name)}
     if status["complete"]:
         done = checkpoint.get("loop", {}).get("steps_done") if isinstance(
             checkpoint.get("loop"), dict) else None
@@ -168,7 +192,13 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
         except BaseException:
             envs.close()
             raise
-        _run(config, run_dir, envs, agent, buffer, resumed, stop_at, callback)
+        state = resumed[0]
+        for name, due in (("log_interval", "next_log"), ("checkpoint_interval",
+                                                          "next_checkpoint")):
+            if name in settings:  # the new interval from here on: its next multiple
+                interval = getattr(config, name)
+                setattr(state, due, (state.steps_done // interval + 1) * interval)
+        _run(config, run_dir, envs, agent, buffer, resumed, stop_at, callback, settings)
         return run_dir
 
 
@@ -185,16 +215,18 @@ def _make_envs(config: TrainConfig, num_envs: int) -> gym.vector.VectorEnv:
 def _run(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
          agent: AgentProtocol, buffer: ReplayBufferProtocol,
          resumed: tuple[LoopState, dict[str, int]] | None, stop_at: int | None,
-         callback: Callback | None) -> None:
+         callback: Callback | None, settings: dict[str, list[Any]] | None = None) -> None:
     """Record the start in the run folder, open its logs and run the loop, closing
     everything however it ends. ``resumed``: a checkpoint's loop state and log-file lengths
-    (:func:`restore_checkpoint`); None starts a new run from seeded, freshly reset envs."""
+    (:func:`restore_checkpoint`); None starts a new run from seeded, freshly reset envs.
+    ``settings``: the run settings a resume changed (recorded, :func:`runs.record_start`)."""
     with contextlib.ExitStack() as cleanup:
         cleanup.callback(envs.close)
         runs.remove_temporaries(run_dir)
         labels = explanation_labels(envs)
         steps_done = 0 if resumed is None else resumed[0].steps_done
-        record = runs.record_start(run_dir, config, steps_done, new=resumed is None)
+        record = runs.record_start(run_dir, config, steps_done, new=resumed is None,
+                                   settings=settings)
         logs = RunLogs(run_dir, config, labels, steps_done, None if resumed is None else resumed[1])
         cleanup.callback(logs.close)
         if resumed is None:

@@ -15,6 +15,7 @@ import yaml
 from xaer.training import runs
 from xaer.training.builders import TrainError
 from xaer.training.config import (
+    RESUME_SETTINGS,
     ConfigError,
     TrainConfig,
     config_keys,
@@ -110,12 +111,17 @@ def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
         stop_at = None if args.stop_at is None else _steps(args.stop_at)
         if args.resume:
             given = [key for key in config_keys() if getattr(args, key) is not None]
-            if given or args.config or args.run_dir:
-                parser.error("--resume takes the run's own config; drop "
+            fixed = [key for key in given if key not in (*RESUME_SETTINGS, "device")]
+            if fixed or args.config or args.run_dir:
+                parser.error("--resume takes the run's own config (only "
+                             + ", ".join("--" + k.replace("_", "-") for k in RESUME_SETTINGS)
+                             + " may change); drop "
                              + ", ".join(["--config"] * bool(args.config)
                                          + ["--run-dir"] * bool(args.run_dir)
-                                         + ["--" + g.replace("_", "-") for g in given]))
-            run_dir = resume(args.resume, stop_at=stop_at)
+                                         + ["--" + g.replace("_", "-") for g in fixed]))
+            settings = {key: args.device if key == "device" else parse_value(
+                getattr(args, key), key) for key in given}
+            run_dir = resume(args.resume, stop_at=stop_at, settings=settings)
         else:
             run_dir = train(config_from_args(args), args.run_dir, stop_at=stop_at)
     except (runs.RunBusyError, OSError) as exc:  # a busy folder, a link, a full disk
