@@ -3,6 +3,7 @@ weighted XA variants, and their equality with SB3 when given SB3's own buffer. S
 (``-m slow``): the learning evidence of docs/sb3.md."""
 
 import copy
+import json
 import pickle
 import time
 from collections.abc import Iterator
@@ -457,3 +458,104 @@ def test_an_integration_without_its_extra_names_the_install_line(module, missing
                          check=True).stdout
     assert out.startswith("ImportError ") and f'pip install "xaer[{extra}]"' in out
     assert f'pip install -e ".[{extra}]"' in out
+
+
+# ---------------------------------------------------------------------- safe files
+
+
+def _saved_arrays(path):
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    return json.loads(str(arrays.pop("__meta__"))), arrays
+
+
+def _resave(path, meta, arrays):
+    """Write a buffer file as a crafter would, with its SHA-256 recomputed."""
+    from xaer.replay.base import _digest
+
+    meta = {k: v for k, v in meta.items() if k != "sha256"}
+    meta["sha256"] = _digest(meta, arrays)
+    np.savez(path, __meta__=np.array(json.dumps(meta)), **arrays)
+
+
+@pytest.mark.parametrize("scheme,env", [("how", "CartPole-v1"), ("how+why", GRID)])
+def test_a_checked_npz_round_trip(tmp_path, scheme, env):
+    """buffer.save / buffer.load (and the XA algorithms' save_replay_buffer and
+    load_replay_buffer to a path ending in .npz): xaer's checked file, no pickle; the
+    buffer samples on exactly as it would have."""
+    model = _dqn(env=env, buffer_kwargs={"scheme": scheme, "seed": 3}, buffer_size=256)
+    model.learn(400)
+    model.save_replay_buffer(tmp_path / "buffer.npz")
+    other = _dqn(env=env, buffer_kwargs={"scheme": scheme, "seed": 99}, buffer_size=256)
+    other.load_replay_buffer(tmp_path / "buffer.npz")
+    a, b = model.replay_buffer, other.replay_buffer
+    assert b.cluster_stats() == a.cluster_stats()
+    assert (b.pos, b.full, b.size(), len(b)) == (a.pos, a.full, a.size(), len(a))
+    assert np.array_equal(a.sample(32).indices, b.sample(32).indices)
+
+
+def _saved_buffer(tmp_path):
+    model = _dqn(buffer_kwargs={"scheme": "how", "seed": 3})
+    model.learn(300)
+    model.replay_buffer.save(tmp_path / "buffer.npz")
+    return tmp_path / "buffer.npz"
+
+
+@pytest.mark.parametrize("edit,message", [
+    ("bit", "Bad CRC-32 for file 'obs.npy'"),           # in the file: the zip's CRC
+    ("array-bit", "fails its SHA-256 check"),            # in the array, the CRC rewritten
+    ("obs", r"stored obs lies outside the observation space"),
+    ("pos-5", r"pos must be an integer in \[0, 1000\), got -5"),
+    ("pos1e9", r"pos must be an integer in \[0, 1000\), got 1000000000"),
+    ("pos-1", r"pos 299 and full false mean at most 299 transitions, but it stores 300"),
+    ("full", r"full must be true or false, got 'yes'"),
+    ("pickle", r"array obs has dtype object"),
+])
+def test_a_crafted_or_damaged_npz_is_refused(tmp_path, edit, message):
+    """A flipped bit (caught by the SHA-256), and files crafted with their checksum
+    recomputed: an observation of 1e30 in CartPole's bounded box, pos −5 or 10^9 or one
+    short of what is stored, full not a boolean, an object array (a pickle that would run code):
+    each a BufferStateError naming it, the buffer unchanged, no code run."""
+    from xaer.replay.base import BufferStateError
+
+    path = _saved_buffer(tmp_path)
+    meta, arrays = _saved_arrays(path)
+    sb3 = meta["extra"]["sb3"]
+    if edit == "bit":
+        data = bytearray(path.read_bytes())
+        start = data.index(arrays["obs"].tobytes()[:64])
+        data[start + 41] ^= 0x08
+        path.write_bytes(bytes(data))
+    elif edit == "array-bit":
+        arrays["obs"] = arrays["obs"].copy()
+        arrays["obs"].view(np.uint8)[41] ^= 0x08
+        np.savez(path, __meta__=np.array(json.dumps(meta)), **arrays)
+    elif edit == "obs":
+        arrays["obs"] = arrays["obs"].copy()
+        arrays["obs"][0, 0] = 1e30
+        _resave(path, meta, arrays)
+    elif edit == "pickle":
+        marker = tmp_path / "ran"
+        arrays["obs"] = np.array([RunsCode(marker)] * len(arrays["obs"]), dtype=object)
+        np.savez(path, __meta__=np.array(json.dumps(meta)), allow_pickle=True, **arrays)
+    else:
+        sb3.update({"pos-5": {"pos": -5}, "pos1e9": {"pos": 10**9},
+                    "pos-1": {"pos": sb3["pos"] - 1}, "full": {"full": "yes"}}[edit])
+        _resave(path, meta, arrays)
+    buf = _dqn(buffer_kwargs={"scheme": "how", "seed": 3}).replay_buffer
+    core, before = buf.xa_buffer, pickle.dumps(buf.xa_buffer.state_dict())
+    with pytest.raises(BufferStateError, match=message):
+        buf.load(path)
+    assert buf.xa_buffer is core and pickle.dumps(core.state_dict()) == before
+    assert (buf.pos, buf.full) == (0, False)
+    assert not (tmp_path / "ran").exists()
+
+
+class RunsCode:
+    """Unpickling this runs code: what a hostile buffer file would hold."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (exec, (f"open({self.marker!r}, 'w').close()",))

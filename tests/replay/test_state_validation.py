@@ -100,6 +100,11 @@ def test_a_crafted_npz_is_a_clear_error(h, tmp_path):
     arrays["_pos_slot"] = np.full_like(arrays["_pos_slot"], 10**9)
     np.savez(path, **arrays)
     target = fresh(h, "per")
+    with pytest.raises(BufferStateError, match="fails its SHA-256 check"):
+        target.load(path)
+    meta = json.loads(str(arrays["__meta__"]))  # as files saved before the digest: no check
+    arrays["__meta__"] = np.array(json.dumps({k: v for k, v in meta.items() if k != "sha256"}))
+    np.savez(path, **arrays)
     with pytest.raises(BufferStateError, match="_pos_slot"):
         target.load(path)
     (tmp_path / "junk.npz").write_bytes(b"PK\x03\x04 not a zip")

@@ -19,6 +19,7 @@ Example::
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, NamedTuple, cast
 
 import numpy as np
@@ -39,7 +40,7 @@ from torch.nn import functional as F
 
 from xaer.replay import ReplayOptions
 from xaer.replay import XAReplayBuffer as _CoreBuffer
-from xaer.replay.base import check_positive_int
+from xaer.replay.base import BufferStateError, check_positive_int
 
 __all__ = ["XADQN", "XASAC", "XATD3", "XAReplayBuffer", "XAReplayBufferSamples"]
 
@@ -251,6 +252,69 @@ class XAReplayBuffer(ReplayBuffer):
         super().reset()
         self.xa_buffer = self._build_core()
 
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | Path) -> None:
+        """Write the buffer to an ``.npz`` file that :meth:`load` checks before use: xaer's
+        own buffer file (``xaer.replay`` ``save``: arrays only, a SHA-256 of the contents)
+        with SB3's ring position. Unlike SB3's ``save_replay_buffer`` (a pickle, which runs
+        whatever code it names when loaded), it is safe to load from anyone."""
+        self.xa_buffer.save(path, extra={"sb3": {
+            "pos": int(self.pos), "full": bool(self.full), "n_envs": int(self.n_envs),
+            "buffer_size": int(self.buffer_size), "explanation_key": self.explanation_key,
+            "handle_timeout_termination": self.handle_timeout_termination}})
+
+    def load(self, path: str | Path) -> None:
+        """Restore the buffer from a file :meth:`save` wrote, with the checks of a run
+        folder's: no code runs, entries and sizes are checked before anything is inflated,
+        the SHA-256 must match, every array must fit this buffer's options and spaces (the
+        XAER structure whole, stored observations finite and inside a bounded ``Box``), and
+        SB3's ring position must agree with what is stored (``pos`` in ``[0,
+        buffer_size)``, at most ``size() * n_envs`` transitions: XAER's clusters may evict
+        earlier); otherwise a ``BufferStateError`` naming what is wrong, and the buffer keeps
+        what it had."""
+        core = self._build_core()
+        extra = core.load(path)
+        sb3 = extra.get("sb3")
+        if not isinstance(sb3, dict):
+            raise BufferStateError(f"{path} holds no SB3 buffer state (written by the xaer "
+                                   "buffer's own save, not XAReplayBuffer.save)")
+        mine = {"n_envs": self.n_envs, "buffer_size": self.buffer_size,
+                "explanation_key": self.explanation_key,
+                "handle_timeout_termination": self.handle_timeout_termination}
+        differ = {k: sb3.get(k) for k, v in mine.items() if sb3.get(k) != v}
+        if differ:
+            raise BufferStateError(f"{path} was saved by a buffer with {differ}; this one has "
+                                   f"{ {k: mine[k] for k in differ} }")
+        pos, full = sb3.get("pos"), sb3.get("full")
+        if isinstance(pos, bool) or not isinstance(pos, int) or not 0 <= pos < self.buffer_size:
+            raise BufferStateError(f"{path}: pos must be an integer in [0, "
+                                   f"{self.buffer_size}), got {pos!r:.40}")
+        if not isinstance(full, bool):
+            raise BufferStateError(f"{path}: full must be true or false, got {full!r:.40}")
+        rows = self.buffer_size if full else pos
+        if len(core) > rows * self.n_envs:  # XAER may hold fewer: its clusters evict
+            raise BufferStateError(f"{path}: pos {pos} and full {str(full).lower()} mean at "
+                                   f"most {rows * self.n_envs} transitions, but it stores "
+                                   f"{len(core)}")
+        self._check_bounds(core, path)
+        self.xa_buffer, self.pos, self.full = core, pos, full
+
+    def _check_bounds(self, core: _CoreBuffer, path: str | Path) -> None:
+        """Stored observations inside the observation space's finite bounds (a ``Box``)."""
+        space = self.observation_space
+        if not isinstance(space, spaces.Box):
+            return
+        live = core._stamp >= 0
+        low = np.broadcast_to(space.low, space.shape).reshape(-1)
+        high = np.broadcast_to(space.high, space.shape).reshape(-1)
+        for name in ("obs", "next_obs"):
+            values = getattr(core, name)[live].reshape(int(live.sum()), -1)
+            outside = (values < low) | (values > high)
+            if outside.any():
+                row = int(np.flatnonzero(outside.any(axis=1))[0])
+                raise BufferStateError(f"{path}: stored {name} lies outside the observation "
+                                       f"space {space} (transition {row})")
+
     # ------------------------------------------------------------------ pickling
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -306,6 +370,29 @@ class _PrioritisedTraining:
     def _update_priorities(self, replay_data: Any, td: np.ndarray | None) -> None:
         if td is not None:
             self.replay_buffer.update_priorities(replay_data.indices, td)
+
+    def save_replay_buffer(self, path: Any) -> None:
+        """SB3's ``save_replay_buffer`` (a pickle); to a path ending in ``.npz``, with an
+        ``XAReplayBuffer``, xaer's checked file instead (:meth:`XAReplayBuffer.save`)."""
+        if _npz(path) and isinstance(self.replay_buffer, XAReplayBuffer):
+            self.replay_buffer.save(path)
+        else:
+            super().save_replay_buffer(path)  # type: ignore[misc]
+
+    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        """SB3's ``load_replay_buffer``, which unpickles the file: it runs whatever code the
+        file names, before any check, so load only files you wrote. From a path ending in
+        ``.npz``, with an ``XAReplayBuffer``, xaer's checked load instead
+        (:meth:`XAReplayBuffer.load`: no code runs, every array checked)."""
+        if _npz(path) and isinstance(self.replay_buffer, XAReplayBuffer):
+            self.replay_buffer.load(path)
+        else:
+            super().load_replay_buffer(path, truncate_last_traj)  # type: ignore[misc]
+
+
+def _npz(path: Any) -> bool:
+    """Whether ``path`` names an ``.npz`` file (xaer's buffer format)."""
+    return isinstance(path, str | Path) and str(path).endswith(".npz")
 
 
 class XADQN(_PrioritisedTraining, DQN):

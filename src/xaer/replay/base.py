@@ -3,6 +3,7 @@ input validation that rejects a bad batch before anything changes, and the batch
 
 from __future__ import annotations
 
+import hashlib
 import json
 import zipfile
 from dataclasses import dataclass
@@ -302,21 +303,27 @@ class BaseBuffer:
     def _set_scalars(self, scalars: dict[str, Any]) -> None:
         del scalars
 
-    def save(self, path: str | Path) -> None:
-        """Write ``state_dict()`` to an uncompressed ``.npz`` file at ``path``."""
+    def save(self, path: str | Path, extra: dict[str, Any] | None = None) -> None:
+        """Write ``state_dict()`` to an uncompressed ``.npz`` file at ``path``, with the
+        SHA-256 of its contents (``load`` verifies it) and ``extra``, plain JSON data of the
+        caller's (``load`` returns it; the SB3 buffer keeps its ring position there)."""
         state = self.state_dict()
-        meta = json.dumps({k: state[k] for k in ("config", "scalars", "rng")})
+        meta = {**{k: state[k] for k in ("config", "scalars", "rng")}, "extra": extra or {}}
+        meta["sha256"] = _digest(meta, state["arrays"])
         with open(path, "wb") as f:
-            np.savez(f, __meta__=np.array(meta), **state["arrays"])
+            np.savez(f, __meta__=np.array(json.dumps(meta)), **state["arrays"])
 
-    def load(self, path: str | Path) -> None:
-        """Restore this buffer from a file written by ``save`` (same configuration).
+    def load(self, path: str | Path) -> dict[str, Any]:
+        """Restore this buffer from a file written by ``save`` (same configuration); return
+        the ``extra`` data saved with it.
 
         The file is read as the buffer's own state only: entries it does not name are
         refused unread, and each entry's size (from the archive's directory) and each
         array's dtype and shape (from its header) are checked against this buffer's before
         anything is inflated or allocated, so a crafted file cannot make the buffer take
-        more memory than its own state; then ``load_state_dict`` checks the values."""
+        more memory than its own state; its SHA-256 must match the one it records (a file
+        damaged or changed since; files saved before it was recorded have none to check);
+        then ``load_state_dict`` checks the values."""
         try:
             layouts = {k: (v.dtype, v.shape) for k, v in self._arrays().items()}
             with zipfile.ZipFile(path) as archive:
@@ -336,7 +343,15 @@ class BaseBuffer:
                 NotImplementedError) as exc:
             raise BufferStateError(f"{path} is not a buffer file written by save(): "
                                    f"{type(exc).__name__}: {exc}") from None
+        recorded = meta.pop("sha256", None)
+        if recorded is not None and recorded != _digest(meta, arrays):
+            raise BufferStateError(f"{path} fails its SHA-256 check: the file was changed or "
+                                   "damaged after it was written")
+        extra = meta.pop("extra", {})
+        if not isinstance(extra, dict):
+            raise BufferStateError(f"{path}: its extra data is not a JSON object")
         self.load_state_dict({**meta, "arrays": arrays})
+        return extra
 
     # Bytes a saved file's __meta__ (config, scalars, generator state) may hold, and those an
     # array entry may add to its data (the .npy header).
@@ -414,3 +429,14 @@ class BaseBuffer:
             raise BufferStateError(f"{path}: array {name} is cut short")
         return np.frombuffer(data, dtype=dtype).reshape(got_shape, order="F" if fortran
                                                         else "C")
+
+
+def _digest(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> str:
+    """The SHA-256 of a saved buffer: its metadata as canonical JSON, then each array's
+    name, dtype, shape and bytes in name order."""
+    digest = hashlib.sha256(json.dumps(meta, sort_keys=True).encode())
+    for name in sorted(arrays):
+        array = np.ascontiguousarray(arrays[name])
+        digest.update(f"{name}:{array.dtype.str}:{array.shape}".encode())
+        digest.update(array.reshape(-1).view(np.uint8).data)  # the bytes, not copied
+    return digest.hexdigest()
