@@ -21,19 +21,21 @@ def memory_limit():
     """``with memory_limit(mb):`` runs its block with this process's address space limited to
     ``mb`` MB above what it uses now, so a reader that expands a bomb fails with a
     ``MemoryError`` instead of taking the machine (the limit is lifted afterwards)."""
-    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    original = resource.getrlimit(resource.RLIMIT_AS)
 
     @contextlib.contextmanager
     def limited(mb: int = 300):
+        before = resource.getrlimit(resource.RLIMIT_AS)  # blocks nest: each restores its own
         gc.collect()
         limit = address_space() + (mb << 20)
-        if hard != resource.RLIM_INFINITY:
-            limit = min(limit, hard)
-        resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
+        for bound in before:
+            if bound != resource.RLIM_INFINITY:
+                limit = min(limit, bound)
+        resource.setrlimit(resource.RLIMIT_AS, (limit, before[1]))
         try:
             yield
         finally:
-            resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+            resource.setrlimit(resource.RLIMIT_AS, before)
 
     yield limited
-    resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+    resource.setrlimit(resource.RLIMIT_AS, original)

@@ -13,6 +13,15 @@ from xaer import cli
 ROWS = "step,return,length\n" + "".join(f"{s},{s / 10},5\n" for s in range(10, 1001, 10))
 
 
+
+@pytest.fixture(autouse=True)
+def _memory_bounded(memory_limit):
+    """Every test here runs within 1,024 MB of address space above the process's own (the
+    bomb tests within far less): a reader that expanded a hostile file would fail here."""
+    with memory_limit(1024):
+        yield
+
+
 def run_folder(folder: Path) -> Path:
     folder.mkdir(parents=True)
     config = {"env_id": "xaer/GridDrive-Medium-v0", "algo": "dqn", "variant": "baseline",

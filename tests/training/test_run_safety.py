@@ -1,5 +1,6 @@
-"""Run folders under concurrency and planted links: one writer per run (and per grid root),
-no file written through a symbolic link."""
+"""Run folders from anyone (docs/training.md, "what is safe to open"), under a memory limit:
+one writer per run (and per grid root), nothing opened through a link, bounded readers, rows
+never merged, status by schema, one-line errors, full disks, signals, resume settings."""
 
 import json
 import os
@@ -15,6 +16,14 @@ from xaer.training.train import resume, run_one, train
 from xaer.training.train_cli import main as train_main
 
 from .test_train import cartpole as train_cartpole
+
+
+@pytest.fixture(autouse=True)
+def _memory_bounded(memory_limit):
+    """Every test here runs within 1,536 MB of address space above the process's own (the
+    bomb tests within far less): a reader that expanded a hostile file would fail here."""
+    with memory_limit(1536):
+        yield
 
 
 def cartpole(**fields):
