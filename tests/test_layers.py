@@ -3,8 +3,9 @@ own layer or below, with no import cycles.
 
 Layers, lowest first:
 
-0. ``xaer.rng``, ``xaer.cultures``, ``xaer.cli_text``: randomness and rulesets, no
-   environment; docstrings as command-line help.
+0. ``xaer.rng``, ``xaer.cultures``, ``xaer.cli_text``, ``xaer.folder_io``: randomness and
+   rulesets, no environment; docstrings as command-line help; reading and writing files of
+   folders from anyone (no links, bounded reads).
 1. ``xaer.envs`` and the ``xaer`` package itself (whose ``__init__`` imports ``xaer.envs`` to
    register the task ids).
 2. ``xaer.replay``, ``xaer.agents``, ``xaer.wrappers`` and ``xaer.explainers``: replay and
@@ -36,7 +37,7 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("xaer.rng", "xaer.cultures", "xaer.cli_text"),
+    ("xaer.rng", "xaer.cultures", "xaer.cli_text", "xaer.folder_io"),
     ("xaer", "xaer.envs"),
     ("xaer.replay", "xaer.agents", "xaer.wrappers", "xaer.explainers"),
     ("xaer.training", "xaer.integrations"),
