@@ -42,13 +42,21 @@ def started(path: Path) -> bool:
     return (path / runs.EPISODES).is_file() and (path / runs.EPISODES).stat().st_size > 200
 
 
+def start_three_runs(root: Path, signals) -> subprocess.Popen:
+    """A grid of three runs in a session of its own, with ``signals`` set in the child, once
+    its first two runs are training."""
+    grid = subprocess.Popen(grid_command(root, 3), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=signals)
+    first, second, _ = run_dirs(root)
+    wait_for(lambda: started(first) and started(second))
+    return grid
+
+
 def test_ctrl_c_stops_the_grid_and_the_same_command_continues_it(tmp_path):
     root = tmp_path / "g"
     first, second, third = run_dirs(root)
-    grid = subprocess.Popen(grid_command(root, 3), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            preexec_fn=terminal_signals)
-    wait_for(lambda: started(first) and started(second))
+    grid = start_three_runs(root, terminal_signals)
     os.killpg(grid.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole group
     out, err = grid.communicate(timeout=120)
     assert grid.returncode == 130, err
@@ -70,14 +78,11 @@ def background_signals() -> None:
 
 
 def test_a_grid_started_in_the_background_still_stops_at_sigint(tmp_path):
-    """`xaer grid ... &` inherits SIGINT ignored; a SIGINT to its group (or to its workers
-    alone) still stops it: the runs checkpoint and no new run starts."""
+    """`xaer grid ... &` inherits SIGINT ignored; a SIGINT to its workers alone still stops
+    the grid: the runs checkpoint and no new run starts."""
     root = tmp_path / "g"
     first, second, third = run_dirs(root)
-    grid = subprocess.Popen(grid_command(root, 3), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            preexec_fn=background_signals)
-    wait_for(lambda: started(first) and started(second))
+    grid = start_three_runs(root, background_signals)
     for run_dir in (first, second):  # the workers only, as `kill -INT <worker>` would
         os.kill(int((run_dir / runs.LOCK).read_text()), signal.SIGINT)
     out, err = grid.communicate(timeout=120)
