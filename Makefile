@@ -183,6 +183,15 @@ ARM_td3-medium-every-step := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(ROW
 # (docs/reproduction.md, "Why TD3 stops driving"); trained from 3f53ddc.
 ARM_td3-medium-penalty := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(ROWS) \
 	--set 'agent={preactivation_penalty: 0.01}'
+# Event tables (SSET) on sac-5m's cell, declared in docs/reproduction.md ("Against event
+# tables") before its first run: one table per regulation-breaking label, at the shares and
+# capacities HOW+WHY gave those clusters in sac-5m, each event step alone (history 1).
+SSET_EVENTS := not_following_regulation:is_motorway,not_following_regulation:has_stop_sign,$\
+	not_following_regulation:has_school,not_following_regulation:single_lane,$\
+	not_following_regulation:town_road
+ARM_sset-5m := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants sset --seeds 5 --steps 5e6 \
+	--set 'sset_events=$(SSET_EVENTS)' --set sset_shares=0.018 --set sset_capacities=0.027 \
+	--set sset_history=1
 # The precision study (docs/benchmarks.md): fp32 against bf16 learners, HOW+WHY, 5 seeds of
 # 10^6 steps each, on a CPU that computes bf16 natively (AVX512_BF16 or AMX; elsewhere torch
 # emulates bf16 at a fifteenth of fp32's speed). `make study-precision` trains all four arms.
