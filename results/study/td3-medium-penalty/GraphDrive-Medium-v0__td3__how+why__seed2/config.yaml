@@ -1,0 +1,52 @@
+env_id: xaer/GraphDrive-Medium-v0
+algo: td3
+replay: how+why
+variant: how+why
+seed: 2
+total_steps: 1000000
+preset: modern
+num_envs: 64
+env_kwargs: {}
+explainer: null
+buffer_size: 16384
+learning_starts: 16384
+batch_size: 256
+train_every: 64
+gradient_steps: 1
+xi: 1.0
+alpha: 0.6
+beta: 0.4
+eps: 1.0e-06
+cluster_priority: sum
+cluster_choice: min
+how_window: 256
+drop: oldest
+eviction: bounded
+how_mean: window
+insert_priority: max
+timeouts: bootstrap
+replay_buffer_class: null
+replay_buffer_kwargs: {}
+agent:
+  hidden_sizes:
+  - 400
+  - 300
+  gamma: 0.999
+  actor_learning_rate: 0.001
+  critic_learning_rate: 0.001
+  tau: 0.0001
+  policy_delay: 2
+  target_update: every_step
+  exploration_noise: 0.1
+  target_noise: 0.2
+  target_noise_clip: 0.5
+  preactivation_penalty: 0.01
+  random_steps: 10000
+  batch_size: 256
+  precision: fp32
+log_interval: 10000
+checkpoint_interval: 1000000
+threads: 1
+device: cpu
+tensorboard: true
+progress: false
