@@ -8,6 +8,8 @@ from xaer.replay import (
     PrioritizedReplayBuffer,
     ReplayBuffer,
     ReplayBufferProtocol,
+    ReplayOptions,
+    SSETReplayBuffer,
     XAReplayBuffer,
 )
 
@@ -66,3 +68,45 @@ def test_saved_state_is_arrays_and_plain_values(h):
         clone.load_state_dict(state)
         assert h.state_equal(clone.state_dict(), state)
         np.testing.assert_array_equal(clone.sample(8).indices, buf.sample(8).indices)
+
+
+def prioritised(h):
+    """Every buffer whose ``update_priorities`` takes indices from ``sample``."""
+    yield "per", PrioritizedReplayBuffer(h.OBS, h.ACT, 40, seed=0)
+    yield "how+why", XAReplayBuffer(h.OBS, h.ACT, 40, scheme="how+why", xi=2.0, seed=0)
+    for per in (False, True):
+        options = ReplayOptions(scheme="sset", sset_events=("l1",), sset_shares=0.25,
+                                sset_history=1, sset_per=per).filled()
+        yield f"sset per={per}", SSETReplayBuffer(h.OBS, h.ACT, 40, options, seed=0)
+
+
+NAN = float("nan")
+# (a change to a sampled batch's indices and TD errors, the error it must raise)
+BAD_UPDATES = {
+    "nan td": (lambda i, t: (i, np.r_[t[:2], NAN, t[3:]]),
+               r"NaN or infinite values \(first at 2\)"),
+    "inf td": (lambda i, t: (i, np.r_[np.inf, t[1:]]), r"NaN or infinite values \(first at 0\)"),
+    "negative index": (lambda i, t: (np.r_[i[0], -1, i[2:]], t),
+                       "must be non-negative .* got -1 at 1"),
+    "never stored": (lambda i, t: (np.r_[i[:3], 10**9 * 40], t),
+                     f"index {10**9 * 40} at 3 refers to a transition never stored"),
+    "the first problem wins": (lambda i, t: (np.r_[i[0], -5, i[2:]], np.r_[t[:3], NAN]),
+                               "got -5 at 1"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_UPDATES))
+def test_a_bad_priority_update_names_its_first_problem_and_changes_nothing(h, case):
+    change, message = BAD_UPDATES[case]
+    rng = np.random.default_rng(1)
+    for name, buf in prioritised(h):
+        for _ in range(12):  # 72 transitions into 40 places: some sampled ones get evicted
+            labels = [(f"l{int(x)}",) for x in rng.integers(0, 3, 6)]
+            buf.add(*h.transitions(rng, 6), explanations=labels)
+        batch = buf.sample(4)
+        buf.update_priorities(batch.indices, rng.normal(size=4))
+        before = buf.state_dict()
+        indices, td = change(batch.indices, rng.normal(size=4))
+        with pytest.raises(ValueError, match=message):
+            buf.update_priorities(indices, td)
+        assert h.state_equal(before, buf.state_dict()), name

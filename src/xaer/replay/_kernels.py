@@ -49,7 +49,6 @@ MIN_POSITIONS = 16
 """Fewest positions a growing cluster gets; a cluster holding far fewer transitions than
 its positions (more than ``2 * size + SLACK``) is shrunk."""
 SLACK = 4 * MIN_POSITIONS
-UPDATE_OK, UPDATE_NOT_FINITE, UPDATE_NEGATIVE, UPDATE_NEVER_STORED = 0, 1, 2, 3
 _NO_INT = np.zeros(0, dtype=np.int64)
 
 
@@ -578,20 +577,10 @@ def sample_kernel(state, u, xi, beta, out_slot, out_cluster, out_weight):
 
 @nb.njit(cache=True)
 def update_kernel(state, indices, td, alpha, eps):
-    """Set ``p = (|δ| + eps) ** alpha`` for each index still stored. Checks everything
-    first: returns (code, its position, largest applied priority), the code UPDATE_OK or
-    the first problem (UPDATE_NOT_FINITE TD error, UPDATE_NEGATIVE index, UPDATE_NEVER_STORED
-    index), in which case nothing changed."""
+    """Set ``p = (|δ| + eps) ** alpha`` for each index still stored (indices checked by
+    ``base.checked_priority_update``); returns the largest priority applied."""
     capacity = state.rules[0].capacity
-    next_stamp = state.counters[0].next_stamp
     n = indices.shape[0]
-    for i in range(n):
-        if not math.isfinite(td[i]):
-            return UPDATE_NOT_FINITE, i, 0.0
-        if indices[i] < 0:
-            return UPDATE_NEGATIVE, i, 0.0
-        if indices[i] // capacity >= next_stamp:
-            return UPDATE_NEVER_STORED, i, 0.0
     sum_t = state.sum_tree
     min_t = state.min_tree
     top = 0.0
@@ -612,7 +601,7 @@ def update_kernel(state, indices, td, alpha, eps):
         min_t[base[i] + leaf] = p
         node[i] = leaf >> 1
     _refresh(sum_t, min_t, base, node, n)
-    return UPDATE_OK, -1, top
+    return top
 
 
 @nb.njit(cache=True)

@@ -22,8 +22,6 @@ indices (``stamp * capacity + slot``) of its episode's last ``H`` transitions in
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 
@@ -32,7 +30,6 @@ from xaer.replay._kernels import _set_leaf
 INF = np.inf
 # counters (one int64 array): next insertion number, free-stack height, next row's stream
 C_NEXT_STAMP, C_FREE_TOP, C_CURSOR = 0, 1, 2
-UPDATE_OK, UPDATE_NOT_FINITE, UPDATE_NEGATIVE, UPDATE_NEVER_STORED = 0, 1, 2, 3
 
 
 @nb.njit(cache=True, inline="always")
@@ -202,24 +199,15 @@ def sample_kernel(off, cap, head, size, ring, where, per, sum_t, min_t, prio, co
 
 
 @nb.njit(cache=True)
-def update_kernel(off, cap, where, stamp, next_stamp, per, sum_t, min_t, prio, indices, td,
-                  alpha, eps):
+def update_kernel(off, cap, where, stamp, per, sum_t, min_t, prio, indices, td, alpha, eps):
     """Set ``p = (|δ| + eps) ** alpha`` for each index still stored, in every table holding
-    it (with ``per``; without, only the checks). Checks everything first: returns (code, its
-    position, largest applied priority)."""
+    it (indices checked by ``base.checked_priority_update``; without ``per``, nothing to
+    set); returns the largest priority applied."""
     capacity = stamp.shape[0]
-    n = indices.shape[0]
-    for i in range(n):
-        if not math.isfinite(td[i]):
-            return UPDATE_NOT_FINITE, i, 0.0
-        if indices[i] < 0:
-            return UPDATE_NEGATIVE, i, 0.0
-        if indices[i] // capacity >= next_stamp:
-            return UPDATE_NEVER_STORED, i, 0.0
     top = 0.0
     if not per:
-        return UPDATE_OK, -1, top
-    for i in range(n):
+        return top
+    for i in range(indices.shape[0]):
         s = indices[i] % capacity
         if stamp[s] != indices[i] // capacity:
             continue
@@ -231,4 +219,4 @@ def update_kernel(off, cap, where, stamp, next_stamp, per, sum_t, min_t, prio, i
             k = where[t, s]
             if k >= 0:
                 _set_leaf(sum_t, min_t, 2 * off[t], cap[t], k, p, p)
-    return UPDATE_OK, -1, top
+    return top

@@ -58,10 +58,12 @@ class BufferStateError(ValueError):
 MAX_PRIORITY = 1e100
 
 
-def checked_priority_update(indices: Any, td_errors: Any, eps: float,
-                            alpha: float) -> tuple[np.ndarray, np.ndarray]:
-    """``indices`` and ``td_errors`` of an ``update_priorities`` call as arrays, after the
-    checks every prioritised buffer makes (1-D, matching, no priority above MAX_PRIORITY)."""
+def checked_priority_update(indices: Any, td_errors: Any, eps: float, alpha: float,
+                            capacity: int, next_stamp: int) -> tuple[np.ndarray, np.ndarray]:
+    """``indices`` (as int64) and ``td_errors`` (as float64) of an ``update_priorities`` call,
+    after the checks every prioritised buffer makes: 1-D and matching, finite TD errors, no
+    priority above MAX_PRIORITY, and indices as ``sample`` returns them (``stamp · capacity +
+    slot``, non-negative, of a transition stored at some time: stamp below ``next_stamp``)."""
     td = np.asarray(td_errors)
     idx = np.asarray(indices)
     if td.ndim != 1 or td.dtype.kind not in "biuf":
@@ -71,14 +73,27 @@ def checked_priority_update(indices: Any, td_errors: Any, eps: float,
     if idx.shape != td.shape:
         raise ValueError(f"indices has {idx.shape[0]} entries but td_errors has "
                          f"{td.shape[0]}")
-    if td.size:
-        largest = float(np.max(np.abs(td)))
-        if math.isfinite(largest) and (largest + eps) ** alpha > MAX_PRIORITY:
-            at = int(np.argmax(np.abs(td)))
-            raise ValueError(f"td_errors[{at}] = {td[at]:g} gives a priority above "
-                             f"{MAX_PRIORITY:g} (sums over the buffer would overflow): "
-                             "the learner has diverged")
-    return idx, td
+    if not td.size:
+        return idx.astype(np.int64, copy=False), td.astype(np.float64, copy=False)
+    largest = float(np.max(np.abs(td)))
+    if math.isfinite(largest) and (largest + eps) ** alpha > MAX_PRIORITY:
+        at = int(np.argmax(np.abs(td)))
+        raise ValueError(f"td_errors[{at}] = {td[at]:g} gives a priority above "
+                         f"{MAX_PRIORITY:g} (sums over the buffer would overflow): "
+                         "the learner has diverged")
+    not_finite = ~np.isfinite(td)
+    negative = idx < 0
+    never_stored = idx // capacity >= next_stamp
+    bad = not_finite | negative | never_stored
+    if bad.any():
+        at = int(np.argmax(bad))
+        if not_finite[at]:
+            raise ValueError(f"td_errors contains NaN or infinite values (first at {at})")
+        if negative[at]:
+            raise ValueError(f"indices must be non-negative (as returned by sample); "
+                             f"got {idx[at]} at {at}")
+        raise ValueError(f"index {idx[at]} at {at} refers to a transition never stored")
+    return idx.astype(np.int64, copy=False), td.astype(np.float64, copy=False)
 
 
 def check_positive_int(value: Any, name: str) -> int:

@@ -316,19 +316,11 @@ class SSETReplayBuffer(BaseBuffer):
     def update_priorities(self, indices, td_errors) -> None:
         """Set ``p = (|δ| + eps) ** alpha`` for sampled transitions still stored, in every
         table holding them (SSET+PER); without PER the arguments are checked and ignored."""
-        idx, td = checked_priority_update(indices, td_errors, self.eps, self.alpha)
-        code, at, top = K.update_kernel(
-            self._off, self._cap, self._where, self._stamp, int(self._ctr[K.C_NEXT_STAMP]),
-            self.per, self._sum_t, self._min_t, self._prio,
-            idx.astype(np.int64, copy=False), td.astype(np.float64, copy=False), self.alpha,
-            self.eps)
-        if code == K.UPDATE_NOT_FINITE:
-            raise ValueError(f"td_errors contains NaN or infinite values (first at {at})")
-        if code == K.UPDATE_NEGATIVE:
-            raise ValueError(f"indices must be non-negative (as returned by sample); "
-                             f"got {idx[at]} at {at}")
-        if code == K.UPDATE_NEVER_STORED:
-            raise ValueError(f"index {idx[at]} at {at} refers to a transition never stored")
+        idx, td = checked_priority_update(indices, td_errors, self.eps, self.alpha,
+                                          self.capacity, int(self._ctr[K.C_NEXT_STAMP]))
+        top = K.update_kernel(self._off, self._cap, self._where, self._stamp, self.per,
+                              self._sum_t, self._min_t, self._prio, idx, td, self.alpha,
+                              self.eps)
         if self.per and top > self._max_priority:
             self._max_priority = top
 
