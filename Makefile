@@ -225,10 +225,22 @@ TABLE1 := $(wildcard $(STUDY)/table1-*)
 TABLE1_ROWS := $(wildcard $(STUDY)/table1-dqn-easy $(STUDY)/table1-td3-* $(STUDY)/table1-sac-*)
 SAC_5M := $(STUDY)/sac $(wildcard $(STUDY)/sac-5m $(STUDY)/sac-5m-xi100 $(STUDY)/sac-easy-5m)
 PAPER_5M := $(STUDY)/paper $(wildcard $(STUDY)/paper-5m)
+# sset-5m against sac-5m, as declared: the primary measure (Holm over its two comparisons),
+# then every measure, the label rates over the last 10% of steps, and the curves.
+SSET_5M := $(STUDY)/sac-5m $(STUDY)/sset-5m
+define SSET_REPORT
+$(VENV)/bin/xaer table $(SSET_5M) --stats --baseline-variant sset --measures final --holm \
+		--into docs/reproduction.md --block sset-5m-primary
+	$(VENV)/bin/xaer table $(SSET_5M) --stats --baseline-variant sset --holm \
+		--into docs/reproduction.md --block sset-5m
+	$(VENV)/bin/xaer table $(SSET_5M) --labels --last 0.1 --into docs/reproduction.md \
+		--block sset-5m-labels
+	$(VENV)/bin/xaer plot $(SSET_5M) --mean --out docs/figures/sset-5m-curves.png
+endef
 # Every comparison the study made, each arm against the baseline arm it agrees with most on
-# these fields (the replication and the precision study are tallied on their own).
+# these fields (the replication, the precision study and sset-5m are tallied on their own).
 ARM_FIELDS := preset,num_envs,total_steps,xi,eviction,insert_priority,agent.target_update,agent.preactivation_penalty
-TALLIED := $(filter-out $(STUDY)/sac-5m-replication $(STUDY)/precision-%,$(wildcard $(STUDY)/*))
+TALLIED := $(filter-out $(STUDY)/sac-5m-replication $(STUDY)/precision-% $(STUDY)/sset-5m,$(wildcard $(STUDY)/*))
 report: $(VENV)/.runtime
 	$(VENV)/bin/xaer table $(STUDY)/modern $(STUDY)/hard $(STUDY)/sac $(TABLE1) --table1 \
 		--into docs/reproduction.md --block table1
@@ -260,6 +272,7 @@ report: $(VENV)/.runtime
 	$(VENV)/bin/xaer table $(SAC_5M) --labels --last 0.1 --label-by total_steps,xi
 	$(VENV)/bin/xaer plot $(SAC_5M) --mean --label-by total_steps,xi \
 		--out docs/figures/sac-5m-curves.png
+	$(if $(wildcard $(STUDY)/sset-5m),$(SSET_REPORT))
 	$(VENV)/bin/xaer table $(PAPER_5M) $(STATS) --label-by total_steps
 	$(VENV)/bin/xaer table $(wildcard $(STUDY)/paper-5m) --labels --last 0.1
 	$(VENV)/bin/xaer plot $(PAPER_5M) --mean --label-by total_steps \
