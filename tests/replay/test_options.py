@@ -58,6 +58,20 @@ def test_the_buffers_defaults_are_the_records(cls):
             assert parameter.default == getattr(BUFFER_DEFAULTS, name), name
 
 
+def test_the_buffer_takes_its_options_record_with_keyword_overrides(h):
+    options = ReplayOptions(scheme="why", xi=2.0, eviction="bounded", how_mean="window")
+    a = XAReplayBuffer(h.OBS, h.ACT, 64, options, seed=3)
+    b = XAReplayBuffer(h.OBS, h.ACT, 64, dataclasses.replace(options, xi=1.0), seed=3, xi=2.0)
+    assert a.options == b.options == options
+    assert XAReplayBuffer(h.OBS, h.ACT, 64).options == BUFFER_DEFAULTS
+    with pytest.raises(TypeError, match=r"unknown options \['ksi'\]"):
+        XAReplayBuffer(h.OBS, h.ACT, 64, ksi=2.0)
+    with pytest.raises(TypeError, match="options must be a ReplayOptions, got str"):
+        XAReplayBuffer(h.OBS, h.ACT, 64, "how+why")
+    with pytest.raises(ValueError, match="xi"):
+        XAReplayBuffer(h.OBS, h.ACT, 64, options, xi=0.5)
+
+
 def test_from_options_is_the_keyword_constructor(h):
     options = ReplayOptions(scheme="how+why", xi=2.0, eviction="reference", how_mean="decay",
                             cluster_priority="avg", drop="lowest_priority")

@@ -96,6 +96,20 @@ def checked_priority_update(indices: Any, td_errors: Any, eps: float, alpha: flo
     return idx.astype(np.int64, copy=False), td.astype(np.float64, copy=False)
 
 
+def checked_added_priorities(priorities: Any, b: int) -> np.ndarray:
+    """The ``priorities`` given to ``add`` for ``b`` transitions as float64, after the checks
+    every prioritised buffer makes (shape, finite, positive, at most MAX_PRIORITY)."""
+    prio = np.asarray(priorities, dtype=np.float64)
+    if prio.shape != (b,):
+        raise ValueError(f"priorities must have shape ({b},), got {prio.shape}")
+    if not np.all(np.isfinite(prio)) or np.any(prio <= 0):
+        raise ValueError("priorities must be finite and positive")
+    if b and prio.max() > MAX_PRIORITY:
+        raise ValueError(f"priorities must be at most {MAX_PRIORITY:g}, got "
+                         f"{prio.max():g} (sums over the buffer would overflow)")
+    return prio
+
+
 def check_positive_int(value: Any, name: str) -> int:
     """``value`` as an int >= 1, or a clear error."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:

@@ -20,7 +20,13 @@ import numpy as np
 
 from xaer.replay import _kernels as K
 from xaer.replay import _state as S
-from xaer.replay.base import MAX_PRIORITY, BaseBuffer, ReplayBatch, checked_priority_update
+from xaer.replay.base import (
+    MAX_PRIORITY,
+    BaseBuffer,
+    ReplayBatch,
+    checked_added_priorities,
+    checked_priority_update,
+)
 from xaer.replay.options import SCHEME_ALIASES, ReplayOptions
 
 CLUSTER_PRIORITIES = {"sum": S.PRIO_SUM, "avg": S.PRIO_AVG,
@@ -328,17 +334,7 @@ class ClusteredReplay(BaseBuffer):
         by default new transitions get the largest priority set so far."""
         arrays = self._check_transitions(obs, action, reward, next_obs, terminated)
         b = arrays[0].shape[0]
-        if priorities is None:
-            prio = _NO_PRIO
-        else:
-            prio = np.asarray(priorities, dtype=np.float64)
-            if prio.shape != (b,):
-                raise ValueError(f"priorities must have shape ({b},), got {prio.shape}")
-            if not np.all(np.isfinite(prio)) or np.any(prio <= 0):
-                raise ValueError("priorities must be finite and positive")
-            if b and prio.max() > MAX_PRIORITY:
-                raise ValueError(f"priorities must be at most {MAX_PRIORITY:g}, got "
-                                 f"{prio.max():g} (sums over the buffer would overflow)")
+        prio = _NO_PRIO if priorities is None else checked_added_priorities(priorities, b)
         fresh: list[str] = []
         how = how_after = None
         if self._how_on:

@@ -4,8 +4,9 @@ the clustered engine (``clustered.py``) with all its options."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
-from typing import Any, cast
+from typing import Any
 
 import gymnasium as gym
 
@@ -56,52 +57,30 @@ class XAReplayBuffer(ClusteredReplay):
         observation_space: gym.Space,
         action_space: gym.Space,
         capacity: int,
-        scheme: str = cast(str, BUFFER_DEFAULTS.scheme),
-        xi: float = cast(float, BUFFER_DEFAULTS.xi),
-        alpha: float = BUFFER_DEFAULTS.alpha,
-        beta: float = BUFFER_DEFAULTS.beta,
-        eps: float = BUFFER_DEFAULTS.eps,
-        cluster_priority: str | None = BUFFER_DEFAULTS.cluster_priority,
-        cluster_choice: str = BUFFER_DEFAULTS.cluster_choice,
-        how_window: int = BUFFER_DEFAULTS.how_window,
-        drop: str = BUFFER_DEFAULTS.drop,
+        options: ReplayOptions | None = None,
         labels: Sequence[str] | None = None,
         seed: int | None = None,
-        eviction: str = cast(str, BUFFER_DEFAULTS.eviction),
-        how_mean: str = cast(str, BUFFER_DEFAULTS.how_mean),
-        sset_events: Sequence[str] | str = BUFFER_DEFAULTS.sset_events,
-        sset_shares: Sequence[float] | float | None = BUFFER_DEFAULTS.sset_shares,
-        sset_capacities: Sequence[float] | float | None = BUFFER_DEFAULTS.sset_capacities,
-        sset_history: Sequence[int] | int = BUFFER_DEFAULTS.sset_history,
-        sset_per: bool = BUFFER_DEFAULTS.sset_per,
-        sset_correction: bool = BUFFER_DEFAULTS.sset_correction,
+        **overrides: Any,
     ) -> None:
-        # (the sset_* options change nothing here: they are taken so that every
-        # ReplayOptions field is a keyword, ``XAReplayBuffer(**options.to_dict())``)
-        options = ReplayOptions(scheme=scheme, xi=xi, alpha=alpha, beta=beta, eps=eps,
-                                cluster_priority=cluster_priority,
-                                cluster_choice=cluster_choice, how_window=how_window,
-                                drop=drop, eviction=eviction, how_mean=how_mean,
-                                sset_events=cast(Any, sset_events),
-                                sset_shares=cast(Any, sset_shares),
-                                sset_capacities=cast(Any, sset_capacities),
-                                sset_history=cast(Any, sset_history), sset_per=sset_per,
-                                sset_correction=sset_correction)
-        super().__init__(observation_space, action_space, capacity, options, labels, seed)
+        """``options`` (default :data:`~xaer.replay.options.BUFFER_DEFAULTS`) with any of its
+        fields given as a keyword instead (``scheme="why", xi=3``); every option must be set
+        (:meth:`ReplayOptions.filled` fills the unset ones)."""
+        base = BUFFER_DEFAULTS if options is None else options
+        if not isinstance(base, ReplayOptions):
+            raise TypeError(f"options must be a ReplayOptions, got {type(base).__name__} "
+                            "(give the scheme and the other options as keywords)")
+        unknown = sorted(set(overrides) - set(ReplayOptions.names()))
+        if unknown:
+            raise TypeError(f"XAReplayBuffer got unknown options {unknown}; the options are "
+                            f"{', '.join(ReplayOptions.names())}")
+        if overrides:
+            base = dataclasses.replace(base, **overrides)
+        super().__init__(observation_space, action_space, capacity, base, labels, seed)
 
     @classmethod
     def from_options(cls, observation_space: gym.Space, action_space: gym.Space,
                      capacity: int, options: ReplayOptions,
                      labels: Sequence[str] | None = None, seed: int | None = None
                      ) -> XAReplayBuffer:
-        """The buffer of a :class:`ReplayOptions` record (every option set), which the
-        engine takes as it is; a subclass with an ``__init__`` of its own is built through it,
-        with the record's options as keyword arguments (those of the clustered engine:
-        :meth:`ReplayOptions.clustered_dict`)."""
-        if cls.__init__ is not XAReplayBuffer.__init__:
-            return cls(observation_space, action_space, capacity,
-                       **options.require_set().clustered_dict(), labels=labels, seed=seed)
-        buffer = cls.__new__(cls)
-        ClusteredReplay.__init__(buffer, observation_space, action_space, capacity, options,
-                                 labels, seed)
-        return buffer
+        """The buffer of a :class:`ReplayOptions` record: the constructor, by name."""
+        return cls(observation_space, action_space, capacity, options, labels, seed)

@@ -30,6 +30,7 @@ from xaer.replay.base import (
     BaseBuffer,
     ReplayBatch,
     check_positive_int,
+    checked_added_priorities,
     checked_priority_update,
 )
 from xaer.replay.options import BUFFER_DEFAULTS, SSET_OPTIONS, ReplayOptions
@@ -230,14 +231,7 @@ class SSETReplayBuffer(BaseBuffer):
         b = arrays[0].shape[0]
         prio = _NO_PRIO
         if priorities is not None:
-            prio = np.asarray(priorities, dtype=np.float64)
-            if prio.shape != (b,):
-                raise ValueError(f"priorities must have shape ({b},), got {prio.shape}")
-            if not np.all(np.isfinite(prio)) or np.any(prio <= 0):
-                raise ValueError("priorities must be finite and positive")
-            if b and prio.max() > MAX_PRIORITY:
-                raise ValueError(f"priorities must be at most {MAX_PRIORITY:g}, got "
-                                 f"{prio.max():g}")
+            prio = checked_added_priorities(priorities, b)
             if not self.per:
                 prio = _NO_PRIO
         ends = arrays[4]
