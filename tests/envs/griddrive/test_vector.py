@@ -278,3 +278,13 @@ def test_start_cells_are_uniform() -> None:
 @pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
 def test_same_trajectories_long_run(culture: str, mode: AutoresetMode) -> None:
     assert _run_against_singles(culture, mode, n=16, steps=2000) > 1000
+
+
+def test_reset_options_are_refused_by_name() -> None:
+    """GridDrive's vector env resets every env; a reset option is an error, not ignored."""
+    venv = GridDriveVectorEnv(num_envs=2, culture="easy")
+    with pytest.raises(ValueError, match=r"unknown reset options \['reset_mask'\]; "
+                                         "GridDriveVectorEnv takes none"):
+        venv.reset(seed=0, options={"reset_mask": np.array([True, False])})
+    obs, _ = venv.reset(seed=0, options={})
+    assert obs.shape == (2, venv.single_observation_space.shape[0])

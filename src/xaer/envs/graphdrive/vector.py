@@ -13,24 +13,19 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
+from gymnasium.vector import AutoresetMode
 
-from xaer.cultures import Culture, load_culture
-from xaer.envs.array_state import ArrayStateMixin, require
+from xaer.cultures import Culture
+from xaer.envs.array_state import require
 from xaer.envs.entry_points import entry_point
-from xaer.envs.episodes import (
-    check_vector_options,
-    expand_seeds,
-    start_episodes,
-    step_outputs,
-)
+from xaer.envs.episodes import step_outputs
 from xaer.envs.graphdrive import kernels as K
 from xaer.envs.graphdrive.env import observation_layout
 from xaer.envs.graphdrive.render import render_frame
+from xaer.envs.vector_base import DriveVectorEnv
 
 
-class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
+class GraphDriveVectorEnv(DriveVectorEnv):
     """``num_envs`` GraphDrive environments with Gymnasium's vector API.
 
     Args:
@@ -61,27 +56,17 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
         copy: bool = True,
         render_mode: str | None = None,
     ) -> None:
-        num_envs, autoreset_mode = check_vector_options(
-            "GraphDriveVectorEnv", num_envs, autoreset_mode
-        )
+        self._setup(num_envs, culture, autoreset_mode, copy)
         if render_mode is not None and render_mode != "rgb_array":
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.num_envs = num_envs
-        self.culture = load_culture(culture)
         self.sparse = bool(sparse)
-        self.autoreset_mode = autoreset_mode
-        self.copy = bool(copy)
         self.render_mode = render_mode
-        self.metadata = {**type(self).metadata, "autoreset_mode": autoreset_mode}
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.tables = K.GraphDriveTables.build(self.culture, self.sparse)
         self.explanation_labels: tuple[str, ...] = self.tables.labels
         self.layout = observation_layout(self.tables.n_road, self.tables.n_vehicle)
-        self.single_observation_space = spaces.Box(
-            -1.0, 1.0, shape=(self.tables.obs_size,), dtype=np.float32
-        )
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._set_spaces(spaces.Box(-1.0, 1.0, shape=(self.tables.obs_size,), dtype=np.float32),
+                         spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32))
 
         n = self.num_envs
         self.state = K.EnvArrays.zeros(n)
@@ -90,7 +75,6 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
         self._episodes = np.zeros(n, dtype=np.int64)
         self._obs = np.zeros((n, self.tables.obs_size), dtype=np.float32)
         self._pending = np.zeros(n, dtype=np.bool_)
-        self._started = False
         # the kernels' compiled entries (the arrays are allocated once; a loaded state is
         # written into them), and an example step output for their types
         lanes = (self._seed_keys, self._episodes, self._obs, self.state)
@@ -103,56 +87,38 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
         """Fresh output arrays of one step."""
         return K.StepOutputs(self._pending, *step_outputs(self._obs, same_step))
 
-    # -- API -----------------------------------------------------------------------------
+    # -- the kernels (DriveVectorEnv runs the API) ------------------------------------------
 
-    def reset(
-        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset every env: ``seed=s`` gives env ``i`` episode 0 of seed ``s + i`` (a list
-        gives one seed per env); without a seed, every env starts its next episode (the
-        first seed keys then come from ``self.np_random``). ``options={"reset_mask": m}``
-        (bool, num_envs) resets only the envs where ``m`` is True, as Gymnasium's
-        ``SyncVectorEnv`` does; the others keep their state."""
-        options = dict(options or {})
+    def _reset_mask(self, options: dict[str, Any]) -> np.ndarray | None:
+        """``options={"reset_mask": m}`` (bool, num_envs) resets only the envs where ``m`` is
+        True, as Gymnasium's ``SyncVectorEnv`` does; the others keep their state."""
         mask = options.pop("reset_mask", None)
         if options:
             raise ValueError(f"unknown reset options {sorted(options)}; known: ['reset_mask']")
-        if mask is not None:
-            mask = np.asarray(mask)
-            if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
-                raise ValueError(f"reset_mask must be a bool array of shape ({self.num_envs},), "
-                                 f"got {mask.dtype} {mask.shape}")
-            if not self._started:
-                raise RuntimeError("the first reset() must reset every env (no reset_mask)")
-        seeds = None if seed is None else expand_seeds(seed, self.num_envs)
-        which = np.ones(self.num_envs, dtype=bool) if mask is None else mask
-        super().reset(seed=None if seeds is None else seeds[0])
-        start_episodes(self._seed_keys, self._episodes, seeds, self.np_random,
-                       first=not self._started, which=which)
-        self._pending[which] = False
-        self._reset_batch(np.flatnonzero(which).astype(np.int64), self._seed_keys,
-                          self._episodes, self._obs, self.state, self._rules)
-        self._started = True
-        return self._observations(self._obs), {}
-
-    def step(
-        self, actions: Any
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Step every env with ``actions`` of shape (num_envs, 2) in [-1, 1]:
-        (steering, acceleration) per env."""
-        actions = self._check_actions(actions)
+        if mask is None:
+            return None
+        mask = np.asarray(mask)
+        if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
+            raise ValueError(f"reset_mask must be a bool array of shape ({self.num_envs},), "
+                             f"got {mask.dtype} {mask.shape}")
         if not self._started:
-            raise RuntimeError("call reset() before step()")
+            raise RuntimeError("the first reset() must reset every env (no reset_mask)")
+        return mask
+
+    def _reset_envs(self, which: np.ndarray | None) -> None:
+        rows = (np.arange(self.num_envs, dtype=np.int64) if which is None
+                else np.flatnonzero(which).astype(np.int64))
+        self._pending[rows] = False
+        self._reset_batch(rows, self._seed_keys, self._episodes, self._obs, self.state,
+                          self._rules)
+
+    def _step_envs(self, actions: np.ndarray, same_step: bool
+                   ) -> tuple[K.StepOutputs, np.ndarray]:
         has_explanation = ~self._pending
-        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         out = self._outputs(same_step)
         self._step_batch(actions, same_step, self._seed_keys, self._episodes, self._obs,
                          self.state, out, self._rules)
-        infos: dict[str, Any] = {"explanation": out.masks, "_explanation": has_explanation}
-        if same_step:
-            infos["final_obs"] = out.final_obs
-            infos["_final_obs"] = out.has_final
-        return self._observations(self._obs), out.rewards, out.terminated, out.truncated, infos
+        return out, has_explanation
 
     def _check_actions(self, actions: Any) -> np.ndarray:
         """The actions as a float64 (num_envs, 2) array, or a clear error (nothing moves)."""
@@ -170,9 +136,6 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
             )
         return np.ascontiguousarray(arr)
 
-    def _observations(self, flat: np.ndarray) -> np.ndarray:
-        return flat.copy() if self.copy else flat
-
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One RGB frame per env (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
@@ -182,11 +145,6 @@ class GraphDriveVectorEnv(ArrayStateMixin, VectorEnv):
         return tuple(render_frame(self.tables, self.state, i) for i in range(self.num_envs))
 
     # -- state for tests and analysis ----------------------------------------------------
-
-    @property
-    def episodes(self) -> np.ndarray:
-        """(num_envs,) episode number each env is playing (counting from its seed)."""
-        return self._episodes.copy()
 
     @property
     def poses(self) -> np.ndarray:

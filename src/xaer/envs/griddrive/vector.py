@@ -11,18 +11,12 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
+from gymnasium.vector import AutoresetMode
 
-from xaer.cultures import Culture, load_culture
-from xaer.envs.array_state import ArrayStateMixin, require
+from xaer.cultures import Culture
+from xaer.envs.array_state import require
 from xaer.envs.entry_points import entry_point
-from xaer.envs.episodes import (
-    check_vector_options,
-    expand_seeds,
-    start_episodes,
-    step_outputs,
-)
+from xaer.envs.episodes import step_outputs
 from xaer.envs.griddrive import kernels as k
 from xaer.envs.griddrive.env import GridDriveEnv
 from xaer.envs.griddrive.layout import (
@@ -34,9 +28,10 @@ from xaer.envs.griddrive.layout import (
     SIZE,
 )
 from xaer.envs.labels import MAX_LABELS
+from xaer.envs.vector_base import DriveVectorEnv
 
 
-class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
+class GridDriveVectorEnv(DriveVectorEnv):
     """``num_envs`` GridDrive environments with Gymnasium's vector API.
 
     Args:
@@ -64,29 +59,20 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
         copy: bool = True,
         render_mode: str | None = None,
     ) -> None:
-        num_envs, autoreset_mode = check_vector_options(
-            "GridDriveVectorEnv", num_envs, autoreset_mode
-        )
+        self._setup(num_envs, culture, autoreset_mode, copy)
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
         if render_mode is not None:
             raise ValueError("GridDriveVectorEnv does not render; use GridDriveEnv")
-        self.num_envs = num_envs
-        self.culture = load_culture(culture)
         self.obs_mode = obs_mode
-        self.autoreset_mode = autoreset_mode
-        self.copy = bool(copy)
-        self.metadata = {"autoreset_mode": autoreset_mode}
+        self.metadata = {"autoreset_mode": self.autoreset_mode}
         single = GridDriveEnv(self.culture, obs_mode=obs_mode)
         self.explanation_labels: tuple[str, ...] = single.explanation_labels
         if len(self.explanation_labels) > MAX_LABELS:
             raise ValueError(f"culture {self.culture.name!r} has more than {MAX_LABELS} labels")
         self.layout = single.layout
         self.n_road, self.n_vehicle = single.n_road, single.n_vehicle
-        self.single_observation_space = single.observation_space
-        self.single_action_space = single.action_space
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._set_spaces(single.observation_space, single.action_space)
         self._build_tables(single.tables)
         self._allocate()
 
@@ -101,7 +87,6 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
         (self._seed_keys, self._episodes, self._state, self._visited, self._trail,
          self._nb_codes, self._obs) = self._arrays
         self._needs_reset = np.zeros(n, dtype=np.bool_)
-        self._started = False
         self._reset_all = entry_point(k.reset_all, self._arrays, self._rules)
         example = self._outputs(True)[0]
         self._step_all = entry_point(k.step_all, np.zeros(n, np.int64), True, self._arrays,
@@ -115,38 +100,17 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
         return k.StepOutputs(self._needs_reset, rewards, terminated, truncated, masks,
                              has_explanation, final_obs, has_final), has_explanation
 
-    # -- API -----------------------------------------------------------------------------
+    # -- the kernels (DriveVectorEnv runs the API) ------------------------------------------
 
-    def reset(
-        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[Any, dict[str, Any]]:
-        """Reset every env: ``seed=s`` gives env ``i`` episode 0 of seed ``s + i`` (a list
-        gives one seed per env); without a seed, every env starts its next episode (the
-        first seed keys then come from ``self.np_random``)."""
-        seeds = None if seed is None else expand_seeds(seed, self.num_envs)
-        super().reset(seed=None if seeds is None else seeds[0])
-        start_episodes(self._seed_keys, self._episodes, seeds, self.np_random,
-                       first=not self._started)
+    def _reset_envs(self, which: np.ndarray | None) -> None:
         self._needs_reset[:] = False
         self._reset_all(self._arrays, self._rules)
-        self._started = True
-        return self._observations(self._obs), {}
 
-    def step(
-        self, actions: Any
-    ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Step every env with ``actions`` (shape (num_envs,), integers in 0..47)."""
-        actions = self._check_actions(actions)
-        if not self._started:
-            raise RuntimeError("call reset() before step()")
-        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+    def _step_envs(self, actions: np.ndarray, same_step: bool
+                   ) -> tuple[k.StepOutputs, np.ndarray]:
         out, has_explanation = self._outputs(same_step)
         self._step_all(actions, same_step, self._arrays, out, self._rules)
-        infos: dict[str, Any] = {"explanation": out.masks, "_explanation": has_explanation}
-        if same_step:
-            infos["final_obs"] = self._observations(out.final_obs, copy=False)
-            infos["_final_obs"] = out.has_final
-        return self._observations(self._obs), out.rewards, out.terminated, out.truncated, infos
+        return out, has_explanation
 
     def _check_actions(self, actions: Any) -> np.ndarray:
         """The actions as an int64 array, or a clear error (nothing is stepped)."""
@@ -186,11 +150,6 @@ class GridDriveVectorEnv(ArrayStateMixin, VectorEnv):
         """(num_envs, 2) current (x, y) of every vehicle."""
         cells = self._state[:, 0]
         return np.stack([cells // SIZE, cells % SIZE], axis=1)
-
-    @property
-    def episodes(self) -> np.ndarray:
-        """(num_envs,) episode number each env is playing (counting from its seed)."""
-        return self._episodes.copy()
 
     # -- checkpoints -----------------------------------------------------------------------
 
