@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 from PIL import Image
 
+from xaer.cli_text import HelpFormatter, examples
 from xaer.envs.captions import Caption, caption_frames, explanation_of
 from xaer.envs.policies import POLICIES
 from xaer.envs.video import VideoWriterError, require_ffmpeg, write_mp4
@@ -165,14 +166,24 @@ def save_episode(
 
 
 def build_parser(prog: str = "xaer render", policy_help: str = "random, rule-aware, or "
-                 "module:attribute", env_required: bool = True) -> argparse.ArgumentParser:
-    """``xaer render``'s options (the command line of :func:`save_episode`)."""
+                 "module:attribute", env_required: bool = True,
+                 more_examples: Sequence[str] = ()) -> argparse.ArgumentParser:
+    """``xaer render``'s options (the command line of :func:`save_episode`); without
+    ``env_required``, ``--env`` defaults to the task of a run folder given as ``--policy``
+    (``xaer render``'s, with ``more_examples`` of that)."""
     parser = argparse.ArgumentParser(
         prog=prog, description="Save episodes of a task as an animated GIF, an MP4 video or "
-        "PNG frames, each frame captioned with its step, reward and explanation labels."
+        "PNG frames, each frame captioned with its step, reward and explanation labels.",
+        formatter_class=HelpFormatter,
+        epilog=examples(
+            f"{prog} --env xaer/GridDrive-Hard-v0 --policy rule-aware --episodes 2 "
+            "--out hard.gif",
+            f"{prog} --env xaer/GraphDrive-Medium-v0 --out frames/   # PNG frames",
+            *more_examples),
     )
     parser.add_argument("--env", required=env_required,
-                        help="task id, e.g. xaer/GridDrive-Hard-v0")
+                        help="task id, e.g. xaer/GridDrive-Hard-v0" + (
+                            "" if env_required else " (default: a run folder's own task)"))
     parser.add_argument("--policy", default="random", help=policy_help)
     parser.add_argument("--episodes", type=int, default=1, help="episodes (default 1)")
     parser.add_argument("--seed", type=int, default=0,

@@ -18,12 +18,12 @@ import numpy as np
 from gymnasium import spaces
 
 from xaer.cultures import Culture, load_culture
-from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import next_episode
 from xaer.envs.graphdrive import kernels as K
 from xaer.envs.graphdrive.render import render_frame
 from xaer.envs.graphdrive.roadnet import N_JUNCTIONS, RoadNetwork, fill_junction_roads
 from xaer.envs.labels import decode
+from xaer.envs.specialise import specialised
 
 OPTION_KEYS = ("network", "vehicle", "start", "heading", "road", "visited_roads")
 
@@ -84,9 +84,9 @@ class GraphDriveEnv(gym.Env):
         self.state = K.EnvArrays.zeros(1)
         self._obs = np.zeros((1, self.tables.obs_size), dtype=np.float32)
         self._rules = self.tables.rules
-        self._reset_one = entry_point(K.reset_one, np.uint64(0), self._obs[0], self.state,
+        self._reset_one = specialised(K.reset_one, np.uint64(0), self._obs[0], self.state,
                                       self._rules)
-        self._step_one = entry_point(K.step_one, 0.0, 0.0, self._obs[0], self.state, self._rules)
+        self._step_one = specialised(K.step_one, 0.0, 0.0, self._obs[0], self.state, self._rules)
         self._explanations: dict[int, tuple[str, ...]] = {}
         self._seed_key: np.uint64 | None = None
         self.episode = -1

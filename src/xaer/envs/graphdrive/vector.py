@@ -17,11 +17,11 @@ from gymnasium.vector import AutoresetMode
 
 from xaer.cultures import Culture
 from xaer.envs.array_state import require
-from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import step_outputs
 from xaer.envs.graphdrive import kernels as K
 from xaer.envs.graphdrive.env import observation_layout
 from xaer.envs.graphdrive.render import render_frame
+from xaer.envs.specialise import specialised
 from xaer.envs.vector_base import DriveVectorEnv
 
 
@@ -78,9 +78,9 @@ class GraphDriveVectorEnv(DriveVectorEnv):
         # the kernels' compiled entries (the arrays are allocated once; a loaded state is
         # written into them), and an example step output for their types
         lanes = (self._seed_keys, self._episodes, self._obs, self.state)
-        self._reset_batch = entry_point(K.reset_batch, np.zeros(n, np.int64), *lanes,
+        self._reset_batch = specialised(K.reset_batch, np.zeros(n, np.int64), *lanes,
                                         self._rules)
-        self._step_batch = entry_point(K.step_batch, np.zeros((n, 2)), True, *lanes,
+        self._step_batch = specialised(K.step_batch, np.zeros((n, 2)), True, *lanes,
                                        self._outputs(True), self._rules)
 
     def _outputs(self, same_step: bool) -> K.StepOutputs:

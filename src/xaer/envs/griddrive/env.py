@@ -17,7 +17,6 @@ import numpy as np
 from gymnasium import spaces
 
 from xaer.cultures import Culture, Verdict, load_culture
-from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import next_episode
 from xaer.envs.griddrive import kernels as K
 from xaer.envs.griddrive.layout import (
@@ -42,6 +41,7 @@ from xaer.envs.griddrive.layout import (
 )
 from xaer.envs.griddrive.render import GridDriveRenderer
 from xaer.envs.labels import decode
+from xaer.envs.specialise import specialised
 from xaer.rng import draw_property_codes, episode_keys
 
 __all__ = [  # the layout's names are part of this module's API too
@@ -106,8 +106,8 @@ class GridDriveEnv(gym.Env):
 
         self._state = K.EnvArrays.zeros(1, t.obs_size)
         self._rules = t.rules
-        self._reset_one = entry_point(K.reset_one, np.uint64(0), 0, self._state, t.rules)
-        self._step_one = entry_point(K.step_one, 0, self._state, t.rules)
+        self._reset_one = specialised(K.reset_one, np.uint64(0), 0, self._state, t.rules)
+        self._step_one = specialised(K.step_one, 0, self._state, t.rules)
         self._obs = self._state.obs[0]
         self._visited = self._state.visited[0].reshape(SIZE, SIZE)  # live view of the row
         self._visited.flags.writeable = False

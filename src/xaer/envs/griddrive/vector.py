@@ -15,7 +15,6 @@ from gymnasium.vector import AutoresetMode
 
 from xaer.cultures import Culture
 from xaer.envs.array_state import require
-from xaer.envs.entry_points import entry_point
 from xaer.envs.episodes import step_outputs
 from xaer.envs.griddrive import kernels as k
 from xaer.envs.griddrive.env import GridDriveEnv
@@ -28,6 +27,7 @@ from xaer.envs.griddrive.layout import (
     SIZE,
 )
 from xaer.envs.labels import MAX_LABELS
+from xaer.envs.specialise import specialised
 from xaer.envs.vector_base import DriveVectorEnv
 
 
@@ -87,9 +87,9 @@ class GridDriveVectorEnv(DriveVectorEnv):
         (self._seed_keys, self._episodes, self._state, self._visited, self._trail,
          self._nb_codes, self._obs) = self._arrays
         self._needs_reset = np.zeros(n, dtype=np.bool_)
-        self._reset_all = entry_point(k.reset_all, self._arrays, self._rules)
+        self._reset_all = specialised(k.reset_all, self._arrays, self._rules)
         example = self._outputs(True)[0]
-        self._step_all = entry_point(k.step_all, np.zeros(n, np.int64), True, self._arrays,
+        self._step_all = specialised(k.step_all, np.zeros(n, np.int64), True, self._arrays,
                                      example, self._rules)
 
     def _outputs(self, same_step: bool) -> tuple[k.StepOutputs, np.ndarray]:

@@ -3,8 +3,8 @@
 numba's dispatcher works out the type of every argument at every call; for a named tuple of
 arrays it does so element by element in Python (about 1.5 µs for seven arrays here), which
 would make the environments' records of arrays cost more than the arrays passed one by one.
-:func:`entry_point` compiles (or loads from numba's cache) the kernel once for the types of
-example arguments and returns the compiled function itself, which unboxes its arguments
+:func:`specialised` compiles (or loads from numba's cache) the kernel once for the types of
+example arguments and returns that compiled specialisation itself, which unboxes its arguments
 without typing them: a named tuple then costs less than the loose arrays did.
 
 The caller must keep passing arguments of exactly those types. The environments do: their
@@ -20,6 +20,6 @@ from typing import Any
 import numba as nb
 
 
-def entry_point(kernel: Any, *example_args: Any) -> Callable[..., Any]:
-    """The compiled entry of numba ``kernel`` for the types of ``example_args``."""
+def specialised(kernel: Any, *example_args: Any) -> Callable[..., Any]:
+    """numba ``kernel`` compiled for the types of ``example_args``, called without typing."""
     return kernel.compile(tuple(nb.typeof(arg) for arg in example_args))
