@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-Font = ImageFont.ImageFont | ImageFont.FreeTypeFont
+from xaer.envs.drawing import Font
 
 FONT_SIZE = 13
 PAD = 4  # pixels around the text

@@ -9,9 +9,10 @@ import math
 from collections import OrderedDict
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image, ImageDraw
 
 from xaer.cultures import Culture
+from xaer.envs.drawing import LegendEntry, draw_legend, frame_font
 from xaer.envs.graphdrive.kernels import (
     CLOSEST,
     CULTURE_MAX_SPEED,
@@ -213,17 +214,12 @@ def _road_labels(tables: GraphDriveTables, state: EnvArrays, i: int, size: int) 
             for t, b in zip(texts, boxes, strict=True)]
 
 
-@functools.cache
-def _font() -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
-    return ImageFont.load_default()
-
-
 @functools.lru_cache(maxsize=1024)
 def _extent(text: str) -> tuple[int, int]:
     """Width and height of the box of ``text`` drawn centred (anchor "mm"), one pixel of
     margin included."""
     left, top, right, bottom = ImageDraw.Draw(Image.new("RGB", (1, 1))).textbbox(
-        (0, 0), text, font=_font(), anchor="mm")
+        (0, 0), text, font=frame_font(), anchor="mm")
     return int(2 * max(right, -left) + 2), int(2 * max(bottom, -top) + 2)
 
 
@@ -238,7 +234,7 @@ def render_frame(
 
     image = Image.new("RGB", (size, size), BACKGROUND)
     draw = ImageDraw.Draw(image)
-    font = _font()
+    font = frame_font()
     nj, nr = int(state.stat[i, NJ]), int(state.stat[i, NR])
     jxy = state.jxy[i]
     ends = state.ends[i]
@@ -287,13 +283,8 @@ def render_frame(
         f"junction {int(state.stat[i, CLOSEST])}"
     )
     draw.text((4, 4), text, fill=(0, 0, 0), font=font)
-    legend = [("legal now", LEGAL), ("wrong speed", WRONG_SPEED), ("impassable", IMPASSABLE),
-              ("visited", VISITED)]
-    x0 = 4
-    for label, colour in legend:
-        draw.rectangle([x0, size - 14, x0 + 10, size - 4], fill=colour)
-        draw.text((x0 + 14, size - 15), label, fill=(0, 0, 0), font=font)
-        x0 += 24 + int(draw.textlength(label, font=font))
-    draw.ellipse([x0, size - 14, x0 + 10, size - 4], fill=JUNCTION, outline=GOAL_OUTLINE, width=2)
-    draw.text((x0 + 14, size - 15), "goal", fill=(0, 0, 0), font=font)
+    draw_legend(draw, [LegendEntry("legal now", LEGAL), LegendEntry("wrong speed", WRONG_SPEED),
+                       LegendEntry("impassable", IMPASSABLE), LegendEntry("visited", VISITED),
+                       LegendEntry("goal", JUNCTION, GOAL_OUTLINE, disc=True, outline_width=2)],
+                4, size - 9)
     return np.asarray(image, dtype=np.uint8)

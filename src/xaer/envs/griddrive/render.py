@@ -4,13 +4,13 @@ episode's status and a legend of these marks."""
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Hashable
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image, ImageDraw
 
 from xaer.cultures import Culture
+from xaer.envs.drawing import Font, LegendEntry, draw_legend, frame_font
 from xaer.envs.griddrive.layout import N_SPEEDS, SIZE, SPEED_STEP
 
 CELL = 40
@@ -33,11 +33,6 @@ def speed_limit_table(culture: Culture, vehicle_code: int) -> tuple[np.ndarray, 
     return compiled.speed_limits(combos)
 
 
-@functools.cache
-def _font() -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
-    return ImageFont.load_default()
-
-
 def _blend(a: tuple[int, ...], b: tuple[int, ...], t: float) -> tuple[int, ...]:
     return tuple(int(round((1 - t) * u + t * v)) for u, v in zip(a, b, strict=True))
 
@@ -54,7 +49,7 @@ class _Tables:
 
 
 def _draw_cell(
-    draw: ImageDraw.ImageDraw, font: ImageFont.ImageFont | ImageFont.FreeTypeFont, x: int,
+    draw: ImageDraw.ImageDraw, font: Font, x: int,
     y: int, code: int, visited: bool, tables: _Tables, size: int,
 ) -> None:
     passable = bool(tables.passable[code])
@@ -69,25 +64,17 @@ def _draw_cell(
     draw.text((left + CELL / 2, top + CELL - 9), label, fill=ink, font=font, anchor="mm")
 
 
-def _draw_legend(
-    draw: ImageDraw.ImageDraw, font: ImageFont.ImageFont | ImageFont.FreeTypeFont, top: int
-) -> None:
+def _draw_legend(draw: ImageDraw.ImageDraw, top: int) -> None:
     """The legend row at pixel row ``top``: a swatch or mark, then its meaning, per entry."""
-    x = 4
     middle = top + FOOTER_ROW / 2
-    entries: list[tuple[str, tuple[int, ...] | None]] = [
-        ("legal at some speed", LEGAL), ("impassable", IMPASSABLE),
-        ("visited", _blend(LEGAL, VISITED_TINT, 0.45)), ("vehicle", None),
-    ]
-    for label, colour in entries:
-        box = (x, middle - 5, x + 10, middle + 5)
-        if colour is None:
-            draw.ellipse(box, fill=VEHICLE, outline=(0, 0, 0), width=1)
-        else:
-            draw.rectangle(box, fill=colour, outline=GRID_LINE)
-        draw.text((x + 14, middle), label, fill=TEXT, font=font, anchor="lm")
-        x += 26 + int(draw.textlength(label, font=font))
-    draw.text((x, middle), "min-max: legal speeds (x: none)", fill=TEXT, font=font, anchor="lm")
+    x = draw_legend(draw, [
+        LegendEntry("legal at some speed", LEGAL, GRID_LINE),
+        LegendEntry("impassable", IMPASSABLE, GRID_LINE),
+        LegendEntry("visited", _blend(LEGAL, VISITED_TINT, 0.45), GRID_LINE),
+        LegendEntry("vehicle", VEHICLE, (0, 0, 0), disc=True),
+    ], 4, middle)
+    draw.text((x, middle), "min-max: legal speeds (x: none)", fill=TEXT, font=frame_font(),
+              anchor="lm")
 
 
 class GridDriveRenderer:
@@ -112,7 +99,7 @@ class GridDriveRenderer:
         impassable); visited cells are tinted blue; the vehicle is a yellow disc. Below the
         map, a status line (culture, step, speed, visited cells) and a legend of these marks.
         """
-        font = _font()
+        font = frame_font()
         token = (episode, vehicle_code)
         if self._cache is None or self._cache[0] != token:
             tables = _Tables(self.culture, vehicle_code)
@@ -122,7 +109,7 @@ class GridDriveRenderer:
                 for y in range(SIZE):
                     code = int(road_codes[x * SIZE + y])
                     _draw_cell(draw, font, x, y, code, False, tables, SIZE)
-            _draw_legend(draw, font, SIZE * CELL + FOOTER_ROW)
+            _draw_legend(draw, SIZE * CELL + FOOTER_ROW)
             self._cache = (token, base, tables)
         _, base, tables = self._cache
         image = base.copy()
