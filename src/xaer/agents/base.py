@@ -16,6 +16,7 @@ import torch
 from gymnasium import spaces
 from torch import nn
 
+from xaer.agents.networks import TwinCritic
 from xaer.agents.protocol import LearnMetrics
 
 BATCH_FIELDS = ("obs", "action", "reward", "next_obs", "terminated", "weights")
@@ -424,7 +425,12 @@ def _check_optimizer_state(name: str, optimizer: torch.optim.Optimizer) -> None:
 
 class ContinuousAgent(Agent):
     """Shared parts of the ``Box``-action agents (TD3, SAC): they act in [-1, 1]^act_dim
-    internally and rescale linearly to the action space's bounds at the boundary."""
+    internally and rescale linearly to the action space's bounds at the boundary, and train
+    twin critics the same way."""
+
+    critic: TwinCritic
+    critic_target: TwinCritic
+    critic_optimizer: torch.optim.Optimizer
 
     def _check_action_space(self, action_space: spaces.Space) -> None:
         if not isinstance(action_space, spaces.Box):
@@ -458,3 +464,36 @@ class ContinuousAgent(Agent):
 
     def _random_unit_actions(self, n: int) -> np.ndarray:
         return self.np_random.uniform(-1.0, 1.0, size=(n, self.act_dim))
+
+    # ---- the twin critics, as TD3 and SAC train them ----------------------------------------
+    def _build_critics(self, hidden: Any) -> None:
+        """Twin critics and their frozen target copy (``critic``, ``critic_target``)."""
+        self.critic = TwinCritic(self.obs_dim, self.act_dim, hidden)
+        self.critic_target = TwinCritic(self.obs_dim, self.act_dim, hidden)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+
+    def _critic_td_errors(self, obs: torch.Tensor, action: torch.Tensor,
+                          target: torch.Tensor) -> np.ndarray:
+        """|Q − target| of the batch, averaged over the two critics, without a gradient."""
+        with torch.no_grad(), self._autocast():
+            errors = self.critic(obs, action) - target
+        return self._td_errors(errors.abs().mean(dim=0))
+
+    def _critic_step(self, obs: torch.Tensor, action: torch.Tensor, target: torch.Tensor,
+                     weights: torch.Tensor, half: bool) -> tuple[torch.Tensor, torch.Tensor,
+                                                                  torch.Tensor]:
+        """One gradient step of both critics on the importance-weighted squared errors,
+        summed over the critics (halved with ``half``, as SAC's loss is); returns the
+        critics' values (2, B), their errors and the loss."""
+        with self._autocast():
+            q = self.critic(obs, action)  # (2, B)
+        errors = q - target
+        critic_loss = (weights * errors.square()).mean(dim=1).sum()
+        if half:
+            critic_loss = 0.5 * critic_loss
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_optimizer.step()
+        return q, errors, critic_loss
+

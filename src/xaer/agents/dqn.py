@@ -13,8 +13,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from xaer.agents.base import Agent, hard_update, require
+from xaer.agents.compiled_q import GreedyWeights, covers
 from xaer.agents.dqn_fused import FusedLearner, unsupported
-from xaer.agents.greedy import GreedyWeights, covers
 from xaer.agents.networks import ACTIVATIONS, QNetwork
 
 DQN_DEFAULTS = MappingProxyType(
@@ -94,7 +94,7 @@ class DQNAgent(Agent):
     covers the network, else autograd); ``self.learner`` is the one in use. Acting and
     ``q_values`` run through the fused learner's float32 folded weights where it is in use,
     else through the network's forward; ``compiled_acting`` acts on a single observation
-    through a compiled kernel instead (``xaer.agents.greedy``: several times faster for one
+    through a compiled kernel instead (``xaer.agents.compiled_q``: several times faster for one
     env, equal to float32 rounding; off by default, on in the paper preset, whose one env
     acts every step). ``precision="bf16"`` runs the learner's matrix
     products in bfloat16 with float32 accumulation (fused: on bfloat16 copies of the
@@ -203,7 +203,7 @@ class DQNAgent(Agent):
             return self._q_values(self._obs_tensor(obs)).cpu().numpy()
 
     def _greedy_weights(self) -> GreedyWeights | None:
-        """The compiled batch-of-one kernel's weights (``xaer.agents.greedy``), under the
+        """The compiled batch-of-one kernel's weights (``xaer.agents.compiled_q``), under the
         fused learner on the CPU where the kernel covers the network, else None. Rebuilt after
         each gradient step and whenever a parameter is written in place (its ``_version``);
         a module swapped under the agent is caught at its next gradient step."""
@@ -224,7 +224,7 @@ class DQNAgent(Agent):
 
         Greedy actions come from :meth:`_q_values`, or, with ``compiled_acting`` (the paper
         preset sets it), for a batch of one observation under the fused learner from the
-        compiled kernel of ``xaer.agents.greedy`` (the same values to float32 rounding,
+        compiled kernel of ``xaer.agents.compiled_q`` (the same values to float32 rounding,
         several times faster; another rounding, so runs differ from the batched path's).
         Exploration draws the same random numbers every call (a coin and a random action per
         environment), whatever ε is, so a resumed run continues the same random sequence.
@@ -360,6 +360,14 @@ class DQNAgent(Agent):
         td = out.squeeze(-1) - target
         return F.smooth_l1_loss(td, torch.zeros_like(td), reduction="none"), td.abs()
 
+    def _taken_losses(self, logits: torch.Tensor, action: torch.Tensor, target: torch.Tensor,
+                      weights: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The taken actions' logits (float32), the importance-weighted mean loss and the
+        per-sample TD errors, as both learners compute them."""
+        out = logits[torch.arange(logits.shape[0], device=logits.device), action].float()
+        per_sample, td_error = self._losses(out, target)
+        return out, (weights * per_sample).mean(), td_error
+
     # ---- the autograd learner: any network --------------------------------------------------
     def _target(
         self, next_obs: torch.Tensor, reward: torch.Tensor, discount: torch.Tensor
@@ -385,9 +393,7 @@ class DQNAgent(Agent):
             target = self._target(next_obs, reward, discount)
         with self._autocast():
             logits = self.q_net(obs)
-        out = logits[torch.arange(obs.shape[0], device=obs.device), action].float()
-        per_sample, td_error = self._losses(out, target)
-        loss = (weights * per_sample).mean()
+        out, loss, td_error = self._taken_losses(logits, action, target, weights)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         return loss.detach(), td_error.detach(), self._expected(out.detach())
@@ -409,9 +415,7 @@ class DQNAgent(Agent):
         assert fused is not None, "_fused_step runs under the fused learner only"
         passes = fused.passes(obs, next_obs)
         target = self._bootstrap(passes.chooser, passes.target_logits, reward, discount)
-        out = passes.logits[torch.arange(size, device=obs.device), action].float()
-        per_sample, td_error = self._losses(out, target)
-        loss = (weights * per_sample).mean()
+        out, loss, td_error = self._taken_losses(passes.logits, action, target, weights)
         if self.config["distributional"]:
             probs = torch.softmax(out, dim=-1)
             q_taken = probs @ self.support

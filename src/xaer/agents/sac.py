@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from xaer.agents.base import ContinuousAgent, frozen, require, soft_update
-from xaer.agents.networks import GaussianActor, TwinCritic
+from xaer.agents.networks import GaussianActor
 
 SAC_DEFAULTS = MappingProxyType(
     {
@@ -65,10 +65,7 @@ class SACAgent(ContinuousAgent):
     def _build(self) -> None:
         hidden = self.config["hidden_sizes"]
         self.actor = GaussianActor(self.obs_dim, self.act_dim, hidden)
-        self.critic = TwinCritic(self.obs_dim, self.act_dim, hidden)
-        self.critic_target = TwinCritic(self.obs_dim, self.act_dim, hidden)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
+        self._build_critics(hidden)
         self.entropy = _LogAlpha(self.config["initial_alpha"])
         entropy = self.config["target_entropy"]
         self.target_entropy = -float(self.act_dim) if entropy == "auto" else float(entropy)
@@ -145,9 +142,7 @@ class SACAgent(ContinuousAgent):
         torch.randn((obs.shape[0], self.act_dim), generator=generator, device=self.device)
         alpha = self.entropy.log_alpha.detach().exp()
         target = self._target(reward, next_obs, not_done, alpha, generator)
-        with torch.no_grad(), self._autocast():
-            errors = self.critic(obs, action_t) - target
-        return self._td_errors(errors.abs().mean(dim=0))
+        return self._critic_td_errors(obs, action_t, target)
 
     def learn(self, batch: Any, step: int) -> np.ndarray:
         """One gradient step of α, the critics and the actor, then the soft target update."""
@@ -167,13 +162,7 @@ class SACAgent(ContinuousAgent):
         self.alpha_optimizer.step()
 
         target = self._target(reward, next_obs, not_done, alpha, self.torch_generator)
-        with self._autocast():
-            q = self.critic(obs, action_t)  # (2, B)
-        errors = q - target
-        critic_loss = 0.5 * (weights * errors.square()).mean(dim=1).sum()
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_optimizer.step()
+        q, errors, critic_loss = self._critic_step(obs, action_t, target, weights, half=True)
 
         with frozen(self.critic):
             with self._autocast():

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from xaer.agents.base import ContinuousAgent, frozen, require, soft_update
-from xaer.agents.networks import DeterministicActor, TwinCritic
+from xaer.agents.networks import DeterministicActor
 
 TD3_DEFAULTS = MappingProxyType(
     {
@@ -86,13 +86,10 @@ class TD3Agent(ContinuousAgent):
     def _build(self) -> None:
         hidden = self.config["hidden_sizes"]
         self.actor = DeterministicActor(self.obs_dim, self.act_dim, hidden)
-        self.critic = TwinCritic(self.obs_dim, self.act_dim, hidden)
+        self._build_critics(hidden)
         self.actor_target = DeterministicActor(self.obs_dim, self.act_dim, hidden)
-        self.critic_target = TwinCritic(self.obs_dim, self.act_dim, hidden)
         self.actor_target.load_state_dict(self.actor.state_dict())
-        self.critic_target.load_state_dict(self.critic.state_dict())
         self.actor_target.requires_grad_(False)
-        self.critic_target.requires_grad_(False)
 
     def _optimizers_built(self) -> None:
         c = self.config
@@ -162,9 +159,7 @@ class TD3Agent(ContinuousAgent):
         obs, action, reward, next_obs, not_done, _ = self._common_tensors(batch)
         action_t = self._unit_action_tensor(action, obs.shape[0])
         target = self._target(reward, next_obs, not_done, self._generator_copy())
-        with torch.no_grad(), self._autocast():
-            errors = self.critic(obs, action_t) - target
-        return self._td_errors(errors.abs().mean(dim=0))
+        return self._critic_td_errors(obs, action_t, target)
 
     def learn(self, batch: Any, step: int) -> np.ndarray:
         """One critic step, every ``policy_delay`` steps one actor step, and the soft target
@@ -173,14 +168,7 @@ class TD3Agent(ContinuousAgent):
         obs, action, reward, next_obs, not_done, weights = self._common_tensors(batch)
         action_t = self._unit_action_tensor(action, obs.shape[0])
         target = self._target(reward, next_obs, not_done, self.torch_generator)
-
-        with self._autocast():
-            q = self.critic(obs, action_t)  # (2, B)
-        errors = q - target
-        critic_loss = (weights * errors.square()).mean(dim=1).sum()
-        self.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_optimizer.step()
+        q, errors, critic_loss = self._critic_step(obs, action_t, target, weights, half=False)
         self.gradient_steps += 1
 
         self.metrics["critic_loss"] = critic_loss.item()

@@ -18,6 +18,7 @@ used (``DQNAgent.act`` on a batch of one) is documented in docs/agents.md.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -87,26 +88,27 @@ class GreedyWeights:
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Expected action values (n_actions,) float32 of one flat observation."""
-        return _q_values(self._input(obs), *self._arrays)
+        return _q_values(self._input(obs), self._net)
 
     def greedy(self, obs: np.ndarray) -> int:
         """The first action of largest expected value (torch's argmax rule)."""
-        return int(np.argmax(_q_values(self._input(obs), *self._arrays)))
+        return int(np.argmax(_q_values(self._input(obs), self._net)))
 
     @property
-    def _arrays(self) -> tuple:
-        arrays = self.__dict__.get("_kernel_arrays")
-        if arrays is None:
+    def _net(self) -> _Net:
+        """The kernel's record of these arrays (the chain as numba typed lists), built once."""
+        net = self.__dict__.get("_kernel_net")
+        if net is None:
             chain_w = List.empty_list(nb.types.float32[:, ::1])
             chain_b = List.empty_list(nb.types.float32[::1])
             for w, b in zip(self.chain_w, self.chain_b, strict=True):
                 chain_w.append(w)
                 chain_b.append(b)
-            arrays = (self.first_t, self.first_b, self.first_act, chain_w, chain_b,
-                      self.chain_act, self.head_w, self.head_b, self.value_w, self.value_b,
-                      self.value_from, self.support, self.n_actions)
-            object.__setattr__(self, "_kernel_arrays", arrays)
-        return arrays
+            net = _Net(self.first_t, self.first_b, self.first_act, chain_w, chain_b,
+                       self.chain_act, self.head_w, self.head_b, self.value_w, self.value_b,
+                       self.value_from, self.support, self.n_actions)
+            object.__setattr__(self, "_kernel_net", net)
+        return net
 
     def _input(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32).reshape(-1)
@@ -116,15 +118,30 @@ class GreedyWeights:
         return x
 
 
+class _Net(NamedTuple):
+    """:class:`GreedyWeights`' arrays as the kernel takes them, one record."""
+
+    first_t: np.ndarray
+    first_b: np.ndarray
+    first_act: int
+    chain_w: List
+    chain_b: List
+    chain_act: np.ndarray
+    head_w: np.ndarray
+    head_b: np.ndarray
+    value_w: np.ndarray
+    value_b: np.ndarray
+    value_from: int
+    support: np.ndarray
+    n_actions: int
+
+
 @nb.njit(cache=True, fastmath=True)
-def _q_values(x: np.ndarray, first_t: np.ndarray, first_b: np.ndarray, first_act: int,
-              chain_w: List, chain_b: List, chain_act: np.ndarray, head_w: np.ndarray,
-              head_b: np.ndarray, value_w: np.ndarray, value_b: np.ndarray, value_from: int,
-              support: np.ndarray, n_actions: int) -> np.ndarray:
-    features = _first_layer(x, first_t, first_b, first_act)
-    for i in range(len(chain_w)):
-        features = _dense(features, chain_w[i], chain_b[i], chain_act[i])
-    return _values(features, head_w, head_b, value_w, value_b, value_from, support, n_actions)
+def _q_values(x: np.ndarray, net: _Net) -> np.ndarray:
+    features = _first_layer(x, net.first_t, net.first_b, net.first_act)
+    for i in range(len(net.chain_w)):
+        features = _dense(features, net.chain_w[i], net.chain_b[i], net.chain_act[i])
+    return _values(features, net)
 
 
 @nb.njit(cache=True, fastmath=True)
@@ -162,11 +179,11 @@ def _dense(x: np.ndarray, weight: np.ndarray, bias: np.ndarray, code: int) -> np
 
 
 @nb.njit(cache=True, fastmath=True)
-def _values(features: np.ndarray, head_w: np.ndarray, head_b: np.ndarray,
-            value_w: np.ndarray, value_b: np.ndarray, value_from: int, support: np.ndarray,
-            n_actions: int) -> np.ndarray:
+def _values(features: np.ndarray, net: _Net) -> np.ndarray:
     """Expected values per action: logits from the head (advantage part of ``features``)
     plus the value output (its part), then softmax · support per action."""
+    head_w, head_b, value_w, value_b = net.head_w, net.head_b, net.value_w, net.value_b
+    value_from, support, n_actions = net.value_from, net.support, net.n_actions
     width = head_w.shape[1]
     atoms = head_w.shape[0] // n_actions
     value = np.zeros(atoms, np.float32)

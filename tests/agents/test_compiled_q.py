@@ -8,8 +8,8 @@ import torch
 from gymnasium import spaces
 
 from xaer.agents import make_agent
+from xaer.agents.compiled_q import GreedyWeights, covers
 from xaer.agents.dqn_fused import FoldedWeights
-from xaer.agents.greedy import GreedyWeights, covers
 from xaer.agents.networks import QNetwork
 
 NETWORKS = [  # (hidden_sizes, activation, head_hidden, dueling, atoms)
