@@ -21,18 +21,22 @@ Every import counts, at the top of a module or inside a function (imported on de
 still a dependency), except the package's lazy exports: ``xaer.__getattr__`` hands out the
 names of ``xaer.LAZY_EXPORTS`` (``xaer.load_agent``) from their modules on first use
 (PEP 562), through ``importlib`` and not an import statement, so ``import xaer`` itself
-imports nothing above layer 1 (tested). Imports under ``if TYPE_CHECKING:`` count like any
-other, for the layers and for cycles: a module that names another's types knows it, so
-two modules that name each other's types are one module in two files. (Modules use them to
-annotate with types whose modules are costly to import, as the log sinks name
-``xaer.agents.protocol.LearnMetrics`` without importing torch.) Importing a module runs its
-parent packages' ``__init__`` first; that is not counted as an import of the parent.
+imports nothing above layer 1 (tested); its imports of them under ``if TYPE_CHECKING:``,
+which type them for mypy (tests/test_init.py), are not counted either. Other imports under
+``if TYPE_CHECKING:`` count like any other, for the layers and for cycles: a module that
+names another's types knows it, so two modules that name each other's types are one module
+in two files. (Modules use them to annotate with types whose modules are costly to import,
+as the log sinks name ``xaer.agents.protocol.LearnMetrics`` without importing torch.)
+Importing a module runs its parent packages' ``__init__`` first; that is not counted as an
+import of the parent.
 """
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
+
+from xaer import LAZY_EXPORTS
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -114,6 +118,8 @@ def _graph() -> dict[str, dict[str, bool]]:
             if name.split(".")[0] != "xaer":
                 continue
             target = _owner(name)
+            if module == "xaer" and typing_only and target in LAZY_EXPORTS.values():
+                continue  # the lazy exports, typed (see the docstring)
             if target is not None and target != module:
                 edges[target] = edges.get(target, True) and typing_only
         graph[module] = edges

@@ -1,6 +1,6 @@
 """xaer: explanation-aware experience replay (XAER) in rule-dense environments."""
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
@@ -10,10 +10,18 @@ from xaer import envs as _envs  # noqa: E402,F401  (registers the xaer/ Gymnasiu
 # nothing above the environments: name -> the module that defines it.
 LAZY_EXPORTS = {"load_agent": "xaer.training.evaluate"}
 
+__all__ = ["LAZY_EXPORTS", "__version__", "load_agent"]
 
-def __getattr__(name: str) -> Any:
-    if name in LAZY_EXPORTS:
-        import importlib
+if TYPE_CHECKING:
+    # The type checker sees each lazy export as the name it stands for (its real signature),
+    # and, with no module ``__getattr__`` to fall back on, rejects any other attribute.
+    # tests/test_init.py checks that these imports and LAZY_EXPORTS agree.
+    from xaer.training.evaluate import load_agent
+else:
 
-        return getattr(importlib.import_module(LAZY_EXPORTS[name]), name)
-    raise AttributeError(f"module 'xaer' has no attribute {name!r}")
+    def __getattr__(name: str) -> object:
+        if name in LAZY_EXPORTS:
+            import importlib
+
+            return getattr(importlib.import_module(LAZY_EXPORTS[name]), name)
+        raise AttributeError(f"module 'xaer' has no attribute {name!r}")
