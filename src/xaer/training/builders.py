@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 
-from xaer.training.config import ConfigError, TrainConfig, import_class
+from xaer.training.config import ConfigError, TrainConfig, import_class, resolved_field
 
 if TYPE_CHECKING:  # xaer.agents imports torch and xaer.replay numba: only once a run starts
     from xaer.agents.protocol import AgentProtocol
@@ -206,8 +206,8 @@ def build_learner(config: TrainConfig, envs: gym.vector.VectorEnv, labels: Seque
         torch.set_num_threads(config.threads)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     check_memory(config, obs_space, act_space)
-    agent = make_agent(config.algo, obs_space, act_space, seed=config.seed,
-                       device=config.device, **config.agent)
+    agent = make_agent(resolved_field(config.algo, "algo"), obs_space, act_space,
+                       seed=config.seed, device=config.device, **config.agent)
     buffer = make_buffer(config, obs_space, act_space, labels, run_folder)
     if buffer.needs_explanations and not labels:
         raise TrainError(

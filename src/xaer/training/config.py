@@ -14,13 +14,15 @@ import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import yaml
 
 from xaer import folder_io
 from xaer.explainers import EXPLAINERS
 from xaer.replay.options import ReplayOptions
+
+_T = TypeVar("_T")
 
 ALGOS = ("dqn", "td3", "sac")
 INSERT_PRIORITIES = ("max", "computed", "one")
@@ -463,6 +465,18 @@ class TrainConfig:
 # The config's keys for the replay options: "replay" names the scheme, the others are the
 # options' own names.
 REPLAY_KEYS = {("replay" if name == "scheme" else name): name for name in ReplayOptions.names()}
+
+
+def resolved_field(value: _T | None, name: str) -> _T:
+    """``value``, the field ``name`` of a resolved config, where it is never None (``algo``,
+    ``num_envs``: :meth:`TrainConfig.resolved` sets them, a run's config.yaml holds them); a
+    :class:`ConfigError` on None, a config not resolved yet. It takes the value, not the
+    config, so that only ``train`` hands the config to this module (tests/training/
+    test_config_flow.py)."""
+    if value is None:
+        raise ConfigError(f"{name} is unset: the config is not resolved yet "
+                          "(TrainConfig.resolved)")
+    return value
 
 
 def config_keys() -> tuple[str, ...]:

@@ -23,7 +23,7 @@ from xaer import folder_io
 from xaer.cli_text import HelpFormatter, examples
 from xaer.training import runs
 from xaer.training.builders import TrainError, check_memory
-from xaer.training.config import TrainConfig
+from xaer.training.config import TrainConfig, resolved_field
 from xaer.training.vector_envs import explanation_labels, make_envs
 
 EVALUATION_FILE = "evaluation.csv"  # what older versions wrote into the run folder
@@ -68,7 +68,7 @@ def load_agent(run_dir: str | Path) -> TrainedAgent:
     try:
         check_memory(config, envs.single_observation_space, envs.single_action_space,
                      buffer=False)
-        agent = make_agent(config.algo, envs.single_observation_space,
+        agent = make_agent(resolved_field(config.algo, "algo"), envs.single_observation_space,
                            envs.single_action_space, seed=config.seed, device=config.device,
                            **config.agent)
     finally:

@@ -28,7 +28,7 @@ import gymnasium as gym
 import numpy as np
 
 from xaer.training import runs
-from xaer.training.config import TrainConfig
+from xaer.training.config import TrainConfig, resolved_field
 from xaer.training.env_state import EnvStateError, env_state, load_env_state
 from xaer.training.projection import WallClock
 from xaer.training.sinks import Learned, RunLogs, Snapshot
@@ -113,7 +113,7 @@ class LoopState:
     @classmethod
     def start(cls, config: TrainConfig, obs: Any, n_labels: int) -> LoopState:
         """The state of a new run whose envs were just reset to ``obs``."""
-        n = config.num_envs
+        n = resolved_field(config.num_envs, "num_envs")
         return cls(obs=obs, ep_return=np.zeros(n, dtype=np.float64),
                    ep_length=np.zeros(n, dtype=np.int64),
                    ep_labels=np.zeros((n, n_labels), dtype=np.int64),
@@ -153,19 +153,22 @@ class LoopState:
     def check(self, config: TrainConfig, envs: gym.vector.VectorEnv) -> None:
         """Raise ``ValueError`` naming the field of a loaded state that does not fit this run
         (its envs' shapes, counters that cannot be, non-finite numbers)."""
-        n = config.num_envs
+        n = resolved_field(config.num_envs, "num_envs")
         for name in ("steps_done", "updates_done", "episodes_done", "next_log",
                      "next_checkpoint"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
                 raise ValueError(f"loop state {name} must be a non-negative integer, "
                                  f"got {value!r:.40}")
-        arrays = {"ep_return": (self.ep_return, (n,), "f"),
-                  "ep_length": (self.ep_length, (n,), "i"),
-                  "ep_labels": (self.ep_labels, (n, None), "i"),
-                  "recent": (self.recent, (RECENT_EPISODES,), "f")}
-        if not isinstance(envs.observation_space, gym.spaces.Dict):
-            arrays["obs"] = (self.obs, envs.observation_space.shape, None)
+        # name -> (value, its shape (None: any length on that axis), its dtype kind or None)
+        arrays: dict[str, tuple[Any, tuple[int | None, ...], str | None]] = {
+            "ep_return": (self.ep_return, (n,), "f"),
+            "ep_length": (self.ep_length, (n,), "i"),
+            "ep_labels": (self.ep_labels, (n, None), "i"),
+            "recent": (self.recent, (RECENT_EPISODES,), "f")}
+        obs_shape = envs.observation_space.shape
+        if not isinstance(envs.observation_space, gym.spaces.Dict) and obs_shape is not None:
+            arrays["obs"] = (self.obs, obs_shape, None)
         for name, (value, shape, kind) in arrays.items():
             ok = isinstance(value, np.ndarray) and value.ndim == len(shape) and all(
                 want is None or have == want for have, want in zip(value.shape, shape,
@@ -185,14 +188,13 @@ class LoopState:
                 isinstance(step, tuple) and len(step) == 6 for step in self.pending):
             raise ValueError("loop state pending must hold fewer vector steps than a rollout "
                              "fragment, each (obs, actions, rewards, next_obs, done, masks)")
-        shapes = (None if "obs" not in arrays else envs.observation_space.shape,
-                  envs.action_space.shape, (n,), None if "obs" not in arrays else
-                  envs.observation_space.shape, (n,))
+        step_shapes = (None if "obs" not in arrays else obs_shape, envs.action_space.shape,
+                       (n,), None if "obs" not in arrays else obs_shape, (n,))
         for i, step in enumerate(self.pending):
-            for value, shape in zip(step, shapes, strict=False):
-                if shape is not None and np.shape(value) != shape:
+            for value, step_shape in zip(step, step_shapes, strict=False):
+                if step_shape is not None and np.shape(value) != step_shape:
                     raise ValueError(f"loop state pending step {i} holds an array of shape "
-                                     f"{np.shape(value)} where this run's is {shape}")
+                                     f"{np.shape(value)} where this run's is {step_shape}")
         if not all(isinstance(x, int | float) and np.isfinite(x)
                    for x in (*self.since_log_returns, *self.since_log_lengths)):
             raise ValueError("loop state since_log_returns and since_log_lengths must hold "
@@ -241,7 +243,7 @@ def run_loop(config: TrainConfig, envs: gym.vector.VectorEnv, agent: AgentProtoc
     Ctrl-C or SIGTERM), then save a checkpoint. ``state`` is a new run's
     (:meth:`LoopState.start`) or a checkpoint's; ``clock`` (when given) is told every step
     and prints the projected wall time."""
-    n = config.num_envs
+    n = resolved_field(config.num_envs, "num_envs")
     with_masks = buffer.needs_explanations
     labelled = state.ep_labels.shape[1] > 0
     stored_done_of = (lambda terminated, done: done) if config.timeouts == "terminal" else (
@@ -464,7 +466,7 @@ def stop_on_sigint() -> Iterator[Callable[[], bool]]:
             raise KeyboardInterrupt
         flag["stop"] = True
 
-    previous: dict[int, Any] = {}
+    previous: dict[signal.Signals, Any] = {}
     try:
         for signum in STOP_SIGNALS:
             previous[signum] = signal.signal(signum, handler)

@@ -13,7 +13,7 @@ import sys
 import time
 from collections.abc import Callable
 
-from xaer.training.config import TrainConfig, key_default
+from xaer.training.config import TrainConfig, key_default, resolved_field
 
 CALIBRATION_S = 10.0  # seconds of learning timed before the projection is printed
 
@@ -34,7 +34,8 @@ def clock_text(seconds: float) -> str:
 def learns(config: TrainConfig, end: int) -> bool:
     """Whether a run that goes on to step ``end`` takes a gradient step: its last vector
     step, the first multiple of ``num_envs`` at or past ``end``, reaches ``learning_starts``."""
-    return -(-end // config.num_envs) * config.num_envs >= config.learning_starts
+    n = resolved_field(config.num_envs, "num_envs")
+    return -(-end // n) * n >= config.learning_starts
 
 
 def budget_line(config: TrainConfig, steps_done: int, end: int) -> str:

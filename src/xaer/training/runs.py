@@ -23,6 +23,7 @@ import csv
 import dataclasses
 import fcntl
 import hashlib
+import importlib
 import io
 import json
 import logging
@@ -692,10 +693,11 @@ def _numpy_globals() -> list[Any]:
     """What pickles of NumPy arrays, dtypes and scalars name: their reconstructors, which
     build arrays of plain numbers from bytes (an object array's items need other globals,
     which stay refused), and ``bytes``, which pickle calls for an empty array's data."""
-    if np.lib.NumpyVersion(np.__version__) >= "2.0.0":
-        from numpy._core import multiarray
-    else:  # NumPy 1.26, where numpy._core (once another library imports it) is only a shim
-        from numpy.core import multiarray
+    # numpy._core.multiarray from NumPy 2 on; numpy.core.multiarray in NumPy 1.26, where
+    # numpy._core (once another library imports it) is only a shim
+    multiarray = importlib.import_module(
+        "numpy._core.multiarray" if np.lib.NumpyVersion(np.__version__) >= "2.0.0"
+        else "numpy.core.multiarray")
     dtypes = [type(np.dtype(code)) for code in "?bBhHiIlLqQefdgFDGSU"]
     return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtypes, bytes]
 

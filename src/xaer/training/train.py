@@ -38,7 +38,13 @@ import gymnasium as gym
 
 from xaer.training import runs
 from xaer.training.builders import TrainError, build_learner, pick_algo
-from xaer.training.config import BOOKKEEPING_FIELDS, RESUME_SETTINGS, ConfigError, TrainConfig
+from xaer.training.config import (
+    BOOKKEEPING_FIELDS,
+    RESUME_SETTINGS,
+    ConfigError,
+    TrainConfig,
+    resolved_field,
+)
 from xaer.training.loop import (
     Callback,
     Checkpoints,
@@ -215,7 +221,7 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
         return run_dir
     runs.check_log_prefixes(run_dir, checkpoint.get("logs"), checkpoint.get("log_prefixes"))
     with flush_denormals():
-        envs = _make_envs(config, config.num_envs)
+        envs = _make_envs(config, resolved_field(config.num_envs, "num_envs"))
         try:
             agent, buffer = build_learner(config, envs, explanation_labels(envs), run_dir)
             resumed = restore_checkpoint(checkpoint, run_dir, config, agent, buffer, envs)

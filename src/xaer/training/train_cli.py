@@ -79,7 +79,7 @@ def build_parser(prog: str = "xaer train") -> argparse.ArgumentParser:
         elif default is dataclasses.MISSING:
             fields.add_argument(*names, dest=key, metavar="VALUE", help=f"{text} (required)")
         else:
-            flag = {"nargs": "?", "const": "true"} if key in FLAG_FIELDS else {}
+            flag: dict[str, Any] = {"nargs": "?", "const": "true"} if key in FLAG_FIELDS else {}
             fields.add_argument(*names, dest=key, metavar="VALUE", **flag,
                                 help=f"{text} (default: {_yaml_text(default)})")
     return parser
