@@ -23,6 +23,7 @@ import numpy as np
 import xaer  # noqa: F401  (registers the xaer/ ids)
 from xaer.cli_text import HelpFormatter, description, examples
 from xaer.cultures import CultureError, load_culture
+from xaer.envs.griddrive import GridDriveEnv
 from xaer.envs.policies import POLICIES
 from xaer.envs.registration import LEVELS
 
@@ -47,6 +48,9 @@ class Rollouts:
 
 def roll_out(env: gym.Env, policy: Policy, episodes: int, seed: int) -> Rollouts:
     """Run ``episodes`` episodes (the first reset seeded) and collect their statistics."""
+    grid = env.unwrapped
+    if not isinstance(grid, GridDriveEnv):
+        raise TypeError(f"roll_out drives GridDrive, not {type(grid).__name__}")
     rng = np.random.default_rng(seed)
     result = Rollouts()
     obs, _ = env.reset(seed=seed)
@@ -55,7 +59,6 @@ def roll_out(env: gym.Env, policy: Policy, episodes: int, seed: int) -> Rollouts
         while not done:
             action = policy(env, obs, rng)
             if result.ticket is None:
-                grid = env.unwrapped
                 dx, dy = grid.neighbour(action // 12)
                 verdict = grid.judge(dx, dy, 10 * (action % 12))
                 if not verdict.ok:
@@ -76,7 +79,7 @@ def save_frame(env_id: str, out: Path, seed: int, steps: int = 8,
     """Drive the rule-aware policy a few steps and save the rendered frame as PNG."""
     from PIL import Image
 
-    kwargs = {} if culture is None else {"culture": culture}
+    kwargs: dict[str, Any] = {} if culture is None else {"culture": culture}
     env = gym.make(env_id, render_mode="rgb_array", **kwargs)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
@@ -86,7 +89,10 @@ def save_frame(env_id: str, out: Path, seed: int, steps: int = 8,
             break
     name = env_id.split("/")[-1] if culture is None else f"GridDrive-{Path(culture).stem}"
     path = out / f"{name}.png"
-    Image.fromarray(env.render()).save(path)
+    frame = env.render()
+    if not isinstance(frame, np.ndarray):  # render_mode="rgb_array" gives one frame
+        raise TypeError(f"{env_id} rendered {type(frame).__name__}, not an RGB array")
+    Image.fromarray(frame).save(path)
     env.close()
     return path
 
@@ -105,7 +111,7 @@ def run_explain(episodes: int = 200, seed: int = 0, out: str | Path = "runs/expl
         tasks, top = {env_id: env_id for env_id in GRID_TASKS}, 3
     else:
         tasks, top = {f"GridDrive, culture {culture}": GRID_TASKS[0]}, None
-    kwargs = {} if culture is None else {"culture": culture}
+    kwargs: dict[str, Any] = {} if culture is None else {"culture": culture}
     print(f"| task | policy | mean return | median return | mean length | most frequent labels "
           f"({episodes} episodes) |")
     print("|---|---|---|---|---|---|")

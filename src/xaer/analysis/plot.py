@@ -238,9 +238,11 @@ def plot_cluster_shares(runs: Sequence[Result], out: str | Path,
             weight[name] = max(weight.get(name, 0.0), float(np.nan_to_num(np.nanmean(both))))
     ranked = sorted(weight, key=lambda n: -weight[n])
     named = ranked[:TOP_CLUSTERS] if len(ranked) > TOP_CLUSTERS + 1 else ranked
+    import matplotlib
     import matplotlib.pyplot as plt
 
-    colours = dict(zip(named, plt.get_cmap("tab10").colors, strict=False))
+    # the tab10 colormap's colours, as a list (its ListedColormap types them as any array)
+    colours = dict(zip(named, matplotlib.color_sequences["tab10"], strict=False))
     colours[OTHER] = (0.6, 0.6, 0.6)
     fig, axes = _figure(len(panels), 2, 6.0, 2.8)
     for row, (title, s) in enumerate(panels):

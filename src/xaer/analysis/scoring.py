@@ -109,7 +109,8 @@ def bin_stats(steps: np.ndarray, returns: np.ndarray, total_steps: int, bins: in
         values = grouped[b]
         stats[:, b] = (values.mean(), np.median(values), *np.percentile(values, [25, 75]))
         quantiles[b] = np.sort(values)[quantile_ranks(len(values))]
-    return BinStats(int(total_steps), counts, *stats, quantiles=quantiles)
+    mean, median, q25, q75 = stats
+    return BinStats(int(total_steps), counts, mean, median, q25, q75, quantiles=quantiles)
 
 
 def region_stats(

@@ -162,7 +162,11 @@ class CellStats:
     @property
     def score(self) -> PaperScore:
         """The paper's score of the seeds pooled."""
-        return self.measures["score"].pooled
+        pooled = self.measures["score"].pooled
+        if not isinstance(pooled, PaperScore):  # MEASURES["score"] pools with score_paper
+            raise TypeError(f"the score measure's pooled figure is a "
+                            f"{type(pooled).__name__}, not a PaperScore")
+        return pooled
 
     @property
     def iqm(self) -> Interval:
@@ -430,7 +434,7 @@ def tally(cells: Sequence[CellStats], alpha: float = 0.05) -> list[Tally]:
     """Per algorithm, the outcome of every comparison in ``cells`` by every measure; Holm's
     adjustment runs over all of their p-values together."""
     tests = [(c, m) for c in cells for m in c.measures.values() if m.p is not None]
-    adjusted = holm([m.p for _, m in tests])
+    adjusted = holm([m.p for _, m in tests if m.p is not None])  # all of them: see above
     def ahead(m: MeasureStats) -> bool:
         return m.improvement is not None and m.improvement.estimate > 0.5
 

@@ -104,15 +104,15 @@ def table1(runs: Sequence[Result], regions: int = REGIONS, label_by: str = LABEL
         f"{t} (ours) | {t} (paper)" for t in VARIANT_TITLES) + " |"
     lines = [head, "|---|---|" + "---|---|" * len(VARIANTS)]
     for task in [*ROW_ORDER, *sorted(t for t in groups if t not in ROW_ORDER)]:
-        cells = {c[0]: c for c in groups.get(task, {})}
-        scores = {v: score_paper(groups[task][cells[v]]) for v in VARIANTS if v in cells}
+        cell_of = {c[0]: c for c in groups.get(task, {})}  # variant -> its one cell
+        scores = {v: score_paper(groups[task][cell_of[v]]) for v in VARIANTS if v in cell_of}
         best = max(s.median for s in scores.values()) if scores else None
         paper = PAPER_TABLE.get(task)
         paper_best = max(paper) if paper else None
         row = []
         for i, variant in enumerate(VARIANTS):
             if variant in scores:
-                seeds = len(groups[task][cells[variant]])
+                seeds = len(groups[task][cell_of[variant]])
                 text = f"{scores[variant]}, {seeds} seed{'s' if seeds != 1 else ''}"
                 if scores[variant].median == best:
                     text = f"**{text}**"
