@@ -486,10 +486,11 @@ def _steps_done(cell: GridRun) -> int:
         return 0
 
 
-def _workers(text: str | None) -> int | str | None:
-    """``--workers``: a positive count, ``auto``, or None (not given)."""
+def _workers(text: str | None) -> int | None:
+    """``--workers``: a positive count, or None (not given, or ``auto``: :func:`main` plans
+    the count)."""
     if text is None or text == "auto":
-        return text
+        return None
     try:
         workers = int(text)
     except ValueError:
@@ -582,9 +583,10 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
     try:
         ray_options = _ray_options(args)
         workers = _workers(args.workers)
+        auto_workers = args.workers == "auto"
         if args.force and ray_options is not None:
             raise ConfigError("--force is for the local backend")
-        if workers == "auto" and ray_options is not None:
+        if auto_workers and ray_options is not None:
             raise ConfigError("--workers auto is for the local backend; with ray, leave it "
                               "out to run as many trials as the cluster holds")
         base: dict[str, Any] = {}
@@ -593,7 +595,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
         base.update(dict(parse_key_value(item, "set") for item in args.set))
         base.setdefault("progress", False)
         cores = os.cpu_count() or 1
-        if ray_options is None and workers != "auto":
+        if ray_options is None and not auto_workers:
             base.setdefault("threads", max(1, cores // (workers or 1)))
         elif ray_options is not None:
             base.setdefault("threads", max(1, int(ray_options["cpus_per_run"])))
@@ -607,7 +609,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
                         {k: v for k, v in TrainConfig.from_dict(
                             {"env_id": "-", **base}).to_dict().items() if k in base})
 
-        if workers == "auto":
+        if auto_workers:
             left = sum(1 for cell in make_plan() if not runs.is_complete(cell.run_dir))
             workers, threads = machine_plan(left, cores)
             if "threads" in base:
@@ -659,8 +661,8 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
                 grid, ray_options["cpus_per_run"], ray_options["gpus_per_run"],
                 ray_options["retries"], workers)
     except KeyboardInterrupt as stop:
-        done = getattr(stop, "outcomes", {})
-        finished = sum(1 for o in done.values() if "complete" in o)
+        so_far: dict[Path, str] = getattr(stop, "outcomes", {})
+        finished = sum(1 for o in so_far.values() if "complete" in o)
         command = shlex.join(["xaer", "grid", *(sys.argv[1:] if argv is None else argv)])
         print(f"interrupted: {finished} of {len(grid)} runs complete; continue with: "
               f"{command}", file=sys.stderr)

@@ -173,7 +173,7 @@ def run_grid_ray(grid: Sequence[GridRun], cpus_per_run: float = 1.0,
     check_resources(cpus_per_run, gpus_per_run, retries, max_concurrent)
     ray, tune = import_ray()
     outcomes: dict[Path, str] = {}
-    cells = []
+    cells: list[dict[str, Any]] = []  # each trial's {"config": its to_dict(), "run_dir"}
     for cell in grid:
         run_dir = cell.run_dir.resolve()
         if runs.is_complete(run_dir):

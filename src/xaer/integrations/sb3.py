@@ -64,7 +64,11 @@ class XAReplayBufferSamples(NamedTuple):
 
 def _row_shape(space: spaces.Space) -> tuple[int, ...]:
     """Shape of one value of ``space`` as xaer stores it (a Discrete value is a scalar)."""
-    return () if isinstance(space, spaces.Discrete) else tuple(int(n) for n in space.shape)
+    if isinstance(space, spaces.Discrete):
+        return ()
+    if space.shape is None:  # not one of _SPACES, which all have a shape
+        raise ValueError(f"XAReplayBuffer needs spaces with a shape, got {space}")
+    return tuple(int(n) for n in space.shape)
 
 
 def _check_space(space: spaces.Space, what: str) -> None:
@@ -148,7 +152,8 @@ class XAReplayBuffer(ReplayBuffer):
     # ------------------------------------------------------------------ add
     def _explanations(self, infos: list[dict[str, Any]]) -> list[tuple[str, ...]]:
         """Each env's labels from its info dict, or a clear error."""
-        key, out = self.explanation_key, []
+        key = self.explanation_key
+        out: list[tuple[str, ...]] = []
         for i, info in enumerate(infos):
             if key not in info:
                 raise ValueError(
@@ -206,7 +211,11 @@ class XAReplayBuffer(ReplayBuffer):
         return len(self.xa_buffer)
 
     # ------------------------------------------------------------------ sample / update
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> XAReplayBufferSamples:
+    # The override returns more than SB3's ReplayBufferSamples, a NamedTuple that no NamedTuple
+    # can extend: XAReplayBufferSamples holds its fields first, in its order, then the weights
+    # and indices, so SB3's code reads it as its own.
+    def sample(  # type: ignore[override]
+            self, batch_size: int, env: VecNormalize | None = None) -> XAReplayBufferSamples:
         """``batch_size`` transitions drawn by xaer (with replacement, so also more than are
         stored, as SB3 allows), normalised by ``env`` like SB3's buffer does."""
         stored = len(self.xa_buffer)
@@ -224,14 +233,23 @@ class XAReplayBuffer(ReplayBuffer):
                 np.concatenate([getattr(p, k) for p in parts]) for k in
                 ("obs", "action", "reward", "next_obs", "terminated", "weights", "indices"))
         data = (
-            self._normalize_obs(obs.reshape((b, *self.obs_shape)), env),
+            self._normalized_obs(obs.reshape((b, *self.obs_shape)), env),
             act.reshape(b, self.action_dim).astype(self._act_dtype, copy=False),
-            self._normalize_obs(nxt.reshape((b, *self.obs_shape)), env),
+            self._normalized_obs(nxt.reshape((b, *self.obs_shape)), env),
             term.astype(np.float32).reshape(b, 1),
             self._normalize_reward(rew.reshape(b, 1), env),
         )
-        return XAReplayBufferSamples(*map(self.to_torch, data), None,
-                                     self.to_torch(weights.reshape(b, 1)), indices)
+        observations, actions, next_observations, dones, rewards = map(self.to_torch, data)
+        return XAReplayBufferSamples(observations, actions, next_observations, dones, rewards,
+                                     None, self.to_torch(weights.reshape(b, 1)), indices)
+
+    def _normalized_obs(self, obs: np.ndarray, env: VecNormalize | None) -> np.ndarray:
+        """SB3's ``_normalize_obs`` of an array (Dict spaces, its other case, are refused)."""
+        normalized = self._normalize_obs(obs, env)
+        if not isinstance(normalized, np.ndarray):
+            raise TypeError(f"normalised observations are a {type(normalized).__name__}, "
+                            "not an array")
+        return normalized
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None):
         raise NotImplementedError("XAReplayBuffer has no addressable rows: call sample()")
