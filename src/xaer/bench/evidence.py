@@ -107,7 +107,7 @@ def run_ours(name: str, seed: int, run_root: Path, threads: int | None = 1,
     ``precision`` is the DQN learner's (ignored by TD3 and SAC)."""
     from xaer.agents import make_agent
     from xaer.training import runs
-    from xaer.training.config import TrainConfig
+    from xaer.training.config import TrainConfig, resolved_field
     from xaer.training.train import train
 
     task = TASKS[name]
@@ -124,8 +124,8 @@ def run_ours(name: str, seed: int, run_root: Path, threads: int | None = 1,
     checkpoint = runs.load_checkpoint(run_dir)
     resolved = TrainConfig.from_dict(checkpoint["config"])
     env = gym.make(task.env_id)
-    agent = make_agent(resolved.algo, env.observation_space, env.action_space, seed=seed,
-                       **resolved.agent)
+    agent = make_agent(resolved_field(resolved.algo, "algo"), env.observation_space,
+                       env.action_space, seed=seed, **resolved.agent)
     agent.load_state_dict(checkpoint["agent"])
     returns = evaluate(lambda obs: agent.act(obs, task.steps, deterministic=True), task.env_id)
     episodes = runs.read_episodes(run_dir)["return"]
@@ -145,7 +145,10 @@ def run_sb3(name: str, seed: int, threads: int | None = 1) -> dict[str, float]:
     env = gym.make(task.env_id)
     noise_std = kwargs.pop("action_noise_std", None)
     if noise_std is not None:
-        dim = env.action_space.shape[0]
+        space = env.action_space
+        if not isinstance(space, gym.spaces.Box):
+            raise TypeError(f"{name}: action noise needs a Box action space, got {space}")
+        dim = space.shape[0]
         kwargs["action_noise"] = sb3.common.noise.NormalActionNoise(
             np.zeros(dim), noise_std * np.ones(dim))
     model_class = {"dqn": sb3.DQN, "sac": sb3.SAC, "td3": sb3.TD3}[task.algo]
@@ -235,7 +238,7 @@ def learner_speed(steps: int = 50, repeats: int = 3, threads: int = 1) -> list[d
     for name, (algo, ours, theirs) in SPEED_CASES.items():
         obs_space, act_space = grid if algo == "dqn" else graph
         obs = rng.random((size, obs_space.shape[0]), dtype=np.float32)
-        if algo == "dqn":
+        if isinstance(act_space, gym.spaces.Discrete):  # dqn's, on GridDrive
             actions = rng.integers(0, act_space.n, size)
         else:
             actions = rng.uniform(-1, 1, (size, 2)).astype(np.float32)

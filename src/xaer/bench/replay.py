@@ -8,16 +8,19 @@ to cpprb PER measured in the same run."""
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import statistics
 import time
 from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from xaer.cli_text import HelpFormatter, description, examples
 from xaer.replay import PrioritizedReplayBuffer, ReplayBuffer, SSETReplayBuffer, XAReplayBuffer
+from xaer.replay.clustered import ClusteredReplay
 from xaer.replay.sset import sset_options
 
 CHUNK = 64
@@ -72,8 +75,17 @@ def _timed(fn: Callable[[], int], seconds: float) -> float:
             return done / elapsed
 
 
-def _implementations(capacity: int, obs_dim: int, n_labels: int, chunks: list) -> dict:
-    """name -> (add one chunk, one sample(+update) cycle), all filled to steady state."""
+# CHUNK transitions: (obs, actions, rewards, next_obs, dones, explanation masks).
+Chunk = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+# An implementation under test: (add one chunk by its index, one sample(+update) cycle).
+Implementation = tuple[Callable[[int], None], Callable[[], object]]
+OurBuffer = ReplayBuffer | ClusteredReplay | SSETReplayBuffer
+
+
+def _implementations(capacity: int, obs_dim: int, n_labels: int, chunks: list[Chunk]
+                     ) -> tuple[dict[str, Implementation], dict[str, OurBuffer]]:
+    """name -> (add one chunk, one sample(+update) cycle), all filled to steady state, and
+    name -> buffer of xaer's own."""
     import cpprb
 
     obs_space = gym.spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
@@ -81,7 +93,7 @@ def _implementations(capacity: int, obs_dim: int, n_labels: int, chunks: list) -
     labels = tuple(f"label_{i}" for i in range(n_labels))
     rng = np.random.default_rng(1)
     td = rng.normal(size=BATCH)
-    impls: dict[str, tuple[Callable[[int], None], Callable[[], None]]] = {}
+    impls: dict[str, Implementation] = {}
 
     floor = NumpyRing(capacity, obs_dim)
     impls["NumPy uniform ring (floor)"] = (
@@ -101,7 +113,7 @@ def _implementations(capacity: int, obs_dim: int, n_labels: int, chunks: list) -
 
     impls["cpprb PrioritizedReplayBuffer"] = (peer_add, peer_cycle)
 
-    ours = {
+    ours: dict[str, OurBuffer] = {
         "xaer ReplayBuffer (uniform)": ReplayBuffer(obs_space, act_space, capacity, seed=0),
         "xaer PrioritizedReplayBuffer": PrioritizedReplayBuffer(obs_space, act_space, capacity,
                                                                 seed=0),
@@ -116,34 +128,33 @@ def _implementations(capacity: int, obs_dim: int, n_labels: int, chunks: list) -
             obs_space, act_space, capacity, sset_options(sset_events=events, sset_per=per),
             labels=labels, seed=0)
     for name, buf in ours.items():
-        def add(i: int, buf=buf) -> None:
+        def add(i: int, buf: OurBuffer = buf) -> None:
             buf.add(*chunks[i][:5], explanations=chunks[i][5])
 
-        def cycle(buf=buf) -> None:
+        def cycle(buf: OurBuffer = buf) -> None:
             batch = buf.sample(min(BATCH, len(buf)))  # tiny smoke-test buffers hold less
             buf.update_priorities(batch.indices, td[: batch.indices.shape[0]])
 
         impls[name] = (add, cycle)
     fill = capacity + capacity // 4
-    for add, _ in impls.values():
+    for add_chunk, _ in impls.values():
         for j in range(fill // CHUNK):
-            add(j % len(chunks))
-    impls["_buffers"] = ours
-    return impls
+            add_chunk(j % len(chunks))
+    return impls, ours
 
 
-def run(capacity: int, obs_dim: int, n_labels: int, rounds: int, seconds: float) -> dict:
+def run(capacity: int, obs_dim: int, n_labels: int, rounds: int, seconds: float
+        ) -> dict[str, Any]:
     """Median add rate (transitions/s) and cycle rate (cycles/s) of each implementation."""
     rng = np.random.default_rng(0)
     masks = skewed_masks(rng, 16 * CHUNK, n_labels)
-    chunks = []
+    chunks: list[Chunk] = []
     for j in range(16):
         o = rng.random((CHUNK, obs_dim), dtype=np.float32)
         chunks.append((o, rng.integers(0, 48, CHUNK), rng.random(CHUNK).astype(np.float32),
                        np.roll(o, 1, axis=0), rng.random(CHUNK) < 0.05,
                        masks[j * CHUNK:(j + 1) * CHUNK]))
-    impls = _implementations(capacity, obs_dim, n_labels, chunks)
-    buffers = impls.pop("_buffers")
+    impls, buffers = _implementations(capacity, obs_dim, n_labels, chunks)
     names = list(impls)
     adds: dict[str, list[float]] = {n: [] for n in names}
     cycles: dict[str, list[float]] = {n: [] for n in names}
@@ -154,13 +165,18 @@ def run(capacity: int, obs_dim: int, n_labels: int, rounds: int, seconds: float)
         add(counter[0] % len(chunks))
         return CHUNK
 
+    def cycle_one(cycle: Callable[[], object]) -> int:
+        cycle()
+        return 1
+
     for r in range(rounds):
         order = names[r % len(names):] + names[: r % len(names)]
         for name in order:
             add, cycle = impls[name]
-            adds[name].append(_timed(lambda add=add: add_one(add), seconds))
-            cycles[name].append(_timed(lambda cycle=cycle: (cycle(), 1)[1], seconds))
-    result = {"capacity": capacity, "rows": {}}
+            adds[name].append(_timed(functools.partial(add_one, add), seconds))
+            cycles[name].append(_timed(functools.partial(cycle_one, cycle), seconds))
+    rows: dict[str, dict[str, float]] = {}
+    result = {"capacity": capacity, "rows": rows}
     peer = "cpprb PrioritizedReplayBuffer"
     add_ref, cyc_ref = statistics.median(adds[peer]), statistics.median(cycles[peer])
     for name in names:
@@ -170,7 +186,7 @@ def run(capacity: int, obs_dim: int, n_labels: int, rounds: int, seconds: float)
         if name in buffers:
             buf = buffers[name]
             row["memory_ratio"] = buf.nbytes() / buf.stored_nbytes()
-        result["rows"][name] = row
+        rows[name] = row
     return result
 
 

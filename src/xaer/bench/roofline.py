@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from xaer.agents import Agent, DQNAgent, SACAgent, TD3Agent
+from xaer.agents.networks import EnsembleLinear, TwinCritic
 
 
 @dataclass(frozen=True)
@@ -59,9 +60,10 @@ def backward(layers: Layers, rows: int, *, weights: bool = True, first_input: bo
     return products + [Product(rows, o, i, count) for i, o in inputs]
 
 
-def _critic_layers(critic: nn.Module) -> Layers:
+def _critic_layers(critic: TwinCritic) -> Layers:
     """One critic's layers (``TwinCritic`` holds ``n`` as batched weights (n, in, out))."""
-    return [(layer.weight.shape[1], layer.weight.shape[2]) for layer in critic.layers]
+    return [(layer.weight.shape[1], layer.weight.shape[2]) for layer in critic.layers
+            if isinstance(layer, EnsembleLinear)]
 
 
 def step_products(agent: Agent) -> list[Product]:
@@ -70,7 +72,7 @@ def step_products(agent: Agent) -> list[Product]:
     if isinstance(agent, DQNAgent):
         net = agent.q_net
         layers = _linear_shapes([*net.torso, *net.advantage_hidden, net.advantage])
-        if net.value is not None:
+        if net.value_hidden is not None and net.value is not None:  # dueling: both or none
             layers += _linear_shapes([*net.value_hidden, net.value])
         online_rows = 2 * batch if agent.config["double_q"] else batch
         return (forward(layers, online_rows) + forward(layers, batch)

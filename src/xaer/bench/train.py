@@ -34,8 +34,9 @@ NAMES = {"dqn": "XADQN", "sac": "XASAC", "td3": "XATD3"}
 SB3_NAMES = {"dqn": "SB3 DQN", "sac": "SB3 SAC", "td3": "SB3 TD3"}
 PRESETS = ("modern", "paper")
 # Further cases over a preset's network, by --extra name: (label, agent options, algorithms).
-EXTRAS = {"bf16": ("bf16", {"precision": "bf16"}, ("dqn", "sac", "td3")),
-          "expected": ("expected-value head", {"distributional": False}, ("dqn",))}
+EXTRAS: dict[str, tuple[str, dict[str, Any], tuple[str, ...]]] = {
+    "bf16": ("bf16", {"precision": "bf16"}, ("dqn", "sac", "td3")),
+    "expected": ("expected-value head", {"distributional": False}, ("dqn",))}
 
 
 @dataclass(frozen=True)
@@ -210,6 +211,7 @@ def time_sb3(algo: str, steps: int, learning_starts: int, threads: int | None,
     import gymnasium as gym
     import torch
     from stable_baselines3 import DQN, SAC, TD3
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
     import xaer  # noqa: F401 - registers the xaer/ ids
 
@@ -217,9 +219,10 @@ def time_sb3(algo: str, steps: int, learning_starts: int, threads: int | None,
         torch.set_num_threads(threads)
     env_id = TASKS[algo]
     env = gym.make(env_id)
-    common = {"buffer_size": 2**14, "learning_starts": learning_starts, "batch_size": 256,
-              "train_freq": 64, "gradient_steps": 1, "seed": seed, "device": "cpu",
-              "verbose": 0}
+    common: dict[str, Any] = {"buffer_size": 2**14, "learning_starts": learning_starts,
+                              "batch_size": 256, "train_freq": 64, "gradient_steps": 1,
+                              "seed": seed, "device": "cpu", "verbose": 0}
+    model: OffPolicyAlgorithm
     if algo == "dqn":
         model = DQN("MlpPolicy", env, learning_rate=5e-4, gamma=0.99,
                     target_update_interval=500, exploration_initial_eps=1.0,
