@@ -20,8 +20,8 @@ def test_description_drops_markup_and_joins_the_first_paragraph():
 
 
 @pytest.mark.parametrize("command", [["table"], ["explain"], ["plot"], ["score"], ["grid"],
-                                     ["summarize"], ["evaluate"], ["bench", "train"],
-                                     ["bench", "replay"]])
+                                     ["summarize"], ["evaluate"], ["render"],
+                                     ["bench", "train"], ["bench", "replay"]])
 def test_every_help_is_plain_text(command, capsys):
     with pytest.raises(SystemExit):
         cli.main([*command, "--help"])
@@ -29,11 +29,15 @@ def test_every_help_is_plain_text(command, capsys):
     assert "``" not in out and ":mod:" not in out and ":func:" not in out
 
 
-# Commands whose --help shows every default and an epilog of examples (render, plot and
-# table build their parsers elsewhere).
+# Commands whose --help shows every default and an epilog of examples: every command.
 WITH_DEFAULTS = [["train"], ["evaluate"], ["explain"], ["score"], ["summarize"], ["grid"],
-                 ["bench", "culture"], ["bench", "env"], ["bench", "replay"],
-                 ["bench", "train"]]
+                 ["render"], ["plot"], ["table"], ["bench", "culture"], ["bench", "env"],
+                 ["bench", "replay"], ["bench", "train"]]
+
+
+def test_every_command_is_checked_for_defaults_and_examples():
+    listed = {" ".join(c) for c in WITH_DEFAULTS}
+    assert listed == {*cli.COMMANDS, *(f"bench {b}" for b in cli.BENCHMARKS)}
 
 
 class _Parsed(BaseException):
@@ -101,3 +105,11 @@ def test_top_level_help_has_examples(capsys):
     assert cli.main(["--help"]) == 0
     out = capsys.readouterr().out
     assert "examples:\n  xaer explain" in out and "xaer COMMAND --help" in " ".join(out.split())
+
+
+def test_render_help_shows_a_run_folder_example_and_the_env_default(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["render", "--help"])
+    out = capsys.readouterr().out
+    assert "\n  xaer render --policy runs/easy --episodes 3 --out easy.mp4" in out
+    assert "(default: a run folder's own task)" in " ".join(out.split())

@@ -29,7 +29,7 @@ from xaer.analysis.cells import (
 from xaer.analysis.results import BinStats, Result, RunCurve, load_results
 from xaer.analysis.scoring import bin_stats
 from xaer.analysis.summary import CURVE_BINS, ClusterShares, read_cluster_shares
-from xaer.cli_text import description
+from xaer.cli_text import HelpFormatter, description, examples
 
 TOP_CLUSTERS = 7  # clusters drawn by name; the rest are stacked as "other"
 OTHER = "other"
@@ -272,7 +272,12 @@ def plot_cluster_shares(runs: Sequence[Result], out: str | Path,
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer plot") -> int:
     """``xaer plot ROOT... --out FILE.png [--mean | --clusters]``."""
-    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
+    parser = argparse.ArgumentParser(
+        prog=prog, description=description(__doc__), formatter_class=HelpFormatter,
+        epilog=examples(
+            "xaer plot results/study/modern --out curves.png            # median and IQR",
+            "xaer plot results/study/sac --mean --out sac.svg           # mean and seed range",
+            "xaer plot runs/grid --clusters --out clusters.png          # buffer shares"))
     parser.add_argument("roots", nargs="+", metavar="ROOT",
                         help="folders holding run or summary folders (searched recursively)")
     parser.add_argument("--out", required=True, help="image file to write (.png, .svg, .pdf)")

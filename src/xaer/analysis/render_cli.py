@@ -12,9 +12,12 @@ from xaer.training import runs
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer render") -> int:
     """``xaer render [--env ID] --policy random|rule-aware|module:attr|RUN_DIR --out OUT``."""
-    parser = build_parser(prog, policy_help="random, rule-aware, module:attribute, or a run "
-                          "folder (its trained agent, greedy; --env defaults to its task)",
-                          env_required=False)
+    parser = build_parser(prog, policy_help="random (the default), rule-aware, "
+                          "module:attribute, or a run folder (its trained agent, greedy, on "
+                          "its own task)",
+                          env_required=False, more_examples=(
+                              f"{prog} --policy runs/easy --episodes 3 --out easy.mp4"
+                              "   # a trained run (MP4: xaer[video])",))
     args = parser.parse_args(argv)
     if (Path(args.policy) / runs.CONFIG).is_file():
         from xaer.training.evaluate import load_agent, policy_of

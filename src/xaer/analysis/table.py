@@ -30,7 +30,7 @@ from xaer.analysis.cells import (
 )
 from xaer.analysis.results import Result, RunSummary, load_results
 from xaer.analysis.scoring import REGIONS, PaperScore, best_mean, pooled_region_stats, score_paper
-from xaer.cli_text import description
+from xaer.cli_text import HelpFormatter, description, examples
 
 
 def results_table(
@@ -222,7 +222,12 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
     """``xaer table ROOT...``: print the Table I layout, with ``--stats`` the IQM and
     probability-of-improvement table, or with ``--labels`` the label rates, for every run and
     summary under the folders."""
-    parser = argparse.ArgumentParser(prog=prog, description=description(__doc__))
+    parser = argparse.ArgumentParser(
+        prog=prog, description=description(__doc__), formatter_class=HelpFormatter,
+        epilog=examples(
+            "xaer table results/study/modern                  # Table I's layout, paper scores",
+            "xaer table results/study/sac --stats --measures score,final --holm",
+            "xaer table results/study/modern --table1 --out table1.md"))
     parser.add_argument("roots", nargs="+", metavar="ROOT",
                         help="folders holding run or summary folders (searched recursively)")
     parser.add_argument("--regions", type=int, default=REGIONS,
