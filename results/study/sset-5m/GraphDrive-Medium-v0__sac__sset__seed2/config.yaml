@@ -1,0 +1,73 @@
+env_id: xaer/GraphDrive-Medium-v0
+algo: sac
+replay: sset
+variant: sset
+seed: 2
+total_steps: 5000000
+preset: modern
+num_envs: 64
+env_kwargs: {}
+explainer: null
+buffer_size: 16384
+learning_starts: 16384
+batch_size: 256
+train_every: 64
+gradient_steps: 1
+xi: 3.0
+alpha: 0.6
+beta: 0.4
+eps: 1.0e-06
+cluster_priority: sum
+cluster_choice: min
+how_window: 256
+drop: oldest
+eviction: bounded
+how_mean: window
+sset_events:
+- not_following_regulation:is_motorway
+- not_following_regulation:has_stop_sign
+- not_following_regulation:has_school
+- not_following_regulation:single_lane
+- not_following_regulation:town_road
+sset_shares:
+- 0.018
+- 0.018
+- 0.018
+- 0.018
+- 0.018
+sset_capacities:
+- 0.027
+- 0.027
+- 0.027
+- 0.027
+- 0.027
+sset_history: 1
+sset_per: false
+sset_correction: false
+insert_priority: max
+timeouts: bootstrap
+replay_buffer_class: null
+replay_buffer_kwargs: {}
+agent:
+  hidden_sizes:
+  - 256
+  - 256
+  gamma: 0.999
+  actor_learning_rate: 0.0003
+  critic_learning_rate: 0.0003
+  alpha_learning_rate: 0.0003
+  tau: 0.0001
+  initial_alpha: 1.0
+  target_entropy: auto
+  random_steps: 0
+  batch_size: 256
+  precision: fp32
+log_interval: 10000
+checkpoint_interval: 1000000
+threads: 1
+device: cpu
+tensorboard: true
+progress: false
+track: false
+wandb_project: xaer
+wandb_entity: null
