@@ -37,18 +37,17 @@ def covers(weights: FoldedWeights) -> bool:
     return all(len(layers) == 0 for layers in weights.streams)
 
 
-@dataclass(frozen=True)
-class GreedyWeights:
-    """The kernel's arrays of one ``FoldedWeights`` (float32, views where the layout fits):
-    the first torso layer transposed; the dense chain after it (the other torso layers, then
-    the streams' stacked first layer) with their activation codes; the head; the value
-    output (empty without one) and where its input starts in the chain's output."""
+class _Net(NamedTuple):
+    """The kernel's arrays: the first torso layer transposed; the dense chain after it (the
+    other torso layers, then the streams' stacked first layer, as numba typed lists) with
+    their activation codes; the head; the value output (empty without one) and where its
+    input starts in the chain's output; the atoms (empty: expected-value logits)."""
 
     first_t: np.ndarray
     first_b: np.ndarray
     first_act: int
-    chain_w: tuple[np.ndarray, ...]
-    chain_b: tuple[np.ndarray, ...]
+    chain_w: List
+    chain_b: List
     chain_act: np.ndarray
     head_w: np.ndarray
     head_b: np.ndarray
@@ -57,6 +56,14 @@ class GreedyWeights:
     value_from: int
     support: np.ndarray
     n_actions: int
+
+
+@dataclass(frozen=True)
+class GreedyWeights:
+    """The kernel's arrays of one ``FoldedWeights`` (float32, views where the layout fits),
+    as one record, ``net`` (:class:`_Net`)."""
+
+    net: _Net
 
     @classmethod
     def of(cls, weights: FoldedWeights, support: torch.Tensor | None) -> GreedyWeights:
@@ -81,59 +88,30 @@ class GreedyWeights:
             value_w, value_b = array(weights.value[0]), array(weights.value[1])
         atoms = (np.zeros(0, np.float32) if support is None
                  else array(support.reshape(-1)))
-        return cls(array(w0.t()), array(b0), act, tuple(c[0] for c in chain),
-                   tuple(c[1] for c in chain), np.array([c[2] for c in chain], np.int64),
-                   array(weights.head_weight), array(weights.head_bias), value_w, value_b,
-                   value_from, atoms, weights.n_actions)
+        chain_w = List.empty_list(nb.types.float32[:, ::1])
+        chain_b = List.empty_list(nb.types.float32[::1])
+        for w, b, _ in chain:
+            chain_w.append(w)
+            chain_b.append(b)
+        return cls(_Net(array(w0.t()), array(b0), act, chain_w, chain_b,
+                        np.array([c[2] for c in chain], np.int64), array(weights.head_weight),
+                        array(weights.head_bias), value_w, value_b, value_from, atoms,
+                        weights.n_actions))
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Expected action values (n_actions,) float32 of one flat observation."""
-        return _q_values(self._input(obs), self._net)
+        return _q_values(self._input(obs), self.net)
 
     def greedy(self, obs: np.ndarray) -> int:
         """The first action of largest expected value (torch's argmax rule)."""
-        return int(np.argmax(_q_values(self._input(obs), self._net)))
-
-    @property
-    def _net(self) -> _Net:
-        """The kernel's record of these arrays (the chain as numba typed lists), built once."""
-        net = self.__dict__.get("_kernel_net")
-        if net is None:
-            chain_w = List.empty_list(nb.types.float32[:, ::1])
-            chain_b = List.empty_list(nb.types.float32[::1])
-            for w, b in zip(self.chain_w, self.chain_b, strict=True):
-                chain_w.append(w)
-                chain_b.append(b)
-            net = _Net(self.first_t, self.first_b, self.first_act, chain_w, chain_b,
-                       self.chain_act, self.head_w, self.head_b, self.value_w, self.value_b,
-                       self.value_from, self.support, self.n_actions)
-            object.__setattr__(self, "_kernel_net", net)
-        return net
+        return int(np.argmax(_q_values(self._input(obs), self.net)))
 
     def _input(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32).reshape(-1)
-        if x.shape[0] != self.first_t.shape[0]:
+        if x.shape[0] != self.net.first_t.shape[0]:
             raise ValueError(f"observation of {x.shape[0]} floats, the network takes "
-                             f"{self.first_t.shape[0]}")
+                             f"{self.net.first_t.shape[0]}")
         return x
-
-
-class _Net(NamedTuple):
-    """:class:`GreedyWeights`' arrays as the kernel takes them, one record."""
-
-    first_t: np.ndarray
-    first_b: np.ndarray
-    first_act: int
-    chain_w: List
-    chain_b: List
-    chain_act: np.ndarray
-    head_w: np.ndarray
-    head_b: np.ndarray
-    value_w: np.ndarray
-    value_b: np.ndarray
-    value_from: int
-    support: np.ndarray
-    n_actions: int
 
 
 @nb.njit(cache=True, fastmath=True)
