@@ -72,15 +72,15 @@ def test_the_buffer_takes_its_options_record_with_keyword_overrides(h):
         XAReplayBuffer(h.OBS, h.ACT, 64, options, xi=0.5)
 
 
-def test_from_options_is_the_keyword_constructor(h):
+def test_the_record_and_the_keywords_build_the_same_buffer(h):
     options = ReplayOptions(scheme="how+why", xi=2.0, eviction="reference", how_mean="decay",
                             cluster_priority="avg", drop="lowest_priority")
-    a = XAReplayBuffer.from_options(h.OBS, h.ACT, 64, options, seed=3)
+    a = XAReplayBuffer(h.OBS, h.ACT, 64, options, seed=3)
     b = XAReplayBuffer(h.OBS, h.ACT, 64, **options.to_dict(), seed=3)
     assert a.options == b.options == options
     assert h.state_equal(a.state_dict(), b.state_dict())
     with pytest.raises(ValueError, match="are unset"):
-        XAReplayBuffer.from_options(h.OBS, h.ACT, 64, ReplayOptions())
+        XAReplayBuffer(h.OBS, h.ACT, 64, ReplayOptions())
     with pytest.raises(ValueError, match="scheme 'uniform' is xaer.replay.ReplayBuffer"):
         ClusteredReplay(h.OBS, h.ACT, 64, dataclasses.replace(BUFFER_DEFAULTS, scheme="uniform"))
 

@@ -76,11 +76,3 @@ class XAReplayBuffer(ClusteredReplay):
         if overrides:
             base = dataclasses.replace(base, **overrides)
         super().__init__(observation_space, action_space, capacity, base, labels, seed)
-
-    @classmethod
-    def from_options(cls, observation_space: gym.Space, action_space: gym.Space,
-                     capacity: int, options: ReplayOptions,
-                     labels: Sequence[str] | None = None, seed: int | None = None
-                     ) -> XAReplayBuffer:
-        """The buffer of a :class:`ReplayOptions` record: the constructor, by name."""
-        return cls(observation_space, action_space, capacity, options, labels, seed)

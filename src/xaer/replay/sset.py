@@ -540,5 +540,4 @@ def buffer_from_options(observation_space: gym.Space, action_space: gym.Space, c
                                 seed, streams)
     from xaer.replay.explanation_aware import XAReplayBuffer
 
-    return XAReplayBuffer.from_options(observation_space, action_space, capacity, options,
-                                       labels, seed)
+    return XAReplayBuffer(observation_space, action_space, capacity, options, labels, seed)

@@ -119,7 +119,7 @@ def _own_buffer(config: TrainConfig, observation_space: gym.Space, action_space:
     if config.replay_options.scheme in ("uniform", "per", "sset"):
         cls, kwargs = buffer_arguments(config, labels)
         return cast("ReplayBufferProtocol", cls(observation_space, action_space, **kwargs))
-    return xaer.replay.XAReplayBuffer.from_options(
+    return xaer.replay.XAReplayBuffer(
         observation_space, action_space, config.buffer_size, config.replay_options,
         tuple(labels) if labels else None, config.seed)
 
