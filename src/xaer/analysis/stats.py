@@ -108,11 +108,6 @@ class Interval:
     def __str__(self) -> str:
         return f"{self.estimate:.2f} [{self.low:.2f}, {self.high:.2f}]"
 
-    @property
-    def degenerate(self) -> bool:
-        """Whether the interval has no width (every resample gave the same value)."""
-        return self.low == self.high
-
 
 @dataclass(frozen=True)
 class MeasureStats:

@@ -292,12 +292,6 @@ class TrainConfig:
         top, options = self._variant_settings()
         return self._replaced(top, options)
 
-    def with_preset(self, warn: bool = True) -> TrainConfig:
-        """A copy with the variant named and every setting the preset decides filled in
-        (explicit values kept; with ``warn``, each one that contradicts the preset is
-        logged)."""
-        return self._replaced(*self._preset_settings(warn))
-
     def run_value(self, name: str) -> Any:
         """The value a run of this config takes for the field or replay option ``name``
         before its algorithm is known (the variant and preset applied, nothing built)."""
@@ -308,19 +302,14 @@ class TrainConfig:
             raise ConfigError(f"unknown field {name!r}")
         return top.get(name, getattr(self, name))
 
-    def preset_values(self) -> dict[str, Any]:
-        """The top-level settings this config's preset gives (``insert_priority`` of the
-        paper preset: 1 for the PER baseline, computed for the XAER schemes)."""
-        return self._preset_values(self._variant_settings()[1]["scheme"])
-
     def resolved(self, algo: str, agent_defaults: Mapping[str, Any],
                  warn: bool = True) -> TrainConfig:
         """The full config of a run of ``algo``: variant, preset, ξ and hyperparameters filled
         in (explicit agent hyperparameters win over the preset's).
 
         ``agent_defaults`` are the agent's defaults (``xaer.agents.DEFAULTS[algo]``); keys of
-        ``self.agent`` that are not among them are an error. ``warn`` as for
-        :meth:`with_preset`.
+        ``self.agent`` that are not among them are an error. With ``warn``, each explicit
+        value that contradicts the preset is logged (and used).
         """
         if algo not in ALGOS:
             raise ConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
@@ -370,8 +359,8 @@ class TrainConfig:
         return {"variant": variant}, {"scheme": scheme, "cluster_priority": priority}
 
     def _preset_settings(self, warn: bool) -> tuple[dict[str, Any], dict[str, Any]]:
-        """:meth:`_variant_settings` and the values the preset fills in (see
-        :meth:`with_preset`)."""
+        """:meth:`_variant_settings` and the values the preset fills in where they are unset
+        (explicit values kept; with ``warn``, each one that contradicts the preset is logged)."""
         top, options = self._variant_settings()
         for name, value in self._preset_values(options["scheme"]).items():
             into, source = ((options, self.replay_options) if name in ReplayOptions.names()

@@ -22,8 +22,6 @@ ISA_LEVELS = (("AVX2", ("avx2",)), ("AVX-512", ("avx512f",)), ("AVX512_BF16", ("
               ("AMX", ("amx_bf16", "amx_tile")))
 # The flags of the units that run bfloat16 products natively; without them torch emulates bf16.
 BF16_FLAGS = ("avx512_bf16", "amx_bf16")
-# Fields whose difference between two runs makes their results differ beyond rounding luck.
-IDENTITY_FIELDS = ("git_commit", "cpu", "cpu_capability", "torch", "numpy", "numba")
 
 
 @functools.cache
