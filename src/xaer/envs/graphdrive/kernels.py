@@ -271,7 +271,11 @@ def reset_env(i: int, key: np.uint64, env: EnvArrays, rules: Rules) -> None:
 @nb.njit(cache=True)
 def step_env(i: int, steer_action: float, acc_action: float, env: EnvArrays,
              rules: Rules) -> tuple[float, bool, bool, np.uint64]:
-    """Advance env ``i`` by one step; returns (reward, terminated, truncated, label mask)."""
+    """Advance env ``i`` by one step; returns (reward, terminated, truncated, label mask).
+
+    One function on purpose: the step is one pass of compiled code over one env's arrays
+    (kinematics, road and junction bookkeeping, the culture's verdict, the reward row), and
+    splitting it into calls that hand these locals back and forth would cost each step."""
     jxy, ends, codes, jroads, jdeg, vroad, vjunc, car, stat = env
     ok, ticket_masks, thresholds = rules.ok, rules.ticket_masks, rules.thresholds
     bits = rules.bits
