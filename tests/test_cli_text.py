@@ -5,7 +5,7 @@ import argparse
 
 import pytest
 
-from xaer import cli
+from xaer import commands as cli
 from xaer.cli_text import HelpFormatter, description, examples
 
 

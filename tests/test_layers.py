@@ -15,7 +15,10 @@ Layers, lowest first:
    ``xaer.replay``): one run from config to checkpoints, and bridges to other libraries.
 4. ``xaer.analysis``: reading runs back, the paper's score, statistics, tables and plots.
 5. ``xaer.grid``: grids of runs, on local processes or Ray.
-6. ``xaer.bench``, ``xaer.cli``, ``xaer.__main__``: benchmarks and the command line.
+6. ``xaer.bench``: benchmarks against the peers we replace.
+7. ``xaer.commands``, ``xaer.__main__``: the command line, one module per command (its parser
+   and ``main``) and the router; no library module imports them, and only they define a
+   top-level ``main`` (tested).
 
 Every import counts, at the top of a module or inside a function (imported on demand is
 still a dependency), except the package's lazy exports: ``xaer.__getattr__`` hands out the
@@ -47,7 +50,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("xaer.training", "xaer.integrations"),
     ("xaer.analysis",),
     ("xaer.grid",),
-    ("xaer.bench", "xaer.cli", "xaer.__main__"),
+    ("xaer.bench",),
+    ("xaer.commands", "xaer.__main__"),
 )
 
 def _modules() -> dict[str, tuple[Path, bool]]:
@@ -145,7 +149,7 @@ def test_the_import_graph_is_found() -> None:
     assert "xaer.envs.griddrive.kernels" in GRAPH["xaer.envs.griddrive.env"]
     assert "xaer.envs.policies" in GRAPH["xaer.envs.recording"]
     assert GRAPH["xaer.training.sinks"]["xaer.agents.protocol"] is True
-    assert GRAPH["xaer.grid.local"]["xaer.grid.ray_backend"] is False
+    assert GRAPH["xaer.commands.grid"]["xaer.grid.ray_backend"] is False
     assert "xaer.wrappers" in GRAPH["xaer.explainers"]
 
 
@@ -197,6 +201,19 @@ def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
         if v not in index:
             connect(v)
     return found
+
+
+def test_only_commands_define_main() -> None:
+    """Library modules keep functions only; a command's parser and ``main`` live in
+    ``xaer.commands``."""
+    with_main = sorted(
+        module for module, (path, _) in MODULES.items()
+        if any(isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.name == "main"
+               for node in ast.parse(path.read_text()).body)
+    )
+    assert "xaer.commands" in with_main and "xaer.commands.train" in with_main
+    outside = [m for m in with_main if m != "xaer.commands" and not m.startswith("xaer.commands.")]
+    assert not outside, f"move these modules' main into xaer.commands: {outside}"
 
 
 def test_no_import_cycles() -> None:

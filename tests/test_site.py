@@ -5,7 +5,7 @@ from pathlib import Path
 
 import yaml
 
-from xaer.training.train_cli import build_parser
+from xaer.commands.train import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = yaml.safe_load((ROOT / "mkdocs.yml").read_text())

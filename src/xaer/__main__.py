@@ -1,5 +1,5 @@
 """``python -m xaer`` runs the command-line tool."""
 
-from xaer.cli import main
+from xaer.commands import main
 
 raise SystemExit(main())

@@ -48,7 +48,7 @@ def test_explain_prints_table_and_writes_frames(tmp_path: Path, capsys):
 
 
 def test_a_bad_culture_is_an_error_before_any_output(tmp_path: Path, capsys):
-    from xaer.analysis.explain import main
+    from xaer.commands.explain import main
 
     assert main(["--culture", str(tmp_path / "missing.yaml"), "--episodes", "2",
                  "--out", str(tmp_path / "frames")]) == 2

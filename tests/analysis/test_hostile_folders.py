@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from xaer import cli
+from xaer import commands as cli
 
 ROWS = "step,return,length\n" + "".join(f"{s},{s / 10},5\n" for s in range(10, 1001, 10))
 

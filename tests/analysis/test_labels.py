@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from xaer import cli
+from xaer import commands as cli
 from xaer.analysis import labels
 from xaer.analysis.results import load_result, load_results
 from xaer.analysis.summary import summarize

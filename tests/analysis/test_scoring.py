@@ -8,10 +8,13 @@ import numpy as np
 import pytest
 import yaml
 
-from xaer import cli
+from xaer import commands as cli
 from xaer.analysis import cells, plot, scoring, table
 from xaer.analysis.results import find_runs, load_run
 from xaer.analysis.scoring import score_returns, score_runs
+from xaer.commands import plot as plot_command
+from xaer.commands import score as score_command
+from xaer.commands import table as table_command
 
 
 def write_run(folder: Path, env_id, algo, variant, seed, steps, returns, total, complete=True):
@@ -106,7 +109,7 @@ def test_pooled_seeds_and_table(tmp_path: Path, capsys):
         "- WHY: XAER, clustered by WHY (one cluster per explanation label)",
         "- HOW+WHY: XAER, clustered by HOW and WHY (two clusters per label)"]
     assert not any(line.startswith("- mean:") for line in legend)  # only with --mean
-    assert table.main([str(tmp_path)]) == 0
+    assert table_command.main([str(tmp_path)]) == 0
     assert "DQN Grid Medium" in capsys.readouterr().out
 
 
@@ -118,16 +121,16 @@ def test_task_titles():
 
 def test_score_command(tmp_path: Path, capsys):
     _grid(tmp_path)
-    assert scoring.main([str(tmp_path / "sparse"), "--json"]) == 0
+    assert score_command.main([str(tmp_path / "sparse"), "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
     # one iteration ends at step 1 (no episode yet), the next at the end: (0.5 + 1.5) / 2
     assert record["median"] == 1.0 and record["iterations"] == 1
     assert record["region_median"]["median"] == 1.5 and record["complete"] is False
-    assert scoring.main([str(tmp_path / "sparse"), "--iteration-steps", "500", "--json"]) == 0
+    assert score_command.main([str(tmp_path / "sparse"), "--iteration-steps", "500", "--json"]) == 0
     # ends at 1, 501, 1000: 0.5, then (0.5 + 1.5) / 2 padded to the earlier episode: median 0.75
     assert json.loads(capsys.readouterr().out)["median"] == 0.75
     with pytest.raises(SystemExit):
-        scoring.main([str(tmp_path / "sparse"), "--iteration-steps", "0"])
+        score_command.main([str(tmp_path / "sparse"), "--iteration-steps", "0"])
     assert cli.main(["score", str(tmp_path / "empty-nothing")]) == 2
     assert "no such folder" in capsys.readouterr().err
 
@@ -135,7 +138,7 @@ def test_score_command(tmp_path: Path, capsys):
 def test_plot_writes_png(tmp_path: Path):
     _grid(tmp_path / "runs")
     out = tmp_path / "curves.png"
-    assert plot.main([str(tmp_path / "runs"), "--out", str(out), "--bins", "10"]) == 0
+    assert plot_command.main([str(tmp_path / "runs"), "--out", str(out), "--bins", "10"]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     x, median, q25, q75 = plot.binned_curve([load_run(tmp_path / "runs" / "sparse")], 10)
     assert np.isnan(median[1]) and median[0] == 0.5 and median[9] == 1.5
@@ -153,17 +156,17 @@ def _summaries(tmp_path: Path, scale: int = 1) -> tuple[Path, Path]:
 
 def test_score_and_table_accept_summaries(tmp_path: Path, capsys):
     runs, results = _summaries(tmp_path, scale=100)
-    assert scoring.main([str(runs)]) == 0
+    assert score_command.main([str(runs)]) == 0
     from_runs = capsys.readouterr().out.replace(str(runs), "ROOT")
-    assert scoring.main([str(results)]) == 0
+    assert score_command.main([str(results)]) == 0
     assert capsys.readouterr().out.replace(str(results), "ROOT") == from_runs
     assert "best mean" in from_runs
     # about 10 episodes a region: pooled seeds from summaries are exact too
-    assert table.main([str(results)]) == 0
+    assert table_command.main([str(results)]) == 0
     summary_table = capsys.readouterr().out.replace(str(results), "ROOT")
-    assert table.main([str(runs)]) == 0
+    assert table_command.main([str(runs)]) == 0
     assert capsys.readouterr().out.replace(str(runs), "ROOT") == summary_table
-    assert table.main([str(results), "--mean"]) == 0
+    assert table_command.main([str(results), "--mean"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("| task | seeds | steps (ours / paper) | baseline (ours) | "
                                "baseline (mean) | baseline (paper) | WHY (ours) | WHY (mean) | "
@@ -180,7 +183,7 @@ def test_plot_accepts_summaries(tmp_path: Path):
 
     runs, results = _summaries(tmp_path)
     out = tmp_path / "from-summaries.png"
-    assert plot.main([str(results), "--out", str(out)]) == 0
+    assert plot_command.main([str(results), "--out", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     run = load_run(runs / "grid-medium-baseline-0")
     summary = load_result(results / "grid-medium-baseline-0")
@@ -220,10 +223,10 @@ def test_mean_curve_pools_episodes_and_spans_seed_means(tmp_path: Path):
     _, sparse, lo, _ = plot.binned_mean_curve([load_run(runs / "sparse")], 10)
     assert sparse[0] == 0.5 and np.isnan(sparse[1]) and np.isnan(lo[1]) and sparse[9] == 1.5
     out = tmp_path / "means.png"
-    assert plot.main([str(results), "--mean", "--out", str(out)]) == 0
+    assert plot_command.main([str(results), "--mean", "--out", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(SystemExit):
-        plot.main([str(results), "--mean", "--clusters", "--out", str(out)])
+        plot_command.main([str(results), "--mean", "--clusters", "--out", str(out)])
     with pytest.raises(ValueError, match="measure must be one of"):
         plot.plot_runs(pair, out, measure="mode")
 
@@ -243,7 +246,7 @@ def test_cluster_share_plot(tmp_path: Path):
         summarize(runs / f"grid-medium-how+why-{seed}", results)
     for root in (runs, results):
         out = tmp_path / f"shares-{root.name}.png"
-        assert plot.main([str(root), "--clusters", "--out", str(out)]) == 0
+        assert plot_command.main([str(root), "--clusters", "--out", str(out)]) == 0
         assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     shares = plot.mean_shares([s for s in (
         plot.read_cluster_shares(runs / f"grid-medium-how+why-{seed}") for seed in range(2)) if s])
@@ -251,7 +254,8 @@ def test_cluster_share_plot(tmp_path: Path):
     with pytest.raises(ValueError, match="no cluster statistics"):
         plot.plot_cluster_shares([load_run(runs / "sparse")], tmp_path / "none.png")
     with pytest.raises(SystemExit):
-        plot.main([str(runs), "--clusters", "--bins", "5", "--out", str(tmp_path / "x.png")])
+        plot_command.main([str(runs), "--clusters", "--bins", "5",
+                           "--out", str(tmp_path / "x.png")])
 
 
 def test_table1_has_every_row_and_variant_of_the_paper(tmp_path: Path, capsys):
@@ -283,10 +287,10 @@ def test_table1_has_every_row_and_variant_of_the_paper(tmp_path: Path, capsys):
     with_stats = table.table1(runs, with_stats=True, reps=100)
     line = next(x for x in with_stats.splitlines() if x.startswith("| DQN Grid Medium |"))
     assert "; IQM " in line and ", P 1.00 (p 0.333)" in line  # 2 against 2 seeds
-    assert table.main([str(tmp_path), "--table1"]) == 0
+    assert table_command.main([str(tmp_path), "--table1"]) == 0
     assert "| TD3 Graph Hard | — / 4·10⁷ | — | -0.01 |" in capsys.readouterr().out
     with pytest.raises(SystemExit):
-        table.main([str(tmp_path), "--table1", "--labels"])
+        table_command.main([str(tmp_path), "--table1", "--labels"])
 
 
 def test_table_goes_into_its_block_of_a_markdown_file(tmp_path: Path, capsys):
@@ -295,28 +299,28 @@ def test_table_goes_into_its_block_of_a_markdown_file(tmp_path: Path, capsys):
     begin, end = table.block_markers("table1")
     doc.write_text(f"# Study\n\nbefore\n{begin}\nan old table\n{end}\nafter\n")
     argv = [str(tmp_path / "runs"), "--table1", "--into", str(doc), "--block", "table1"]
-    assert table.main(argv) == 0
+    assert table_command.main(argv) == 0
     printed = capsys.readouterr().out.strip()
     text = doc.read_text()
     assert text == f"# Study\n\nbefore\n{begin}\n{printed}\n{end}\nafter\n"
-    assert table.main(argv) == 0 and doc.read_text() == text  # again: the same file
+    assert table_command.main(argv) == 0 and doc.read_text() == text  # again: the same file
     for broken in ("no markers\n", f"{end}\n{begin}\n", f"{begin}\n{begin}\n{end}\n"):
         doc.write_text(broken)
         with pytest.raises(SystemExit):
-            table.main(argv)
+            table_command.main(argv)
         assert "must hold the lines" in capsys.readouterr().err
         assert doc.read_text() == broken  # left as it was
     with pytest.raises(SystemExit):
-        table.main([str(tmp_path / "runs"), "--into", str(doc)])  # no --block
+        table_command.main([str(tmp_path / "runs"), "--into", str(doc)])  # no --block
 
 
 def test_incomplete_runs_are_listed_and_can_be_left_out(tmp_path: Path, capsys):
     _grid(tmp_path)
-    assert table.main([str(tmp_path)]) == 0
+    assert table_command.main([str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "Incomplete runs, included above (--complete-only leaves them out):" in out
     assert f"- {tmp_path / 'sparse'}: incomplete: 900/1,000 steps" in out
-    assert table.main([str(tmp_path), "--complete-only"]) == 0
+    assert table_command.main([str(tmp_path), "--complete-only"]) == 0
     out = capsys.readouterr().out
     assert "SAC Graph Hard (sparse)" not in out and "Incomplete" not in out
 
@@ -461,7 +465,7 @@ def test_an_older_summary_is_scored_from_its_curve_and_marked(tmp_path: Path, ca
     truth = scoring.score_paper([exact])
     assert approx.approximate and str(approx).startswith("≈") and not truth.approximate
     assert approx.median == pytest.approx(truth.median, abs=0.1)  # a smooth curve
-    assert table.main([str(results)]) == 0
+    assert table_command.main([str(results)]) == 0
     out = capsys.readouterr().out
     assert "≈" in out and "made before iteration curves were kept" in out
 

@@ -8,7 +8,7 @@ import pytest
 import scipy.stats
 import yaml
 
-from xaer import cli
+from xaer import commands as cli
 from xaer.analysis import stats
 from xaer.analysis.results import load_results
 from xaer.analysis.scoring import score_paper

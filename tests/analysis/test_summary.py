@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from xaer import cli
+from xaer import commands as cli
 from xaer.analysis import scoring, table
 from xaer.analysis.results import (
     find_results,
@@ -27,6 +27,7 @@ from xaer.analysis.scoring import (
     score_runs,
 )
 from xaer.analysis.summary import cluster_shares, read_cluster_shares, summarize
+from xaer.commands import score as score_command
 from xaer.training.config import TrainConfig
 
 TASK = "xaer/GridDrive-Medium-v0"
@@ -98,8 +99,8 @@ def test_summary_folder_holds_compact_files_and_scores_exactly(tmp_path: Path, c
     for name in ("episodes", "median", "q25", "q75", "mean", "quantiles"):
         np.testing.assert_array_equal(getattr(summary.regions, name), getattr(stats, name))
     # and so does `xaer score`
-    assert scoring.main([str(run), "--json"]) == 0
-    assert scoring.main([str(out), "--json"]) == 0
+    assert score_command.main([str(run), "--json"]) == 0
+    assert score_command.main([str(out), "--json"]) == 0
     a, b = (json.loads(line) for line in capsys.readouterr().out.splitlines())
     assert a.pop("run") != b.pop("run") and a == b
     assert {"median", "q25", "q75", "chunk", "iterations", "approximate", "region_median",
@@ -241,7 +242,7 @@ def test_score_text_shows_best_mean_beside_a_pinned_median(tmp_path: Path, capsy
     stats = result_region_stats(load_result(out))
     assert best_region(stats).median == -1.0  # pinned: every region's median is -1
     assert asdict(best_mean(stats)) == {"mean": 2.9, "region": 19, "episodes": 10}
-    assert scoring.main([str(out)]) == 0
+    assert score_command.main([str(out)]) == 0
     line = capsys.readouterr().out
     assert "region median -1.00 (-1.00–6.50) (region 1/20)  |  best mean 2.90 (region 20)" in line
     # the paper's score averages each iteration's episodes, so it is not pinned at -1

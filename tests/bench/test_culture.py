@@ -1,6 +1,7 @@
 """Smoke test of ``xaer bench culture`` (figures are reported, never asserted)."""
 
-from xaer.bench.culture import bench_culture, main
+from xaer.bench.culture import bench_culture
+from xaer.commands.bench_culture import main
 
 
 def test_bench_culture_runs(capsys):

@@ -14,11 +14,11 @@ from xaer.bench.env import (
     _random_actions,
     check_targets,
     format_table,
-    main,
     measure_single,
     measure_vector,
     run_bench,
 )
+from xaer.commands.bench_env import main
 from xaer.envs.registration import task_ids
 
 

@@ -25,7 +25,7 @@ def test_reaches_target_beside_sb3(name: str, tmp_path: Path) -> None:
 
 
 def test_evidence_command_rejects_bad_arguments(capsys: pytest.CaptureFixture) -> None:
-    from xaer.bench.evidence import main
+    from xaer.commands.bench_evidence import main
 
     with pytest.raises(SystemExit) as exit_info:
         main(["--tasks", "dqn-atari"])

@@ -5,7 +5,8 @@ import json
 
 import pytest
 
-from xaer.bench.replay import format_table, main, run
+from xaer.bench.replay import format_table, run
+from xaer.commands.bench_replay import main
 
 pytest.importorskip("cpprb")  # a dev extra: the peer the benchmark measures against
 

@@ -11,7 +11,9 @@ from gymnasium import spaces
 from xaer.agents import make_agent
 from xaer.bench import train as bench_train
 from xaer.bench.roofline import Product, backward, forward, gflop_per_step, step_products
-from xaer.bench.train import BF16_EMULATED, Measurement, cases_of, main, report
+from xaer.bench.train import BF16_EMULATED, Measurement, cases_of, report
+from xaer.commands import bench_train as bench_command
+from xaer.commands.bench_train import main
 from xaer.training import provenance
 
 BOX = spaces.Box(-1, 1, (10,), np.float32)
@@ -164,7 +166,7 @@ def test_emulated_bf16_warns_but_runs(monkeypatch, capsys, native, extra):
         return [Measurement("XADQN HOW+WHY, modern, bf16", "dqn", "modern",
                             "xaer/GridDrive-Medium-v0", 1, 4000.0, 62.5, precision="bf16")]
 
-    monkeypatch.setattr(bench_train, "run", run)
+    monkeypatch.setattr(bench_command, "run", run)  # the name the command calls
     assert main(["--algos", "dqn", "--preset", "modern", "--extra", extra, "--no-sb3",
                  "--threads", "1", "--json"]) == 0
     captured = capsys.readouterr()

@@ -13,10 +13,11 @@ import pytest
 from PIL import Image
 
 import xaer  # noqa: F401  (registers the ids)
+from xaer.commands.render import main
 from xaer.envs import video
 from xaer.envs.captions import caption_frames, join_labels
 from xaer.envs.policies import POLICIES
-from xaer.envs.recording import main, resolve_policy, save_episode
+from xaer.envs.recording import resolve_policy, save_episode
 
 GRID = "xaer/GridDrive-Easy-v0"
 

@@ -82,7 +82,7 @@ TINY = {"env_id": "highway-fast-v0", "explainer": "highway", "replay": "how+why"
 
 
 def test_train_clusters_by_highway_labels(tmp_path):
-    from xaer.training.train_cli import main
+    from xaer.commands.train import main
 
     args = ["--env", "highway-fast-v0", "--explainer", "highway", "--replay", "how+why",
             "--steps", "200", "--num-envs", "2", "--learning-starts", "64", "--batch-size", "32",

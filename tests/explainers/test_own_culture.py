@@ -9,7 +9,7 @@ import gymnasium as gym
 import yaml
 
 import xaer  # noqa: F401
-from xaer.analysis.explain import main as explain_main
+from xaer.commands.explain import main as explain_main
 from xaer.cultures import load_culture
 from xaer.training import runs
 from xaer.training.config import TrainConfig

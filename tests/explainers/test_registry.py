@@ -51,7 +51,7 @@ def test_missing_library_names_the_extra(module_dir, monkeypatch):
 
 
 def test_command_line_explainer_option():
-    from xaer.training.train_cli import build_parser, config_from_args
+    from xaer.commands.train import build_parser, config_from_args
 
     for text, value in (("none", None), ("highway", "highway")):
         args = build_parser().parse_args(["--env", "CartPole-v1", "--explainer", text])

@@ -6,13 +6,12 @@ from pathlib import Path
 
 import pytest
 
+from xaer.commands.grid import main, parse_seeds
 from xaer.grid import local
 from xaer.grid.local import (
     Progress,
     auto_algos,
     machine_plan,
-    main,
-    parse_seeds,
     plan,
     run_grid,
     steps_left,

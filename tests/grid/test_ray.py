@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from xaer.grid.local import main, plan
+from xaer.commands.grid import main
+from xaer.grid.local import plan
 from xaer.training import runs
 from xaer.training.train import resume, train
 

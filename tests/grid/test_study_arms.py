@@ -9,7 +9,8 @@ import pytest
 import yaml
 
 from xaer.agents import DEFAULTS, EARLIER_DEFAULTS
-from xaer.grid.local import build_parser, parse_seeds, plan
+from xaer.commands.grid import build_parser, parse_seeds
+from xaer.grid.local import plan
 from xaer.training.config import TrainConfig, parse_key_value
 from xaer.training.runs import recorded
 

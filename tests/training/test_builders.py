@@ -5,11 +5,11 @@ from pathlib import Path
 
 import pytest
 
+from xaer.commands.train import main
 from xaer.replay import PrioritizedReplayBuffer
 from xaer.training import runs
 from xaer.training.config import ConfigError, TrainConfig
 from xaer.training.train import resume, train
-from xaer.training.train_cli import main
 
 from .test_train import cartpole
 

@@ -3,9 +3,9 @@ validation."""
 
 import pytest
 
+from xaer.commands.train import build_parser, config_from_args
 from xaer.replay import ReplayOptions
 from xaer.training.config import ConfigError, TrainConfig, config_keys, variant_name
-from xaer.training.train_cli import build_parser, config_from_args
 
 AGENT_DEFAULTS = {"learning_rate": 5e-4, "gamma": 0.99, "batch_size": 256, "dueling": True}
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import xaer
-from xaer import cli
+from xaer import commands as cli
 from xaer.training import runs
 from xaer.training.config import TrainConfig
 from xaer.training.evaluate import EVALUATION_FILE, default_out, evaluate, load_agent

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from xaer.agents import DEFAULTS
+from xaer.commands.train import main
 from xaer.training import builders, runs
 from xaer.training import train as train_module
 from xaer.training.config import ConfigError, TrainConfig
 from xaer.training.train import resume, train
-from xaer.training.train_cli import main
 
 PAPER_TOP = {"num_envs": 1, "eviction": "reference", "how_mean": "decay",
              "timeouts": "terminal"}

@@ -5,10 +5,10 @@ import re
 
 import pytest
 
+from xaer.commands.train import main
 from xaer.training import projection
 from xaer.training.projection import WallClock, budget_line, clock_text
 from xaer.training.train import resume, train
-from xaer.training.train_cli import main
 
 from .test_train import cartpole
 

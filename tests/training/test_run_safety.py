@@ -9,11 +9,11 @@ import shutil
 
 import pytest
 
-from xaer.grid.local import main as grid_main
+from xaer.commands.grid import main as grid_main
+from xaer.commands.train import main as train_main
 from xaer.training import runs
 from xaer.training.builders import TrainError
 from xaer.training.train import resume, run_one, train
-from xaer.training.train_cli import main as train_main
 
 from .test_train import cartpole as train_cartpole
 
@@ -164,7 +164,7 @@ def test_evaluate_writes_no_evaluation_csv_through_a_link(tmp_path, capsys, monk
     """A link where evaluate writes by default (the working directory's
     evaluation-<run>.csv) is refused, and so is one where older versions wrote (the run
     folder's evaluation.csv: a run folder holding a link is refused as a whole)."""
-    from xaer.training.evaluate import main as evaluate_main
+    from xaer.commands.evaluate import main as evaluate_main
 
     run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
     victim = tmp_path / "victim"
@@ -191,7 +191,7 @@ def test_analysis_reads_nothing_through_a_link(tmp_path, name):
 
 def _cli(argv, capsys):
     """``xaer ARGV``'s exit status and its stderr; a SystemExit counts as the status."""
-    from xaer.cli import main as xaer_main
+    from xaer.commands import main as xaer_main
 
     try:
         status = xaer_main(argv)

@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from xaer.commands.train import build_parser, config_from_args
+from xaer.commands.train import main as train_main
 from xaer.training import runs, sinks
 from xaer.training.builders import TrainError
 from xaer.training.config import BOOKKEEPING_FIELDS, ConfigError, TrainConfig
 from xaer.training.train import resume, train
-from xaer.training.train_cli import build_parser, config_from_args
-from xaer.training.train_cli import main as train_main
 
 
 def cartpole(**fields):

@@ -4,13 +4,13 @@ its checkpoints resume exactly, and the grid plans ``--variants sset`` with ``--
 import gymnasium as gym
 import numpy as np
 
+from xaer.commands.train import build_parser, config_from_args, main
 from xaer.grid.local import plan
 from xaer.replay import SSETReplayBuffer
 from xaer.training import runs
 from xaer.training.builders import make_buffer
 from xaer.training.config import TrainConfig
 from xaer.training.train import resume
-from xaer.training.train_cli import build_parser, config_from_args, main
 
 ARGS = ["--env", "xaer/GridDrive-Easy-v0", "--algo", "dqn", "--replay", "sset",
         "--sset-events", "[not_following_regulation:*, not_visiting_new_roads]",

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from xaer.commands.train import build_parser, main
 from xaer.training import runs
 from xaer.training.builders import TrainError
 from xaer.training.config import (
@@ -21,7 +22,6 @@ from xaer.training.config import (
 )
 from xaer.training.loop import denormals_flushed
 from xaer.training.train import resume, train
-from xaer.training.train_cli import build_parser, main
 
 SMALL = {"hidden_sizes": [32, 32]}
 
@@ -476,7 +476,8 @@ def test_an_env_without_explanations_defaults_to_how(tmp_path, caplog):
 
 
 def test_version(capsys):
-    from xaer import __version__, cli
+    from xaer import __version__
+    from xaer import commands as cli
 
     assert cli.main(["--version"]) == 0
     assert capsys.readouterr().out.strip() == f"xaer {__version__}"

@@ -9,10 +9,8 @@ that culture alone, listing every label seen.
 
 from __future__ import annotations
 
-import argparse
-import sys
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,8 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 import xaer  # noqa: F401  (registers the xaer/ ids)
-from xaer.cli_text import HelpFormatter, description, examples
-from xaer.cultures import CultureError, load_culture
+from xaer.cultures import load_culture
 from xaer.envs.griddrive import GridDriveEnv
 from xaer.envs.policies import POLICIES
 from xaer.envs.registration import LEVELS
@@ -132,25 +129,3 @@ def run_explain(episodes: int = 200, seed: int = 0, out: str | Path = "runs/expl
     for env_id in tasks.values():
         print(f"frame: {save_frame(env_id, out, seed, culture=culture)}")
     return 0
-
-
-def main(argv: Sequence[str] | None = None, prog: str = "xaer explain") -> int:
-    """``xaer explain [--episodes N] [--seed S] [--out DIR] [--culture NAME_OR_FILE]``."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(__doc__), formatter_class=HelpFormatter,
-        epilog=examples("xaer explain --episodes 50 --out runs/explain",
-                        "xaer explain --culture hard --seed 3"))
-    parser.add_argument("--episodes", type=int, default=200, help="episodes per policy and task")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="seeds each task's first reset and the policies' random draws")
-    parser.add_argument("--out", default="runs/explain", help="folder for the rendered frames")
-    parser.add_argument("--culture", metavar="NAME_OR_FILE",
-                        help="explain GridDrive under this culture only (a shipped name or a "
-                             "culture file), listing every label (default: none, every "
-                             "GridDrive task under its own culture)")
-    args = parser.parse_args(argv)
-    try:
-        return run_explain(args.episodes, args.seed, args.out, args.culture)
-    except CultureError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2

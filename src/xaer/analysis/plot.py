@@ -11,7 +11,6 @@ episodes themselves)."""
 
 from __future__ import annotations
 
-import argparse
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,10 +25,9 @@ from xaer.analysis.cells import (
     ordered_cells,
     ordered_tasks,
 )
-from xaer.analysis.results import BinStats, Result, RunCurve, load_results
+from xaer.analysis.results import BinStats, Result, RunCurve
 from xaer.analysis.scoring import bin_stats
 from xaer.analysis.summary import CURVE_BINS, ClusterShares, read_cluster_shares
-from xaer.cli_text import HelpFormatter, description, examples
 
 TOP_CLUSTERS = 7  # clusters drawn by name; the rest are stacked as "other"
 OTHER = "other"
@@ -268,40 +266,3 @@ def plot_cluster_shares(runs: Sequence[Result], out: str | Path,
     axes[0, -1].legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0),
                        fontsize="small", title="cluster")
     return _save(fig, out)
-
-
-def main(argv: Sequence[str] | None = None, prog: str = "xaer plot") -> int:
-    """``xaer plot ROOT... --out FILE.png [--mean | --clusters]``."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(__doc__), formatter_class=HelpFormatter,
-        epilog=examples(
-            "xaer plot results/study/modern --out curves.png            # median and IQR",
-            "xaer plot results/study/sac --mean --out sac.svg           # mean and seed range",
-            "xaer plot runs/grid --clusters --out clusters.png          # buffer shares"))
-    parser.add_argument("roots", nargs="+", metavar="ROOT",
-                        help="folders holding run or summary folders (searched recursively)")
-    parser.add_argument("--out", required=True, help="image file to write (.png, .svg, .pdf)")
-    parser.add_argument("--bins", type=int, help="step bins along the x axis of learning curves "
-                        "from run folders (default 40)")
-    parser.add_argument("--mean", action="store_true",
-                        help="plot the mean episode return per bin (band: the lowest and highest "
-                             "seed's mean) instead of the median and its IQR")
-    parser.add_argument("--clusters", action="store_true",
-                        help="plot cluster shares of the buffer and of sampled batches instead")
-    parser.add_argument("--label-by", default=LABEL_AUTO, metavar="auto|FIELD[,FIELD]",
-                        help="config fields that tell runs of one variant apart (see xaer table)")
-    args = parser.parse_args(argv)
-    if args.clusters and (args.bins is not None or args.mean):
-        parser.error("--bins and --mean go with learning curves, not --clusters")
-    bins = 40 if args.bins is None else args.bins
-    if bins < 1:
-        parser.error("--bins must be at least 1")
-    runs = load_results(args.roots)
-    if not runs:
-        parser.error(f"no run or summary folders under {args.roots}")
-    if args.clusters:
-        print(plot_cluster_shares(runs, args.out, args.label_by))
-    else:
-        print(plot_runs(runs, args.out, bins, args.label_by,
-                        "mean" if args.mean else "median"))
-    return 0

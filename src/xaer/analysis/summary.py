@@ -30,7 +30,6 @@ No checkpoints and no per-episode rows: a summary is tens of KB, and its iterati
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import shutil
@@ -56,7 +55,6 @@ from xaer.analysis.results import (
     STATUS_FILE,
     BinStats,
     IterationCurve,
-    find_runs,
     is_run_dir,
     is_summary_dir,
     load_run,
@@ -69,7 +67,6 @@ from xaer.analysis.scoring import (
     region_stats,
     run_iteration_ends,
 )
-from xaer.cli_text import HelpFormatter, description, examples
 
 CURVE_BINS = 100
 SHARE_STEPS = 100
@@ -230,27 +227,3 @@ def _shares_csv(shares: ClusterShares) -> str:
             for i, step in enumerate(shares.steps) for j, name in enumerate(shares.clusters)
             if shares.buffer[i, j] > 0 or shares.sampled[i, j] > 0]
     return _csv(SHARE_COLUMNS, rows)
-
-
-def main(argv: Sequence[str] | None = None, prog: str = "xaer summarize") -> int:
-    """``xaer summarize RUN_DIR... --out RESULTS_DIR``: write one summary folder per run."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(__doc__), formatter_class=HelpFormatter,
-        epilog=examples("xaer summarize runs/grid --out results/grid",
-                        "xaer summarize runs/a runs/b --out results/mine"))
-    parser.add_argument("runs", nargs="+", help="run folders, or folders holding runs")
-    parser.add_argument("--out", required=True, help="folder to write the summary folders to")
-    args = parser.parse_args(argv)
-    paths = [p for root in args.runs for p in find_runs(root)]
-    if not paths:
-        parser.error(f"no run folders under {args.runs}")
-    names = [p.name for p in paths]
-    twins = sorted({n for n in names if names.count(n) > 1})
-    if twins:
-        raise ValueError(f"several runs share the folder name {twins}; summarize them into "
-                         f"separate --out folders")
-    for path in paths:
-        target = summarize(path, args.out)
-        kb = sum(f.stat().st_size for f in target.iterdir()) / 1024
-        print(f"{path} -> {target} ({kb:.0f} KB)")
-    return 0

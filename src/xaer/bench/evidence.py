@@ -6,7 +6,7 @@ buffer, the same replay ratio, batch size, learning start and hyperparameters as
 entry; both agents are then scored by the same deterministic evaluation (mean return of 10
 episodes on fixed evaluation seeds). Needs the dev extras (stable-baselines3).
 
-    python -m xaer.bench.evidence --tasks dqn-cartpole,sac-pendulum,td3-pendulum --seeds 0
+    python -m xaer.commands.bench_evidence --tasks dqn-cartpole,sac-pendulum,td3-pendulum --seeds 0
 
 prints a markdown table, one row per task and seed, and exits non-zero if one of our runs
 misses its target (CartPole ≥ 475, Pendulum ≥ −200). With ``--speed`` it instead times
@@ -16,8 +16,6 @@ Stable-Baselines3's ``train`` on the same spaces.
 
 from __future__ import annotations
 
-import argparse
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -26,8 +24,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-
-from xaer.cli_text import HelpFormatter, description, examples
 
 EVAL_EPISODES = 10
 EVAL_SEED = 10_000  # evaluation episodes use seeds EVAL_SEED + i, never a training seed
@@ -279,47 +275,3 @@ def learner_speed(steps: int = 50, repeats: int = 3, threads: int = 1) -> list[d
             fn()
             timings[key].append(steps / (time.perf_counter() - start))
     return [{"case": k, "steps_per_s": float(np.median(v))} for k, v in timings.items()]
-
-
-def main(argv: Sequence[str] | None = None, prog: str = "python -m xaer.bench.evidence") -> int:
-    """Run the checks, print the table; exit status 1 if one of our runs misses its target."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(__doc__), formatter_class=HelpFormatter,
-        epilog=examples("python -m xaer.bench.evidence --tasks dqn-cartpole --seeds 0,1",
-                        "python -m xaer.bench.evidence --speed"))
-    parser.add_argument("--tasks", default=",".join(TASKS),
-                        help=f"comma-separated, from {', '.join(TASKS)} (default: all)")
-    parser.add_argument("--seeds", default="0", help="comma-separated seeds (default: 0)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
-    parser.add_argument("--runs", default=None, help="folder for our run folders (default: temp)")
-    parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
-                        help="our DQN learner's precision (default: fp32)")
-    parser.add_argument("--speed", action="store_true",
-                        help="instead: gradient steps/s at the paper's sizes, ours against SB3")
-    args = parser.parse_args(argv)
-    if args.speed:
-        print("| learner (batch 256, uniform sample + update) | gradient steps/s |\n|---|---|")
-        for row in learner_speed(threads=args.threads):
-            print(f"| {row['case']} | {row['steps_per_s']:.0f} |")
-        return 0
-    names = [t for t in args.tasks.split(",") if t]
-    unknown = [t for t in names if t not in TASKS]
-    if unknown:
-        parser.error(f"unknown task(s) {unknown}; choose from {list(TASKS)}")
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s]
-    except ValueError:
-        parser.error(f"--seeds must be comma-separated integers, got {args.seeds!r}")
-    with tempfile.TemporaryDirectory() as tmp:
-        root = Path(args.runs or tmp)
-        rows = []
-        for name in names:
-            for seed in seeds:
-                rows.append(compare(name, seed, root, args.threads, args.precision))
-                print(table(rows[-1:]).splitlines()[-1], flush=True)
-    print(table(rows))
-    return int(any(r["xaer"]["eval_mean"] < r["target"] for r in rows))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -7,9 +7,7 @@ to cpprb PER measured in the same run."""
 
 from __future__ import annotations
 
-import argparse
 import functools
-import json
 import statistics
 import time
 from collections.abc import Callable
@@ -18,7 +16,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from xaer.cli_text import HelpFormatter, description, examples
 from xaer.replay import PrioritizedReplayBuffer, ReplayBuffer, SSETReplayBuffer, XAReplayBuffer
 from xaer.replay.clustered import ClusteredReplay
 from xaer.replay.sset import sset_options
@@ -201,34 +198,3 @@ def format_table(result: dict) -> str:
         lines.append(f"| {name} | {row['add_per_s']:,.0f} | {row['add_ratio']:.2f} | "
                      f"{row['cycles_per_s']:,.0f} | {row['cycle_ratio']:.2f} | {mem} |")
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None, prog: str = "xaer bench replay") -> int:
-    """Run the replay benchmark and print one table per capacity."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(__doc__), formatter_class=HelpFormatter,
-        epilog=examples("xaer bench replay", "xaer bench replay --capacities 14 --rounds 3 "
-                        "--json replay.json"))
-    parser.add_argument("--capacities", type=int, nargs="+", default=[14, 20],
-                        metavar="LOG2", help="capacities as powers of two (default: 14 20)")
-    parser.add_argument("--obs-dim", type=int, default=64, help="observation floats")
-    parser.add_argument("--labels", type=int, default=40, help="explanation labels")
-    parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds")
-    parser.add_argument("--seconds", type=float, default=0.4,
-                        help="seconds per measurement")
-    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON (default: "
-                        "none)")
-    args = parser.parse_args(argv)
-    if args.labels < 1 or args.labels > 64:
-        parser.error("--labels must be between 1 and 64")
-    if args.rounds < 1 or args.seconds <= 0 or any(c < 8 or c > 24 for c in args.capacities):
-        parser.error("need --rounds >= 1, --seconds > 0 and capacities in 8..24")
-    results = []
-    for log2 in args.capacities:
-        result = run(2**log2, args.obs_dim, args.labels, args.rounds, args.seconds)
-        results.append(result)
-        print(format_table(result), end="\n\n", flush=True)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
-    return 0

@@ -11,7 +11,8 @@ This module starts and resumes runs; the work is split by job:
 * ``sinks``: episodes.csv, clusters.csv, metrics.csv, TensorBoard, the progress bar;
 * ``runs``: the run folder's files and the checkpoint file format;
 * ``provenance``: the code, libraries and CPU that made a run (in status.json);
-* ``train_cli``: the ``xaer train`` command line (it imports this module, not the reverse).
+* ``xaer.commands.train``: the ``xaer train`` command line (it imports this module, not the
+  reverse).
 
 Python API::
 

@@ -1,5 +1,7 @@
-"""The ``xaer`` command line. Each command lives in the module that owns its job; this file
-only routes, importing a command's module when it runs (so ``xaer --help`` stays fast)."""
+"""The ``xaer`` command line. Each command is a module of this package (``xaer.commands.train``,
+``xaer.commands.bench_replay``, ...) with its parser and ``main``, calling the library modules
+that do the work; this file only routes, importing a command's module when it runs (so
+``xaer --help`` stays fast). Library modules never import ``xaer.commands``."""
 
 from __future__ import annotations
 
@@ -11,22 +13,24 @@ from collections.abc import Sequence
 from xaer.cli_text import HelpFormatter, examples
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "explain": ("xaer.analysis.explain", "roll out random and rule-aware policies per task"),
-    "render": ("xaer.analysis.render_cli",
+    "explain": ("xaer.commands.explain", "roll out random and rule-aware policies per task"),
+    "render": ("xaer.commands.render",
                "save an episode of a task (or of a trained run) as a GIF or PNG frames"),
-    "train": ("xaer.training.train_cli", "train one agent on one task (or resume a run)"),
-    "evaluate": ("xaer.training.evaluate", "play greedy episodes with a trained run's agent"),
-    "score": ("xaer.analysis.scoring", "score runs with the paper's protocol"),
-    "table": ("xaer.analysis.table", "print the Table I layout for a folder of runs"),
-    "plot": ("xaer.analysis.plot", "plot learning curves for a folder of runs"),
-    "summarize": ("xaer.analysis.summary", "reduce run folders to compact summary folders"),
-    "grid": ("xaer.grid.local", "run a grid of (task, variant, seed) runs"),
+    "train": ("xaer.commands.train", "train one agent on one task (or resume a run)"),
+    "evaluate": ("xaer.commands.evaluate", "play greedy episodes with a trained run's agent"),
+    "score": ("xaer.commands.score", "score runs with the paper's protocol"),
+    "table": ("xaer.commands.table", "print the Table I layout for a folder of runs"),
+    "plot": ("xaer.commands.plot", "plot learning curves for a folder of runs"),
+    "summarize": ("xaer.commands.summarize", "reduce run folders to compact summary folders"),
+    "grid": ("xaer.commands.grid", "run a grid of (task, variant, seed) runs"),
 }
 BENCHMARKS: dict[str, tuple[str, str]] = {
-    "culture": ("xaer.bench.culture", "culture verdicts per second, dialogue and compiled"),
-    "env": ("xaer.bench.env", "environment steps per second, single and vectorised"),
-    "replay": ("xaer.bench.replay", "replay buffers against cpprb and a NumPy floor"),
-    "train": ("xaer.bench.train", "end-to-end training throughput against Stable-Baselines3"),
+    "culture": ("xaer.commands.bench_culture",
+                "culture verdicts per second, dialogue and compiled"),
+    "env": ("xaer.commands.bench_env", "environment steps per second, single and vectorised"),
+    "replay": ("xaer.commands.bench_replay", "replay buffers against cpprb and a NumPy floor"),
+    "train": ("xaer.commands.bench_train",
+              "end-to-end training throughput against Stable-Baselines3"),
 }
 
 
