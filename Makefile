@@ -186,9 +186,8 @@ ARM_td3-medium-penalty := --tasks xaer/GraphDrive-Medium-v0 --algos td3 $(ROWS) 
 # Event tables (SSET) on sac-5m's cell, declared in docs/reproduction.md ("Against event
 # tables") before its first run: one table per regulation-breaking label, at the shares and
 # capacities HOW+WHY gave those clusters in sac-5m, each event step alone (history 1).
-SSET_EVENTS := not_following_regulation:is_motorway,not_following_regulation:has_stop_sign,$\
-	not_following_regulation:has_school,not_following_regulation:single_lane,$\
-	not_following_regulation:town_road
+REGULATION := not_following_regulation
+SSET_EVENTS := $(REGULATION):is_motorway,$(REGULATION):has_stop_sign,$(REGULATION):has_school,$(REGULATION):single_lane,$(REGULATION):town_road
 ARM_sset-5m := --tasks xaer/GraphDrive-Medium-v0 --algos sac --variants sset --seeds 5 --steps 5e6 \
 	--set 'sset_events=$(SSET_EVENTS)' --set sset_shares=0.018 --set sset_capacities=0.027 \
 	--set sset_history=1
