@@ -3,9 +3,8 @@ own layer or below, with no import cycles.
 
 Layers, lowest first:
 
-0. ``xaer.rng``, ``xaer.cultures``, ``xaer.cli_text``, ``xaer.folder_io``: randomness and
-   rulesets, no environment; docstrings as command-line help; reading and writing files of
-   folders from anyone (no links, bounded reads).
+0. ``xaer.rng``, ``xaer.cultures``, ``xaer.folder_io``: randomness and rulesets, no
+   environment; reading and writing files of folders from anyone (no links, bounded reads).
 1. ``xaer.envs`` and the ``xaer`` package itself (whose ``__init__`` imports ``xaer.envs`` to
    register the task ids).
 2. ``xaer.replay``, ``xaer.agents``, ``xaer.wrappers`` and ``xaer.explainers``: replay and
@@ -17,8 +16,8 @@ Layers, lowest first:
 5. ``xaer.grid``: grids of runs, on local processes or Ray.
 6. ``xaer.bench``: benchmarks against the peers we replace.
 7. ``xaer.commands``, ``xaer.__main__``: the command line, one module per command (its parser
-   and ``main``) and the router; no library module imports them, and only they define a
-   top-level ``main`` (tested).
+   and ``main``), the router, and ``commands.help`` (docstrings as help, the help formatter);
+   no library module imports them, and only they define a top-level ``main`` (tested).
 
 Every import counts, at the top of a module or inside a function (imported on demand is
 still a dependency), except the package's lazy exports: ``xaer.__getattr__`` hands out the
@@ -44,7 +43,7 @@ from xaer import LAZY_EXPORTS
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("xaer.rng", "xaer.cultures", "xaer.cli_text", "xaer.folder_io"),
+    ("xaer.rng", "xaer.cultures", "xaer.folder_io"),
     ("xaer", "xaer.envs"),
     ("xaer.replay", "xaer.agents", "xaer.wrappers", "xaer.explainers"),
     ("xaer.training", "xaer.integrations"),
@@ -148,7 +147,7 @@ def test_the_import_graph_is_found() -> None:
     # guards the parser: a few imports that must be seen, top-level, lazy and typing-only
     assert "xaer.envs.griddrive.kernels" in GRAPH["xaer.envs.griddrive.env"]
     assert "xaer.envs.policies" in GRAPH["xaer.envs.recording"]
-    assert GRAPH["xaer.training.sinks"]["xaer.agents.protocol"] is True
+    assert GRAPH["xaer.training.run_logs"]["xaer.agents.protocol"] is True
     assert GRAPH["xaer.commands.grid"]["xaer.grid.ray_backend"] is False
     assert "xaer.wrappers" in GRAPH["xaer.explainers"]
 

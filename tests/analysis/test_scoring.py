@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from xaer import commands as cli
-from xaer.analysis import cells, plot, scoring, table
+from xaer.analysis import grouping, plot, scoring, table
 from xaer.analysis.results import find_runs, load_run
 from xaer.analysis.scoring import score_returns, score_runs
 from xaer.commands import plot as plot_command
@@ -114,8 +114,8 @@ def test_pooled_seeds_and_table(tmp_path: Path, capsys):
 
 
 def test_task_titles():
-    assert cells.task_title("dqn", "xaer/GridDrive-Easy-v0") == "DQN Grid Easy"
-    title = cells.task_title("td3", "xaer/GraphDrive-Medium-Sparse-v0")
+    assert grouping.task_title("dqn", "xaer/GridDrive-Easy-v0") == "DQN Grid Easy"
+    title = grouping.task_title("td3", "xaer/GraphDrive-Medium-Sparse-v0")
     assert title == "TD3 Graph Medium (sparse)"
 
 
@@ -269,7 +269,7 @@ def test_table1_has_every_row_and_variant_of_the_paper(tmp_path: Path, capsys):
                         "HOW+WHY sans simp. (paper) |")
     rows = {line.split(" | ")[0][2:]: line.split(" | ")[2:] for line in lines[2:]
             if line.startswith("| ")}
-    assert list(rows) == list(cells.ROW_ORDER)  # all 15 rows, in the paper's order
+    assert list(rows) == list(grouping.ROW_ORDER)  # all 15 rows, in the paper's order
     budgets = {line.split(" | ")[0][2:]: line.split(" | ")[1] for line in lines[2:]
                if line.startswith("| ")}
     assert budgets["DQN Grid Medium"] == "1·10⁵ / 4·10⁷"

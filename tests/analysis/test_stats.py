@@ -301,7 +301,7 @@ def test_an_older_td3_record_is_not_pooled_with_today_s_default(tmp_path: Path):
                     env_id="xaer/GraphDrive-Medium-v0")
     new = write_run(tmp_path / "new" / "how+why-0", "how+why", 0, 2.0, algo="td3",
                     env_id="xaer/GraphDrive-Medium-v0", agent={"target_update": "every_step"})
-    from xaer.analysis.cells import full_config
+    from xaer.analysis.grouping import full_config
 
     runs = load_results([old, new])
     assert [full_config(r)["agent"]["target_update"] for r in runs] == ["delayed",

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from xaer.analysis.cells import (
+from xaer.analysis.grouping import (
     LABEL_AUTO,
     cell_title,
     group_runs,

@@ -58,7 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from xaer.analysis.cells import (
+from xaer.analysis.grouping import (
     LABEL_AUTO,
     Cell,
     arm_label,

@@ -22,7 +22,7 @@
                     / the total increase); rows where both are 0 are left out
 ``labels.csv``      end_step,steps,<label>...: per 100 step bins, the environment steps of the
                     episodes that ended in the bin and how many carried each explanation label
-                    (raw sums, for :mod:`xaer.analysis.labels`); only where the run logs labels
+                    (raw sums, for :mod:`xaer.analysis.label_rates`); only where the run logs labels
 
 No checkpoints and no per-episode rows: a summary is tens of KB, and its iteration curve about
 30 KB per 10⁶ steps of training.
@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from xaer.analysis.labels import labels_csv, run_label_counts
+from xaer.analysis.label_rates import labels_csv, run_label_counts
 from xaer.analysis.results import (
     CLUSTERS_FILE,
     CONFIG_FILE,

@@ -1,5 +1,5 @@
 """The paper's Table I layout: tasks × variants, our scores beside the paper's (runs grouped
-into cells by :mod:`xaer.analysis.cells`)."""
+into cells by :mod:`xaer.analysis.grouping`)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from xaer.analysis.cells import (
+from xaer.analysis.grouping import (
     LABEL_AUTO,
     PAPER_STEPS,
     PAPER_TABLE,

@@ -10,7 +10,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from xaer.cli_text import HelpFormatter, examples
+from xaer.commands.help import HelpFormatter, examples
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "explain": ("xaer.commands.explain", "roll out random and rule-aware policies per task"),

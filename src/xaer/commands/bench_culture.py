@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import xaer.bench.culture
 from xaer.bench.culture import REFERENCE_VERDICTS_PER_S, bench_culture
-from xaer.cli_text import HelpFormatter, description, examples
+from xaer.commands.help import HelpFormatter, description, examples
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer bench culture") -> int:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import xaer  # noqa: F401  (registers the xaer/ ids)
 from xaer.bench.env import check_targets, format_table, run_bench
-from xaer.cli_text import HelpFormatter, examples
+from xaer.commands.help import HelpFormatter, examples
 from xaer.envs.registration import task_ids
 
 

@@ -1,6 +1,6 @@
-"""The learning evidence's command line (``python -m xaer.commands.bench_evidence``): its parser
-and ``main``; the work is done by :mod:`xaer.bench.evidence`, whose docstring is the command's
-help."""
+"""The learning evidence's command line (``python -m xaer.commands.bench_evidence``): its
+parser and ``main``; the work is done by :mod:`xaer.bench.learning_evidence`, whose docstring
+is the command's help."""
 
 from __future__ import annotations
 
@@ -9,16 +9,16 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-import xaer.bench.evidence
-from xaer.bench.evidence import TASKS, compare, learner_speed, table
-from xaer.cli_text import HelpFormatter, description, examples
+import xaer.bench.learning_evidence
+from xaer.bench.learning_evidence import TASKS, compare, learner_speed, table
+from xaer.commands.help import HelpFormatter, description, examples
 
 
 def main(argv: Sequence[str] | None = None,
          prog: str = "python -m xaer.commands.bench_evidence") -> int:
     """Run the checks, print the table; exit status 1 if one of our runs misses its target."""
     parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.bench.evidence.__doc__),
+        prog=prog, description=description(xaer.bench.learning_evidence.__doc__),
         formatter_class=HelpFormatter,
         epilog=examples("python -m xaer.commands.bench_evidence --tasks dqn-cartpole --seeds 0,1",
                         "python -m xaer.commands.bench_evidence --speed"))

@@ -8,7 +8,7 @@ import json
 
 import xaer.bench.replay
 from xaer.bench.replay import format_table, run
-from xaer.cli_text import HelpFormatter, description, examples
+from xaer.commands.help import HelpFormatter, description, examples
 
 
 def main(argv: list[str] | None = None, prog: str = "xaer bench replay") -> int:

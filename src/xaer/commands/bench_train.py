@@ -20,7 +20,7 @@ from xaer.bench.train import (
     report,
     run,
 )
-from xaer.cli_text import HelpFormatter, description, examples
+from xaer.commands.help import HelpFormatter, description, examples
 
 
 def _names(text: str, allowed: Sequence[str], option: str,

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from xaer import folder_io
-from xaer.cli_text import HelpFormatter, examples
+from xaer.commands.help import HelpFormatter, examples
 from xaer.training import runs
 from xaer.training.builders import TrainError
 from xaer.training.evaluate import default_out, evaluate, load_agent, policy_of, write_evaluation

@@ -1,5 +1,5 @@
 """The ``xaer explain`` command's command line: its parser and ``main``; the work is done by
-:mod:`xaer.analysis.explain`, whose docstring is the command's help."""
+:mod:`xaer.analysis.rollouts`, whose docstring is the command's help."""
 
 from __future__ import annotations
 
@@ -8,16 +8,16 @@ import sys
 from collections.abc import Sequence
 
 import xaer  # noqa: F401  (registers the xaer/ ids)
-import xaer.analysis.explain
-from xaer.analysis.explain import run_explain
-from xaer.cli_text import HelpFormatter, description, examples
+import xaer.analysis.rollouts
+from xaer.analysis.rollouts import run_explain
+from xaer.commands.help import HelpFormatter, description, examples
 from xaer.cultures import CultureError
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer explain") -> int:
     """``xaer explain [--episodes N] [--seed S] [--out DIR] [--culture NAME_OR_FILE]``."""
     parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.analysis.explain.__doc__),
+        prog=prog, description=description(xaer.analysis.rollouts.__doc__),
         formatter_class=HelpFormatter,
         epilog=examples("xaer explain --episodes 50 --out runs/explain",
                         "xaer explain --culture hard --seed 3"))

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import xaer.grid.local
-from xaer.cli_text import HelpFormatter, description, examples
+from xaer.commands.help import HelpFormatter, description, examples
 from xaer.grid.local import (
     BACKENDS,
     RAY_OPTIONS,

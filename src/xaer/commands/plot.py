@@ -7,12 +7,12 @@ import argparse
 from collections.abc import Sequence
 
 import xaer.analysis.plot
-from xaer.analysis.cells import (
+from xaer.analysis.grouping import (
     LABEL_AUTO,
 )
 from xaer.analysis.plot import plot_cluster_shares, plot_runs
 from xaer.analysis.results import load_results
-from xaer.cli_text import HelpFormatter, description, examples
+from xaer.commands.help import HelpFormatter, description, examples
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer plot") -> int:

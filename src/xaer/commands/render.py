@@ -10,7 +10,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from xaer.cli_text import HelpFormatter, examples
+from xaer.commands.help import HelpFormatter, examples
 from xaer.envs.recording import Policy, save_episode
 from xaer.envs.video import VideoWriterError
 from xaer.training import runs

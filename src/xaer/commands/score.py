@@ -22,7 +22,7 @@ from xaer.analysis.scoring import (
     result_iteration_curve,
     result_region_stats,
 )
-from xaer.cli_text import HelpFormatter, description, examples
+from xaer.commands.help import HelpFormatter, description, examples
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer score") -> int:

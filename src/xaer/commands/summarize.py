@@ -11,7 +11,7 @@ from xaer.analysis.results import (
     find_runs,
 )
 from xaer.analysis.summary import summarize
-from xaer.cli_text import HelpFormatter, description, examples
+from xaer.commands.help import HelpFormatter, description, examples
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer summarize") -> int:

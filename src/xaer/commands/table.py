@@ -8,14 +8,14 @@ import sys
 from collections.abc import Sequence
 
 import xaer.analysis.table
-from xaer.analysis.cells import (
+from xaer.analysis.grouping import (
     LABEL_AUTO,
     mixed_provenance,
 )
 from xaer.analysis.results import load_results
 from xaer.analysis.scoring import REGIONS
 from xaer.analysis.table import _with_variants, results_table, table1, write_block
-from xaer.cli_text import HelpFormatter, description, examples
+from xaer.commands.help import HelpFormatter, description, examples
 
 
 def _baseline_arm(parser: argparse.ArgumentParser, text: str | None) -> dict[str, str]:
@@ -144,7 +144,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
         except ValueError as exc:
             parser.exit(2, f"{prog}: error: {exc}\n")
     elif args.labels:
-        from xaer.analysis.labels import labels_table
+        from xaer.analysis.label_rates import labels_table
 
         table = labels_table(runs, 1.0 if args.last is None else args.last, args.label_by)
         table = _with_variants(table, runs, apart=True)

@@ -12,7 +12,7 @@ from typing import Any
 
 import yaml
 
-from xaer.cli_text import HelpFormatter, examples
+from xaer.commands.help import HelpFormatter, examples
 from xaer.training import runs
 from xaer.training.builders import TrainError
 from xaer.training.config import (

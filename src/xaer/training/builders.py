@@ -182,7 +182,7 @@ def check_tracking(config: TrainConfig) -> None:
     naming the extra to install, before any file is written."""
     if not config.track:
         return
-    from xaer.training.sinks import wandb_module
+    from xaer.training.run_logs import wandb_module
 
     try:
         wandb_module()

@@ -31,7 +31,7 @@ from xaer.training import runs
 from xaer.training.config import TrainConfig, resolved_field
 from xaer.training.env_state import EnvStateError, env_state, load_env_state
 from xaer.training.projection import WallClock
-from xaer.training.sinks import Learned, RunLogs, Snapshot
+from xaer.training.run_logs import Learned, RunLogs, Snapshot
 
 if TYPE_CHECKING:  # xaer.agents imports torch and xaer.replay numba: only once a run starts
     from xaer.agents.protocol import AgentProtocol, LearnMetrics

@@ -8,7 +8,7 @@ This module starts and resumes runs; the work is split by job:
 * ``loop``: the training loop, its one :class:`~xaer.training.loop.LoopState`, and
   checkpoints;
 * ``env_state``: a vector env's state as arrays, so that checkpoints hold no code;
-* ``sinks``: episodes.csv, clusters.csv, metrics.csv, TensorBoard, the progress bar;
+* ``run_logs``: episodes.csv, clusters.csv, metrics.csv, TensorBoard, the progress bar;
 * ``runs``: the run folder's files and the checkpoint file format;
 * ``provenance``: the code, libraries and CPU that made a run (in status.json);
 * ``xaer.commands.train``: the ``xaer train`` command line (it imports this module, not the
@@ -56,7 +56,7 @@ from xaer.training.loop import (
     seed_everything,
 )
 from xaer.training.projection import WallClock, budget_line
-from xaer.training.sinks import RunLogs
+from xaer.training.run_logs import RunLogs
 from xaer.training.vector_envs import explanation_labels, make_envs
 
 if TYPE_CHECKING:

@@ -1,4 +1,4 @@
-"""The learning evidence (``xaer.bench.evidence``). Slow (``-m slow``): DQN on CartPole-v1,
+"""The learning evidence (``xaer.bench.learning_evidence``). Slow (``-m slow``): DQN on CartPole-v1,
 SAC and TD3 on Pendulum-v1 reach their targets, each run beside Stable-Baselines3 with the
 zoo's tuned settings on the same budget and seed. Fast: the command's argument checks, the
 evaluation and the table."""
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from xaer.bench.evidence import TASKS, compare, table
+from xaer.bench.learning_evidence import TASKS, compare, table
 
 
 @pytest.mark.slow
@@ -37,7 +37,7 @@ def test_evidence_command_rejects_bad_arguments(capsys: pytest.CaptureFixture) -
 
 
 def test_evaluation_and_table() -> None:
-    from xaer.bench.evidence import EVAL_EPISODES, evaluate
+    from xaer.bench.learning_evidence import EVAL_EPISODES, evaluate
 
     returns = evaluate(lambda obs: np.zeros(len(obs), np.int64), "CartPole-v1")
     # Always pushing left ends a CartPole episode after a handful of steps, every time.

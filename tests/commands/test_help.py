@@ -6,15 +6,15 @@ import argparse
 import pytest
 
 from xaer import commands as cli
-from xaer.cli_text import HelpFormatter, description, examples
+from xaer.commands.help import HelpFormatter, description, examples
 
 
 def test_description_drops_markup_and_joins_the_first_paragraph():
-    doc = """``xaer explain``: rows grouped by :mod:`xaer.analysis.cells`, scored by
+    doc = """``xaer explain``: rows grouped by :mod:`xaer.analysis.grouping`, scored by
     :func:`~xaer.analysis.scoring.best_region`.
 
     Second paragraph, left out."""
-    assert description(doc) == ("xaer explain: rows grouped by xaer.analysis.cells, scored "
+    assert description(doc) == ("xaer explain: rows grouped by xaer.analysis.grouping, scored "
                                 "by best_region.")
     assert description(None) == ""
 

@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 import xaer  # noqa: F401  (registers the xaer/ ids, whose cultures the legend reads)
-from xaer.analysis.cells import LABEL_AUTO, cell_title, group_runs, ordered_cells, ordered_tasks
+from xaer.analysis.grouping import LABEL_AUTO, cell_title, group_runs, ordered_cells, ordered_tasks
 from xaer.analysis.results import EPISODES_FILE, LABELS_FILE, Result, RunCurve, read_csv
 from xaer.analysis.scoring import step_bins
 from xaer.cultures import Culture, CultureError, load_culture

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import xaer  # noqa: F401
-from xaer.analysis.explain import roll_out, run_explain
+from xaer.analysis.rollouts import roll_out, run_explain
 from xaer.envs.policies import random_policy, rule_aware_policy
 
 

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from xaer import commands as cli
-from xaer.analysis import labels
+from xaer.analysis import label_rates
 from xaer.analysis.results import load_result, load_results
 from xaer.analysis.summary import summarize
 
@@ -39,17 +39,18 @@ def test_rates_per_thousand_steps_from_runs_and_summaries(tmp_path: Path):
         write_run(tmp_path / "runs" / f"xa-{seed}", "how+why", seed, 0.0)
     for run in sorted((tmp_path / "runs").iterdir()):
         summarize(run, tmp_path / "results")
-    counts = labels.read_label_counts(load_result(tmp_path / "results" / "base-1"))
-    assert counts.labels == LABELS and counts.bins == labels.LABEL_BINS
+    counts = label_rates.read_label_counts(load_result(tmp_path / "results" / "base-1"))
+    assert counts.labels == LABELS and counts.bins == label_rates.LABEL_BINS
     assert counts.steps.sum() == 10_000 and counts.counts[:, 1].sum() == 500 * 3
     for root in ("runs", "results"):
         base = [r for r in load_results([tmp_path / root]) if r.variant == "baseline"]
-        rates = labels.label_rates(base)
+        rates = label_rates.label_rates(base)
         # seeds pooled: (0.1 + 0.3) / 2 of the first half's steps, none in the second
         assert rates["not_following_regulation:has_stop_sign"] == pytest.approx(100.0)
         assert rates["moving_forward"] == pytest.approx(900.0)
-        assert labels.label_rates(base, last=0.5)["not_following_regulation:has_stop_sign"] == 0
-    md = labels.labels_table(load_results([tmp_path / "results"]), last=1.0)
+        late = label_rates.label_rates(base, last=0.5)
+        assert late["not_following_regulation:has_stop_sign"] == 0
+    md = label_rates.labels_table(load_results([tmp_path / "results"]), last=1.0)
     lines = md.splitlines()
     assert lines[0] == "| task | label | baseline (2 seeds) | HOW+WHY (2 seeds) |"
     assert lines[2] == "| SAC Graph Medium | moving_forward | 900.00 | 1000.00 |"
@@ -62,7 +63,7 @@ def test_labels_file_is_raw_sums_on_bin_edges(tmp_path: Path):
     text = (summarize(run, tmp_path / "out") / "labels.csv").read_text().splitlines()
     assert text[0] == "end_step,steps," + ",".join(LABELS)
     assert text[1] == "100,100,80,20" and text[-1] == "10000,100,100,0" and len(text) == 101
-    counts = labels.run_label_counts(run, 10_000)
+    counts = label_rates.run_label_counts(run, 10_000)
     np.testing.assert_array_equal(counts.counts.sum(axis=1), counts.steps)
 
 
@@ -77,24 +78,24 @@ def test_cli_and_errors(tmp_path: Path, capsys):
             cli.main(["table", str(tmp_path / "runs"), *bad])
         assert message in capsys.readouterr().err
     with pytest.raises(ValueError, match="last must be a fraction"):
-        labels.label_rates(load_results([tmp_path / "runs"]), last=0)
+        label_rates.label_rates(load_results([tmp_path / "runs"]), last=0)
     # a summary from before labels were kept names the fix
     summary = summarize(tmp_path / "runs" / "base-0", tmp_path / "results")
     (summary / "labels.csv").unlink()
     with pytest.raises(ValueError, match="summarize its run again"):
-        labels.label_rates(load_results([tmp_path / "results"]))
+        label_rates.label_rates(load_results([tmp_path / "results"]))
     # a run without label columns writes no labels.csv
     plain = tmp_path / "plain"
     write_run(plain, "baseline", 0, 0.0)
     text = (plain / "episodes.csv").read_text().splitlines()
     (plain / "episodes.csv").write_text("\n".join(",".join(r.split(",")[:3]) for r in text))
-    assert labels.run_label_counts(plain, 10_000) is None
+    assert label_rates.run_label_counts(plain, 10_000) is None
     assert not (summarize(plain, tmp_path / "plain-out") / "labels.csv").exists()
 
 
 def test_a_legend_under_each_task_says_what_its_labels_mean(tmp_path: Path, capsys):
     write_run(tmp_path / "runs" / "base-0", "baseline", 0, 0.1)
-    md = labels.labels_table(load_results([tmp_path / "runs"]))
+    md = label_rates.labels_table(load_results([tmp_path / "runs"]))
     lines = md.splitlines()
     start = lines.index("What the labels of SAC Graph Medium mean (culture medium):")
     assert lines[start + 1:] == [
@@ -122,13 +123,13 @@ def test_the_legend_reads_the_culture_a_run_was_given(tmp_path: Path, monkeypatc
     config["env_kwargs"] = {"culture": str(mine)}
     (run / "config.yaml").write_text(yaml.safe_dump(config))
     result = load_results([tmp_path / "runs"])[0]
-    assert labels.result_culture(result).name == "mine"
-    md = labels.labels_table([result])
+    assert label_rates.result_culture(result).name == "mine"
+    md = label_rates.labels_table([result])
     assert "What the labels of SAC Graph Medium mean (culture mine):" in md
     assert "- not_following_regulation:has_stop_sign: ticket citing my own stop rule;" in md
     mine.unlink()  # a culture file gone: the label is still listed, by its key
-    assert labels.result_culture(result) is None
-    md = labels.labels_table([result])
+    assert label_rates.result_culture(result) is None
+    md = label_rates.labels_table([result])
     assert "What the labels of SAC Graph Medium mean:" in md
     assert ("- not_following_regulation:has_stop_sign: ticket whose explanation names the "
             "culture's argument 'has_stop_sign'") in md

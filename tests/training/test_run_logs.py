@@ -12,7 +12,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from xaer.commands.train import build_parser, config_from_args
 from xaer.commands.train import main as train_main
-from xaer.training import runs, sinks
+from xaer.training import run_logs, runs
 from xaer.training.builders import TrainError
 from xaer.training.config import BOOKKEEPING_FIELDS, ConfigError, TrainConfig
 from xaer.training.train import resume, train
@@ -109,7 +109,7 @@ def test_without_wandb_a_tracked_run_is_refused_naming_the_extra(tmp_path, monke
     assert not (tmp_path / "cli" / runs.CONFIG).exists()
     train(cartpole(track=False), tmp_path / "untracked")  # tracking off needs no wandb
     with pytest.raises(ImportError, match="wandb extra"):
-        sinks.wandb_module()
+        run_logs.wandb_module()
 
 
 def test_track_is_cleanrls_flag_and_a_bookkeeping_setting():
