@@ -48,7 +48,7 @@ def test_the_config_enters_each_training_module_once(tmp_path):
                          threads=1, agent={"hidden_sizes": [16]})
     calls = _follow(config, tmp_path / "run")
     visits = _visits(calls)
-    for module in ("training.builders", "training.runs", "training.sinks", "training.loop",
+    for module in ("training.builders", "training.runs", "training.run_logs", "training.loop",
                    "replay.explanation_aware", "replay.clustered"):
         assert visits.count(f"xaer.{module}") == 1, visits
     # The replay options are built with the resolved config, and checked once, by the

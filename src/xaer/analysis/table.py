@@ -165,7 +165,7 @@ def legend(runs: Sequence[Result], variants: Sequence[str], mean: bool = False,
     return lines + variant_legend(variants)
 
 
-def _with_variants(table: str, runs: Sequence[Result], apart: bool = False) -> str:
+def with_variant_legend(table: str, runs: Sequence[Result], apart: bool = False) -> str:
     """``table`` with the legend lines of the variants among ``runs`` (baseline: PER) added to
     the legend under it, or (where it has none, or ``apart``) as a legend of their own."""
     lines = variant_legend(r.variant for r in runs)

@@ -14,7 +14,7 @@ from xaer.analysis.grouping import (
 )
 from xaer.analysis.results import load_results
 from xaer.analysis.scoring import REGIONS
-from xaer.analysis.table import _with_variants, results_table, table1, write_block
+from xaer.analysis.table import results_table, table1, with_variant_legend, write_block
 from xaer.commands.help import HelpFormatter, description, examples
 
 
@@ -147,7 +147,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
         from xaer.analysis.label_rates import labels_table
 
         table = labels_table(runs, 1.0 if args.last is None else args.last, args.label_by)
-        table = _with_variants(table, runs, apart=True)
+        table = with_variant_legend(table, runs, apart=True)
     elif args.stats:
         from xaer.analysis import stats
 
@@ -165,7 +165,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
             baseline += " [" + ", ".join(f"{k}={v}" for k, v in baseline_arm.items()) + "]"
         table = stats.tally_table(cells, baseline) if args.tally else \
             stats.stats_table(cells, baseline, args.holm)
-        table = _with_variants(table, runs)
+        table = with_variant_legend(table, runs)
     else:
         table = results_table(runs, args.regions, mean=args.mean, label_by=args.label_by)
     if incomplete:
