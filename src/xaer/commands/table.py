@@ -12,7 +12,7 @@ from xaer.analysis.grouping import (
     LABEL_AUTO,
     mixed_provenance,
 )
-from xaer.analysis.results import load_results
+from xaer.analysis.results import Result, load_results
 from xaer.analysis.scoring import REGIONS
 from xaer.analysis.table import results_table, table1, with_variant_legend, write_block
 from xaer.commands.help import HelpFormatter, description, examples
@@ -31,10 +31,8 @@ def _baseline_arm(parser: argparse.ArgumentParser, text: str | None) -> dict[str
     return arm
 
 
-def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
-    """``xaer table ROOT...``: print the Table I layout, with ``--stats`` the IQM and
-    probability-of-improvement table, or with ``--labels`` the label rates, for every run and
-    summary under the folders."""
+def build_parser(prog: str = "xaer table") -> argparse.ArgumentParser:
+    """``xaer table``'s options."""
     parser = argparse.ArgumentParser(
         prog=prog, description=description(xaer.analysis.table.__doc__),
         formatter_class=HelpFormatter,
@@ -102,7 +100,11 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
                              "of one variant are compared with each other")
     parser.add_argument("--reps", type=int, metavar="N",
                         help="with --stats: bootstrap resamples (default 2000)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _check_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """The options' combinations and values, each wrong one the parser's error."""
     if not args.stats and (args.baseline_variant is not None or args.reps is not None
                            or args.measures is not None or args.holm or args.tally
                            or args.baseline_arm is not None):
@@ -125,6 +127,39 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
         parser.error("--into and --block go together")
     if args.block is not None and not args.block.replace("-", "").replace("_", "").isalnum():
         parser.error(f"--block must be letters, digits, '-' or '_', got {args.block!r}")
+    if args.table1 and (args.labels or args.mean or args.measures):
+        parser.error("--table1 is a table of its own; leave out --labels, --mean and --measures")
+
+
+def _stats_table(parser: argparse.ArgumentParser, args: argparse.Namespace,
+                 runs: list[Result]) -> str:
+    """The ``--stats`` table (or with ``--tally`` its tally) of ``runs``."""
+    from xaer.analysis import stats
+
+    # the tally reads point estimates and exact p-values only: no bootstrap to wait for
+    reps = args.reps or (1 if args.tally else stats.REPS)
+    baseline_arm = _baseline_arm(parser, args.baseline_arm)
+    cells = stats.study_stats(
+        runs, baseline_variant=args.baseline_variant or stats.BASELINE,
+        label_by=args.label_by, regions=args.regions, reps=reps,
+        measures=stats.MEASURE_NAMES if args.measures is None else
+        [m.strip() for m in args.measures.split(",") if m.strip()],
+        baseline_arm=baseline_arm)
+    baseline = args.baseline_variant or stats.BASELINE
+    if baseline_arm:
+        baseline += " [" + ", ".join(f"{k}={v}" for k, v in baseline_arm.items()) + "]"
+    table = stats.tally_table(cells, baseline) if args.tally else \
+        stats.stats_table(cells, baseline, args.holm)
+    return with_variant_legend(table, runs)
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
+    """``xaer table ROOT...``: print the Table I layout, with ``--stats`` the IQM and
+    probability-of-improvement table, or with ``--labels`` the label rates, for every run and
+    summary under the folders."""
+    parser = build_parser(prog)
+    args = parser.parse_args(argv)
+    _check_options(parser, args)
     runs = load_results(args.roots)
     if not runs:
         parser.error(f"no run or summary folders under {args.roots}")
@@ -136,8 +171,6 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
         incomplete = []
     for warning in mixed_provenance(runs, args.label_by):
         print(f"warning: {warning}", file=sys.stderr)
-    if args.table1 and (args.labels or args.mean or args.measures):
-        parser.error("--table1 is a table of its own; leave out --labels, --mean and --measures")
     if args.table1:
         try:
             table = table1(runs, args.regions, args.label_by, args.stats, args.reps)
@@ -149,23 +182,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer table") -> int:
         table = labels_table(runs, 1.0 if args.last is None else args.last, args.label_by)
         table = with_variant_legend(table, runs, apart=True)
     elif args.stats:
-        from xaer.analysis import stats
-
-        # the tally reads point estimates and exact p-values only: no bootstrap to wait for
-        reps = args.reps or (1 if args.tally else stats.REPS)
-        baseline_arm = _baseline_arm(parser, args.baseline_arm)
-        cells = stats.study_stats(
-            runs, baseline_variant=args.baseline_variant or stats.BASELINE,
-            label_by=args.label_by, regions=args.regions, reps=reps,
-            measures=stats.MEASURE_NAMES if args.measures is None else
-            [m.strip() for m in args.measures.split(",") if m.strip()],
-            baseline_arm=baseline_arm)
-        baseline = args.baseline_variant or stats.BASELINE
-        if baseline_arm:
-            baseline += " [" + ", ".join(f"{k}={v}" for k, v in baseline_arm.items()) + "]"
-        table = stats.tally_table(cells, baseline) if args.tally else \
-            stats.stats_table(cells, baseline, args.holm)
-        table = with_variant_legend(table, runs)
+        table = _stats_table(parser, args, runs)
     else:
         table = results_table(runs, args.regions, mean=args.mean, label_by=args.label_by)
     if incomplete:
