@@ -127,9 +127,6 @@ def build_parser(prog: str = "xaer grid") -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
     """``xaer grid --tasks ... --steps S [--algos ...] [--variants ...] [--seeds N] ...``."""
-    import yaml
-
-
     args = build_parser(prog).parse_args(argv)
     try:
         ray_options = _ray_options(args)
@@ -140,18 +137,8 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
         if auto_workers and ray_options is not None:
             raise ConfigError("--workers auto is for the local backend; with ray, leave it "
                               "out to run as many trials as the cluster holds")
-        base: dict[str, Any] = {}
-        if args.config:
-            base.update(yaml.safe_load(Path(args.config).read_text()) or {})
-        base.update(dict(parse_key_value(item, "set") for item in args.set))
-        base.setdefault("progress", False)
         cores = os.cpu_count() or 1
-        if ray_options is None and not auto_workers:
-            base.setdefault("threads", max(1, cores // (workers or 1)))
-        elif ray_options is not None:
-            base.setdefault("threads", max(1, int(ray_options["cpus_per_run"])))
-            if ray_options["gpus_per_run"] > 0:
-                base.setdefault("device", "cuda")
+        base = _shared_fields(args, ray_options, workers, cores)
         algos = "auto" if args.algos == "auto" else _split(args.algos)
 
         def make_plan() -> list[GridRun]:
@@ -189,14 +176,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
               f"{clock_text(Progress.CALIBRATION_S)}, from the rates its runs reach on this "
               "machine", flush=True)
     if args.dry_run:
-        for cell in grid:
-            state = runs.read_status(cell.run_dir) if cell.run_dir.exists() else None
-            done = "complete" if state and state["complete"] else (
-                f"at step {state['steps_done']}" if state else "not started")
-            differences = stored_differences(cell.config, cell.run_dir)
-            if differences:
-                done += f", differs: {'; '.join(differences)}"
-            print(f"{cell.run_dir}: {done}")
+        _print_plan(grid)
         return 0
     try:
         if ray_options is None:
@@ -229,6 +209,39 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
     failed = [p for p, o in outcomes.items() if o.startswith(("failed", "differs"))]
     print(f"{len(grid) - len(failed)} of {len(grid)} runs ok", flush=True)
     return 1 if failed else 0
+
+
+def _shared_fields(args: argparse.Namespace, ray_options: dict[str, Any] | None,
+                   workers: int | None, cores: int) -> dict[str, Any]:
+    """The config fields every run of the grid shares: ``--config``, then ``--set``, then the
+    defaults a grid gives (no progress bars; torch threads from the cores per worker, or
+    the trial's CPUs; ``device: cuda`` for trials with a GPU)."""
+    import yaml
+
+    base: dict[str, Any] = {}
+    if args.config:
+        base.update(yaml.safe_load(Path(args.config).read_text()) or {})
+    base.update(dict(parse_key_value(item, "set") for item in args.set))
+    base.setdefault("progress", False)
+    if ray_options is None and args.workers != "auto":
+        base.setdefault("threads", max(1, cores // (workers or 1)))
+    elif ray_options is not None:
+        base.setdefault("threads", max(1, int(ray_options["cpus_per_run"])))
+        if ray_options["gpus_per_run"] > 0:
+            base.setdefault("device", "cuda")
+    return base
+
+
+def _print_plan(grid: list[GridRun]) -> None:
+    """``--dry-run``: each run folder and where it stands (or how it differs)."""
+    for cell in grid:
+        state = runs.read_status(cell.run_dir) if cell.run_dir.exists() else None
+        done = "complete" if state and state["complete"] else (
+            f"at step {state['steps_done']}" if state else "not started")
+        differences = stored_differences(cell.config, cell.run_dir)
+        if differences:
+            done += f", differs: {'; '.join(differences)}"
+        print(f"{cell.run_dir}: {done}")
 
 
 def _ray_options(args: argparse.Namespace) -> dict[str, Any] | None:
