@@ -7,6 +7,7 @@ import hashlib
 import json
 import math
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -108,6 +109,30 @@ def checked_added_priorities(priorities: Any, b: int) -> np.ndarray:
         raise ValueError(f"priorities must be at most {MAX_PRIORITY:g}, got "
                          f"{prio.max():g} (sums over the buffer would overflow)")
     return prio
+
+
+def checked_explanations(explanations: Any, b: int, labels: Sequence[str] | None,
+                         scheme: str) -> np.ndarray | None:
+    """The explanations a clustering buffer's ``add`` got for ``b`` transitions, checked: as
+    uint64 bit masks where they were given so (by a buffer built with ``labels``), else None
+    for a sequence of ``b`` label tuples, left to the buffer to read."""
+    if explanations is None:
+        raise ValueError(f"scheme {scheme!r} needs explanations: a sequence of {b} tuples of "
+                         "label strings (or uint64 masks with labels=)")
+    if isinstance(explanations, np.ndarray) and explanations.dtype.kind in "iu":
+        if labels is None:
+            raise ValueError("bit-mask explanations need the buffer built with labels=")
+        if explanations.shape != (b,):
+            raise ValueError(f"explanations masks must have shape ({b},), got "
+                             f"{explanations.shape}")
+        if explanations.dtype.kind == "i" and explanations.size and explanations.min() < 0:
+            raise ValueError("explanation masks must be non-negative")
+        return explanations.astype(np.uint64, copy=False)
+    if isinstance(explanations, str | bytes) or not isinstance(explanations, Sequence):
+        raise ValueError("explanations must be a sequence of tuples of label strings")
+    if len(explanations) != b:
+        raise ValueError(f"explanations has {len(explanations)} entries, expected {b}")
+    return None
 
 
 def check_positive_int(value: Any, name: str) -> int:

@@ -25,6 +25,7 @@ from xaer.replay.base import (
     BaseBuffer,
     ReplayBatch,
     checked_added_priorities,
+    checked_explanations,
     checked_priority_update,
 )
 from xaer.replay.options import SCHEME_ALIASES, ReplayOptions
@@ -173,32 +174,18 @@ class ClusteredReplay(BaseBuffer):
                           ) -> tuple[np.ndarray, np.ndarray, list[str], bool]:
         """(ptr, ids, labels to register, whether ids are cluster ids already) of a batch's
         explanations, validated; bit masks give cluster ids directly (HOW folded in)."""
-        if explanations is None:
-            raise ValueError(f"scheme {self.scheme!r} needs explanations: a sequence of {b} "
-                             "tuples of label strings (or uint64 masks with labels=)")
-        if isinstance(explanations, np.ndarray) and explanations.dtype.kind in "iu":
-            if self.labels is None:
-                raise ValueError("bit-mask explanations need the buffer built with labels=")
-            masks = explanations
-            if masks.shape != (b,):
-                raise ValueError(f"explanations masks must have shape ({b},), got {masks.shape}")
-            if masks.dtype.kind == "i" and masks.size and masks.min() < 0:
-                raise ValueError("explanation masks must be non-negative")
-            n_labels = len(self.labels)
+        masks = checked_explanations(explanations, b, self.labels, self.scheme)
+        if masks is not None:
+            n_labels = len(self.labels or ())
             with_how = how is not None
             ptr, mask_ids, code, row = K.mask_candidates(
-                masks.astype(np.uint64, copy=False), n_labels, how if with_how else _NO_HOW,
-                with_how)
+                masks, n_labels, how if with_how else _NO_HOW, with_how)
             if code == 1:
                 raise ValueError(f"explanation mask {int(masks[row]):#x} (transition {row}) "
                                  f"has bits beyond the {n_labels} labels given to the buffer")
             if code == 2:
                 raise ValueError(f"transition {row} has an empty explanation (mask 0)")
             return ptr, mask_ids, [], True
-        if isinstance(explanations, str | bytes) or not isinstance(explanations, Sequence):
-            raise ValueError("explanations must be a sequence of tuples of label strings")
-        if len(explanations) != b:
-            raise ValueError(f"explanations has {len(explanations)} entries, expected {b}")
         known = dict(self._label_ids)
         fresh: list[str] = []
         cache: dict[Any, list[int]] = {}

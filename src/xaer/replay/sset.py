@@ -31,6 +31,7 @@ from xaer.replay.base import (
     ReplayBatch,
     check_positive_int,
     checked_added_priorities,
+    checked_explanations,
     checked_priority_update,
 )
 from xaer.replay.options import BUFFER_DEFAULTS, SSET_OPTIONS, ReplayOptions
@@ -147,28 +148,14 @@ class SSETReplayBuffer(BaseBuffer):
     def _masks(self, explanations: Any, b: int) -> tuple[np.ndarray, list[str]]:
         """Each transition's label bits, and the labels to register first; an empty
         explanation is allowed (the transition enters the default table only)."""
-        if explanations is None:
-            raise ValueError(f"scheme 'sset' needs explanations: a sequence of {b} tuples of "
-                             "label strings (or uint64 masks with labels=)")
-        if isinstance(explanations, np.ndarray) and explanations.dtype.kind in "iu":
-            if self.labels is None:
-                raise ValueError("bit-mask explanations need the buffer built with labels=")
-            if explanations.shape != (b,):
-                raise ValueError(f"explanations masks must have shape ({b},), got "
-                                 f"{explanations.shape}")
-            if explanations.dtype.kind == "i" and explanations.size and explanations.min() < 0:
-                raise ValueError("explanation masks must be non-negative")
-            masks = explanations.astype(np.uint64, copy=False)
-            n_labels = len(self.labels)
+        masks = checked_explanations(explanations, b, self.labels, "sset")
+        if masks is not None:
+            n_labels = len(self.labels or ())
             if n_labels < 64 and b and (masks >> np.uint64(n_labels)).any():
                 row = int(np.flatnonzero(masks >> np.uint64(n_labels))[0])
                 raise ValueError(f"explanation mask {int(masks[row]):#x} (transition {row}) "
                                  f"has bits beyond the {n_labels} labels given to the buffer")
             return masks, []
-        if isinstance(explanations, str | bytes) or not isinstance(explanations, Sequence):
-            raise ValueError("explanations must be a sequence of tuples of label strings")
-        if len(explanations) != b:
-            raise ValueError(f"explanations has {len(explanations)} entries, expected {b}")
         known = {name: i for i, name in enumerate(self._label_names)}
         fresh: list[str] = []
         cache: dict[Any, int] = {}
