@@ -428,9 +428,21 @@ class ContinuousAgent(Agent):
     internally and rescale linearly to the action space's bounds at the boundary, and train
     twin critics the same way."""
 
+    actor: nn.Module
+    actor_optimizer: torch.optim.Optimizer
     critic: TwinCritic
     critic_target: TwinCritic
     critic_optimizer: torch.optim.Optimizer
+
+    def _optimizers_built(self) -> None:
+        """Adam for the actor and for the twin critics, at their learning rates."""
+        c = self.config
+        self.actor_optimizer = torch.optim.Adam(
+            self.actor.parameters(), lr=c["actor_learning_rate"], fused=True
+        )
+        self.critic_optimizer = torch.optim.Adam(
+            self.critic.parameters(), lr=c["critic_learning_rate"], fused=True
+        )
 
     def _check_action_space(self, action_space: spaces.Space) -> None:
         if not isinstance(action_space, spaces.Box):

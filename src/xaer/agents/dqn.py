@@ -106,6 +106,7 @@ class DQNAgent(Agent):
     algo = "dqn"
     defaults = DQN_DEFAULTS
 
+    # Alike ContinuousAgent's check in shape, for the other kind of space (Discrete from 0).
     def _check_action_space(self, action_space: spaces.Space) -> None:
         if not isinstance(action_space, spaces.Discrete):
             raise TypeError(
@@ -398,6 +399,7 @@ class DQNAgent(Agent):
         loss.backward()
         return loss.detach(), td_error.detach(), self._expected(out.detach())
 
+    # _autograd_step's signature on purpose: train calls one or the other, as self.learner says.
     # ---- the fused learner: the same loss, its gradient written out (dqn_fused) -------------
     def _fused_step(
         self,

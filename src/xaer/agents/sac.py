@@ -49,6 +49,7 @@ class SACAgent(ContinuousAgent):
     algo = "sac"
     loss_metric = "critic_loss"
     defaults = SAC_DEFAULTS
+    actor: GaussianActor
 
     def _check_config(self, config: dict[str, Any]) -> None:
         super()._check_config(config)
@@ -71,15 +72,9 @@ class SACAgent(ContinuousAgent):
         self.target_entropy = -float(self.act_dim) if entropy == "auto" else float(entropy)
 
     def _optimizers_built(self) -> None:
-        c = self.config
-        self.actor_optimizer = torch.optim.Adam(
-            self.actor.parameters(), lr=c["actor_learning_rate"], fused=True
-        )
-        self.critic_optimizer = torch.optim.Adam(
-            self.critic.parameters(), lr=c["critic_learning_rate"], fused=True
-        )
+        super()._optimizers_built()
         self.alpha_optimizer = torch.optim.Adam(
-            self.entropy.parameters(), lr=c["alpha_learning_rate"], fused=True
+            self.entropy.parameters(), lr=self.config["alpha_learning_rate"], fused=True
         )
 
     def _modules(self) -> dict[str, nn.Module]:

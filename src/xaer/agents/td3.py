@@ -13,6 +13,8 @@ from torch import nn
 from xaer.agents.base import ContinuousAgent, frozen, require, soft_update
 from xaer.agents.networks import DeterministicActor
 
+# Alike SAC_DEFAULTS (and _modules alike SAC's) in shape: each algorithm's table lists all it
+# runs with; equal values (gamma, tau, batch_size) are each algorithm's setting, free to differ.
 TD3_DEFAULTS = MappingProxyType(
     {
         "hidden_sizes": (400, 300),
@@ -71,6 +73,7 @@ class TD3Agent(ContinuousAgent):
     loss_metric = "critic_loss"
     defaults = TD3_DEFAULTS
     earlier_defaults = TD3_EARLIER_DEFAULTS
+    actor: DeterministicActor
 
     def _check_config(self, config: dict[str, Any]) -> None:
         super()._check_config(config)
@@ -90,15 +93,6 @@ class TD3Agent(ContinuousAgent):
         self.actor_target = DeterministicActor(self.obs_dim, self.act_dim, hidden)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.actor_target.requires_grad_(False)
-
-    def _optimizers_built(self) -> None:
-        c = self.config
-        self.actor_optimizer = torch.optim.Adam(
-            self.actor.parameters(), lr=c["actor_learning_rate"], fused=True
-        )
-        self.critic_optimizer = torch.optim.Adam(
-            self.critic.parameters(), lr=c["critic_learning_rate"], fused=True
-        )
 
     def _modules(self) -> dict[str, nn.Module]:
         return {

@@ -98,6 +98,8 @@ NOTES = {
 
 
 @dataclass(frozen=True)
+# Alike scoring.Score in shape, another figure: an estimate and its bootstrap CI, printed
+# 'x [low, high]', where Score is a median and its IQR, printed 'm (q25–q75)'.
 class Interval:
     """A point estimate with its confidence interval."""
 

@@ -151,23 +151,19 @@ class CompiledCulture:
 
     def road_codes(self, roads: np.ndarray) -> np.ndarray:
         """Pack bool roads of shape (..., n_road) into integer codes (low bits of a combo)."""
-        roads = np.asarray(roads)
-        if roads.shape[-1:] != (self.n_road,):
-            raise ValueError(
-                f"roads must have last dimension {self.n_road} (culture "
-                f"{self.culture.name!r}), got shape {roads.shape}"
-            )
-        return _pack(roads)
+        return _pack(self._checked_bits(roads, "roads", self.n_road))
 
     def vehicle_codes(self, vehicles: np.ndarray) -> np.ndarray:
         """Pack bool vehicles of shape (..., n_vehicle) into the high bits of a combo."""
-        vehicles = np.asarray(vehicles)
-        if vehicles.shape[-1:] != (self.n_vehicle,):
-            raise ValueError(
-                f"vehicles must have last dimension {self.n_vehicle} (culture "
-                f"{self.culture.name!r}), got shape {vehicles.shape}"
-            )
-        return _pack(vehicles) << self.n_road
+        return _pack(self._checked_bits(vehicles, "vehicles", self.n_vehicle)) << self.n_road
+
+    def _checked_bits(self, bits: np.ndarray, what: str, n: int) -> np.ndarray:
+        """``bits`` as an array whose last dimension is this culture's ``n`` properties."""
+        bits = np.asarray(bits)
+        if bits.shape[-1:] != (n,):
+            raise ValueError(f"{what} must have last dimension {n} (culture "
+                             f"{self.culture.name!r}), got shape {bits.shape}")
+        return bits
 
     def speed_intervals(self, speeds: np.ndarray) -> np.ndarray:
         """The speed interval index of each speed (culture 0-120 scale)."""

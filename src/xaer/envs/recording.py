@@ -113,26 +113,9 @@ def save_episode(
     if fps < 1:
         raise ValueError(f"fps must be at least 1, got {fps}")
 
-    rng = np.random.default_rng(seed)
-    env.action_space.seed(seed)
     record = Recording()
-    frames: list[tuple[int, int, np.ndarray]] = []
     try:
-        for episode in range(episodes):
-            obs, _ = env.reset(seed=seed) if episode == 0 else env.reset()
-            frames.append((episode, 0, cast(np.ndarray, env.render())))  # rgb_array mode
-            record.captions.append(Caption(episode, 0, None, 0.0, None))
-            total, steps, done = 0.0, 0, False
-            while not done:
-                obs, reward, terminated, truncated, info = env.step(act(env, obs, rng))
-                total += float(reward)
-                steps += 1
-                frames.append((episode, steps, cast(np.ndarray, env.render())))
-                record.captions.append(
-                    Caption(episode, steps, float(reward), total, explanation_of(info)))
-                done = terminated or truncated or (max_steps is not None and steps >= max_steps)
-            record.returns.append(total)
-            record.lengths.append(steps)
+        frames = _roll_out(env, act, seed, episodes, max_steps, record)
     finally:
         if owned:
             env.close()
@@ -140,6 +123,39 @@ def save_episode(
     pictures = [frame for _, _, frame in frames]
     if caption:
         pictures = caption_frames(pictures, record.captions)
+    record.paths.extend(_write(kind, out, frames, pictures, fps, ffmpeg))
+    return record
+
+
+def _roll_out(env: gym.Env, act: Policy, seed: int, episodes: int, max_steps: int | None,
+              record: Recording) -> list[tuple[int, int, np.ndarray]]:
+    """Play the episodes of :func:`save_episode`: every frame as (episode, step, frame);
+    each frame's caption, each episode's return and length go into ``record``."""
+    rng = np.random.default_rng(seed)
+    env.action_space.seed(seed)
+    frames: list[tuple[int, int, np.ndarray]] = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed) if episode == 0 else env.reset()
+        frames.append((episode, 0, cast(np.ndarray, env.render())))  # rgb_array mode
+        record.captions.append(Caption(episode, 0, None, 0.0, None))
+        total, steps, done = 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(act(env, obs, rng))
+            total += float(reward)
+            steps += 1
+            frames.append((episode, steps, cast(np.ndarray, env.render())))
+            record.captions.append(
+                Caption(episode, steps, float(reward), total, explanation_of(info)))
+            done = terminated or truncated or (max_steps is not None and steps >= max_steps)
+        record.returns.append(total)
+        record.lengths.append(steps)
+    return frames
+
+
+def _write(kind: str, out: Path, frames: list[tuple[int, int, np.ndarray]],
+           pictures: list[np.ndarray], fps: int, ffmpeg: str | None) -> list[Path]:
+    """Write ``pictures`` (the frames, captioned or not) as ``kind`` (``_output_kind``) to
+    ``out``; returns the files written."""
     if kind == "gif":
         out.parent.mkdir(parents=True, exist_ok=True)
         # a fast per-frame palette: Pillow's default adaptive quantiser is ~20x slower
@@ -150,14 +166,14 @@ def save_episode(
         images[0].save(
             out, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0
         )
-        record.paths.append(out)
-    elif kind == "mp4":
+        return [out]
+    if kind == "mp4":
         out.parent.mkdir(parents=True, exist_ok=True)
-        record.paths.append(write_mp4(pictures, out, fps, ffmpeg))
-    else:
-        out.mkdir(parents=True, exist_ok=True)
-        for (episode, step, _), frame in zip(frames, pictures, strict=True):
-            path = out / f"episode{episode:03d}_step{step:04d}.png"
-            Image.fromarray(frame).save(path)
-            record.paths.append(path)
-    return record
+        return [write_mp4(pictures, out, fps, ffmpeg)]
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for (episode, step, _), frame in zip(frames, pictures, strict=True):
+        path = out / f"episode{episode:03d}_step{step:04d}.png"
+        Image.fromarray(frame).save(path)
+        paths.append(path)
+    return paths

@@ -463,9 +463,11 @@ class XASAC(_PrioritisedTraining, SAC):
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """SB3 2.9.2's ``SAC.train`` with two changes: the critics' loss is weighted by the
-        importance weights and priorities are updated after each gradient step. SB3's
-        method computes its loss inline and has no hook for either, so its loop is
-        restated here whole (a test checks it equals SB3's given SB3's own buffer)."""
+        importance weights and priorities are updated after each gradient step.
+
+        One function on purpose: SB3's method computes its loss inline and has no hook for
+        either, so its loop is restated here whole (a test checks it equals SB3's given
+        SB3's own buffer)."""
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:

@@ -327,9 +327,11 @@ def _add_bounded(state, cand_ptr, cand_ids, choice_u, prio, default_p, xi, out_s
     Before each insertion: a cluster that becomes non-empty changes C, and clusters above
     the new S_max are trimmed; a target cluster at S_max loses its oldest (or lowest)
     transition; otherwise a full buffer loses the oldest (or lowest) transition among the
-    clusters holding at least S_min. One compiled loop on purpose: each insertion reads the
-    bounds the previous one left, so the batch cannot be split into independent steps, and
-    its helpers (eviction, ring moves, tree updates) are separate kernels already."""
+    clusters holding at least S_min.
+
+    One function on purpose: one compiled loop, as each insertion reads the bounds the
+    previous one left, so the batch cannot be split into independent steps, and its helpers
+    (eviction, ring moves, tree updates) are separate kernels already."""
     rules = state.rules[0]
     ctr = state.counters[0]
     clusters = state.clusters

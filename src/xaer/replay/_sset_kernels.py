@@ -18,6 +18,12 @@ indices (``stamp * capacity + slot``) of its episode's last ``H`` transitions in
 ``history[i]`` of them (its own included) that table ``i`` was not sent before
 (``sent[i - 1, stream]``: the newest stamp sent) and that are still stored enter table
 ``i``, oldest first.
+
+Arguments. The kernels take these arrays in tuples (numba passes a tuple of arrays as
+cheaply as the arrays one by one): ``tables`` = (off, cap, head, size, ring, where),
+``slots`` = (refs, stamp, free, ctr), ``trees`` = (sum_t, min_t, prio) and ``episodes`` =
+(history, hist, hist_pos, hist_len, sent), ``history[i]`` the steps event table ``i + 1``
+takes; ``sset.py`` builds them from its arrays at each call.
 """
 
 from __future__ import annotations
@@ -33,8 +39,9 @@ C_NEXT_STAMP, C_FREE_TOP, C_CURSOR = 0, 1, 2
 
 
 @nb.njit(cache=True, inline="always")
-def _release(slot, refs, stamp, free, ctr):
+def _release(slot, slots):
     """One table fewer holds ``slot``; free it when none does."""
+    refs, stamp, free, ctr = slots
     refs[slot] -= 1
     if refs[slot] == 0:
         stamp[slot] = -1
@@ -43,16 +50,18 @@ def _release(slot, refs, stamp, free, ctr):
 
 
 @nb.njit(cache=True, inline="always")
-def _insert(t, slot, p, off, cap, head, size, ring, where, refs, stamp, free, ctr, per,
-            sum_t, min_t):
+def _insert(t, slot, p, tables, slots, per, trees):
     """Append ``slot`` to table ``t``'s ring, evicting the table's oldest when it is full."""
+    off, cap, head, size, ring, where = tables
+    refs = slots[0]
+    sum_t, min_t = trees[0], trees[1]
     o = off[t]
     k_cap = cap[t]
     if size[t] == k_cap:
         k = head[t]
         victim = ring[o + k]
         where[t, victim] = -1
-        _release(victim, refs, stamp, free, ctr)
+        _release(victim, slots)
         head[t] = k + 1 if k + 1 < k_cap else 0
     else:
         k = head[t] + size[t]
@@ -67,14 +76,20 @@ def _insert(t, slot, p, off, cap, head, size, ring, where, refs, stamp, free, ct
 
 
 @nb.njit(cache=True)
-def add_kernel(off, cap, head, size, ring, where, refs, stamp, free, ctr, per, sum_t, min_t,
-               prio, masks, table_masks, history, hist, hist_pos, hist_len, sent, streams,
-               continues, given, default_p, out_slot, out_index, out_keep):
+def add_kernel(tables, slots, per, trees, episodes, streams, table_masks, masks, continues,
+               given, default_p, out):
     """Insert a batch, one transition after another: each into the default table (in the
     free slot its eviction leaves, or the first free one), then, for every event table its
     labels (``masks[i]``) match (``table_masks``), its episode's last ``history`` steps not
     sent there before. ``continues[i]``: whether transition ``i`` continues its stream's
-    episode; ``given``: the batch's priorities (empty: ``default_p`` for each)."""
+    episode; ``given``: the batch's priorities (empty: ``default_p`` for each). Into ``out``
+    = (slot, index, kept) go each row's slot and index and whether it is still stored at the
+    end of the batch."""
+    off, cap, head, size, ring, where = tables
+    stamp, free, ctr = slots[1], slots[2], slots[3]
+    prio = trees[2]
+    history, hist, hist_pos, hist_len, sent = episodes
+    out_slot, out_index, out_keep = out
     capacity = stamp.shape[0]
     n_events = table_masks.shape[0]
     h_cap = hist.shape[1]
@@ -87,7 +102,7 @@ def add_kernel(off, cap, head, size, ring, where, refs, stamp, free, ctr, per, s
             k = head[0]
             victim = ring[off[0] + k]
             where[0, victim] = -1
-            _release(victim, refs, stamp, free, ctr)
+            _release(victim, slots)
             head[0] = k + 1 if k + 1 < cap[0] else 0
             size[0] -= 1
         ctr[C_FREE_TOP] -= 1
@@ -97,8 +112,7 @@ def add_kernel(off, cap, head, size, ring, where, refs, stamp, free, ctr, per, s
         stamp[slot] = number
         if per:
             prio[slot] = p
-        _insert(0, slot, p, off, cap, head, size, ring, where, refs, stamp, free, ctr, per,
-                sum_t, min_t)
+        _insert(0, slot, p, tables, slots, per, trees)
         index = number * capacity + slot
         out_slot[i] = slot
         out_index[i] = index
@@ -126,8 +140,7 @@ def add_kernel(off, cap, head, size, ring, where, refs, stamp, free, ctr, per, s
                 number = idx // capacity
                 if number <= sent[e, s] or stamp[hs] != number or where[t, hs] >= 0:
                     continue
-                _insert(t, hs, prio[hs] if per else 1.0, off, cap, head, size, ring, where,
-                        refs, stamp, free, ctr, per, sum_t, min_t)
+                _insert(t, hs, prio[hs] if per else 1.0, tables, slots, per, trees)
             sent[e, s] = index // capacity
     ctr[C_CURSOR] = (ctr[C_CURSOR] + b) % streams
     for i in range(b):
@@ -135,10 +148,10 @@ def add_kernel(off, cap, head, size, ring, where, refs, stamp, free, ctr, per, s
 
 
 @nb.njit(cache=True)
-def sample_kernel(off, cap, head, size, ring, where, per, sum_t, min_t, prio, counts, shares,
-                  u, beta, correction, out_slot, out_table, out_weight, times):
+def sample_kernel(tables, per, trees, counts, shares, u, beta, correction, out, times):
     """Draw ``counts[t]`` elements from each table ``t`` (uniformly, or by priority with
-    ``per``), with ``u`` one uniform draw per element, and weight each draw.
+    ``per``), with ``u`` one uniform draw per element, and weight each draw: ``out`` =
+    (slot, table, weight) of each draw; ``times[t]`` counts the draws from table ``t``.
 
     ``shares[t]``: the fraction of the minibatch table ``t`` gets (0 for a table left out).
     The SSET draw probability of transition x is ``q(x) = Σ_t shares[t]·P_t(x)`` over the
@@ -147,6 +160,9 @@ def sample_kernel(off, cap, head, size, ring, where, per, sum_t, min_t, prio, co
     smallest priority stored). With ``correction`` the weight is ``(P0_min / q(x))^beta``
     (1/shares[0]^beta for a transition in no event table, uniform draws: the paper's
     correction); without it, PER's own ``(p_min / p(x))^beta`` (ones without PER)."""
+    off, cap, head, size, ring, where = tables
+    sum_t, min_t, prio = trees
+    out_slot, out_table, out_weight = out
     n_tables = cap.shape[0]
     p_min = INF
     if per:
@@ -199,10 +215,12 @@ def sample_kernel(off, cap, head, size, ring, where, per, sum_t, min_t, prio, co
 
 
 @nb.njit(cache=True)
-def update_kernel(off, cap, where, stamp, per, sum_t, min_t, prio, indices, td, alpha, eps):
+def update_kernel(tables, stamp, per, trees, indices, td, alpha, eps):
     """Set ``p = (|δ| + eps) ** alpha`` for each index still stored, in every table holding
     it (indices checked by ``base.checked_priority_update``; without ``per``, nothing to
     set); returns the largest priority applied."""
+    off, cap, where = tables[0], tables[1], tables[5]
+    sum_t, min_t, prio = trees
     capacity = stamp.shape[0]
     top = 0.0
     if not per:

@@ -198,9 +198,10 @@ def check_state(state: ClusteredState, arena_top: int, max_priority: float) -> N
     """Raise ``ValueError`` naming the saved array of ``state`` that breaks an invariant of
     the engine. The kernels index with these arrays unchecked, so a state that passes cannot
     make them read or write out of bounds; together the checks are the structural invariants
-    the kernels keep (regions, rings, slot bookkeeping, trees, free bitset, counters). It is
-    long because it is a list: one check after another, each naming its array, in the order
-    the later ones rely on (a ring is checked only once its region is)."""
+    the kernels keep (regions, rings, slot bookkeeping, trees, free bitset, counters).
+
+    One function on purpose: it is a list, one check after another, each naming its array,
+    in the order the later ones rely on (a ring is checked only once its region is)."""
     rules, ctr = state.rules[0], state.counters[0]
     n = int(rules["capacity"])
     table = state.clusters

@@ -135,6 +135,24 @@ def checked_explanations(explanations: Any, b: int, labels: Sequence[str] | None
     return None
 
 
+def checked_labels(labels: Any) -> tuple[str, ...] | None:
+    """A clustering buffer's ``labels=`` (the task's labels, bit ``i`` of a mask naming
+    ``labels[i]``) as a tuple, checked: distinct non-empty strings, at most 64; None stays
+    None."""
+    if labels is None:
+        return None
+    if isinstance(labels, str) or not isinstance(labels, Sequence):
+        raise ValueError(f"labels must be a tuple of label strings, got {labels!r}")
+    labels = tuple(labels)
+    if not all(isinstance(x, str) and x for x in labels):
+        raise ValueError("labels must be non-empty strings")
+    if len(set(labels)) != len(labels):
+        raise ValueError("labels must be distinct")
+    if len(labels) > 64:
+        raise ValueError(f"at most 64 labels fit a uint64 mask, got {len(labels)}")
+    return labels
+
+
 def check_positive_int(value: Any, name: str) -> int:
     """``value`` as an int >= 1, or a clear error."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
@@ -155,6 +173,8 @@ class BaseBuffer:
     _STORED = ("obs", "action", "reward", "next_obs", "terminated")
     _SAVED = ("obs", "next_obs", "action", "reward", "terminated", "_stamp")
 
+    # Every buffer's constructor starts (observation_space, action_space, capacity, ...), its
+    # own options after: training.builders builds any buffer class as cls(spaces, capacity=...).
     def __init__(
         self,
         observation_space: gym.Space,

@@ -26,6 +26,7 @@ from xaer.replay.base import (
     ReplayBatch,
     checked_added_priorities,
     checked_explanations,
+    checked_labels,
     checked_priority_update,
 )
 from xaer.replay.options import SCHEME_ALIASES, ReplayOptions
@@ -93,7 +94,7 @@ class ClusteredReplay(BaseBuffer):
         self.drop = options.drop
         self.eviction = str(options.eviction)
         self.how_mean = str(options.how_mean)
-        self.labels = self._check_labels(labels)
+        self.labels = checked_labels(labels)
         super().__init__(observation_space, action_space, capacity, seed)
         n = self.capacity
         self._bounded = self.scheme != "per"
@@ -121,21 +122,6 @@ class ClusteredReplay(BaseBuffer):
         self._arena_top = int(self._state.clusters["positions"].sum())
         if self.labels is not None and self._why_on:
             self._register(list(self.labels))
-
-    @staticmethod
-    def _check_labels(labels: Any) -> tuple[str, ...] | None:
-        if labels is None:
-            return None
-        if isinstance(labels, str) or not isinstance(labels, Sequence):
-            raise ValueError(f"labels must be a tuple of label strings, got {labels!r}")
-        labels = tuple(labels)
-        if not all(isinstance(x, str) and x for x in labels):
-            raise ValueError("labels must be non-empty strings")
-        if len(set(labels)) != len(labels):
-            raise ValueError("labels must be distinct")
-        if len(labels) > 64:
-            raise ValueError(f"at most 64 labels fit a uint64 mask, got {len(labels)}")
-        return labels
 
     @property
     def beta(self) -> float:

@@ -52,6 +52,7 @@ class XAReplayBuffer(ClusteredReplay):
         buf.update_priorities(batch.indices, td_errors)
     """
 
+    # The leading parameters of every buffer (see BaseBuffer.__init__), then XAER's options.
     def __init__(
         self,
         observation_space: gym.Space,

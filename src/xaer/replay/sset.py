@@ -32,6 +32,7 @@ from xaer.replay.base import (
     check_positive_int,
     checked_added_priorities,
     checked_explanations,
+    checked_labels,
     checked_priority_update,
 )
 from xaer.replay.options import BUFFER_DEFAULTS, SSET_OPTIONS, ReplayOptions
@@ -102,7 +103,7 @@ class SSETReplayBuffer(BaseBuffer):
         self._cap = np.array([n - sum(caps), *caps], dtype=np.int64)
         self._off = np.concatenate([[0], np.cumsum(self._cap)[:-1]]).astype(np.int64)
         self.history = np.array(history, dtype=np.int64)
-        self.labels = _check_labels(labels)
+        self.labels = checked_labels(labels)
         self._label_names: list[str] = []
         self._table_masks = np.zeros(len(self.events), dtype=np.uint64)
         if self.labels is not None:
@@ -238,15 +239,23 @@ class SSETReplayBuffer(BaseBuffer):
         slots = np.empty(b, dtype=np.int64)
         indices = np.empty(b, dtype=np.int64)
         keep = np.empty(b, dtype=np.bool_)
-        K.add_kernel(self._off, self._cap, self._head, self._size, self._ring, self._where,
-                     self._refs, self._stamp, self._free, self._ctr, self.per, self._sum_t,
-                     self._min_t, self._prio, masks, self._table_masks, self.history,
-                     self._hist, self._hist_pos, self._hist_len, self._sent, self.streams,
-                     continues, prio, self._max_priority, slots, indices, keep)
+        K.add_kernel(self._tables(), (self._refs, self._stamp, self._free, self._ctr),
+                     self.per, self._trees(),
+                     (self.history, self._hist, self._hist_pos, self._hist_len, self._sent),
+                     self.streams, self._table_masks, masks, continues, prio,
+                     self._max_priority, (slots, indices, keep))
         self._write(slots, keep, *arrays)
         if prio.size:
             self._max_priority = max(self._max_priority, float(prio.max()))
         return indices
+
+    def _tables(self) -> tuple[np.ndarray, ...]:
+        """The tables' layout as the kernels take it (``_sset_kernels``: ``tables``)."""
+        return self._off, self._cap, self._head, self._size, self._ring, self._where
+
+    def _trees(self) -> tuple[np.ndarray, ...]:
+        """The PER trees and priorities as the kernels take them (``trees``)."""
+        return self._sum_t, self._min_t, self._prio
 
     def _continues(self, obs: np.ndarray, next_obs: np.ndarray, ends: np.ndarray
                    ) -> np.ndarray:
@@ -286,9 +295,8 @@ class SSETReplayBuffer(BaseBuffer):
         slots = np.empty(b, dtype=np.int64)
         tables = np.empty(b, dtype=np.int32)
         weights = np.empty(b, dtype=np.float32)
-        K.sample_kernel(self._off, self._cap, self._head, self._size, self._ring, self._where,
-                        self.per, self._sum_t, self._min_t, self._prio, counts, shares, u,
-                        self._beta, self.correction, slots, tables, weights, self._times)
+        K.sample_kernel(self._tables(), self.per, self._trees(), counts, shares, u,
+                        self._beta, self.correction, (slots, tables, weights), self._times)
         self._last_batch = b
         obs, action, reward, next_obs, term = self._gather(slots)
         return ReplayBatch(obs, action, reward, next_obs, term, weights, self._encode(slots),
@@ -299,9 +307,8 @@ class SSETReplayBuffer(BaseBuffer):
         table holding them (SSET+PER); without PER the arguments are checked and ignored."""
         idx, td = checked_priority_update(indices, td_errors, self.eps, self.alpha,
                                           self.capacity, int(self._ctr[K.C_NEXT_STAMP]))
-        top = K.update_kernel(self._off, self._cap, self._where, self._stamp, self.per,
-                              self._sum_t, self._min_t, self._prio, idx, td, self.alpha,
-                              self.eps)
+        top = K.update_kernel(self._tables(), self._stamp, self.per, self._trees(), idx, td,
+                              self.alpha, self.eps)
         if self.per and top > self._max_priority:
             self._max_priority = top
 
@@ -491,19 +498,6 @@ def _split(shares: np.ndarray, b: int, u: float) -> np.ndarray:
     bounds = np.floor(np.cumsum(shares[1:]) * b + u)
     counts = np.diff(np.concatenate([[math.floor(u)], bounds])).astype(np.int64)
     return np.concatenate([[b - counts.sum()], counts]).astype(np.int64)
-
-
-def _check_labels(labels: Any) -> tuple[str, ...] | None:
-    if labels is None:
-        return None
-    if isinstance(labels, str) or not isinstance(labels, Sequence):
-        raise ValueError(f"labels must be a tuple of label strings, got {labels!r}")
-    labels = tuple(labels)
-    if not all(isinstance(x, str) and x for x in labels) or len(set(labels)) != len(labels):
-        raise ValueError("labels must be distinct non-empty strings")
-    if len(labels) > 64:
-        raise ValueError(f"at most 64 labels fit a uint64 mask, got {len(labels)}")
-    return labels
 
 
 def _require(condition: bool | np.bool_, array: str, problem: str) -> None:

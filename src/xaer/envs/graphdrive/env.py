@@ -169,6 +169,7 @@ class GraphDriveEnv(gym.Env):
         """The car's speed on the culture's 0-120 scale."""
         return K.CULTURE_MAX_SPEED * (self.speed - K.MIN_SPEED) / K.SPEED_RANGE
 
+    # Read-only views of the state arrays, one slot each (K.STEER, K.ROAD, ...): alike by design.
     @property
     def steering(self) -> float:
         """The current steering angle in radians."""

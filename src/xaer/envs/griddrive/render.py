@@ -16,6 +16,8 @@ from xaer.envs.griddrive.layout import N_SPEEDS, SIZE, SPEED_STEP
 CELL = 40
 FOOTER_ROW = 18
 FOOTER = 2 * FOOTER_ROW  # the status line, then the legend
+# GridDrive's palette, named as GraphDrive's (envs/graphdrive/render.py) where a colour means
+# the same (legal, impassable): two pictures, cells and roads, each with its own colours.
 LEGAL = (170, 215, 160)
 IMPASSABLE = (120, 60, 60)
 VISITED_TINT = (80, 120, 220)

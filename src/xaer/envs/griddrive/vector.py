@@ -31,6 +31,8 @@ from xaer.envs.specialise import specialised
 from xaer.envs.vector_base import DriveVectorEnv
 
 
+# Its docstring alike GraphDriveVectorEnv's on purpose: each vector env documents its own
+# constructor in full (obs_mode here; sparse and render_mode there).
 class GridDriveVectorEnv(DriveVectorEnv):
     """``num_envs`` GridDrive environments with Gymnasium's vector API.
 
