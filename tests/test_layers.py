@@ -16,7 +16,8 @@ Layers, lowest first:
 5. ``xaer.grid``: grids of runs, on local processes or Ray.
 6. ``xaer.bench``: benchmarks against the peers we replace.
 7. ``xaer.commands``, ``xaer.__main__``: the command line, one module per command (its parser
-   and ``main``), the router, and ``commands.help`` (docstrings as help, the help formatter);
+   and ``main``), the router, ``commands.help`` (docstrings as help, the help formatter, a
+   command's parser) and ``commands.options`` (options several commands share);
    no library module imports them, and only they define a top-level ``main`` (tested).
 
 Every import counts, at the top of a module or inside a function (imported on demand is

@@ -118,9 +118,9 @@ def test_bad_observation_shape() -> None:
 
 def test_off_by_default_and_on_in_the_paper_preset() -> None:
     from xaer.agents import DEFAULTS
-    from xaer.training.config import TrainConfig
+    from xaer.training.config import TrainConfig, resolve
 
     assert DEFAULTS["dqn"]["compiled_acting"] is False
-    paper = TrainConfig(env_id="xaer/GridDrive-Medium-v0", preset="paper").resolved(
-        "dqn", DEFAULTS["dqn"], warn=False)
+    paper = resolve(TrainConfig(env_id="xaer/GridDrive-Medium-v0", preset="paper"), "dqn",
+                    warn=False)
     assert paper.agent["compiled_acting"] is True and paper.num_envs == 1

@@ -9,7 +9,8 @@ import pytest
 import yaml
 
 from xaer.analysis import plot
-from xaer.analysis.results import find_runs, load_run
+from xaer.analysis.results import load_run
+from xaer.training.runs import find_runs
 
 TOTAL = 2_000_000
 

@@ -10,11 +10,12 @@ import yaml
 
 from xaer import commands as cli
 from xaer.analysis import grouping, plot, scoring, table
-from xaer.analysis.results import find_runs, load_run
+from xaer.analysis.results import load_run
 from xaer.analysis.scoring import score_returns, score_runs
 from xaer.commands import plot as plot_command
 from xaer.commands import score as score_command
 from xaer.commands import table as table_command
+from xaer.training.runs import find_runs
 
 
 def write_run(folder: Path, env_id, algo, variant, seed, steps, returns, total, complete=True):

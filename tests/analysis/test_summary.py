@@ -11,7 +11,6 @@ import yaml
 from xaer import commands as cli
 from xaer.analysis import scoring, table
 from xaer.analysis.results import (
-    find_results,
     load_result,
     load_results,
     load_run,
@@ -29,6 +28,7 @@ from xaer.analysis.scoring import (
 from xaer.analysis.summary import cluster_shares, read_cluster_shares, summarize
 from xaer.commands import score as score_command
 from xaer.training.config import TrainConfig
+from xaer.training.runs import find_results
 
 TASK = "xaer/GridDrive-Medium-v0"
 

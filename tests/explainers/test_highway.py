@@ -10,7 +10,7 @@ pytest.importorskip("highway_env")
 from xaer.envs.labels import decode_masks  # noqa: E402
 from xaer.explainers import load_explainer  # noqa: E402
 from xaer.explainers.highway import HIGHWAY_LABELS, REWARD_TERMS, explain, make_env  # noqa: E402
-from xaer.training import runs  # noqa: E402
+from xaer.training import checkpoints, runs  # noqa: E402
 from xaer.training.config import ConfigError, TrainConfig  # noqa: E402
 from xaer.training.train import resume, train  # noqa: E402
 from xaer.training.vector_envs import explanation_labels, make_envs  # noqa: E402
@@ -91,10 +91,10 @@ def test_train_clusters_by_highway_labels(tmp_path):
             "--run-dir", str(tmp_path / "run")]
     assert main(args) == 0
     clusters = runs.read_clusters(tmp_path / "run")
-    names = set(clusters["cluster"].tolist())
+    names = set(clusters.clusters.tolist())
     assert names == {f"{label}|{how}" for label in HIGHWAY_LABELS for how in ("better", "worse")}
-    last = clusters["step"] == 200
-    sizes = dict(zip(clusters["cluster"][last].tolist(), clusters["size"][last].tolist(),
+    last = clusters.steps == 200
+    sizes = dict(zip(clusters.clusters[last].tolist(), clusters.sizes[last].tolist(),
                      strict=True))
     assert 0 < sum(sizes.values()) <= 200  # stored per rollout fragment of 64 steps
     assert sizes["on_road_reward|better"] + sizes["on_road_reward|worse"] > 0
@@ -108,11 +108,11 @@ def test_interrupted_highway_run_resumes_with_new_episodes(tmp_path):
     # highway-env's state is not arrays: checkpoints hold none, and resume resets the envs
     whole = train(TrainConfig.from_dict(TINY), tmp_path / "whole")
     part = train(TrainConfig.from_dict(TINY), tmp_path / "part", stop_at=100)
-    assert runs.load_checkpoint(part)["envs"] is None
+    assert checkpoints.load_checkpoint(part)["envs"] is None
     resume(part)
-    assert runs.read_status(part)["complete"]
+    assert runs.read_status(part).complete
     a, b = runs.read_episodes(whole), runs.read_episodes(part)
-    before = a["step"] <= 100
-    assert b["step"][b["step"] <= 100].tolist() == a["step"][before].tolist()
-    after = b["step"] > 100
-    assert np.all(b["length"][after] <= (b["step"][after] - 100) // 2)
+    before = a.steps <= 100
+    assert b.steps[b.steps <= 100].tolist() == a.steps[before].tolist()
+    after = b.steps > 100
+    assert np.all(b.lengths[after] <= (b.steps[after] - 100) // 2)

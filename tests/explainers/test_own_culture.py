@@ -66,8 +66,8 @@ def test_training_clusters_by_the_new_label(tmp_path):
                          threads=1)
     run_dir = train(config, tmp_path / "run")
     clusters = runs.read_clusters(run_dir)
-    assert {f"{ROADWORKS}|better", f"{ROADWORKS}|worse"} <= set(clusters["cluster"].tolist())
-    last = clusters["step"] == 512
-    sizes = dict(zip(clusters["cluster"][last].tolist(), clusters["size"][last].tolist(),
+    assert {f"{ROADWORKS}|better", f"{ROADWORKS}|worse"} <= set(clusters.clusters.tolist())
+    last = clusters.steps == 512
+    sizes = dict(zip(clusters.clusters[last].tolist(), clusters.sizes[last].tolist(),
                      strict=True))
     assert sizes[f"{ROADWORKS}|worse"] > 0

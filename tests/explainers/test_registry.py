@@ -38,7 +38,7 @@ def test_own_explainer_trains_by_name(module_dir, monkeypatch):
                          log_interval=128, agent={"hidden_sizes": [16]}, tensorboard=False,
                          progress=False, threads=1)
     run_dir = train(config, module_dir / "run")
-    assert set(runs.read_clusters(run_dir)["cluster"].tolist()) == {"left", "right"}
+    assert set(runs.read_clusters(run_dir).clusters.tolist()) == {"left", "right"}
 
 
 def test_missing_library_names_the_extra(module_dir, monkeypatch):

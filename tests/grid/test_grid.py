@@ -267,13 +267,13 @@ def test_a_finished_run_of_other_settings_is_reported_not_skipped(tmp_path, caps
 
 
 def test_progress_lines_of_the_running_runs(tmp_path, capsys):
-    from xaer.grid.local import Progress, last_step
+    from xaer.grid.local import Progress
 
     run_dir = tmp_path / "r"
     run_dir.mkdir()
-    assert last_step(run_dir) == 0
+    assert runs.last_episode_step(run_dir) == 0
     (run_dir / runs.EPISODES).write_text("step,return,length\n100,1,5\n2500,1,5\n")
-    assert last_step(run_dir) == 2500
+    assert runs.last_episode_step(run_dir) == 2500
     progress = Progress(3, 0)
     progress.start(run_dir, 10_000)
     progress.line()

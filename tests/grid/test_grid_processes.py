@@ -9,10 +9,10 @@ import sys
 import time
 from pathlib import Path
 
-from xaer.training import runs
+from xaer.training import checkpoints, runs
 
 
-def grid_command(root: Path, seeds: int, steps: str = "3e4") -> list[str]:
+def grid_command(root: Path, seeds: int, steps: str = "1.5e4") -> list[str]:
     return [sys.executable, "-m", "xaer", "grid", "--tasks", "CartPole-v1", "--algos", "dqn",
             "--variants", "baseline", "--seeds", str(seeds), "--steps", steps, "--workers", "2",
             "--root", str(root), "--set", "num_envs=4", "--set", "buffer_size=512",
@@ -64,7 +64,7 @@ def test_ctrl_c_stops_the_grid_and_the_same_command_continues_it(tmp_path):
     assert not third.exists()  # no run started after the Ctrl-C
     for run_dir in (first, second):
         status = runs.read_status(run_dir)
-        assert not status["complete"] and runs.has_checkpoint(run_dir)
+        assert not status.complete and checkpoints.has_checkpoint(run_dir)
         assert "stopped at step" in out
     again = subprocess.run(grid_command(root, 3), capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
@@ -94,7 +94,7 @@ def test_a_grid_started_in_the_background_still_stops_at_sigint(tmp_path):
 def test_a_killed_worker_fails_its_own_run_only(tmp_path):
     root = tmp_path / "g"
     first, second, _ = run_dirs(root)
-    grid = subprocess.Popen(grid_command(root, 2, "6e4"), stdout=subprocess.PIPE,
+    grid = subprocess.Popen(grid_command(root, 2, "2.5e4"), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     wait_for(lambda: started(first) and started(second))
     victim = int((first / runs.LOCK).read_text())  # the worker holding the run's lock

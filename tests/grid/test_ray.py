@@ -11,7 +11,7 @@ import pytest
 
 from xaer.commands.grid import main
 from xaer.grid.local import plan
-from xaer.training import runs
+from xaer.training import checkpoints, runs
 from xaer.training.train import resume, train
 
 ray = pytest.importorskip("ray")
@@ -92,7 +92,7 @@ def test_resumed_and_killed_trials_equal_uninterrupted_runs(local_ray, tmp_path,
             os.kill(pid, signal.SIGKILL)
             kills.append(pid)
 
-    watcher = _when(lambda: runs.has_checkpoint(killed.run_dir)
+    watcher = _when(lambda: checkpoints.has_checkpoint(killed.run_dir)
                     and _trial_processes(killed.run_dir.name), kill)
     outcomes = ray_backend.run_grid_ray(grid, cpus_per_run=1, retries=1)
     watcher.join(1)
@@ -133,7 +133,7 @@ def test_ctrl_c_checkpoints_every_running_run(local_ray, tmp_path, capsys):
         interrupted_at.append(time.monotonic())
         os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C reaches the driver only
 
-    _when(lambda: sum(runs.has_checkpoint(c.run_dir) for c in grid) == 2, interrupt)
+    _when(lambda: sum(checkpoints.has_checkpoint(c.run_dir) for c in grid) == 2, interrupt)
     with pytest.raises(KeyboardInterrupt):
         ray_backend.run_grid_ray(grid, cpus_per_run=1)
     # stopped, not run to their end (no timing here: the runs' status says it)
@@ -146,12 +146,12 @@ def test_ctrl_c_checkpoints_every_running_run(local_ray, tmp_path, capsys):
     assert len(running) == 2  # the waiting trial returned without touching its folder
     for cell in running:
         status = runs.read_status(cell.run_dir)
-        assert runs.has_checkpoint(cell.run_dir)
-        assert not status["complete"] and status["steps_done"] >= 512
+        assert checkpoints.has_checkpoint(cell.run_dir)
+        assert not status.complete and status.steps_done >= 512
     # a stopped run goes on from its checkpoint (as the same command would resume it)
-    done = runs.read_status(running[0].run_dir)["steps_done"]
+    done = runs.read_status(running[0].run_dir).steps_done
     resume(running[0].run_dir, stop_at=done + 256)
-    assert runs.read_status(running[0].run_dir)["steps_done"] == done + 256
+    assert runs.read_status(running[0].run_dir).steps_done == done + 256
 
 
 def test_unreachable_address_writes_nothing(tmp_path, capsys, monkeypatch):

@@ -9,10 +9,10 @@ import pytest
 import yaml
 
 from xaer.agents import DEFAULTS, EARLIER_DEFAULTS
+from xaer.commands.config_options import parse_key_value
 from xaer.commands.grid import build_parser, parse_seeds
 from xaer.grid.local import plan
-from xaer.training.config import TrainConfig, parse_key_value
-from xaer.training.runs import recorded
+from xaer.training.config import TrainConfig, resolve
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDY = ROOT / "results" / "study"
@@ -62,13 +62,13 @@ def test_the_command_plans_the_arm_s_runs(arm):
         # the stored agent over today's defaults: options added since the run was made
         # (TD3's target_update) are known
         defaults = {**DEFAULTS[stored["algo"]], **stored["agent"]}
-        planned = TrainConfig.from_dict(cell.config.to_dict()).resolved(
-            stored["algo"], defaults, warn=False).to_dict()
+        planned = resolve(TrainConfig.from_dict(cell.config.to_dict()), stored["algo"],
+                          agent_defaults=defaults, warn=False).to_dict()
         for field in FIELDS:
             assert _plain(planned[field]) == _plain(stored[field]), (
                 arm, cell.run_dir.name, field)
         # an agent option whose default changed since: the arm names the value its runs had
-        ran = recorded(TrainConfig.from_dict(stored)).agent
+        ran = TrainConfig.from_dict(stored, record=True).agent
         for option in EARLIER_DEFAULTS.get(stored["algo"], {}):
             assert planned["agent"][option] == ran[option], (arm, cell.run_dir.name, option)
 

@@ -11,7 +11,7 @@ import torch
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from xaer.training import runs
+from xaer.training import checkpoints, runs
 from xaer.training.loop import DivergedError
 from xaer.training.train import resume, train
 
@@ -43,9 +43,9 @@ def tampered(run_dir, tmp_path, edit):
     """A copy of ``run_dir`` whose checkpoint is re-saved (valid checksum) after ``edit``."""
     copy = tmp_path / "copy"
     shutil.copytree(run_dir, copy)
-    checkpoint = runs.load_checkpoint(copy)
+    checkpoint = checkpoints.load_checkpoint(copy)
     edit(checkpoint)
-    runs.save_checkpoint(copy, checkpoint)
+    checkpoints.save_checkpoint(copy, checkpoint)
     return copy
 
 
@@ -94,7 +94,7 @@ def test_a_checkpoint_that_does_not_fit_is_named_and_changes_nothing(stopped_run
     with pytest.raises(runs.CheckpointError, match=name):
         resume(run_dir)
     assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.suffix == ".csv"} == files
-    assert runs.read_status(run_dir)["steps_done"] == 1024
+    assert runs.read_status(run_dir).steps_done == 1024
 
 
 VALUES = st.sampled_from([-(10**9), -1, 0, 1, 2, 31, 32, 225, 10**9, np.nan, np.inf, 1e300])
@@ -130,4 +130,4 @@ def test_a_randomly_mutated_checkpoint_is_a_clear_error_or_a_sound_run(
         event("diverged")  # e.g. a weight of -10^9: a sound state whose learner diverges
         return
     event("resumed")
-    assert runs.read_status(run_dir)["complete"]
+    assert runs.read_status(run_dir).complete

@@ -1,11 +1,13 @@
 """TrainConfig: the defaults of docs/training.md, variants, YAML and command-line loading,
 validation."""
 
+import logging
+
 import pytest
 
 from xaer.commands.train import build_parser, config_from_args
 from xaer.replay import ReplayOptions
-from xaer.training.config import ConfigError, TrainConfig, config_keys, variant_name
+from xaer.training.config import ConfigError, TrainConfig, config_keys, resolve, variant_name
 
 AGENT_DEFAULTS = {"learning_rate": 5e-4, "gamma": 0.99, "batch_size": 256, "dueling": True}
 
@@ -23,25 +25,26 @@ def test_spec_defaults():
 
 @pytest.mark.parametrize(("algo", "xi"), [("dqn", 1.0), ("td3", 1.0), ("sac", 3.0)])
 def test_xi_default_per_algo(algo, xi):
-    r = TrainConfig(env_id="x").resolved(algo, AGENT_DEFAULTS)
+    r = resolve(TrainConfig(env_id="x"), algo, agent_defaults=AGENT_DEFAULTS)
     assert r.replay_options.xi == xi and r.algo == algo
     given = TrainConfig(env_id="x", replay_options=ReplayOptions(xi=2))
-    assert given.resolved(algo, AGENT_DEFAULTS).replay_options.xi == 2
+    assert resolve(given, algo, agent_defaults=AGENT_DEFAULTS).replay_options.xi == 2
 
 
 def test_resolved_merges_agent_defaults_and_passes_batch_size():
-    r = TrainConfig(env_id="x", batch_size=128, learning_starts=128,
-                    agent={"learning_rate": "1e-3"}).resolved("dqn", AGENT_DEFAULTS)
+    r = resolve(TrainConfig(env_id="x", batch_size=128, learning_starts=128,
+                            agent={"learning_rate": "1e-3"}), "dqn", agent_defaults=AGENT_DEFAULTS)
     assert r.agent == {"learning_rate": 1e-3, "gamma": 0.99, "batch_size": 128, "dueling": True}
     # a resolved config resolves to itself (config.yaml can seed a new run)
-    assert r.resolved("dqn", AGENT_DEFAULTS) == r
+    assert resolve(r, "dqn", agent_defaults=AGENT_DEFAULTS) == r
 
 
 def test_unknown_agent_hyperparameter():
     with pytest.raises(ConfigError, match=r"unknown dqn hyperparameter.*'lr'"):
-        TrainConfig(env_id="x", agent={"lr": 1}).resolved("dqn", AGENT_DEFAULTS)
+        resolve(TrainConfig(env_id="x", agent={"lr": 1}), "dqn", agent_defaults=AGENT_DEFAULTS)
     with pytest.raises(ConfigError, match="batch_size"):
-        TrainConfig(env_id="x", agent={"batch_size": 64}).resolved("dqn", AGENT_DEFAULTS)
+        resolve(TrainConfig(env_id="x", agent={"batch_size": 64}), "dqn",
+                agent_defaults=AGENT_DEFAULTS)
 
 
 @pytest.mark.parametrize(
@@ -50,18 +53,36 @@ def test_unknown_agent_hyperparameter():
      ("how+why", "how+why", "sum"), ("how+why-sans-simplicity", "how+why", None)],
 )
 def test_variants_set_replay(variant, replay, priority):
-    c = TrainConfig(env_id="x", variant=variant).with_variant()
+    c = resolve(TrainConfig(env_id="x", variant=variant))
     assert (c.variant, c.replay_options.scheme, c.replay_options.cluster_priority) == (
         variant, replay, priority)
     assert variant_name(replay, priority) == variant
 
 
+def test_resolve_without_an_algorithm_names_the_variant_and_fills_the_preset(caplog):
+    """What a grid plans before any env exists: the variant, the scheme and the preset's
+    settings; the algorithm's (xi, agent) wait for the algorithm."""
+    planned = resolve(TrainConfig(env_id="x", variant="how"))
+    assert (planned.variant, planned.replay_options.scheme, planned.num_envs) == (
+        "how", "how", 64)
+    assert (planned.algo, planned.agent, planned.replay_options.xi) == (None, {}, None)
+    assert resolve(planned) == planned
+    with pytest.raises(TypeError, match="agent_defaults with the algo"):
+        resolve(planned, agent_defaults=AGENT_DEFAULTS)
+    # a task that emits no explanations: how+why has nothing to cluster by, how is the default
+    with caplog.at_level(logging.WARNING, logger="xaer.config"):
+        quiet = resolve(TrainConfig(env_id="x"), labels=False)
+    assert (quiet.variant, quiet.replay_options.scheme) == ("how", "how")
+    assert "x emits no explanations (no explainer given): replay defaults to 'how'" in \
+        caplog.text
+    assert resolve(TrainConfig(env_id="x", variant="why"), labels=False).variant == "why"
+
+
 def test_variant_named_from_replay():
     def variant(**options):
-        return TrainConfig(env_id="x", replay_options=ReplayOptions(**options)
-                           ).with_variant().variant
+        return resolve(TrainConfig(env_id="x", replay_options=ReplayOptions(**options))).variant
 
-    assert TrainConfig(env_id="x").with_variant().variant == "how+why"
+    assert resolve(TrainConfig(env_id="x")).variant == "how+why"
     assert variant(scheme="per") == variant(scheme="none") == "baseline"  # one name, an alias
     assert variant(scheme="how+why", cluster_priority=None) == "how+why-sans-simplicity"
     assert TrainConfig(env_id="x", variant="per").variant == "baseline"

@@ -9,8 +9,9 @@ import pytest
 import xaer
 from xaer import commands as cli
 from xaer.training import runs
-from xaer.training.config import TrainConfig
-from xaer.training.evaluate import EVALUATION_FILE, default_out, evaluate, load_agent
+from xaer.training.config import TrainConfig, resolve
+from xaer.training.evaluate import default_out, evaluate, load_agent
+from xaer.training.runs import EVALUATION
 from xaer.training.train import train
 
 TASKS = {"dqn": "xaer/GridDrive-Easy-v0", "sac": "xaer/GraphDrive-Easy-v0",
@@ -83,7 +84,7 @@ def test_xaer_evaluate_and_render(run_dir, capsys, tmp_path, monkeypatch):
     assert default_out(run_dir) == written.relative_to(tmp_path)
     assert f"episodes written to evaluation-{run_dir.name}.csv" in out
     assert sorted(p.name for p in run_dir.iterdir()) == before
-    assert not (run_dir / EVALUATION_FILE).exists()
+    assert not (run_dir / EVALUATION).exists()
     with open(written, newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 3 and {"env", "return", "length"} <= set(rows[0])
@@ -115,7 +116,7 @@ def test_errors(tmp_path, capsys):
     config = tiny("dqn")
     run = tmp_path / "run"
     run.mkdir()
-    runs.write_config(run, config.resolved("dqn", xaer.agents.DEFAULTS["dqn"]))
+    runs.write_config(run, resolve(config, "dqn"))
     with pytest.raises(SystemExit):
         cli.main(["evaluate", str(run)])
     assert "no checkpoint" in capsys.readouterr().err

@@ -6,11 +6,10 @@ import logging
 import numpy as np
 import pytest
 
-from xaer.agents import DEFAULTS
 from xaer.commands.train import main
 from xaer.training import builders, runs
 from xaer.training import train as train_module
-from xaer.training.config import ConfigError, TrainConfig
+from xaer.training.config import ConfigError, TrainConfig, resolve
 from xaer.training.train import resume, train
 
 PAPER_TOP = {"num_envs": 1, "eviction": "reference", "how_mean": "decay",
@@ -18,15 +17,15 @@ PAPER_TOP = {"num_envs": 1, "eviction": "reference", "how_mean": "decay",
 PAPER_DQN = {"activation": "tanh", "head_hidden": [256], "max_grad_norm": 0.0}
 
 
-def resolve(**fields):
+def resolved_dqn(**fields):
     config = TrainConfig.from_dict({"env_id": "xaer/GridDrive-Medium-v0", **fields})
-    return config.resolved("dqn", DEFAULTS["dqn"])
+    return resolve(config, "dqn")
 
 
 @pytest.mark.parametrize("variant, insert", [("baseline", "one"), ("how+why", "computed"),
                                              ("why", "computed")])
 def test_paper_preset_sets_every_setting(variant, insert):
-    config = resolve(preset="paper", variant=variant)
+    config = resolved_dqn(preset="paper", variant=variant)
     values = config.to_dict()
     for name, value in {**PAPER_TOP, "insert_priority": insert}.items():
         assert values[name] == value, name
@@ -43,16 +42,16 @@ def test_paper_preset_updates_td3_targets_every_step(caplog):
     """RLlib 1.2's TD3 soft-updates its targets after every train step: the paper preset says
     so explicitly (the default agrees), and a contradicting value is used, with a warning."""
     config = TrainConfig.from_dict({"env_id": "Pendulum-v1", "preset": "paper"})
-    assert config.resolved("td3", DEFAULTS["td3"]).agent["target_update"] == "every_step"
+    assert resolve(config, "td3").agent["target_update"] == "every_step"
     delayed = TrainConfig.from_dict({"env_id": "Pendulum-v1", "preset": "paper",
                                      "agent": {"target_update": "delayed"}})
     with caplog.at_level(logging.WARNING, logger="xaer.config"):
-        assert delayed.resolved("td3", DEFAULTS["td3"]).agent["target_update"] == "delayed"
+        assert resolve(delayed, "td3").agent["target_update"] == "delayed"
     assert "target_update='delayed' is used" in caplog.text
 
 
 def test_modern_preset_is_the_default():
-    config = resolve(variant="how+why")
+    config = resolved_dqn(variant="how+why")
     assert config.preset == "modern"
     options = config.replay_options
     assert (config.num_envs, options.eviction, options.how_mean, config.insert_priority,
@@ -62,7 +61,7 @@ def test_modern_preset_is_the_default():
 
 def test_explicit_values_win_over_the_preset_and_are_logged(caplog):
     with caplog.at_level(logging.WARNING, logger="xaer.config"):
-        config = resolve(preset="paper", variant="how+why", num_envs=8, eviction="bounded",
+        config = resolved_dqn(preset="paper", variant="how+why", num_envs=8, eviction="bounded",
                          agent={"activation": "relu"})
     assert (config.num_envs, config.replay_options.eviction, config.agent["activation"]) == (
         8, "bounded", "relu")
@@ -72,16 +71,16 @@ def test_explicit_values_win_over_the_preset_and_are_logged(caplog):
     assert "activation='relu' is used" in text
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="xaer.config"):
-        resolve(preset="paper", variant="how+why", num_envs=1)  # agrees: nothing to say
+        resolved_dqn(preset="paper", variant="how+why", num_envs=1)  # agrees: nothing to say
     assert caplog.text == ""
 
 
 def test_a_resolved_config_reads_back_equal(tmp_path):
-    config = resolve(preset="paper", variant="baseline")
+    config = resolved_dqn(preset="paper", variant="baseline")
     config.to_yaml(tmp_path / "c.yaml")
     again = TrainConfig.from_yaml(tmp_path / "c.yaml")
     assert again == config
-    assert again.resolved("dqn", DEFAULTS["dqn"]) == config
+    assert resolve(again, "dqn") == config
 
 
 @pytest.mark.parametrize("field, value", [("preset", "authors"), ("eviction", "oldest"),

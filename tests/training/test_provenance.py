@@ -38,21 +38,21 @@ def test_differs_ignores_the_starting_step():
 
 def test_status_records_the_run_and_every_resume(tmp_path, monkeypatch):
     run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
-    first = runs.read_status(run_dir)["provenance"]
+    first = runs.read_status(run_dir).provenance
     assert len(first) == 1 and first[0]["from_step"] == 0
     assert first[0]["torch_threads"] == 1 and first[0]["precision"] == "fp32"
     resume(run_dir, stop_at=400)  # the same machine and code: an entry that changes nothing
-    again = runs.read_status(run_dir)["provenance"]
+    again = runs.read_status(run_dir).provenance
     assert again[0] == first[0] and again[1]["from_step"] == 200
     assert again[1]["changed"] == [] and prov.differs(again[0], again[1]) == []
     machine = dict(prov._machine())
     monkeypatch.setattr(prov, "_machine", lambda: {**machine, "cpu": "Another CPU"})
     resume(run_dir)
     status = runs.read_status(run_dir)
-    assert status["complete"]
-    assert [e["cpu"] for e in status["provenance"]] == [machine["cpu"]] * 2 + ["Another CPU"]
-    assert status["provenance"][2]["from_step"] == 400
-    assert status["provenance"][2]["changed"] == ["cpu"]
+    assert status.complete
+    assert [e["cpu"] for e in status.provenance] == [machine["cpu"]] * 2 + ["Another CPU"]
+    assert status.provenance[2]["from_step"] == 400
+    assert status.provenance[2]["changed"] == ["cpu"]
 
 
 def cpuinfo(model, flags, processors=2):

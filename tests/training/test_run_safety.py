@@ -11,7 +11,7 @@ import pytest
 
 from xaer.commands.grid import main as grid_main
 from xaer.commands.train import main as train_main
-from xaer.training import runs
+from xaer.training import checkpoints, runs
 from xaer.training.builders import TrainError
 from xaer.training.train import resume, run_one, train
 
@@ -45,7 +45,7 @@ def test_a_second_writer_is_refused_with_the_holder_s_pid(tmp_path, capsys):
     with runs.run_lock(fresh), pytest.raises(runs.RunBusyError):
         train(cartpole(), fresh)
     assert not (fresh / runs.CONFIG).exists()
-    assert runs.read_status(run_dir)["steps_done"] == 200  # nothing written meanwhile
+    assert runs.read_status(run_dir).steps_done == 200  # nothing written meanwhile
     resume(run_dir)  # the lock is free again
     assert runs.is_complete(run_dir)
 
@@ -55,7 +55,7 @@ def test_a_grid_cell_never_clears_a_run_another_process_is_training(tmp_path):
     run_one clears and restarts once that process has stopped, and never while it holds the
     folder; a run of other settings is replaced under the same rule."""
     run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
-    shutil.rmtree(runs.checkpoint_path(run_dir).parent)  # as if stopped before the first one
+    shutil.rmtree(checkpoints.checkpoint_path(run_dir).parent)  # as if stopped before the first one
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
     for config in (cartpole(), cartpole(seed=0, buffer_size=2048)):
         with runs.run_lock(run_dir, "train or resume"), pytest.raises(runs.RunBusyError):
@@ -235,12 +235,12 @@ def test_a_pickle_memo_bomb_in_a_checkpoint_is_refused(tmp_path, memory_limit, c
     levels (2^40 strings once expanded, a few KB on disk), with a valid checksum: refused
     before anything copies or prints it."""
     run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
-    payload = runs.load_checkpoint(run_dir)
+    payload = checkpoints.load_checkpoint(run_dir)
     bomb = ["lol"]
     for _ in range(40):
         bomb = [bomb, bomb]
     payload["config"]["env_kwargs"] = {"k": bomb}
-    runs.save_checkpoint(run_dir, {k: v for k, v in payload.items()
+    checkpoints.save_checkpoint(run_dir, {k: v for k, v in payload.items()
                                    if k not in ("format", "version")})
     with memory_limit(300):
         with pytest.raises(runs.CheckpointError, match="refers to one container from several"):
@@ -260,7 +260,7 @@ def test_a_deflated_record_is_refused_unread(tmp_path, memory_limit, record):
     import zipfile
 
     run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
-    path = runs.checkpoint_path(run_dir)
+    path = checkpoints.checkpoint_path(run_dir)
     data = path.read_bytes().partition(b"\n")[2]
     crafted = io.BytesIO()
     with zipfile.ZipFile(io.BytesIO(data)) as src, \
@@ -279,16 +279,16 @@ def test_a_deflated_record_is_refused_unread(tmp_path, memory_limit, record):
                 dst.writestr(info, src.read(info), zipfile.ZIP_STORED)
     body = crafted.getvalue()
     assert len(body) < len(data) + (1 << 20)
-    path.write_bytes(runs.HEADER + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
+    path.write_bytes(checkpoints.HEADER + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
     with memory_limit(300), pytest.raises(runs.CheckpointError, match="compressed entry"):
-        runs.load_checkpoint(run_dir)
+        checkpoints.load_checkpoint(run_dir)
 
 
 def test_a_checkpoint_larger_than_the_memory_left_is_refused_unread(tmp_path, monkeypatch):
     run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
-    monkeypatch.setattr(runs.folder_io, "available_memory", lambda: 3000)
+    monkeypatch.setattr(checkpoints.folder_io, "available_memory", lambda: 3000)
     with pytest.raises(runs.CheckpointError, match="more than 1/3 of the memory this machine"):
-        runs.load_checkpoint(run_dir)
+        checkpoints.load_checkpoint(run_dir)
 
 
 def _crashed_past_its_checkpoint(tmp_path):
@@ -321,8 +321,8 @@ def _change_a_row(run_dir):
 def _drop_prefix_records(run_dir):
     """Rewrite the latest checkpoint as xaer wrote them before they recorded row counts and
     digests."""
-    payload = runs.load_checkpoint(run_dir)
-    runs.save_checkpoint(run_dir, {k: v for k, v in payload.items()
+    payload = checkpoints.load_checkpoint(run_dir)
+    checkpoints.save_checkpoint(run_dir, {k: v for k, v in payload.items()
                                    if k not in ("format", "version", "log_prefixes")})
 
 
@@ -374,7 +374,7 @@ def test_prefix_records_hold_across_resumes(tmp_path):
     run_dir = train(cartpole(total_steps=800), tmp_path / "run", stop_at=200)
     resume(run_dir, stop_at=400)
     resume(run_dir, stop_at=600)
-    payload = runs.load_checkpoint(run_dir)
+    payload = checkpoints.load_checkpoint(run_dir)
     rows = len((run_dir / runs.EPISODES).read_text().splitlines()) - 1
     assert payload["log_prefixes"]["episodes"]["rows"] == rows
     resume(run_dir)
@@ -496,7 +496,7 @@ def test_a_full_disk_names_the_file_and_leaves_no_temporary(tmp_path, monkeypatc
     file, exit status 1; no temporary file stays behind; the last good checkpoint is intact
     and the run resumes once the disk has room."""
     run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
-    good = runs.checkpoint_path(run_dir).read_bytes()
+    good = checkpoints.checkpoint_path(run_dir).read_bytes()
     with monkeypatch.context() as patch:
         _disk_full_for(patch, suffix, code)
         with pytest.raises(OSError, match=rf"\[Errno {code}\] .* writing {run_dir}/\S*{suffix}"):
@@ -505,7 +505,7 @@ def test_a_full_disk_names_the_file_and_leaves_no_temporary(tmp_path, monkeypatc
     err = capsys.readouterr().err
     assert f"[Errno {code}]" in err and suffix in err and err.count("\n") == 1, err
     assert not list(run_dir.rglob("*.tmp"))
-    assert runs.checkpoint_path(run_dir).read_bytes() == good
+    assert checkpoints.checkpoint_path(run_dir).read_bytes() == good
     resume(run_dir)
     assert runs.is_complete(run_dir)
 
@@ -513,7 +513,7 @@ def test_a_full_disk_names_the_file_and_leaves_no_temporary(tmp_path, monkeypatc
 def test_temporaries_left_by_a_killed_write_are_removed_at_the_next_start(tmp_path):
     run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
     (run_dir / (runs.STATUS + ".tmp")).write_text("{")
-    (runs.checkpoint_path(run_dir).parent / "latest.pt.tmp").write_bytes(bytes(1 << 20))
+    (checkpoints.checkpoint_path(run_dir).parent / "latest.pt.tmp").write_bytes(bytes(1 << 20))
     resume(run_dir)
     assert not list(run_dir.rglob("*.tmp")) and runs.is_complete(run_dir)
 
@@ -551,8 +551,8 @@ def test_sigterm_stops_a_run_as_ctrl_c_does(tmp_path):
     assert process.returncode == 0 and "Traceback" not in err, err
     assert f"stopped; continue with: xaer train --resume {run_dir}" in out
     status = runs.read_status(run_dir)
-    assert not status["complete"] and 0 < status["steps_done"] < 100_000
-    assert runs.load_checkpoint(run_dir)["loop"]["steps_done"] == status["steps_done"]
+    assert not status.complete and 0 < status.steps_done < 100_000
+    assert checkpoints.load_checkpoint(run_dir)["loop"]["steps_done"] == status.steps_done
 
 
 def _gone(pid):
@@ -587,9 +587,9 @@ def test_grid_workers_stop_when_their_grid_dies(tmp_path):
     grid.send_signal(signal.SIGKILL)
     grid.wait()
     _wait_for(lambda: _gone(worker), timeout=60)
-    assert runs.has_checkpoint(run_dir)
+    assert checkpoints.has_checkpoint(run_dir)
     status = runs.read_status(run_dir)
-    assert not status["complete"] and status["steps_done"] > 0
+    assert not status.complete and status.steps_done > 0
 
 
 def test_a_run_killed_in_its_first_checkpoint_write_is_trained_again(tmp_path, capsys):
@@ -597,9 +597,9 @@ def test_a_run_killed_in_its_first_checkpoint_write_is_trained_again(tmp_path, c
     names the command, and --resume trains the run from step 0, giving the same run."""
     whole = train(cartpole(), tmp_path / "whole")
     run_dir = train(cartpole(), tmp_path / "run", stop_at=200)
-    shutil.rmtree(runs.checkpoint_path(run_dir).parent)
-    runs.checkpoint_path(run_dir).parent.mkdir()
-    (runs.checkpoint_path(run_dir).parent / "latest.pt.tmp").write_bytes(b"half a checkp")
+    shutil.rmtree(checkpoints.checkpoint_path(run_dir).parent)
+    checkpoints.checkpoint_path(run_dir).parent.mkdir()
+    (checkpoints.checkpoint_path(run_dir).parent / "latest.pt.tmp").write_bytes(b"half a checkp")
     with pytest.raises(TrainError, match=rf"stopped before its first checkpoint; xaer train "
                                          rf"--resume {run_dir} trains it again from step 0"):
         train(cartpole(), run_dir)
@@ -607,7 +607,7 @@ def test_a_run_killed_in_its_first_checkpoint_write_is_trained_again(tmp_path, c
     assert "400 of 400 steps, complete" in capsys.readouterr().out
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (run_dir / name).read_bytes() == (whole / name).read_bytes()
-    assert [e["from_step"] for e in runs.read_status(run_dir)["provenance"]] == [0, 0]
+    assert [e["from_step"] for e in runs.read_status(run_dir).provenance] == [0, 0]
 
 
 def test_a_changed_config_is_refused_naming_the_fields(tmp_path):
@@ -626,13 +626,13 @@ def test_a_changed_config_is_refused_naming_the_fields(tmp_path):
 def _saves(monkeypatch):
     """The steps of the checkpoints written from now on."""
     steps = []
-    real = runs.save_checkpoint
+    real = checkpoints.save_checkpoint
 
     def save(run_dir, state):
         steps.append(int(state["loop"]["steps_done"]))
         return real(run_dir, state)
 
-    monkeypatch.setattr(runs, "save_checkpoint", save)
+    monkeypatch.setattr(checkpoints, "save_checkpoint", save)
     return steps
 
 
@@ -652,13 +652,13 @@ def test_run_settings_change_on_resume_and_are_recorded(tmp_path, capsys, monkey
     assert steps == [300, 400]
     config = runs.read_config(run_dir)
     assert (config.log_interval, config.checkpoint_interval) == (100, 100)
-    entry = runs.read_status(run_dir)["provenance"][-1]
+    entry = runs.read_status(run_dir).provenance[-1]
     assert entry["settings"] == {"log_interval": [200, 100], "checkpoint_interval": [200, 100]}
     assert runs.read_metrics(run_dir)["step"].tolist() == [200, 300, 400]
     path = run_dir / runs.CONFIG  # by hand, as if a resume died before its checkpoint
     path.write_text(path.read_text().replace("log_interval: 100", "log_interval: 200"))
     resume(run_dir)
-    assert runs.read_status(run_dir)["provenance"][-1]["settings"] == {"log_interval": [100,
+    assert runs.read_status(run_dir).provenance[-1]["settings"] == {"log_interval": [100,
                                                                                         200]}
     assert runs.is_complete(run_dir)
 

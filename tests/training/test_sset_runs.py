@@ -9,7 +9,7 @@ from xaer.grid.local import plan
 from xaer.replay import SSETReplayBuffer
 from xaer.training import runs
 from xaer.training.builders import make_buffer
-from xaer.training.config import TrainConfig
+from xaer.training.config import TrainConfig, resolve
 from xaer.training.train import resume
 
 ARGS = ["--env", "xaer/GridDrive-Easy-v0", "--algo", "dqn", "--replay", "sset",
@@ -23,7 +23,7 @@ ARGS = ["--env", "xaer/GridDrive-Easy-v0", "--algo", "dqn", "--replay", "sset",
 
 
 def test_the_flags_and_yaml_carry_the_sset_options(tmp_path):
-    config = config_from_args(build_parser().parse_args(ARGS)).with_variant()
+    config = resolve(config_from_args(build_parser().parse_args(ARGS)))
     options = config.replay_options
     assert (config.variant, options.scheme) == ("sset", "sset")
     assert options.sset_events == ("not_following_regulation:*", "not_visiting_new_roads")
@@ -32,7 +32,7 @@ def test_the_flags_and_yaml_carry_the_sset_options(tmp_path):
     config.to_yaml(tmp_path / "c.yaml")
     assert TrainConfig.from_yaml(tmp_path / "c.yaml") == config
     labels = ("moving_forward", "not_visiting_new_roads", "not_following_regulation:x")
-    resolved = config.resolved("dqn", {"hidden_sizes": [16]})
+    resolved = resolve(config, "dqn", agent_defaults={"hidden_sizes": [16]})
     buffer = make_buffer(resolved, gym.spaces.Box(0, 1, (3,), np.float32),
                          gym.spaces.Discrete(3), labels)
     assert isinstance(buffer, SSETReplayBuffer) and buffer.streams == 16
@@ -45,7 +45,7 @@ def test_a_run_trains_and_resumes_exactly(tmp_path):
     resume(tmp_path / "part")
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (tmp_path / "part" / name).read_text() == (tmp_path / "full" / name).read_text()
-    tables = set(runs.read_clusters(tmp_path / "full")["cluster"].tolist())
+    tables = set(runs.read_clusters(tmp_path / "full").clusters.tolist())
     assert tables == {"default", "not_following_regulation:*", "not_visiting_new_roads"}
 
 

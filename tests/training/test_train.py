@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from xaer.commands.train import build_parser, main
-from xaer.training import runs
+from xaer.training import checkpoints, runs
 from xaer.training.builders import TrainError
 from xaer.training.config import (
     FIELD_HELP,
@@ -19,6 +19,8 @@ from xaer.training.config import (
     TrainConfig,
     config_keys,
     key_help,
+    learning_budget_error,
+    resolve,
 )
 from xaer.training.loop import denormals_flushed
 from xaer.training.train import resume, train
@@ -53,28 +55,27 @@ def test_run_folder(tmp_path):
     assert config.replay_options.xi == 1.0
     assert config.agent["hidden_sizes"] == [32, 32] and config.agent["gamma"] == 0.99
     status = runs.read_status(run_dir)
-    assert {k: status[k] for k in ("steps_done", "total_steps", "complete")} == {
-        "steps_done": 1200, "total_steps": 1200, "complete": True}
-    assert [entry["from_step"] for entry in status["provenance"]] == [0]
+    assert (status.steps_done, status.total_steps, status.complete) == (1200, 1200, True)
+    assert [entry["from_step"] for entry in status.provenance] == [0]
     header = (run_dir / runs.EPISODES).read_text().splitlines()[0]
     assert header == "step,return,length"
     ep = runs.read_episodes(run_dir)
-    assert len(ep["step"]) > 10
-    assert np.all(ep["step"] % 4 == 0) and np.all(np.diff(ep["step"]) >= 0)
-    assert np.array_equal(ep["return"], ep["length"])  # CartPole pays 1 per step
+    assert len(ep.steps) > 10
+    assert np.all(ep.steps % 4 == 0) and np.all(np.diff(ep.steps) >= 0)
+    assert np.array_equal(ep.returns, ep.lengths)  # CartPole pays 1 per step
     # every finished episode's steps were counted once: 4 envs, each at most 1200/4 steps
-    assert ep["length"].sum() <= 1200
+    assert ep.lengths.sum() <= 1200
     cl = runs.read_clusters(run_dir)
-    assert cl["step"].tolist() == [200, 400, 600, 800, 1000, 1200]
-    assert set(cl["cluster"].tolist()) == {"all"}
+    assert cl.steps.tolist() == [200, 400, 600, 800, 1000, 1200]
+    assert set(cl.clusters.tolist()) == {"all"}
     # stored once per rollout fragment of train_every = 16 env steps (4 vector steps)
-    assert cl["size"].tolist() == [192, 400, 592, 800, 992, 1024]
-    assert runs.has_checkpoint(run_dir)
+    assert cl.sizes.tolist() == [192, 400, 592, 800, 992, 1024]
+    assert checkpoints.has_checkpoint(run_dir)
     header = (run_dir / runs.METRICS).read_text().splitlines()[0]
     assert tuple(header.split(",")) == runs.METRIC_COLUMNS
     m = runs.read_metrics(run_dir)
     assert m["step"].tolist() == [200, 400, 600, 800, 1000, 1200]
-    assert m["buffer_fill"].tolist() == [s / 1024 for s in cl["size"].tolist()]
+    assert m["buffer_fill"].tolist() == [s / 1024 for s in cl.sizes.tolist()]
     assert m["clusters"].tolist() == [1] * 6 and np.all(m["steps_per_second"] > 0)
     # gradient steps from learning_starts = 128 on: one per train_every = 16 env steps
     assert m["gradient_steps"].tolist() == [(s - 128) // 16 + 1 for s in m["step"].tolist()]
@@ -83,8 +84,8 @@ def test_run_folder(tmp_path):
     assert np.all(m["td_error_max"] >= m["td_error_mean"])
     assert np.all((m["importance_weight_mean"] > 0) & (m["importance_weight_mean"] <= 1))
     # episode means since the previous row, from the same episodes as episodes.csv
-    first = ep["step"] <= 200
-    assert m["episode_return"][0] == pytest.approx(ep["return"][first].mean(), rel=1e-6)
+    first = ep.steps <= 200
+    assert m["episode_return"][0] == pytest.approx(ep.returns[first].mean(), rel=1e-6)
 
 
 def test_metrics_before_learning_and_without_episodes(tmp_path):
@@ -106,16 +107,17 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path):
     full = train(cartpole(), tmp_path / "full")
     part = train(cartpole(), tmp_path / "part", stop_at=600)
     status = runs.read_status(part)
-    assert (status["steps_done"], status["total_steps"], status["complete"]) == (600, 1200, False)
+    assert (status.steps_done, status.total_steps, status.complete) == (600, 1200, False)
     resume(part)
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (part / name).read_text() == (full / name).read_text(), name
     resumed, whole = runs.read_status(part), runs.read_status(full)
-    assert resumed.pop("provenance")[1:] == [{**whole["provenance"][0], "from_step": 600,
-                                             "changed": []}]  # the interruption shows
-    assert resumed == {k: v for k, v in whole.items() if k != "provenance"}
+    assert resumed.provenance[1:] == [{**whole.provenance[0], "from_step": 600,
+                                       "changed": []}]  # the interruption shows
+    assert dataclasses.replace(resumed, provenance=[]) == dataclasses.replace(
+        whole, provenance=[])
     assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)
-    a, b = runs.load_checkpoint(full), runs.load_checkpoint(part)
+    a, b = checkpoints.load_checkpoint(full), checkpoints.load_checkpoint(part)
     for net, params in a["agent"]["networks"].items():
         for key, value in params.items():
             assert value.equal(b["agent"]["networks"][net][key]), (net, key)
@@ -171,7 +173,7 @@ def test_sigint_checkpoints_and_stops(tmp_path, monkeypatch):
     part = train(cartpole(), tmp_path / "part")
     monkeypatch.setattr(xaer.agents, "make_agent", make_agent)
     status = runs.read_status(part)
-    assert calls == [128] and status["steps_done"] == 128 and not status["complete"]
+    assert calls == [128] and status.steps_done == 128 and not status.complete
     assert signal.getsignal(signal.SIGINT) is handler  # the run put it back
     resume(part)
     assert (part / runs.EPISODES).read_text() == (full / runs.EPISODES).read_text()
@@ -184,14 +186,14 @@ def test_griddrive_labels_and_exact_resume(tmp_path):
                           "not_visiting_new_roads"]
     assert all(h.startswith("not_following_regulation:") for h in header[5:])
     ep = runs.read_episodes(full)
-    moving, revisit = ep["moving_forward"], ep["not_visiting_new_roads"]
-    tickets = sum(ep[h] for h in header[5:])
-    assert np.all(moving + revisit <= ep["length"])
+    moving, revisit = ep.label("moving_forward"), ep.label("not_visiting_new_roads")
+    tickets = sum(ep.label(h) for h in header[5:])
+    assert np.all(moving + revisit <= ep.lengths)
     # an episode ends on its only ticket or after 32 steps without one
-    assert np.all((moving + revisit == ep["length"] - 1) | (ep["length"] == 32))
-    assert np.all((tickets > 0) == (moving + revisit < ep["length"]))
-    assert np.all(ep["length"] <= 32)
-    clusters = set(runs.read_clusters(full)["cluster"].tolist())
+    assert np.all((moving + revisit == ep.lengths - 1) | (ep.lengths == 32))
+    assert np.all((tickets > 0) == (moving + revisit < ep.lengths))
+    assert np.all(ep.lengths <= 32)
+    clusters = set(runs.read_clusters(full).clusters.tolist())
     assert len(clusters) > 2
     part = train(griddrive(), tmp_path / "part", stop_at=768)
     resume(part)
@@ -277,7 +279,7 @@ def test_a_budget_that_ends_before_learning_starts_is_refused(tmp_path, capsys, 
             str(num_envs), "--learning-starts", "1024", "--progress", "false",
             "--tensorboard", "false", "--run-dir", str(tmp_path / "cli")]
     if num_envs == 64:  # the last vector step reaches learning_starts: it learns
-        assert config.learning_budget_error() is None
+        assert learning_budget_error(resolve(config)) is None
         return
     with pytest.raises(ConfigError) as refused:
         train(config, tmp_path / "run")
@@ -296,8 +298,10 @@ def test_a_budget_that_ends_before_learning_starts_is_refused(tmp_path, capsys, 
     run_dir = train(config, tmp_path / "run", allow_no_learning=True)
     assert runs.read_metrics(run_dir)["gradient_steps"].tolist() == [0] * 5
     # the default budget of 40,000,000 steps is past the default learning_starts
-    assert TrainConfig(env_id="CartPole-v1").learning_budget_error() is None
-    assert TrainConfig(env_id="CartPole-v1", total_steps=2000).learning_budget_error()
+    assert learning_budget_error(resolve(TrainConfig(env_id="CartPole-v1"))) is None
+    assert learning_budget_error(resolve(TrainConfig(env_id="CartPole-v1", total_steps=2000)))
+    with pytest.raises(ConfigError, match="total_steps 2,000 ends before learning_starts"):
+        resolve(TrainConfig(env_id="CartPole-v1", total_steps=2000), learns=True)
 
 
 def test_a_callback_gets_a_record_and_stops_the_run_early(tmp_path):
@@ -314,18 +318,18 @@ def test_a_callback_gets_a_record_and_stops_the_run_early(tmp_path):
 
     run_dir = train(cartpole(), tmp_path / "run", callback=stop_at_600)
     status = runs.read_status(run_dir)
-    assert (status["steps_done"], status["complete"]) == (600, False)
+    assert (status.steps_done, status.complete) == (600, False)
     assert [r[0] for r in records] == list(range(4, 604, 4))  # after every vector step
     steps, updates, episodes, returns, recent, metrics = records[-1]
     assert updates == (600 - 128) // 16 + 1 and metrics.loss > 0
     assert records[0][5] is None  # no gradient step before learning_starts
     ep = runs.read_episodes(run_dir)
-    assert episodes == len(ep["step"]) and len(recent) == min(100, episodes)
-    np.testing.assert_array_equal(recent, ep["return"][-100:])
+    assert episodes == len(ep.steps) and len(recent) == min(100, episodes)
+    np.testing.assert_array_equal(recent, ep.returns[-100:])
     ended = np.concatenate([r[3] for r in records])
-    np.testing.assert_array_equal(ended, ep["return"])  # each episode's return, once
+    np.testing.assert_array_equal(ended, ep.returns)  # each episode's return, once
     resume(run_dir, callback=lambda record: record.steps >= 800)  # True stops it too
-    assert runs.read_status(run_dir)["steps_done"] == 800
+    assert runs.read_status(run_dir).steps_done == 800
     resume(run_dir)
     whole = train(cartpole(), tmp_path / "whole")
     assert (run_dir / runs.EPISODES).read_text() == (whole / runs.EPISODES).read_text()
@@ -333,7 +337,7 @@ def test_a_callback_gets_a_record_and_stops_the_run_early(tmp_path):
 
 def test_corrupt_checkpoint(tmp_path):
     run_dir = train(cartpole(), tmp_path / "run", stop_at=400)
-    path = runs.checkpoint_path(run_dir)
+    path = checkpoints.checkpoint_path(run_dir)
     path.with_name(runs.PREVIOUS).unlink(missing_ok=True)  # one checkpoint at 400: none
     path.write_bytes(path.read_bytes()[:1000])
     before = (run_dir / runs.EPISODES).read_bytes()
@@ -348,7 +352,7 @@ def test_corrupt_checkpoint(tmp_path):
 def test_a_flipped_bit_falls_back_to_the_checkpoint_before(tmp_path, caplog):
     whole = train(cartpole(), tmp_path / "whole")
     run_dir = train(cartpole(), tmp_path / "part", stop_at=800)
-    path = runs.checkpoint_path(run_dir)
+    path = checkpoints.checkpoint_path(run_dir)
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0x10  # inside the tensor data
     path.write_bytes(bytes(data))
@@ -392,13 +396,13 @@ def test_continuous_agents_resume_exactly(tmp_path, algo):
     full = train(config, tmp_path / "full")
     assert runs.read_config(full).replay_options.xi == (3.0 if algo == "sac" else 1.0)
     episodes = runs.read_episodes(full)  # 4 envs x 200 steps: each truncated once at the end
-    assert episodes["step"].tolist() == [800] * 4 and episodes["length"].tolist() == [200] * 4
+    assert episodes.steps.tolist() == [800] * 4 and episodes.lengths.tolist() == [200] * 4
     part = train(config, tmp_path / "part", stop_at=400)
     resume(part)
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (part / name).read_text() == (full / name).read_text(), name
     assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)
-    assert set(runs.read_clusters(full)["cluster"].tolist()) <= {"better", "worse"}
+    assert set(runs.read_clusters(full).clusters.tolist()) <= {"better", "worse"}
     assert np.all(np.isfinite(runs.read_metrics(full)["loss"][2:]))  # critic_loss
 
 
@@ -411,12 +415,12 @@ def _as_before_target_update(run_dir):
     record = yaml.safe_load(path.read_text())
     del record["agent"]["target_update"]
     path.write_text(yaml.safe_dump(record, sort_keys=False))
-    checkpoint = runs.load_checkpoint(run_dir)
+    checkpoint = checkpoints.load_checkpoint(run_dir)
     del checkpoint["config"]["agent"]["target_update"]
     del checkpoint["agent"]["config"]["target_update"]
-    runs.save_checkpoint(run_dir, {k: v for k, v in checkpoint.items()
+    checkpoints.save_checkpoint(run_dir, {k: v for k, v in checkpoint.items()
                                    if k not in ("format", "version")})
-    runs.checkpoint_path(run_dir).with_name(runs.PREVIOUS).unlink(missing_ok=True)
+    checkpoints.checkpoint_path(run_dir).with_name(runs.PREVIOUS).unlink(missing_ok=True)
 
 
 def test_a_td3_run_from_before_target_update_resumes_as_it_ran(tmp_path):
@@ -443,7 +447,7 @@ def test_a_td3_run_from_before_target_update_resumes_as_it_ran(tmp_path):
     for name in (runs.EPISODES, runs.CLUSTERS):
         assert (part / name).read_text() == (full / name).read_text(), name
     assert _without_rate(part / runs.METRICS) == _without_rate(full / runs.METRICS)
-    a, b = runs.load_checkpoint(full), runs.load_checkpoint(part)
+    a, b = checkpoints.load_checkpoint(full), checkpoints.load_checkpoint(part)
     for net, params in a["agent"]["networks"].items():
         for key, value in params.items():
             assert value.equal(b["agent"]["networks"][net][key]), (net, key)
@@ -467,7 +471,7 @@ def test_graphdrive_sac_exact_resume(tmp_path):
 
 
 def test_an_env_without_explanations_defaults_to_how(tmp_path, caplog):
-    with caplog.at_level(logging.WARNING, logger="xaer.train"):
+    with caplog.at_level(logging.WARNING, logger="xaer.config"):
         run_dir = train(cartpole(replay=None, total_steps=256), tmp_path / "run")
     assert "CartPole-v1 emits no explanations (no explainer given): replay defaults to 'how'" \
         in caplog.text

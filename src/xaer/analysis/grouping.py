@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from xaer.analysis.results import Result
-from xaer.training.config import BOOKKEEPING_FIELDS, ConfigError, TrainConfig
+from xaer.training.config import BOOKKEEPING_FIELDS, ConfigError, TrainConfig, resolve
 
 VARIANTS = ("baseline", "how", "why", "how+why", "how+why-sans-simplicity")
 VARIANT_TITLES = ("baseline", "HOW", "WHY", "HOW+WHY", "HOW+WHY sans simp.")
@@ -88,13 +88,10 @@ def full_config(result: Result) -> dict[str, Any]:
     """A run's config with every field this version knows filled in (defaults, the preset's
     values, the agent's hyperparameters), so that runs written before a field existed
     compare equal to runs that hold its default; an option whose default changed since takes
-    the value the run had (``xaer.training.runs.recorded``)."""
-    from xaer.agents import DEFAULTS
-    from xaer.training.runs import recorded
-
+    the value the run had (``xaer.training.compat.recorded``)."""
     try:
-        config = recorded(TrainConfig.from_dict(result.config, source=str(result.path)))
-        return config.resolved(result.algo, DEFAULTS[result.algo], warn=False).to_dict()
+        config = TrainConfig.from_dict(result.config, source=str(result.path), record=True)
+        return resolve(config, result.algo, warn=False).to_dict()
     except (ConfigError, KeyError) as exc:
         raise ValueError(f"{result.path}: its config.yaml does not load: {exc}") from None
 

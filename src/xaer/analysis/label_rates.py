@@ -24,10 +24,11 @@ import numpy as np
 
 import xaer  # noqa: F401  (registers the xaer/ ids, whose cultures the legend reads)
 from xaer.analysis.grouping import LABEL_AUTO, cell_title, group_runs, ordered_cells, ordered_tasks
-from xaer.analysis.results import EPISODES_FILE, LABELS_FILE, Result, RunCurve, read_csv
+from xaer.analysis.results import Result, RunCurve
 from xaer.analysis.scoring import step_bins
 from xaer.cultures import Culture, CultureError, load_culture
 from xaer.envs.labels import describe
+from xaer.training import runs
 
 LABEL_BINS = 100
 PER_STEPS = 1000  # rates are given per this many environment steps
@@ -52,15 +53,13 @@ class LabelCounts:
 def run_label_counts(run_dir: str | Path, total_steps: int,
                      bins: int = LABEL_BINS) -> LabelCounts | None:
     """A run folder's label counts per step bin, from its episodes (None if it logs no labels)."""
-    path = Path(run_dir) / EPISODES_FILE
-    header, rows = read_csv(path)
-    labels = tuple(header[3:])
-    if not labels:
+    episodes = runs.read_episodes(run_dir)
+    labels = episodes.labels
+    if not labels or episodes.label_counts is None:
         return None
-    table = np.array(rows, dtype=np.float64).reshape(-1, len(header))
-    which = step_bins(table[:, 0], total_steps, bins)
-    steps = np.bincount(which, weights=table[:, 2], minlength=bins)
-    counts = np.stack([np.bincount(which, weights=table[:, 3 + j], minlength=bins)
+    which = step_bins(episodes.steps, total_steps, bins)
+    steps = np.bincount(which, weights=episodes.lengths, minlength=bins)
+    counts = np.stack([np.bincount(which, weights=episodes.label_counts[:, j], minlength=bins)
                        for j in range(len(labels))], axis=1)
     return LabelCounts(int(total_steps), steps.astype(np.int64), labels, counts.astype(np.int64))
 
@@ -68,7 +67,7 @@ def run_label_counts(run_dir: str | Path, total_steps: int,
 def labels_csv(counts: LabelCounts) -> str:
     """``labels.csv`` of a summary: end_step,steps,<label>... per bin, raw integer sums."""
     edges = np.arange(1, counts.bins + 1) * counts.total_steps // counts.bins
-    lines = [",".join(("end_step", "steps", *counts.labels))]
+    lines = [",".join((*runs.LABEL_COLUMNS, *counts.labels))]
     for b in range(counts.bins):
         lines.append(",".join(str(int(v)) for v in (edges[b], counts.steps[b], *counts.counts[b])))
     return "\n".join(lines) + "\n"
@@ -79,12 +78,11 @@ def read_label_counts(result: Result) -> LabelCounts | None:
     ``labels.csv`` (None where there are none, e.g. a summary made before labels were kept)."""
     if isinstance(result, RunCurve):
         return run_label_counts(result.path, result.total_steps)
-    path = Path(result.path) / LABELS_FILE
-    if not path.is_file():
+    if not runs.has_table(result.path, "labels"):
         return None
-    header, rows = read_csv(path)
-    if header[:2] != ["end_step", "steps"]:
-        raise ValueError(f"{path}: header must start with end_step,steps")
+    path, header, rows = runs.read_table(result.path, "labels")
+    if header[:2] != list(runs.LABEL_COLUMNS):
+        raise ValueError(f"{path}: header must start with {','.join(runs.LABEL_COLUMNS)}")
     table = np.array(rows, dtype=np.int64).reshape(-1, len(header))
     return LabelCounts(result.total_steps, table[:, 1], tuple(header[2:]), table[:, 2:])
 

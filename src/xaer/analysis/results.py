@@ -14,21 +14,16 @@ from typing import Any
 import numpy as np
 import yaml
 
-from xaer import folder_io
-
-CONFIG_FILE = "config.yaml"
-EPISODES_FILE = "episodes.csv"
-STATUS_FILE = "status.json"
-REGIONS_FILE = "regions.csv"
-QUANTILES_FILE = "quantiles.csv"
-CURVE_FILE = "curve.csv"
-CLUSTERS_FILE = "clusters.csv"
-LABELS_FILE = "labels.csv"
-ITERATIONS_FILE = "iterations.csv"
-ITERATION_COLUMNS = ("end_step", "episodes", "reward_mean")
-REGION_COLUMNS = ("region", "start_step", "end_step", "episodes", "median", "q25", "q75", "mean")
-CURVE_COLUMNS = ("end_step", "median", "q25", "q75", "mean", "count")
-QUANTILE_POINTS = 101  # order statistics kept per region, so that summaries can be pooled
+from xaer.training import runs
+from xaer.training.runs import (
+    CURVE_COLUMNS,
+    ITERATION_COLUMNS,
+    MAX_RETURN,
+    MAX_STEPS,
+    QUANTILE_COLUMNS,
+    QUANTILE_POINTS,
+    REGION_COLUMNS,
+)
 
 
 @dataclass(frozen=True)
@@ -78,8 +73,9 @@ class IterationCurve:
 
 
 @dataclass(frozen=True)
-class RunCurve:
-    """A run's identity (task, algo, variant, seed) and its episode-return curve."""
+class RunIdentity:
+    """What a run folder and its summary both say of a run: where it is, its task, algo,
+    variant and seed, how far it got, and its config."""
 
     path: Path
     env_id: str
@@ -89,11 +85,8 @@ class RunCurve:
     total_steps: int
     steps_done: int
     complete: bool
-    steps: np.ndarray
-    returns: np.ndarray
-    lengths: np.ndarray
     config: dict[str, Any] = field(repr=False)
-    provenance: list[dict[str, Any]] = field(default_factory=list, repr=False)
+    provenance: list[dict[str, Any]] = field(default_factory=list, repr=False, kw_only=True)
 
     @property
     def task(self) -> tuple[str, str]:
@@ -102,111 +95,61 @@ class RunCurve:
 
 
 @dataclass(frozen=True)
-class RunSummary:
+class RunCurve(RunIdentity):
+    """A run's identity and its episode-return curve."""
+
+    steps: np.ndarray
+    returns: np.ndarray
+    lengths: np.ndarray
+
+
+@dataclass(frozen=True)
+class RunSummary(RunIdentity):
     """A summary folder: a run's identity, its per-region statistics (``regions.csv`` and
     ``quantiles.csv``), its binned learning curve (``curve.csv``) and its iteration curve
     (``iterations.csv``; summaries made before it existed have none)."""
 
-    path: Path
-    env_id: str
-    algo: str
-    variant: str
-    seed: int
-    total_steps: int
-    steps_done: int
-    complete: bool
     regions: BinStats = field(repr=False)
     curve: BinStats = field(repr=False)
-    config: dict[str, Any] = field(repr=False)
-    provenance: list[dict[str, Any]] = field(default_factory=list, repr=False)
     iterations: IterationCurve | None = field(default=None, repr=False)  # older: None
-
-    @property
-    def task(self) -> tuple[str, str]:
-        """The (algo, env_id) pair that names a row of the results table."""
-        return self.algo, self.env_id
 
 
 Result = RunCurve | RunSummary
 
 
-def is_run_dir(path: Path) -> bool:
-    """Whether ``path`` holds a run (a config and an episodes file)."""
-    return (path / CONFIG_FILE).is_file() and (path / EPISODES_FILE).is_file()
-
-
-def is_summary_dir(path: Path) -> bool:
-    """Whether ``path`` holds a run summary (a config, a regions file and a curve file)."""
-    return all((path / name).is_file() for name in (CONFIG_FILE, REGIONS_FILE, CURVE_FILE))
-
-
-def find_runs(root: str | Path) -> list[Path]:
-    """Every run folder at or below ``root``, sorted."""
-    root = Path(root)
-    if not root.exists():
-        raise FileNotFoundError(f"no such folder: {root}")
-    if is_run_dir(root):
-        return [root]
-    return sorted(p.parent for p in root.rglob(CONFIG_FILE) if is_run_dir(p.parent))
-
-
-def find_results(root: str | Path) -> list[Path]:
-    """Every run folder and summary folder at or below ``root``, sorted."""
-    root = Path(root)
-    if not root.exists():
-        raise FileNotFoundError(f"no such folder: {root}")
-    if is_run_dir(root) or is_summary_dir(root):
-        return [root]
-    return sorted(p.parent for p in root.rglob(CONFIG_FILE)
-                  if is_run_dir(p.parent) or is_summary_dir(p.parent))
-
-
 def _identity(path: Path) -> dict[str, Any]:
-    """The config and status of a run or summary folder, as :class:`RunCurve` fields."""
-    config = folder_io.load_yaml(folder_io.read_text(
-        path / CONFIG_FILE, folder_io.CONFIG_LIMIT, "a run's config.yaml holds"),
-        path / CONFIG_FILE) or {}
-    if not isinstance(config, dict):
-        raise ValueError(f"{path / CONFIG_FILE}: expected a mapping of fields, got "
-                         f"{type(config).__name__}")
+    """The config and status of a run or summary folder, as :class:`RunIdentity` fields."""
+    config_path, config = runs.read_config_mapping(path)
     missing = [k for k in ("env_id", "algo", "total_steps") if k not in config]
     if missing:
-        raise ValueError(f"{path / CONFIG_FILE}: missing {missing}")
+        raise ValueError(f"{config_path}: missing {missing}")
     for name in ("env_id", "algo", "variant", "replay"):
         value = config.get(name)
         if (value is not None or name in ("env_id", "algo")) and (
                 not isinstance(value, str) or not value):
-            raise ValueError(f"{path / CONFIG_FILE}: {name} must be a non-empty string, got "
+            raise ValueError(f"{config_path}: {name} must be a non-empty string, got "
                              f"{repr(value)[:80]}")
-    total_steps = _whole(config, "total_steps", path / CONFIG_FILE, 1)
+    total_steps = _whole(config, "total_steps", config_path, 1)
     for name, least in (("seed", 0), ("num_envs", 1), ("learning_starts", 0)):
         if config.get(name) is not None:
-            _whole(config, name, path / CONFIG_FILE, least)
-    status: dict[str, Any] = {}
-    if folder_io.lexists(path / STATUS_FILE):
-        status = folder_io.check_status(folder_io.load_json(folder_io.read_text(
-            path / STATUS_FILE, folder_io.STATUS_LIMIT, "a run's status.json holds"),
-            path / STATUS_FILE), path / STATUS_FILE, total_steps)
+            _whole(config, name, config_path, least)
+    try:
+        status = runs.read_status(path, total_steps)
+    except runs.CheckpointError as exc:
+        raise ValueError(str(exc)) from None
     return {
         "path": path,
         "env_id": str(config["env_id"]),
         "algo": str(config["algo"]),
         "variant": str(config.get("variant", config.get("replay", "?"))),
-        "seed": _whole(config, "seed", path / CONFIG_FILE, 0) if config.get("seed") is not None
+        "seed": _whole(config, "seed", config_path, 0) if config.get("seed") is not None
         else 0,
         "total_steps": total_steps,
-        "complete": status.get("complete", False),
+        "complete": status.complete,
         "config": config,
-        "provenance": list(status.get("provenance") or []),
+        "provenance": status.provenance,
         "status": status,
     }
-
-
-# Bounds a reader accepts, so that what it prints and allocates stays bounded: steps (the
-# analysis allocates per training iteration of 1024 steps) and episode returns (no task pays
-# more; a larger mean would print as hundreds of digits).
-MAX_STEPS = 10**10
-MAX_RETURN = 1e15
 
 
 def _whole(config: dict[str, Any], name: str, path: Path, least: int) -> int:
@@ -229,78 +172,67 @@ def _whole(config: dict[str, Any], name: str, path: Path, least: int) -> int:
 def load_run(path: str | Path) -> RunCurve:
     """Load a run folder's config, status and episode curve."""
     path = Path(path)
-    if not is_run_dir(path):
-        raise FileNotFoundError(f"{path} is not a run folder (needs {CONFIG_FILE} and "
-                                f"{EPISODES_FILE})")
+    if not runs.is_run_dir(path):
+        raise FileNotFoundError(f"{path} is not a run folder (needs {runs.layouts()['run']})")
     ident = _identity(path)
     status = ident.pop("status")
-    header, rows = folder_io.read_csv_rows(path / EPISODES_FILE, columns=3)
-    if header[:3] != ["step", "return", "length"]:
-        raise ValueError(f"{path / EPISODES_FILE}: header must start with step,return,length")
-    try:
-        table = np.array(rows, dtype=np.float64).reshape(-1, 3)
-    except ValueError as exc:
-        raise ValueError(f"{path / EPISODES_FILE}: not numbers ({exc})") from None
-    bad = np.flatnonzero(~np.isfinite(table).all(axis=1))
-    if len(bad):
-        raise ValueError(f"{path / EPISODES_FILE}, row {int(bad[0]) + 2}: step, return and "
-                         f"length must be finite numbers, got {rows[int(bad[0])]}")
-    _check_episodes(path / EPISODES_FILE, table, rows, ident, status)
+    episodes = runs.read_episodes(path, labels=False)
+    _check_episodes(episodes, ident, status)
+    steps = episodes.steps
+    last = int(steps[-1]) if len(steps) else 0
     return RunCurve(
         **ident,
-        steps_done=int(status.get("steps_done", table[-1, 0] if len(table) else 0)),
-        steps=table[:, 0].astype(np.int64),
-        returns=table[:, 1],
-        lengths=table[:, 2].astype(np.int64),
+        steps_done=status.steps_done if status.written else last,
+        steps=steps,
+        returns=episodes.returns,
+        lengths=episodes.lengths,
     )
 
 
-def _check_episodes(path: Path, table: np.ndarray, rows: list[list[str]],
-                    ident: dict[str, Any], status: dict[str, Any]) -> None:
-    """Steps whole, non-decreasing and within the run (up to ``steps_done`` once complete,
-    else to the last vector step of ``total_steps``); lengths whole and non-negative; returns
-    within ``MAX_RETURN``; a ``ValueError`` naming the file and row otherwise."""
-    steps, returns, lengths = table.T
+def _check_episodes(episodes: runs.EpisodeLog, ident: dict[str, Any],
+                    status: runs.RunStatus) -> None:
+    """Steps within the run (up to ``steps_done`` once complete, else to the last vector
+    step of ``total_steps``) and lengths no longer than it (the log's own checks are
+    :func:`xaer.training.runs.read_episodes`'); a ``ValueError`` naming the file and row
+    otherwise."""
     n = int(ident["config"].get("num_envs") or 1)
-    last = status["steps_done"] if ident["complete"] else -(-ident["total_steps"] // n) * n
+    last = status.steps_done if ident["complete"] else -(-ident["total_steps"] // n) * n
     problems = [
-        ((steps < 0) | (steps != np.rint(steps)), "step must be a non-negative whole number"),
-        (np.concatenate([[False], np.diff(steps) < 0]), "step must not decrease"),
-        (steps > last, f"step is beyond the run's last step ({last:,})"),
-        ((lengths < 0) | (lengths != np.rint(lengths)) | (lengths > max(last, 1)),
-         "length must be a whole number of steps within the run"),
-        (np.abs(returns) > MAX_RETURN, f"return must lie within ±{MAX_RETURN:.0e}"),
+        (episodes.steps > last, f"step is beyond the run's last step ({last:,})"),
+        (episodes.lengths > max(last, 1), "length must be a whole number of steps within the "
+         "run"),
     ]
     for bad, message in problems:
         if bad.any():
             row = int(np.flatnonzero(bad)[0])
-            raise ValueError(f"{path}, row {row + 2}: {message}, got {rows[row]}")
+            got = [str(episodes.steps[row]), f"{episodes.returns[row]:.7g}",
+                   str(episodes.lengths[row])]
+            raise ValueError(f"{episodes.path}, row {row + 2}: {message}, got {got}")
 
 
 def load_summary(path: str | Path) -> RunSummary:
     """Load a summary folder's config, status, region statistics and binned curve."""
     path = Path(path)
-    if not is_summary_dir(path):
-        raise FileNotFoundError(f"{path} is not a summary folder (needs {CONFIG_FILE}, "
-                                f"{REGIONS_FILE} and {CURVE_FILE})")
+    if not runs.is_summary_dir(path):
+        raise FileNotFoundError(f"{path} is not a summary folder (needs "
+                                f"{runs.layouts()['summary']})")
     ident = _identity(path)
     status = ident.pop("status")
     total = ident["total_steps"]
-    regions = read_csv_columns(path / REGIONS_FILE, REGION_COLUMNS)
+    regions = read_columns(path, "regions", REGION_COLUMNS)
     quantiles = None
-    if (path / QUANTILES_FILE).is_file():
-        names = ("region", *(f"q{k}" for k in range(QUANTILE_POINTS)))
-        table = read_csv_columns(path / QUANTILES_FILE, names)
-        quantiles = np.stack([table[n] for n in names[1:]], axis=1)
-    curve = read_csv_columns(path / CURVE_FILE, CURVE_COLUMNS)
-    for name, table, counts in ((REGIONS_FILE, regions, "episodes"), (CURVE_FILE, curve, "count")):
-        _check_bins(path / name, table, counts)
+    if runs.has_table(path, "quantiles"):
+        table = read_columns(path, "quantiles", QUANTILE_COLUMNS)
+        quantiles = np.stack([table[n] for n in QUANTILE_COLUMNS[1:]], axis=1)
+    curve = read_columns(path, "curve", CURVE_COLUMNS)
+    for name, table, counts in (("regions", regions, "episodes"), ("curve", curve, "count")):
+        _check_bins(runs.table_path(path, name), table, counts)
     iterations = None
-    if (path / ITERATIONS_FILE).is_file():
-        iterations = _read_iterations(path / ITERATIONS_FILE, total)
+    if runs.has_table(path, "iterations"):
+        iterations = _read_iterations(path, total)
     return RunSummary(
         **ident,
-        steps_done=int(status.get("steps_done", 0)),
+        steps_done=status.steps_done,
         regions=BinStats(total, regions["episodes"].astype(np.int64), regions["mean"],
                          regions["median"], regions["q25"], regions["q75"], quantiles),
         curve=BinStats(total, curve["count"].astype(np.int64), curve["mean"], curve["median"],
@@ -309,10 +241,11 @@ def load_summary(path: str | Path) -> RunSummary:
     )
 
 
-def _read_iterations(path: Path, total_steps: int) -> IterationCurve:
+def _read_iterations(folder: Path, total_steps: int) -> IterationCurve:
     """A summary's iteration curve: end steps increasing up to the run's total, counts
     non-negative, a mean wherever an episode had ended by then."""
-    table = read_csv_columns(path, ITERATION_COLUMNS)
+    path = runs.table_path(folder, "iterations")
+    table = read_columns(folder, "iterations", ITERATION_COLUMNS)
     ends, counts, means = (table[c] for c in ITERATION_COLUMNS)
     problems = [
         (~np.isfinite(ends)) | (ends < 1) | (ends > total_steps) | (ends != np.rint(ends)),
@@ -354,36 +287,33 @@ def load_result(path: str | Path) -> Result:
     path = Path(path)
     if not path.is_dir():
         raise FileNotFoundError(f"no such folder: {path}")
-    if is_run_dir(path):
+    if runs.is_run_dir(path):
         return load_run(path)
-    if is_summary_dir(path):
+    if runs.is_summary_dir(path):
         return load_summary(path)
-    raise ValueError(f"{path} is neither a run folder ({CONFIG_FILE} and {EPISODES_FILE}) nor "
-                     f"a summary folder ({CONFIG_FILE}, {REGIONS_FILE} and {CURVE_FILE})")
+    layouts = runs.layouts()
+    raise ValueError(f"{path} is neither a run folder ({layouts['run']}) nor a summary folder "
+                     f"({layouts['summary']})")
 
 
 def load_results(roots: Iterable[str | Path]) -> list[Result]:
     """Every run and summary folder under ``roots``; a summary of a run also given is an error,
     since its seed would count twice."""
-    paths = [p for root in roots for p in find_results(root)]
+    paths = [p for root in roots for p in runs.find_results(root)]
     results = [load_result(p) for p in dict.fromkeys(paths)]
-    runs = {yaml.safe_dump(r.config): r.path for r in results if isinstance(r, RunCurve)}
+    run_folders = {yaml.safe_dump(r.config): r.path for r in results if isinstance(r, RunCurve)}
     for r in results:
-        twin = runs.get(yaml.safe_dump(r.config)) if isinstance(r, RunSummary) else None
+        twin = run_folders.get(yaml.safe_dump(r.config)) if isinstance(r, RunSummary) else None
         if twin is not None:
             raise ValueError(f"{r.path} is a summary of {twin} (same config.yaml); give roots "
                              f"that hold each run once")
     return results
 
 
-def read_csv(path: str | Path) -> tuple[list[str], list[list[str]]]:
-    """A CSV file's header and its non-empty rows, as text."""
-    return folder_io.read_csv_rows(path)
-
-
-def read_csv_columns(path: Path, columns: Iterable[str]) -> dict[str, np.ndarray]:
-    """Float columns of a CSV file by name (an empty cell is NaN); every name must be there."""
-    header, rows = read_csv(path)
+def read_columns(folder: Path, table: str, columns: Iterable[str]) -> dict[str, np.ndarray]:
+    """Float columns of a folder's ``table`` (a key of :data:`xaer.training.runs.TABLES`) by
+    name (an empty cell is NaN); every name must be there."""
+    path, header, rows = runs.read_table(folder, table)
     missing = [c for c in columns if c not in header]
     if missing:
         raise ValueError(f"{path}: missing columns {missing}")

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import csv
 import io
-import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,26 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from xaer.analysis.label_rates import labels_csv, run_label_counts
-from xaer.analysis.results import (
-    CLUSTERS_FILE,
-    CONFIG_FILE,
-    CURVE_COLUMNS,
-    CURVE_FILE,
-    ITERATION_COLUMNS,
-    ITERATIONS_FILE,
-    LABELS_FILE,
-    QUANTILE_POINTS,
-    QUANTILES_FILE,
-    REGION_COLUMNS,
-    REGIONS_FILE,
-    STATUS_FILE,
-    BinStats,
-    IterationCurve,
-    is_run_dir,
-    is_summary_dir,
-    load_run,
-    read_csv,
-)
+from xaer.analysis.results import BinStats, IterationCurve, load_run
 from xaer.analysis.scoring import (
     REGIONS,
     bin_stats,
@@ -67,12 +47,18 @@ from xaer.analysis.scoring import (
     region_stats,
     run_iteration_ends,
 )
+from xaer.training import runs
+from xaer.training.runs import (
+    CURVE_COLUMNS,
+    ITERATION_COLUMNS,
+    QUANTILE_COLUMNS,
+    REGION_COLUMNS,
+    SHARE_COLUMNS,
+)
 
 CURVE_BINS = 100
 SHARE_STEPS = 100
 SHARE_ROWS = 20_000  # fewer kept steps when there are very many clusters: files stay small
-SHARE_COLUMNS = ("step", "cluster", "buffer_share", "sample_share")
-RAW_CLUSTER_COLUMNS = ("step", "cluster", "size", "samples")
 
 
 @dataclass(frozen=True)
@@ -112,18 +98,16 @@ def read_cluster_shares(folder: str | Path) -> ClusterShares | None:
     """A run folder's cluster shares computed from its clusters.csv, a summary's as stored;
     None when the folder has no cluster log."""
     folder = Path(folder)
-    path = folder / CLUSTERS_FILE
-    if not path.is_file():
+    if runs.is_run_dir(folder):
+        log = runs.read_clusters(folder)
+        if log is None:
+            return None
+        return cluster_shares(log.steps, log.clusters, log.sizes.astype(np.float64),
+                              log.samples.astype(np.float64))
+    if not runs.has_table(folder, "shares"):
         return None
-    header, rows = read_csv(path)
+    path, header, rows = runs.read_table(folder, "shares")
     text = np.array(rows, dtype=str).reshape(-1, len(header))
-    if is_run_dir(folder):
-        need = RAW_CLUSTER_COLUMNS
-        if any(c not in header for c in need):
-            raise ValueError(f"{path}: header must hold {list(need)}")
-        col = {c: text[:, header.index(c)] for c in need}
-        return cluster_shares(col["step"].astype(np.int64), col["cluster"],
-                              col["size"].astype(np.float64), col["samples"].astype(np.float64))
     if any(c not in header for c in SHARE_COLUMNS):
         raise ValueError(f"{path}: header must hold {list(SHARE_COLUMNS)}")
     col = {c: text[:, header.index(c)] for c in SHARE_COLUMNS}
@@ -142,39 +126,29 @@ def read_cluster_shares(folder: str | Path) -> ClusterShares | None:
 def summarize(run_dir: str | Path, out_dir: str | Path) -> Path:
     """Write the summary folder ``out_dir/<run folder name>`` of a finished or partial run."""
     run_dir = Path(run_dir)
-    if not is_run_dir(run_dir):
-        kind = "a summary folder already" if is_summary_dir(run_dir) else "not a run folder"
-        raise ValueError(f"{run_dir} is {kind} (a run folder holds {CONFIG_FILE} and "
-                         f"episodes.csv)")
+    if not runs.is_run_dir(run_dir):
+        kind = "a summary folder already" if runs.is_summary_dir(run_dir) else "not a run folder"
+        raise ValueError(f"{run_dir} is {kind} (a run folder holds {runs.layouts()['run']})")
     name = run_dir.resolve().name
     target = Path(out_dir) / name
     if not name or target.resolve().parent != Path(out_dir).resolve() or target.is_symlink():
         raise ValueError(f"the summary of {run_dir} would not be a folder of {out_dir} "
                          f"({target}); name the run folder itself")
-    if target.exists() and (target.resolve() == run_dir.resolve() or is_run_dir(target)):
+    if target.exists() and (target.resolve() == run_dir.resolve() or runs.is_run_dir(target)):
         raise ValueError(f"{target} is a run folder; summaries go to another folder")
     run = load_run(run_dir)
-    target.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(run_dir / CONFIG_FILE, target / CONFIG_FILE)
-    if (run_dir / STATUS_FILE).is_file():
-        shutil.copyfile(run_dir / STATUS_FILE, target / STATUS_FILE)
     regions = region_stats(run.steps, run.returns, run.total_steps, REGIONS)
-    (target / REGIONS_FILE).write_text(_regions_csv(regions))
-    (target / QUANTILES_FILE).write_text(_quantiles_csv(regions))
-    curve = bin_stats(run.steps, run.returns, run.total_steps, CURVE_BINS)
-    (target / CURVE_FILE).write_text(_curve_csv(curve))
     iterations = iteration_curve(run.steps, run.returns, run_iteration_ends(run))
-    (target / ITERATIONS_FILE).write_text(_iterations_csv(iterations))
     counts = run_label_counts(run_dir, run.total_steps)
-    if counts is not None:
-        (target / LABELS_FILE).write_text(labels_csv(counts))
-    elif (target / LABELS_FILE).is_file():
-        (target / LABELS_FILE).unlink()
     shares = read_cluster_shares(run_dir)
-    if shares is not None:
-        (target / CLUSTERS_FILE).write_text(_shares_csv(shares))
-    elif (target / CLUSTERS_FILE).is_file():
-        (target / CLUSTERS_FILE).unlink()
+    runs.write_summary(run_dir, target, {
+        "regions": _regions_csv(regions),
+        "quantiles": _quantiles_csv(regions),
+        "curve": _curve_csv(bin_stats(run.steps, run.returns, run.total_steps, CURVE_BINS)),
+        "iterations": _iterations_csv(iterations),
+        "labels": None if counts is None else labels_csv(counts),
+        "shares": None if shares is None else _shares_csv(shares),
+    })
     return target
 
 
@@ -202,7 +176,7 @@ def _regions_csv(stats: BinStats) -> str:
 def _quantiles_csv(stats: BinStats) -> str:
     assert stats.quantiles is not None
     rows = [[str(r), *(_num(v) for v in stats.quantiles[r])] for r in range(stats.bins)]
-    return _csv(("region", *(f"q{k}" for k in range(QUANTILE_POINTS))), rows)
+    return _csv(QUANTILE_COLUMNS, rows)
 
 
 def _curve_csv(stats: BinStats) -> str:

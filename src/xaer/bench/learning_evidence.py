@@ -102,7 +102,7 @@ def run_ours(name: str, seed: int, run_root: Path, threads: int | None = 1,
     """Train our agent on task ``name`` through ``xaer.training.train``; evaluate it.
     ``precision`` is the DQN learner's (ignored by TD3 and SAC)."""
     from xaer.agents import make_agent
-    from xaer.training import runs
+    from xaer.training import checkpoints, runs
     from xaer.training.config import TrainConfig, resolved_field
     from xaer.training.train import train
 
@@ -117,14 +117,14 @@ def run_ours(name: str, seed: int, run_root: Path, threads: int | None = 1,
     start = time.perf_counter()
     run_dir = train(config, run_root / f"{name}-seed{seed}")
     seconds = time.perf_counter() - start
-    checkpoint = runs.load_checkpoint(run_dir)
+    checkpoint = checkpoints.load_checkpoint(run_dir)
     resolved = TrainConfig.from_dict(checkpoint["config"])
     env = gym.make(task.env_id)
     agent = make_agent(resolved_field(resolved.algo, "algo"), env.observation_space,
                        env.action_space, seed=seed, **resolved.agent)
     agent.load_state_dict(checkpoint["agent"])
     returns = evaluate(lambda obs: agent.act(obs, task.steps, deterministic=True), task.env_id)
-    episodes = runs.read_episodes(run_dir)["return"]
+    episodes = runs.read_episodes(run_dir, labels=False).returns
     return {"eval_mean": float(returns.mean()), "eval_std": float(returns.std()),
             "train_last10": float(np.mean(episodes[-10:])), "seconds": seconds}
 

@@ -55,15 +55,14 @@ class Case:
     def config(self, steps: int, learning_starts: int, num_envs: int | None,
                threads: int | None, seed: int = 0) -> Any:
         """The resolved ``TrainConfig`` of a run of this case."""
-        from xaer.agents import DEFAULTS
-        from xaer.training.config import TrainConfig
+        from xaer.training.config import TrainConfig, resolve
 
-        return TrainConfig(
+        return resolve(TrainConfig(
             env_id=TASKS[self.algo], algo=self.algo, variant="how+why", seed=seed,
             preset=self.preset, num_envs=num_envs, total_steps=steps,
             learning_starts=learning_starts, threads=threads, tensorboard=False,
             progress=False, agent=dict(self.agent), checkpoint_interval=10 * steps,
-        ).resolved(self.algo, DEFAULTS[self.algo], warn=False)
+        ), self.algo, warn=False)
 
 
 MATMUL_OPS = frozenset({"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm"})

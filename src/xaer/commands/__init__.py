@@ -10,7 +10,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from xaer.commands.help import HelpFormatter, examples
+from xaer.commands.help import command_parser
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "explain": ("xaer.commands.explain", "roll out random and rule-aware policies per task"),
@@ -36,17 +36,14 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
 
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser; each command's own options are parsed by its module."""
-    parser = argparse.ArgumentParser(
-        prog="xaer", formatter_class=HelpFormatter,
-        description="Explanation-aware experience replay in rule-dense environments. "
-                    "xaer COMMAND --help shows a command's options, their defaults and "
-                    "examples.",
-        epilog=examples(
-            "xaer explain                          # what the explainer says, no training",
-            "xaer train --env xaer/GridDrive-Easy-v0 --steps 2e5 --run-dir runs/easy",
-            "xaer evaluate runs/easy --episodes 100",
-            "xaer table results/study/modern --stats"),
-    )
+    parser = command_parser(
+        "xaer",
+        "Explanation-aware experience replay in rule-dense environments. xaer COMMAND --help "
+        "shows a command's options, their defaults and examples.",
+        "xaer explain                          # what the explainer says, no training",
+        "xaer train --env xaer/GridDrive-Easy-v0 --steps 2e5 --run-dir runs/easy",
+        "xaer evaluate runs/easy --episodes 100",
+        "xaer table results/study/modern --stats")
     parser.add_argument("--version", action="store_true", help="print xaer's version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (_, help_text) in COMMANDS.items():

@@ -3,21 +3,17 @@
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 
 import xaer.bench.culture
 from xaer.bench.culture import REFERENCE_VERDICTS_PER_S, bench_culture
-from xaer.commands.help import HelpFormatter, description, examples
+from xaer.commands.help import command_parser, description
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer bench culture") -> int:
     """Print a markdown table of verdict throughput per culture."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.bench.culture.__doc__),
-        formatter_class=HelpFormatter,
-        epilog=examples("xaer bench culture", "xaer bench culture --cultures hard "
-                        "--moves 10000"))
+    parser = command_parser(prog, description(xaer.bench.culture.__doc__), "xaer bench culture",
+                            "xaer bench culture --cultures hard --moves 10000")
     parser.add_argument("--cultures", default="easy,medium,hard",
                         help="comma-separated shipped culture names or culture files")
     parser.add_argument("--moves", type=int, default=50_000, help="moves judged one at a time")

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import platform
 from collections.abc import Sequence
@@ -11,19 +10,18 @@ from pathlib import Path
 
 import xaer  # noqa: F401  (registers the xaer/ ids)
 from xaer.bench.env import check_targets, format_table, run_bench
-from xaer.commands.help import HelpFormatter, examples
+from xaer.commands.help import command_parser
 from xaer.envs.registration import task_ids
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer bench env") -> int:
     """``xaer bench env [--envs ID ...] [--num-envs 1 64 1024] [--seconds S] [--repeats R]``."""
-    parser = argparse.ArgumentParser(
-        prog=prog, formatter_class=HelpFormatter,
-        epilog=examples("xaer bench env", "xaer bench env --envs xaer/GridDrive-Easy-v0 "
-                        "--num-envs 1 64 --json env.json"),
-        description="Environment steps/s under random actions, resets included, single and "
-        "vectorised, with ratios to reference figures of docs/design.md.",
-    )
+    parser = command_parser(
+        prog,
+        "Environment steps/s under random actions, resets included, single and vectorised, "
+        "with ratios to reference figures of docs/design.md.",
+        "xaer bench env", "xaer bench env --envs xaer/GridDrive-Easy-v0 --num-envs 1 64 --json "
+        "env.json")
     parser.add_argument("--envs", nargs="+", default=None, help="task ids (default: all nine)")
     parser.add_argument("--num-envs", nargs="+", type=int, default=[1, 64, 1024],
                         help="vector env sizes measured")

@@ -4,24 +4,22 @@ is the command's help."""
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import xaer.bench.learning_evidence
 from xaer.bench.learning_evidence import TASKS, compare, learner_speed, table
-from xaer.commands.help import HelpFormatter, description, examples
+from xaer.commands.help import command_parser, description
 
 
 def main(argv: Sequence[str] | None = None,
          prog: str = "python -m xaer.commands.bench_evidence") -> int:
     """Run the checks, print the table; exit status 1 if one of our runs misses its target."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.bench.learning_evidence.__doc__),
-        formatter_class=HelpFormatter,
-        epilog=examples("python -m xaer.commands.bench_evidence --tasks dqn-cartpole --seeds 0,1",
-                        "python -m xaer.commands.bench_evidence --speed"))
+    parser = command_parser(
+        prog, description(xaer.bench.learning_evidence.__doc__),
+        "python -m xaer.commands.bench_evidence --tasks dqn-cartpole --seeds 0,1",
+        "python -m xaer.commands.bench_evidence --speed")
     parser.add_argument("--tasks", default=",".join(TASKS),
                         help=f"comma-separated, from {', '.join(TASKS)} (default: all)")
     parser.add_argument("--seeds", default="0", help="comma-separated seeds (default: 0)")

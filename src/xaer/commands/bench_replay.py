@@ -3,21 +3,17 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import xaer.bench.replay
 from xaer.bench.replay import format_table, run
-from xaer.commands.help import HelpFormatter, description, examples
+from xaer.commands.help import command_parser, description
 
 
 def main(argv: list[str] | None = None, prog: str = "xaer bench replay") -> int:
     """Run the replay benchmark and print one table per capacity."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.bench.replay.__doc__),
-        formatter_class=HelpFormatter,
-        epilog=examples("xaer bench replay", "xaer bench replay --capacities 14 --rounds 3 "
-                        "--json replay.json"))
+    parser = command_parser(prog, description(xaer.bench.replay.__doc__), "xaer bench replay",
+                            "xaer bench replay --capacities 14 --rounds 3 --json replay.json")
     parser.add_argument("--capacities", type=int, nargs="+", default=[14, 20],
                         metavar="LOG2", help="capacities as powers of two (default: 14 20)")
     parser.add_argument("--obs-dim", type=int, default=64, help="observation floats")

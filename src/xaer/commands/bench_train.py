@@ -20,7 +20,7 @@ from xaer.bench.train import (
     report,
     run,
 )
-from xaer.commands.help import HelpFormatter, description, examples
+from xaer.commands.help import command_parser, description
 
 
 def _names(text: str, allowed: Sequence[str], option: str,
@@ -35,12 +35,12 @@ def _names(text: str, allowed: Sequence[str], option: str,
 def main(argv: list[str] | None = None, prog: str = "xaer bench train") -> int:
     """``xaer bench train [--algos dqn,sac,td3] [--preset modern,paper] [--threads N]
     [--json] ...``."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.bench.train.__doc__),
-        formatter_class=HelpFormatter,
-        epilog=examples("xaer bench train                  # about 1.5 minutes",
-                        "xaer bench train --algos dqn --preset modern --threads 1 --no-sb3",
-                        "xaer bench train --repeats 2 --json > bench.json"))
+    parser = command_parser(
+        prog, description(xaer.bench.train.__doc__),
+        "xaer bench train                  # about 1.5 minutes",
+        "xaer bench train --algos dqn --preset modern --threads 1 --no-sb3",
+        "xaer bench train --repeats 2 --json > bench.json")
+    # The training benchmark's own options, alike other commands' only as argparse calls.
     parser.add_argument("--algos", default="dqn,sac,td3",
                         help="comma-separated: dqn, sac, td3 (default all three)")
     parser.add_argument("--preset", default="modern,paper",

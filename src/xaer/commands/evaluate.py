@@ -3,12 +3,11 @@
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
 from xaer import folder_io
-from xaer.commands.help import HelpFormatter, examples
+from xaer.commands.help import command_parser
 from xaer.training import runs
 from xaer.training.builders import TrainError
 from xaer.training.evaluate import default_out, evaluate, load_agent, policy_of, write_evaluation
@@ -16,15 +15,16 @@ from xaer.training.evaluate import default_out, evaluate, load_agent, policy_of,
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer evaluate") -> int:
     """``xaer evaluate RUN_DIR [--episodes N] [--seed S] [--render out.gif]``."""
-    parser = argparse.ArgumentParser(
-        prog=prog, formatter_class=HelpFormatter,
-        description="Play greedy episodes with a trained run's agent (its latest "
-        "checkpoint): mean and median return, length, explanation label rates; one CSV row "
-        "per episode in --out (the run folder is not written to).",
-        epilog=examples(
-            "xaer evaluate runs/GridDrive-Easy-v0__dqn__how+why__seed0 --episodes 100",
-            "xaer evaluate runs/cartpole --seed 7 --out results/cartpole-eval.csv",
-            "xaer evaluate runs/cartpole --explore --render episode.gif"))
+    parser = command_parser(
+        prog,
+        "Play greedy episodes with a trained run's agent (its latest checkpoint): mean and "
+        "median return, length, explanation label rates; one CSV row per episode in --out (the "
+        "run folder is not written to).",
+        "xaer evaluate runs/GridDrive-Easy-v0__dqn__how+why__seed0 --episodes 100",
+        "xaer evaluate runs/cartpole --seed 7 --out results/cartpole-eval.csv",
+        "xaer evaluate runs/cartpole --explore --render episode.gif")
+    # xaer evaluate's own options, alike other commands' only as argparse calls: --episodes,
+    # --seed and --out mean other things here than in xaer explain (folding them would not fit).
     parser.add_argument("run_dir", metavar="RUN_DIR", help="a run folder with a checkpoint")
     parser.add_argument("--episodes", type=int, default=10, help="episodes")
     parser.add_argument("--seed", type=int, default=0,

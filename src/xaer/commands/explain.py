@@ -3,24 +3,22 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 
 import xaer  # noqa: F401  (registers the xaer/ ids)
 import xaer.analysis.rollouts
 from xaer.analysis.rollouts import run_explain
-from xaer.commands.help import HelpFormatter, description, examples
+from xaer.commands.help import command_parser, description
 from xaer.cultures import CultureError
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer explain") -> int:
     """``xaer explain [--episodes N] [--seed S] [--out DIR] [--culture NAME_OR_FILE]``."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.analysis.rollouts.__doc__),
-        formatter_class=HelpFormatter,
-        epilog=examples("xaer explain --episodes 50 --out runs/explain",
-                        "xaer explain --culture hard --seed 3"))
+    parser = command_parser(
+        prog, description(xaer.analysis.rollouts.__doc__),
+        "xaer explain --episodes 50 --out runs/explain",
+        "xaer explain --culture hard --seed 3")
     parser.add_argument("--episodes", type=int, default=200, help="episodes per policy and task")
     parser.add_argument("--seed", type=int, default=0,
                         help="seeds each task's first reset and the policies' random draws")

@@ -12,7 +12,8 @@ from pathlib import Path
 from typing import Any
 
 import xaer.grid.local
-from xaer.commands.help import HelpFormatter, description, examples
+from xaer.commands.config_options import parse_key_value
+from xaer.commands.help import command_parser, description
 from xaer.grid.local import (
     BACKENDS,
     RAY_OPTIONS,
@@ -29,7 +30,6 @@ from xaer.training.config import (
     VARIANTS,
     ConfigError,
     TrainConfig,
-    parse_key_value,
 )
 from xaer.training.projection import clock_text
 from xaer.training.runs import GridRun
@@ -68,15 +68,14 @@ def parse_seeds(text: str) -> list[int]:
 
 def build_parser(prog: str = "xaer grid") -> argparse.ArgumentParser:
     """``xaer grid``'s options."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.grid.local.__doc__),
-        formatter_class=HelpFormatter,
-        epilog=examples(
-            "xaer grid --tasks xaer/GridDrive-Easy-v0 --variants baseline,how+why --seeds 3 "
-            "--steps 2e6 --workers auto",
-            "xaer grid --tasks xaer/GraphDrive-Medium-v0 --algos sac --seeds 0,4,7 --steps 1e6 "
-            "--root runs/sac --set num_envs=64",
-            "xaer grid --tasks xaer/GridDrive-Easy-v0 --steps 2e6 --dry-run   # list the runs"))
+    parser = command_parser(
+        prog, description(xaer.grid.local.__doc__),
+        "xaer grid --tasks xaer/GridDrive-Easy-v0 --variants baseline,how+why --seeds 3 "
+        "--steps 2e6 --workers auto",
+        "xaer grid --tasks xaer/GraphDrive-Medium-v0 --algos sac --seeds 0,4,7 --steps 1e6 "
+        "--root runs/sac --set num_envs=64",
+        "xaer grid --tasks xaer/GridDrive-Easy-v0 --steps 2e6 --dry-run   # list the runs")
+    # xaer grid's own options, alike other commands' only as argparse calls.
     parser.add_argument("--tasks", required=True, help="comma list of env ids")
     parser.add_argument("--algos", default="auto",
                         help="comma list of dqn,td3,sac, or auto (DQN on GridDrive, TD3 and "
@@ -129,42 +128,11 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
     """``xaer grid --tasks ... --steps S [--algos ...] [--variants ...] [--seeds N] ...``."""
     args = build_parser(prog).parse_args(argv)
     try:
-        ray_options = _ray_options(args)
-        workers = _workers(args.workers)
-        auto_workers = args.workers == "auto"
-        if args.force and ray_options is not None:
-            raise ConfigError("--force is for the local backend")
-        if auto_workers and ray_options is not None:
-            raise ConfigError("--workers auto is for the local backend; with ray, leave it "
-                              "out to run as many trials as the cluster holds")
-        cores = os.cpu_count() or 1
-        base = _shared_fields(args, ray_options, workers, cores)
-        algos = "auto" if args.algos == "auto" else _split(args.algos)
-
-        def make_plan() -> list[GridRun]:
-            return plan(_split(args.tasks), algos, _split(args.variants),
-                        parse_seeds(args.seeds), int(float(args.steps)), args.root,
-                        {k: v for k, v in TrainConfig.from_dict(
-                            {"env_id": "-", **base}).to_dict().items() if k in base})
-
-        if auto_workers:
-            left = sum(1 for cell in make_plan() if not runs.is_complete(cell.run_dir))
-            workers, threads = machine_plan(left, cores)
-            if "threads" in base:
-                workers = max(1, min(workers, cores // max(1, int(base["threads"]))))
-            base.setdefault("threads", threads)
-            print(f"plan: {left} run(s) to do, {workers} worker(s) × {base['threads']} torch "
-                  f"thread(s) on {cores} core(s)", flush=True)
-        grid = make_plan()
+        ray_options, workers, grid = _planned(args)
         started = False
         if ray_options is not None and not args.dry_run:
             from xaer.grid import ray_backend
 
-            ray_backend.check_resources(ray_options["cpus_per_run"],
-                                        ray_options["gpus_per_run"], ray_options["retries"],
-                                        workers)
-        check_learns(grid)
-        if ray_options is not None and not args.dry_run:
             started = ray_backend.connect(ray_options["address"])
     except (ConfigError, OSError, ValueError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
@@ -179,18 +147,7 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
         _print_plan(grid)
         return 0
     try:
-        if ray_options is None:
-            if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
-                # started in the background (`xaer grid ... &` leaves SIGINT ignored): a SIGINT
-                # sent to the grid stops it all the same, as it stops each run's loop
-                signal.signal(signal.SIGINT, signal.default_int_handler)
-            Path(args.root).mkdir(parents=True, exist_ok=True)
-            with runs.run_lock(args.root, "grid"):
-                outcomes = run_grid(grid, workers or 1, args.force, args.progress_every)
-        else:
-            outcomes = ray_backend.run_grid_ray(
-                grid, ray_options["cpus_per_run"], ray_options["gpus_per_run"],
-                ray_options["retries"], workers)
+        outcomes = _run(args, grid, ray_options, workers)
     except KeyboardInterrupt as stop:
         so_far: dict[Path, str] = getattr(stop, "outcomes", {})
         finished = sum(1 for o in so_far.values() if "complete" in o)
@@ -209,6 +166,67 @@ def main(argv: list[str] | None = None, prog: str = "xaer grid") -> int:
     failed = [p for p, o in outcomes.items() if o.startswith(("failed", "differs"))]
     print(f"{len(grid) - len(failed)} of {len(grid)} runs ok", flush=True)
     return 1 if failed else 0
+
+
+def _planned(args: argparse.Namespace
+             ) -> tuple[dict[str, Any] | None, int | None, list[GridRun]]:
+    """The options checked (each wrong one a ``ConfigError``) and the grid planned: the ray
+    backend's options (None: local), the workers (None: the default) and the runs. With
+    ``--workers auto`` the workers and torch threads come from the runs left and the cores
+    (printed)."""
+    ray_options = _ray_options(args)
+    workers = _workers(args.workers)
+    auto_workers = args.workers == "auto"
+    if args.force and ray_options is not None:
+        raise ConfigError("--force is for the local backend")
+    if auto_workers and ray_options is not None:
+        raise ConfigError("--workers auto is for the local backend; with ray, leave it "
+                          "out to run as many trials as the cluster holds")
+    cores = os.cpu_count() or 1
+    base = _shared_fields(args, ray_options, workers, cores)
+    algos = "auto" if args.algos == "auto" else _split(args.algos)
+
+    def make_plan() -> list[GridRun]:
+        return plan(_split(args.tasks), algos, _split(args.variants),
+                    parse_seeds(args.seeds), int(float(args.steps)), args.root,
+                    {k: v for k, v in TrainConfig.from_dict(
+                        {"env_id": "-", **base}).to_dict().items() if k in base})
+
+    if auto_workers:
+        left = sum(1 for cell in make_plan() if not runs.is_complete(cell.run_dir))
+        workers, threads = machine_plan(left, cores)
+        if "threads" in base:
+            workers = max(1, min(workers, cores // max(1, int(base["threads"]))))
+        base.setdefault("threads", threads)
+        print(f"plan: {left} run(s) to do, {workers} worker(s) × {base['threads']} torch "
+              f"thread(s) on {cores} core(s)", flush=True)
+    grid = make_plan()
+    if ray_options is not None and not args.dry_run:
+        from xaer.grid import ray_backend
+
+        ray_backend.check_resources(ray_options["cpus_per_run"], ray_options["gpus_per_run"],
+                                    ray_options["retries"], workers)
+    check_learns(grid)
+    return ray_options, workers, grid
+
+
+def _run(args: argparse.Namespace, grid: list[GridRun], ray_options: dict[str, Any] | None,
+         workers: int | None) -> dict[Path, str]:
+    """Run the grid on its backend: the local pool under the root's grid lock, or Ray
+    Tune; the outcome per run."""
+    if ray_options is not None:
+        from xaer.grid import ray_backend
+
+        return ray_backend.run_grid_ray(grid, ray_options["cpus_per_run"],
+                                        ray_options["gpus_per_run"], ray_options["retries"],
+                                        workers)
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        # started in the background (`xaer grid ... &` leaves SIGINT ignored): a SIGINT
+        # sent to the grid stops it all the same, as it stops each run's loop
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    Path(args.root).mkdir(parents=True, exist_ok=True)
+    with runs.run_lock(args.root, "grid"):
+        return run_grid(grid, workers or 1, args.force, args.progress_every)
 
 
 def _shared_fields(args: argparse.Namespace, ray_options: dict[str, Any] | None,
@@ -236,8 +254,8 @@ def _print_plan(grid: list[GridRun]) -> None:
     """``--dry-run``: each run folder and where it stands (or how it differs)."""
     for cell in grid:
         state = runs.read_status(cell.run_dir) if cell.run_dir.exists() else None
-        done = "complete" if state and state["complete"] else (
-            f"at step {state['steps_done']}" if state else "not started")
+        done = "complete" if state and state.complete else (
+            f"at step {state.steps_done}" if state else "not started")
         differences = stored_differences(cell.config, cell.run_dir)
         if differences:
             done += f", differs: {'; '.join(differences)}"

@@ -1,5 +1,6 @@
-"""Command-line help: a module's docstring's first paragraph as plain text, and the help
-formatter every command uses (defaults shown, examples kept as written)."""
+"""Command-line help: a module's docstring's first paragraph as plain text, the help formatter
+every command uses (defaults shown, examples kept as written), and a command's parser built
+with them."""
 
 from __future__ import annotations
 
@@ -69,3 +70,10 @@ class HelpFormatter(argparse.HelpFormatter):
 def examples(*commands: str) -> str:
     """An epilog listing example command lines (``# comment`` after one is fine)."""
     return "examples:\n" + "\n".join("  " + command for command in commands)
+
+
+def command_parser(prog: str, about: str, *example_lines: str) -> argparse.ArgumentParser:
+    """A command's parser: ``about`` as its description, :class:`HelpFormatter`, and the
+    example command lines as its epilog (:func:`examples`)."""
+    return argparse.ArgumentParser(prog=prog, description=about, formatter_class=HelpFormatter,
+                                   epilog=examples(*example_lines))

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 
 import xaer.analysis.plot
@@ -12,20 +11,20 @@ from xaer.analysis.grouping import (
 )
 from xaer.analysis.plot import plot_cluster_shares, plot_runs
 from xaer.analysis.results import load_results
-from xaer.commands.help import HelpFormatter, description, examples
+from xaer.commands.help import command_parser, description
+from xaer.commands.options import add_roots
 
 
+# Starts as every command module does (docstring, main, command_parser, ROOT... as in
+# xaer table): the layout of xaer.commands; the options after ROOT... are plot's own.
 def main(argv: Sequence[str] | None = None, prog: str = "xaer plot") -> int:
     """``xaer plot ROOT... --out FILE.png [--mean | --clusters]``."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.analysis.plot.__doc__),
-        formatter_class=HelpFormatter,
-        epilog=examples(
-            "xaer plot results/study/modern --out curves.png            # median and IQR",
-            "xaer plot results/study/sac --mean --out sac.svg           # mean and seed range",
-            "xaer plot runs/grid --clusters --out clusters.png          # buffer shares"))
-    parser.add_argument("roots", nargs="+", metavar="ROOT",
-                        help="folders holding run or summary folders (searched recursively)")
+    parser = command_parser(
+        prog, description(xaer.analysis.plot.__doc__),
+        "xaer plot results/study/modern --out curves.png            # median and IQR",
+        "xaer plot results/study/sac --mean --out sac.svg           # mean and seed range",
+        "xaer plot runs/grid --clusters --out clusters.png          # buffer shares")
+    add_roots(parser)
     parser.add_argument("--out", required=True, help="image file to write (.png, .svg, .pdf)")
     parser.add_argument("--bins", type=int, help="step bins along the x axis of learning curves "
                         "from run folders (default 40)")

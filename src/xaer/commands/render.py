@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 
-from xaer.commands.help import HelpFormatter, examples
+from xaer.commands.help import command_parser
 from xaer.envs.recording import Policy, save_episode
 from xaer.envs.video import VideoWriterError
 from xaer.training import runs
@@ -22,16 +21,12 @@ def build_parser(prog: str = "xaer render", policy_help: str = "random, rule-awa
     """``xaer render``'s options (the command line of :func:`save_episode`); without
     ``env_required``, ``--env`` defaults to the task of a run folder given as ``--policy``
     (``xaer render``'s, with ``more_examples`` of that)."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description="Save episodes of a task as an animated GIF, an MP4 video or "
-        "PNG frames, each frame captioned with its step, reward and explanation labels.",
-        formatter_class=HelpFormatter,
-        epilog=examples(
-            f"{prog} --env xaer/GridDrive-Hard-v0 --policy rule-aware --episodes 2 "
-            "--out hard.gif",
-            f"{prog} --env xaer/GraphDrive-Medium-v0 --out frames/   # PNG frames",
-            *more_examples),
-    )
+    parser = command_parser(
+        prog, "Save episodes of a task as an animated GIF, an MP4 video or PNG frames, each "
+        "frame captioned with its step, reward and explanation labels.",
+        f"{prog} --env xaer/GridDrive-Hard-v0 --policy rule-aware --episodes 2 --out hard.gif",
+        f"{prog} --env xaer/GraphDrive-Medium-v0 --out frames/   # PNG frames",
+        *more_examples)
     parser.add_argument("--env", required=env_required,
                         help="task id, e.g. xaer/GridDrive-Hard-v0" + (
                             "" if env_required else " (default: a run folder's own task)"))
@@ -79,7 +74,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer render") -> int:
                               f"{prog} --policy runs/easy --episodes 3 --out easy.mp4"
                               "   # a trained run (MP4: xaer[video])",))
     args = parser.parse_args(argv)
-    if (Path(args.policy) / runs.CONFIG).is_file():
+    if runs.holds_run(args.policy):
         from xaer.training.evaluate import load_agent, policy_of
 
         try:

@@ -3,16 +3,12 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from collections.abc import Sequence
 from dataclasses import asdict
 
 import xaer.analysis.scoring
-from xaer.analysis.results import (
-    find_results,
-    load_result,
-)
+from xaer.analysis.results import load_result
 from xaer.analysis.scoring import (
     ITERATION_STEPS,
     REGIONS,
@@ -22,17 +18,17 @@ from xaer.analysis.scoring import (
     result_iteration_curve,
     result_region_stats,
 )
-from xaer.commands.help import HelpFormatter, description, examples
+from xaer.commands.help import command_parser, description
+from xaer.training import runs
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "xaer score") -> int:
     """``xaer score RUN_DIR...``: print each run's paper score, region median and best
     region mean."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.analysis.scoring.__doc__),
-        formatter_class=HelpFormatter,
-        epilog=examples("xaer score runs/grid", "xaer score results/study/dqn --json",
-                        "xaer score runs/grid --regions 10 --iteration-steps 4000"))
+    parser = command_parser(
+        prog, description(xaer.analysis.scoring.__doc__),
+        "xaer score runs/grid", "xaer score results/study/dqn --json",
+        "xaer score runs/grid --regions 10 --iteration-steps 4000")
     parser.add_argument("runs", nargs="+",
                         help="run or summary folders, or folders holding them")
     parser.add_argument("--regions", type=int, default=REGIONS,
@@ -46,7 +42,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "xaer score") -> int:
     args = parser.parse_args(argv)
     if args.iteration_steps < 1:
         parser.error(f"--iteration-steps must be at least 1, got {args.iteration_steps}")
-    paths = [p for root in args.runs for p in find_results(root)]
+    paths = [p for root in args.runs for p in runs.find_results(root)]
     if not paths:
         parser.error(f"no run or summary folders under {args.runs}")
     for path in paths:

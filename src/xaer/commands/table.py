@@ -15,7 +15,8 @@ from xaer.analysis.grouping import (
 from xaer.analysis.results import Result, load_results
 from xaer.analysis.scoring import REGIONS
 from xaer.analysis.table import results_table, table1, with_variant_legend, write_block
-from xaer.commands.help import HelpFormatter, description, examples
+from xaer.commands.help import command_parser, description
+from xaer.commands.options import add_roots
 
 
 def _baseline_arm(parser: argparse.ArgumentParser, text: str | None) -> dict[str, str]:
@@ -33,15 +34,14 @@ def _baseline_arm(parser: argparse.ArgumentParser, text: str | None) -> dict[str
 
 def build_parser(prog: str = "xaer table") -> argparse.ArgumentParser:
     """``xaer table``'s options."""
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description(xaer.analysis.table.__doc__),
-        formatter_class=HelpFormatter,
-        epilog=examples(
-            "xaer table results/study/modern                  # Table I's layout, paper scores",
-            "xaer table results/study/sac --stats --measures score,final --holm",
-            "xaer table results/study/modern --table1 --out table1.md"))
-    parser.add_argument("roots", nargs="+", metavar="ROOT",
-                        help="folders holding run or summary folders (searched recursively)")
+    parser = command_parser(
+        prog, description(xaer.analysis.table.__doc__),
+        "xaer table results/study/modern                  # Table I's layout, paper scores",
+        "xaer table results/study/sac --stats --measures score,final --holm",
+        "xaer table results/study/modern --table1 --out table1.md")
+    add_roots(parser)
+    # xaer table's own options, alike other commands' (and each other) only as argparse calls;
+    # ROOT..., which other commands take with the same meaning, is commands.options'.
     parser.add_argument("--regions", type=int, default=REGIONS,
                         help=f"equal spans of steps a run is split into (default {REGIONS}: "
                              "the paper's regions of 5%% each)")

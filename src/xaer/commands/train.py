@@ -12,7 +12,8 @@ from typing import Any
 
 import yaml
 
-from xaer.commands.help import HelpFormatter, examples
+from xaer.commands.config_options import parse_key_value, parse_value
+from xaer.commands.help import command_parser
 from xaer.training import runs
 from xaer.training.builders import TrainError
 from xaer.training.config import (
@@ -22,8 +23,6 @@ from xaer.training.config import (
     config_keys,
     key_default,
     key_help,
-    parse_key_value,
-    parse_value,
 )
 
 ALIASES = {"env_id": ("--env",), "total_steps": ("--steps",),
@@ -39,20 +38,17 @@ FLAG_FIELDS = ("track",)
 
 def build_parser(prog: str = "xaer train") -> argparse.ArgumentParser:
     """``xaer train``'s options: one per config field, plus ``--config`` and ``--resume``."""
-    parser = argparse.ArgumentParser(
-        prog=prog, formatter_class=HelpFormatter,
-        description="Train one agent on one task; every TrainConfig field is an option "
-                    "(values are YAML: 2e6, true, null). A run starts by printing its budget "
-                    "and, once it has been timed on this machine, its projected wall time. "
-                    "See docs/training.md, the page \"Training runs\" (training.html) of "
-                    "the documentation site (make docs builds it into build/site).",
-        epilog=examples(
-            "xaer train --env xaer/GridDrive-Medium-v0 --algo dqn --variant how+why "
-            "--steps 2e6 --seed 0",
-            "xaer train --env CartPole-v1 --variant how --steps 20000 --learning-starts 1024 "
-            "--run-dir runs/cartpole",
-            "xaer train --resume runs/cartpole      # continue an interrupted run"),
-    )
+    parser = command_parser(
+        prog, "Train one agent on one task; every TrainConfig field is an option (values are "
+        "YAML: 2e6, true, null). A run starts by printing its budget and, once it has been "
+        "timed on this machine, its projected wall time. See docs/training.md, the page "
+        "\"Training runs\" (training.html) of the documentation site (make docs builds it "
+        "into build/site).",
+        "xaer train --env xaer/GridDrive-Medium-v0 --algo dqn --variant how+why --steps 2e6 "
+        "--seed 0",
+        "xaer train --env CartPole-v1 --variant how --steps 20000 --learning-starts 1024 "
+        "--run-dir runs/cartpole",
+        "xaer train --resume runs/cartpole      # continue an interrupted run")
     parser.add_argument("--config", metavar="FILE.yaml", help="read fields from a YAML file "
                         "(options given here override it; default: none)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run "
@@ -161,9 +157,9 @@ def main(argv: list[str] | None = None, prog: str = "xaer train") -> int:
             file=sys.stderr)
         return 130
     status = runs.read_status(run_dir)
-    state = "complete" if status["complete"] else (
+    state = "complete" if status.complete else (
         f"stopped; continue with: xaer train --resume {shlex.quote(str(run_dir))}")
-    done, total = status["steps_done"], status["total_steps"]
+    done, total = status.steps_done, int(status.total_steps or 0)
     over = ""
     if done > total:
         num_envs = runs.read_config(run_dir).num_envs

@@ -22,7 +22,6 @@ from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any
 
-from xaer import folder_io
 from xaer.training import runs
 from xaer.training.config import (
     ALGOS,
@@ -30,6 +29,8 @@ from xaer.training.config import (
     VARIANTS,
     ConfigError,
     TrainConfig,
+    learning_budget_error,
+    resolve,
 )
 from xaer.training.projection import clock_text
 from xaer.training.runs import GridRun
@@ -53,7 +54,9 @@ def auto_algos(env_id: str) -> tuple[str, ...]:
 def plan(tasks: Sequence[str], algos: Sequence[str] | str, variants: Sequence[str],
          seeds: Sequence[int], total_steps: int, root: str | Path,
          base: dict[str, Any] | None = None) -> list[GridRun]:
-    """Every run of the grid, in a stable order; ``base`` holds the other config fields."""
+    """Every run of the grid, in a stable order; ``base`` holds the other config fields.
+    Each run's config is resolved as far as it can be before its env exists (:func:`resolve`
+    without the algorithm: the variant named, the preset's settings filled in)."""
     from xaer.training.train import run_name
 
     base = dict(base or {})
@@ -73,9 +76,9 @@ def plan(tasks: Sequence[str], algos: Sequence[str] | str, variants: Sequence[st
                 raise ConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
             for variant in variants:
                 for seed in seeds:
-                    config = TrainConfig.from_dict(
+                    config = resolve(TrainConfig.from_dict(
                         {"env_id": task, "algo": algo, "variant": variant, "seed": seed,
-                         "total_steps": total_steps, **base}, source="grid").with_variant()
+                         "total_steps": total_steps, **base}, source="grid"), warn=False)
                     out.append(GridRun(config, Path(root) / run_name(config)))
     names = [r.run_dir for r in out]
     if len(set(names)) != len(names):
@@ -149,24 +152,6 @@ def stop_with_parent(parent_pid: int) -> None:
             parent_died()
 
         threading.Thread(target=watch, name="xaer-grid-parent-watch", daemon=True).start()
-
-
-def last_step(run_dir: Path) -> int:
-    """The step of the last episode row of a run's episodes.csv (0 when it has none): how far
-    a running run is, read from the end of the file."""
-    path = run_dir / runs.EPISODES
-    try:
-        with open(folder_io.open_no_follow(path, os.O_RDONLY | os.O_NONBLOCK), "rb") as f:
-            f.seek(0, os.SEEK_END)
-            f.seek(max(0, f.tell() - 4096))
-            lines = f.read().splitlines()
-    except OSError:
-        return 0
-    for line in reversed(lines):
-        head = line.split(b",", 1)[0]
-        if head.isdigit():
-            return int(head)
-    return 0
 
 
 class Progress:
@@ -252,7 +237,7 @@ class Progress:
         has been seen twice, from its learning_starts on)."""
         now, out = self.clock(), []
         for run_dir, budget in list(self.running.items()):
-            steps = last_step(run_dir)
+            steps = runs.last_episode_step(run_dir)
             if steps >= min(self.learning_from.get(run_dir, 0), budget):
                 then, before = self._first.setdefault(run_dir, (now, steps))
             else:
@@ -461,9 +446,9 @@ def check_learns(grid: Sequence[GridRun]) -> None:
     ``learning_starts``: it would take no gradient step (``train`` refuses it too)."""
     for cell in grid:
         config = cell.config
-        reason = config.learning_budget_error(
-            f"Give a budget past it (e.g. --steps {10 * config.learning_starts}) or lower it "
-            f"(--set learning_starts=N, at least batch_size {config.batch_size})")
+        reason = learning_budget_error(
+            config, f"Give a budget past it (e.g. --steps {10 * config.learning_starts}) or "
+            f"lower it (--set learning_starts=N, at least batch_size {config.batch_size})")
         if reason is not None:
             raise ConfigError(f"{cell.run_dir.name}: {reason}")
 
@@ -477,6 +462,6 @@ def steps_left(grid: Sequence[GridRun]) -> int:
 def _steps_done(cell: GridRun) -> int:
     """The steps a grid run's status.json says are done (0 when unreadable: not begun)."""
     try:
-        return int(runs.read_status(cell.run_dir)["steps_done"])
+        return runs.read_status(cell.run_dir).steps_done
     except (KeyError, TypeError, ValueError, OSError, runs.CheckpointError):
         return 0

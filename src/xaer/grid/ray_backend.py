@@ -152,7 +152,7 @@ def _trial(params: dict[str, Any], stop_flag: Any) -> None:
                               callback=poll)
         except (ConfigError, TrainError, runs.CheckpointError) as exc:
             outcome = f"failed: {type(exc).__name__}: {exc}"
-    tune.report({"outcome": outcome, "steps_done": runs.read_status(run_dir)["steps_done"]})
+    tune.report({"outcome": outcome, "steps_done": runs.read_status(run_dir).steps_done})
 
 
 def run_grid_ray(grid: Sequence[GridRun], cpus_per_run: float = 1.0,
@@ -168,19 +168,10 @@ def run_grid_ray(grid: Sequence[GridRun], cpus_per_run: float = 1.0,
     with :func:`connect` (``address``) unless it is initialised already. Ctrl-C: every
     running run checkpoints, then ``KeyboardInterrupt`` is raised.
     """
-    from xaer.training import runs
-
     check_resources(cpus_per_run, gpus_per_run, retries, max_concurrent)
     ray, tune = import_ray()
     outcomes: dict[Path, str] = {}
-    cells: list[dict[str, Any]] = []  # each trial's {"config": its to_dict(), "run_dir"}
-    for cell in grid:
-        run_dir = cell.run_dir.resolve()
-        if runs.is_complete(run_dir):
-            outcomes[cell.run_dir] = "skipped (complete)"
-            print(f"{cell.run_dir}: {outcomes[cell.run_dir]}", flush=True)
-        else:
-            cells.append({"config": cell.config.to_dict(), "run_dir": str(run_dir)})
+    cells = _cells_to_run(grid, outcomes)
     if not cells:
         return outcomes
     # Tune's own result loggers would duplicate what every run writes, and its TensorBoard
@@ -189,54 +180,91 @@ def run_grid_ray(grid: Sequence[GridRun], cpus_per_run: float = 1.0,
     started = connect(address)
     try:
         flag = ray.remote(num_cpus=0)(StopFlag).remote()
-        parents = {str(Path(c["run_dir"]).parent) for c in cells}
-        root = Path(os.path.commonpath(sorted(parents)))
-        print(f"TensorBoard of the runs: tensorboard --logdir {root}", flush=True)
-        storage = root / TUNE_FOLDER
-        resources = {"cpu": cpus_per_run, "gpu": gpus_per_run}
-        tuner = tune.Tuner(
-            tune.with_resources(tune.with_parameters(_trial, stop_flag=flag), resources),
-            param_space={"cell": tune.grid_search(cells)},
-            tune_config=tune.TuneConfig(
-                max_concurrent_trials=max_concurrent, reuse_actors=False,
-                trial_name_creator=_trial_name, trial_dirname_creator=_trial_name),
-            run_config=tune.RunConfig(
-                name=time.strftime("xaer-grid-%Y-%m-%d_%H-%M-%S"), storage_path=str(storage),
-                failure_config=tune.FailureConfig(max_failures=retries), verbose=0,
-                callbacks=[_printer(tune)]),
-        )
-        box: dict[str, Any] = {}
-        done = threading.Event()
-
-        def fit() -> None:  # off the main thread: Tune installs no SIGINT handler there
-            try:
-                box["results"] = tuner.fit()
-            except BaseException as exc:  # re-raised in the calling thread
-                box["error"] = exc
-            finally:
-                done.set()
-
-        threading.Thread(target=fit, name="xaer-grid-tune", daemon=True).start()
-        interrupted = _wait(done, flag)
-        if "error" in box:
-            raise box["error"]
-        by_dir = {Path(c["run_dir"]): c for c in cells}
-        for result in box["results"]:
-            run_dir = Path(result.config["cell"]["run_dir"])
-            if result.error is not None:
-                outcome = f"failed: {_last_line(result.error)}"
-            else:
-                outcome = (result.metrics or {}).get("outcome", "failed: no result reported")
-            by_dir.pop(run_dir, None)
-            outcomes[_original(grid, run_dir)] = outcome
-        for run_dir in by_dir:  # a trial that never reported at all
-            outcomes[_original(grid, run_dir)] = "failed: no result reported"
+        tuner = _tuner(tune, cells, flag, {"cpu": cpus_per_run, "gpu": gpus_per_run}, retries,
+                       max_concurrent)
+        results, interrupted = _fit(tuner, flag)
+        _read_outcomes(results, cells, grid, outcomes)
     finally:
         if started:
             ray.shutdown()
     if interrupted:
         raise KeyboardInterrupt
     return {cell.run_dir: outcomes[cell.run_dir] for cell in grid}
+
+
+def _cells_to_run(grid: Sequence[GridRun], outcomes: dict[Path, str]) -> list[dict[str, Any]]:
+    """Each trial's ``{"config": its to_dict(), "run_dir"}`` for the runs not complete; the
+    complete ones are reported and get ``"skipped (complete)"`` in ``outcomes``."""
+    from xaer.training import runs
+
+    cells: list[dict[str, Any]] = []
+    for cell in grid:
+        run_dir = cell.run_dir.resolve()
+        if runs.is_complete(run_dir):
+            outcomes[cell.run_dir] = "skipped (complete)"
+            print(f"{cell.run_dir}: {outcomes[cell.run_dir]}", flush=True)
+        else:
+            cells.append({"config": cell.config.to_dict(), "run_dir": str(run_dir)})
+    return cells
+
+
+def _tuner(tune: Any, cells: list[dict[str, Any]], flag: Any, resources: dict[str, float],
+           retries: int, max_concurrent: int | None) -> Any:
+    """The Tune experiment of one trial per cell, its records under the runs' common parent
+    folder (whose TensorBoard command is printed)."""
+    parents = {str(Path(c["run_dir"]).parent) for c in cells}
+    root = Path(os.path.commonpath(sorted(parents)))
+    print(f"TensorBoard of the runs: tensorboard --logdir {root}", flush=True)
+    storage = root / TUNE_FOLDER
+    return tune.Tuner(
+        tune.with_resources(tune.with_parameters(_trial, stop_flag=flag), resources),
+        param_space={"cell": tune.grid_search(cells)},
+        tune_config=tune.TuneConfig(
+            max_concurrent_trials=max_concurrent, reuse_actors=False,
+            trial_name_creator=_trial_name, trial_dirname_creator=_trial_name),
+        run_config=tune.RunConfig(
+            name=time.strftime("xaer-grid-%Y-%m-%d_%H-%M-%S"), storage_path=str(storage),
+            failure_config=tune.FailureConfig(max_failures=retries), verbose=0,
+            callbacks=[_printer(tune)]),
+    )
+
+
+def _fit(tuner: Any, flag: Any) -> tuple[Any, bool]:
+    """``tuner.fit()`` off the main thread (Tune installs no SIGINT handler there), Ctrl-C
+    handled by :func:`_wait`: its results, and whether the grid was interrupted."""
+    box: dict[str, Any] = {}
+    done = threading.Event()
+
+    def fit() -> None:
+        try:
+            box["results"] = tuner.fit()
+        except BaseException as exc:  # re-raised in the calling thread
+            box["error"] = exc
+        finally:
+            done.set()
+
+    threading.Thread(target=fit, name="xaer-grid-tune", daemon=True).start()
+    interrupted = _wait(done, flag)
+    if "error" in box:
+        raise box["error"]
+    return box["results"], interrupted
+
+
+def _read_outcomes(results: Any, cells: list[dict[str, Any]], grid: Sequence[GridRun],
+                   outcomes: dict[Path, str]) -> None:
+    """Each trial's outcome into ``outcomes``, under the grid's own path of its run folder;
+    a trial that never reported at all has failed."""
+    by_dir = {Path(c["run_dir"]): c for c in cells}
+    for result in results:
+        run_dir = Path(result.config["cell"]["run_dir"])
+        if result.error is not None:
+            outcome = f"failed: {_last_line(result.error)}"
+        else:
+            outcome = (result.metrics or {}).get("outcome", "failed: no result reported")
+        by_dir.pop(run_dir, None)
+        outcomes[_original(grid, run_dir)] = outcome
+    for run_dir in by_dir:
+        outcomes[_original(grid, run_dir)] = "failed: no result reported"
 
 
 def _wait(done: threading.Event, flag: Any) -> bool:

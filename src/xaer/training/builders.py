@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 import sys
@@ -11,7 +12,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 
-from xaer.training.config import ConfigError, TrainConfig, import_class, resolved_field
+from xaer.training.config import ConfigError, TrainConfig, resolved_field
 
 if TYPE_CHECKING:  # xaer.agents imports torch and xaer.replay numba: only once a run starts
     from xaer.agents.protocol import AgentProtocol
@@ -67,6 +68,51 @@ def buffer_arguments(config: TrainConfig, labels: Sequence[str]) -> tuple[type, 
             "streams": config.num_envs or 1, **common}
     return xaer.replay.XAReplayBuffer, {**options.require_set().clustered_dict(),
                                         "labels": tuple(labels) if labels else None, **common}
+
+
+def import_class(path: str | type, name: str = "replay_buffer_class",
+                 untrusted: Sequence[str | Path] = ()) -> type:
+    """The class an import path names (``package.module:Class`` or ``package.module.Class``),
+    or ``path`` itself when it already is a class; a :class:`ConfigError` says what is wrong.
+
+    ``untrusted``: folders no code may come from, the first the run folder whose
+    ``config.yaml`` named the class, then the current directory. The import then runs with
+    them, and ``''``, off ``sys.path``; the class's module must live under another
+    ``sys.path`` entry (an installed package) and not in the run folder, even if it was
+    imported before.
+    """
+    if isinstance(path, type):
+        return path
+    module_name, _, qualname = path.partition(":") if ":" in path else path.rpartition(".")
+    banned = [Path(p).resolve() for p in untrusted]
+    saved = list(sys.path)
+    if banned:
+        sys.path[:] = [p for p in sys.path if p and Path(p).resolve() not in banned]
+    try:
+        value: Any = importlib.import_module(module_name)
+        for part in qualname.split("."):
+            value = getattr(value, part)
+    except ImportError as exc:
+        raise ConfigError(f"{name} {path!r}: cannot import module {module_name!r}: {exc}"
+                          + (" (code is imported only from installed packages when the "
+                             "name comes from a run folder)" if banned else "")) from None
+    except AttributeError:
+        raise ConfigError(f"{name} {path!r}: module {module_name!r} has no {qualname!r}"
+                          ) from None
+    finally:
+        sys.path[:] = saved
+    if not isinstance(value, type):
+        raise ConfigError(f"{name} {path!r} is a {type(value).__name__}, not a class")
+    where = getattr(sys.modules.get(value.__module__), "__file__", None)
+    if banned and where is not None:
+        file = Path(where).resolve()
+        allowed = [Path(p).resolve() for p in saved if p and Path(p).resolve() not in banned]
+        if any(file.is_relative_to(b) for b in banned[:1]) or not any(
+                file.is_relative_to(a) for a in allowed):
+            raise ConfigError(f"{name} {path!r} comes from {where}, which is not an installed "
+                              f"package (code is not imported from {banned[0]} or the "
+                              "current directory); install the module to use it")
+    return value
 
 
 def make_buffer(config: TrainConfig, observation_space: gym.Space, action_space: gym.Space,

@@ -1,17 +1,17 @@
 """The configuration of one training run: every field, its default, and its validation.
 
-A :class:`TrainConfig` is what a run folder's ``config.yaml`` holds once resolved: defaults
-that depend on the algorithm (ξ, the agent's hyperparameters) are filled in by
-:meth:`TrainConfig.resolved`, so a run can be reproduced from its folder alone.
+A :class:`TrainConfig` is what a run folder's ``config.yaml`` holds once resolved:
+:func:`resolve` names the variant and fills in, in one copy, the preset's settings and the
+defaults that depend on the task and the algorithm (the replay scheme, ξ, the agent's
+hyperparameters), so a run can be reproduced from its folder alone. Configs written by
+earlier versions read through ``xaer.training.compat``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import logging
-import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -21,6 +21,7 @@ import yaml
 from xaer import folder_io
 from xaer.explainers import EXPLAINERS
 from xaer.replay.options import ReplayOptions
+from xaer.training.compat import VARIANT_ALIASES, recorded
 
 _T = TypeVar("_T")
 
@@ -36,7 +37,6 @@ VARIANTS: dict[str, tuple[str, str | None]] = {
     "how+why": ("how+why", "sum"),
     "how+why-sans-simplicity": ("how+why", None),
 }
-VARIANT_ALIASES = {"per": "baseline"}  # PER is the baseline variant (one-cluster XAER)
 # Variants beside Table I's that are a replay scheme's name: the scheme alone decides them.
 SCHEME_VARIANTS = ("uniform", "sset")
 # The paper's ξ per algorithm (the cluster size proportion of the XAER buffer).
@@ -168,8 +168,8 @@ class TrainConfig:
     wandb_entity: str | None = None
 
     def __post_init__(self) -> None:
-        if self.variant in VARIANT_ALIASES:
-            self.variant = VARIANT_ALIASES[self.variant]
+        if self.variant is not None:
+            self.variant = VARIANT_ALIASES.get(self.variant, self.variant)
         self.validate()
         # YAML has no tuples: keep only plain lists so config.yaml reads back equal.
         self.agent = _plain(self.agent)
@@ -242,27 +242,6 @@ class TrainConfig:
             raise ConfigError(f"device must be a string, got {self.device!r}")
         self._check_variant()
 
-    def learning_budget_error(self, fixes: str | None = None) -> str | None:
-        """Why a run of this config would end before its first gradient step, with what to
-        change (``fixes`` in place of ``xaer train``'s and ``train``'s ways), or None when
-        it learns. A run ends at the first multiple of ``num_envs`` at or past
-        ``total_steps`` (the preset's ``num_envs`` when unset), and learns from
-        ``learning_starts`` on: a budget that ends before that trains nothing and leaves
-        ``metrics.csv`` empty, which ``train`` refuses unless asked (``allow_no_learning``)."""
-        n = self.run_value("num_envs")
-        last = -(-self.total_steps // n) * n
-        if last >= self.learning_starts:
-            return None
-        if fixes is None:
-            fixes = (f"Give a budget past learning_starts (e.g. --steps "
-                     f"{10 * self.learning_starts}; total_steps in Python), lower "
-                     "learning_starts (--learning-starts N, at least batch_size "
-                     f"{self.batch_size}), or, to only collect transitions, allow it: "
-                     "--allow-no-learning (train(..., allow_no_learning=True))")
-        return (f"total_steps {self.total_steps:,} ends before learning_starts "
-                f"{self.learning_starts:,}: the run would take no gradient step and learn "
-                f"nothing (an empty metrics.csv). {fixes}")
-
     def _check_variant(self) -> None:
         options = self.replay_options
         if self.variant is None or options.scheme is None:
@@ -278,114 +257,6 @@ class TrainConfig:
                 f"replay={options.scheme!r} with cluster_priority={options.cluster_priority!r}"
             )
 
-    # -- resolution -------------------------------------------------------------------------
-    #
-    # Each resolving method works out every value it changes first (``_variant_settings``,
-    # ``_preset_settings``) and builds the copy once (``_replaced``): no intermediate configs.
-
-    def with_variant(self) -> TrainConfig:
-        """A copy whose ``replay``, ``cluster_priority`` and ``variant`` agree.
-
-        A given ``variant`` sets the other two; otherwise the variant is named from
-        ``replay`` (default ``"how+why"``) and ``cluster_priority``.
-        """
-        top, options = self._variant_settings()
-        return self._replaced(top, options)
-
-    def run_value(self, name: str) -> Any:
-        """The value a run of this config takes for the field or replay option ``name``
-        before its algorithm is known (the variant and preset applied, nothing built)."""
-        top, options = self._preset_settings(warn=False)
-        if name in ReplayOptions.names():
-            return options.get(name, getattr(self.replay_options, name))
-        if name not in {f.name for f in dataclasses.fields(self)}:
-            raise ConfigError(f"unknown field {name!r}")
-        return top.get(name, getattr(self, name))
-
-    def resolved(self, algo: str, agent_defaults: Mapping[str, Any],
-                 warn: bool = True) -> TrainConfig:
-        """The full config of a run of ``algo``: variant, preset, ξ and hyperparameters filled
-        in (explicit agent hyperparameters win over the preset's).
-
-        ``agent_defaults`` are the agent's defaults (``xaer.agents.DEFAULTS[algo]``); keys of
-        ``self.agent`` that are not among them are an error. With ``warn``, each explicit
-        value that contradicts the preset is logged (and used).
-        """
-        if algo not in ALGOS:
-            raise ConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
-        if self.algo is not None and self.algo != algo:
-            raise ConfigError(f"config says algo={self.algo!r}, asked to resolve {algo!r}")
-        unknown = sorted(set(self.agent) - set(agent_defaults))
-        if unknown:
-            raise ConfigError(
-                f"unknown {algo} hyperparameter(s) {unknown}; known: {sorted(agent_defaults)}"
-            )
-        for name in _SHARED_WITH_AGENT:
-            if name in self.agent and self.agent[name] != getattr(self, name):
-                raise ConfigError(
-                    f"agent hyperparameter {name}={self.agent[name]!r} differs from the "
-                    f"config's {name}={getattr(self, name)!r}; set it once, at the top level"
-                )
-        top, options = self._preset_settings(warn)
-        if options.get("xi", self.replay_options.xi) is None:
-            options["xi"] = XI_DEFAULTS[algo]
-        preset_agent = PRESET_AGENT[self.preset].get(algo, {})
-        for name, value in preset_agent.items():
-            if warn and name in self.agent and self.agent[name] != value:
-                _log.warning("preset %r sets %s hyperparameter %s=%r; the explicit %s=%r is "
-                             "used", self.preset, algo, name, value, name, self.agent[name])
-        agent = {
-            **dict(agent_defaults),
-            **preset_agent,
-            **{k: coerce_like(v, agent_defaults[k]) for k, v in self.agent.items()},
-        }
-        for name in _SHARED_WITH_AGENT:
-            if name in agent_defaults:
-                agent[name] = top.get(name, getattr(self, name))
-        return self._replaced({**top, "algo": algo, "agent": agent}, options)
-
-    def _variant_settings(self) -> tuple[dict[str, Any], dict[str, Any]]:
-        """The top-level and replay-option values that name the variant and its scheme."""
-        options = self.replay_options
-        scheme, priority = options.scheme, options.cluster_priority
-        if self.variant is not None and scheme is None:
-            if self.variant in SCHEME_VARIANTS:
-                scheme = self.variant
-            else:
-                scheme, priority = VARIANTS[self.variant]
-        if scheme is None:
-            scheme = "how+why"
-        variant = self.variant or variant_name(scheme, priority)
-        return {"variant": variant}, {"scheme": scheme, "cluster_priority": priority}
-
-    def _preset_settings(self, warn: bool) -> tuple[dict[str, Any], dict[str, Any]]:
-        """:meth:`_variant_settings` and the values the preset fills in where they are unset
-        (explicit values kept; with ``warn``, each one that contradicts the preset is logged)."""
-        top, options = self._variant_settings()
-        for name, value in self._preset_values(options["scheme"]).items():
-            into, source = ((options, self.replay_options) if name in ReplayOptions.names()
-                            else (top, self))
-            given = into[name] if name in into else getattr(source, name)
-            if given is None:
-                into[name] = value
-            elif warn and given != value and self.preset != "modern":
-                _log.warning("preset %r sets %s=%r; the explicit %s=%r is used",
-                             self.preset, name, value, name, given)
-        return top, options
-
-    def _preset_values(self, scheme: str) -> dict[str, Any]:
-        values = dict(PRESET_FIELDS[self.preset])
-        if scheme == "uniform" or (scheme == "sset" and not self.replay_options.sset_per):
-            values["insert_priority"] = "max"  # no priorities to compute
-        elif self.preset == "paper" and scheme == "per":
-            values["insert_priority"] = "one"
-        return values
-
-    def _replaced(self, top: Mapping[str, Any], options: Mapping[str, Any]) -> TrainConfig:
-        """One copy with ``top`` fields and ``options`` replay options changed."""
-        return dataclasses.replace(self, **top, replay_options=dataclasses.replace(
-            self.replay_options, **options))
-
     # -- (de)serialisation ------------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
@@ -398,11 +269,15 @@ class TrainConfig:
                 for key in config_keys()}
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], source: str = "config") -> TrainConfig:
+    def from_dict(cls, data: Mapping[str, Any], source: str = "config",
+                  record: bool = False) -> TrainConfig:
         """Build from a mapping of :func:`config_keys`; unknown keys and ill-typed values are a
-        :class:`ConfigError`."""
+        :class:`ConfigError`. ``record``: ``data`` is a run folder's record (``config.yaml``,
+        a checkpoint's copy), read as it means today (:func:`xaer.training.compat.recorded`)."""
         if not isinstance(data, Mapping):
             raise ConfigError(f"{source}: expected a mapping of fields, got {type(data).__name__}")
+        if record:
+            data = recorded(data)
         known = config_keys()
         unknown = sorted(set(data) - set(known))
         if unknown:
@@ -437,9 +312,11 @@ class TrainConfig:
         return cls.from_yaml_text(text, path, **overrides)
 
     @classmethod
-    def from_yaml_text(cls, text: str, source: str | Path, **overrides: Any) -> TrainConfig:
+    def from_yaml_text(cls, text: str, source: str | Path, *, record: bool = False,
+                       **overrides: Any) -> TrainConfig:
         """A config from YAML ``text`` (read from ``source``, named in errors): a plain tree,
-        no aliases (:func:`xaer.folder_io.load_yaml`); ``overrides`` as for :meth:`from_yaml`."""
+        no aliases (:func:`xaer.folder_io.load_yaml`); ``overrides`` as for :meth:`from_yaml`,
+        ``record`` as for :meth:`from_dict`."""
         try:
             data = folder_io.load_yaml(text, source)
         except folder_io.FolderError as exc:
@@ -448,7 +325,7 @@ class TrainConfig:
         if not isinstance(data, Mapping):
             raise ConfigError(f"{source}: expected a mapping of fields, got "
                               f"{type(data).__name__}")
-        return cls.from_dict({**data, **overrides}, source=str(source))
+        return cls.from_dict({**data, **overrides}, source=str(source), record=record)
 
 
 # The config's keys for the replay options: "replay" names the scheme, the others are the
@@ -458,14 +335,169 @@ REPLAY_KEYS = {("replay" if name == "scheme" else name): name for name in Replay
 
 def resolved_field(value: _T | None, name: str) -> _T:
     """``value``, the field ``name`` of a resolved config, where it is never None (``algo``,
-    ``num_envs``: :meth:`TrainConfig.resolved` sets them, a run's config.yaml holds them); a
+    ``num_envs``: :func:`resolve` sets them, a run's config.yaml holds them); a
     :class:`ConfigError` on None, a config not resolved yet. It takes the value, not the
     config, so that only ``train`` hands the config to this module (tests/training/
     test_config_flow.py)."""
     if value is None:
         raise ConfigError(f"{name} is unset: the config is not resolved yet "
-                          "(TrainConfig.resolved)")
+                          "(xaer.training.config.resolve)")
     return value
+
+
+# -- resolution ----------------------------------------------------------------------------
+#
+# ``resolve`` works out every value it changes first (``_variant_settings``,
+# ``_preset_settings``, ``_agent_settings``) and builds the copy once: no intermediate
+# configs.
+
+
+def resolve(config: TrainConfig, algo: str | None = None, *,
+            agent_defaults: Mapping[str, Any] | None = None, labels: bool = True,
+            warn: bool = True, learns: bool = False) -> TrainConfig:
+    """The config a run of ``config`` takes, built in one copy: what its run folder records.
+
+    The variant and the replay scheme agree: a given ``variant`` sets ``replay`` and
+    ``cluster_priority``, otherwise it is named from them, the scheme defaulting to
+    ``how+why``, or to ``how`` for a task that emits no explanations (``labels=False``). The
+    preset fills the settings left unset (None). With ``algo``, the run's algorithm, ξ and
+    the agent's hyperparameters are filled in too: ``agent_defaults`` (default
+    ``xaer.agents.DEFAULTS[algo]``) under the preset's, under the explicit ones, keys of
+    ``config.agent`` not among them an error; without it (a grid's plan, before any env
+    tells the algorithm) they are left as they are. A resolved config resolves to itself.
+
+    ``warn``: log each explicit value that contradicts the preset (it is used), and the
+    ``how`` default. ``learns``: refuse (:class:`ConfigError`) a budget that ends before the
+    first gradient step (:func:`learning_budget_error`).
+    """
+    top, options = _preset_settings(config, labels, warn)
+    if learns:
+        num_envs = resolved_field(top.get("num_envs", config.num_envs), "num_envs")
+        reason = _budget_error(config, num_envs)
+        if reason is not None:
+            raise ConfigError(reason)
+    if algo is not None:
+        top["agent"] = _agent_settings(config, algo, agent_defaults, top, warn)
+        top["algo"] = algo
+        if options.get("xi", config.replay_options.xi) is None:
+            options["xi"] = XI_DEFAULTS[algo]
+    elif agent_defaults is not None:
+        raise TypeError("resolve takes agent_defaults with the algo they belong to")
+    return dataclasses.replace(config, **top, replay_options=dataclasses.replace(
+        config.replay_options, **options))
+
+
+def learning_budget_error(config: TrainConfig, fixes: str | None = None) -> str | None:
+    """Why a run of ``config`` (resolved: :func:`resolve`) would end before its first
+    gradient step, with what to change (``fixes`` in place of ``xaer train``'s and
+    ``train``'s ways), or None when it learns. A run ends at the first multiple of
+    ``num_envs`` at or past ``total_steps``, and learns from ``learning_starts`` on: a budget
+    that ends before that trains nothing and leaves ``metrics.csv`` empty, which ``train``
+    refuses unless asked (``allow_no_learning``)."""
+    return _budget_error(config, resolved_field(config.num_envs, "num_envs"), fixes)
+
+
+def _budget_error(config: TrainConfig, num_envs: int, fixes: str | None = None) -> str | None:
+    """:func:`learning_budget_error` of ``config`` run with ``num_envs`` copies of its task."""
+    last = -(-config.total_steps // num_envs) * num_envs
+    if last >= config.learning_starts:
+        return None
+    if fixes is None:
+        fixes = (f"Give a budget past learning_starts (e.g. --steps "
+                 f"{10 * config.learning_starts}; total_steps in Python), lower "
+                 "learning_starts (--learning-starts N, at least batch_size "
+                 f"{config.batch_size}), or, to only collect transitions, allow it: "
+                 "--allow-no-learning (train(..., allow_no_learning=True))")
+    return (f"total_steps {config.total_steps:,} ends before learning_starts "
+            f"{config.learning_starts:,}: the run would take no gradient step and learn "
+            f"nothing (an empty metrics.csv). {fixes}")
+
+
+def _variant_settings(config: TrainConfig, labels: bool, warn: bool
+                      ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The top-level and replay-option values that name the variant and its scheme."""
+    options = config.replay_options
+    scheme, priority = options.scheme, options.cluster_priority
+    if config.variant is not None and scheme is None:
+        if config.variant in SCHEME_VARIANTS:
+            scheme = config.variant
+        else:
+            scheme, priority = VARIANTS[config.variant]
+    if scheme is None and not labels:
+        if warn:
+            _log.warning("%s emits no explanations (no explainer given): replay defaults to "
+                         "'how' instead of 'how+why'", config.env_id)
+        scheme = "how"
+    if scheme is None:
+        scheme = "how+why"
+    variant = config.variant or variant_name(scheme, priority)
+    return {"variant": variant}, {"scheme": scheme, "cluster_priority": priority}
+
+
+def _preset_settings(config: TrainConfig, labels: bool, warn: bool
+                     ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """:func:`_variant_settings` and the values the preset fills in where they are unset
+    (explicit values kept; with ``warn``, each one that contradicts the preset is logged)."""
+    top, options = _variant_settings(config, labels, warn)
+    for name, value in _preset_values(config, options["scheme"]).items():
+        into, source = ((options, config.replay_options) if name in ReplayOptions.names()
+                        else (top, config))
+        given = into[name] if name in into else getattr(source, name)
+        if given is None:
+            into[name] = value
+        elif warn and given != value and config.preset != "modern":
+            _log.warning("preset %r sets %s=%r; the explicit %s=%r is used",
+                         config.preset, name, value, name, given)
+    return top, options
+
+
+def _preset_values(config: TrainConfig, scheme: str) -> dict[str, Any]:
+    values = dict(PRESET_FIELDS[config.preset])
+    if scheme == "uniform" or (scheme == "sset" and not config.replay_options.sset_per):
+        values["insert_priority"] = "max"  # no priorities to compute
+    elif config.preset == "paper" and scheme == "per":
+        values["insert_priority"] = "one"
+    return values
+
+
+def _agent_settings(config: TrainConfig, algo: str, agent_defaults: Mapping[str, Any] | None,
+                    top: Mapping[str, Any], warn: bool) -> dict[str, Any]:
+    """The agent hyperparameters of a run of ``algo``: its defaults, the preset's over them,
+    the config's over those (with ``warn``, each that contradicts the preset is logged), and
+    the run's values (``top`` over ``config``) of the fields the agent shares."""
+    if algo not in ALGOS:
+        raise ConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+    if config.algo is not None and config.algo != algo:
+        raise ConfigError(f"config says algo={config.algo!r}, asked to resolve {algo!r}")
+    if agent_defaults is None:
+        from xaer.agents import DEFAULTS  # torch: only once an algorithm is resolved
+
+        agent_defaults = DEFAULTS[algo]
+    unknown = sorted(set(config.agent) - set(agent_defaults))
+    if unknown:
+        raise ConfigError(
+            f"unknown {algo} hyperparameter(s) {unknown}; known: {sorted(agent_defaults)}"
+        )
+    for name in _SHARED_WITH_AGENT:
+        if name in config.agent and config.agent[name] != getattr(config, name):
+            raise ConfigError(
+                f"agent hyperparameter {name}={config.agent[name]!r} differs from the "
+                f"config's {name}={getattr(config, name)!r}; set it once, at the top level"
+            )
+    preset_agent = PRESET_AGENT[config.preset].get(algo, {})
+    for name, value in preset_agent.items():
+        if warn and name in config.agent and config.agent[name] != value:
+            _log.warning("preset %r sets %s hyperparameter %s=%r; the explicit %s=%r is "
+                         "used", config.preset, algo, name, value, name, config.agent[name])
+    agent = {
+        **dict(agent_defaults),
+        **preset_agent,
+        **{k: coerce_like(v, agent_defaults[k]) for k, v in config.agent.items()},
+    }
+    for name in _SHARED_WITH_AGENT:
+        if name in agent_defaults:
+            agent[name] = top.get(name, getattr(config, name))
+    return agent
 
 
 def config_keys() -> tuple[str, ...]:
@@ -496,76 +528,6 @@ def key_default(key: str) -> Any:
     if f.default_factory is not dataclasses.MISSING:
         return f.default_factory()
     return f.default
-
-
-def import_class(path: str | type, name: str = "replay_buffer_class",
-                 untrusted: Sequence[str | Path] = ()) -> type:
-    """The class an import path names (``package.module:Class`` or ``package.module.Class``),
-    or ``path`` itself when it already is a class; a :class:`ConfigError` says what is wrong.
-
-    ``untrusted``: folders no code may come from, the first the run folder whose
-    ``config.yaml`` named the class, then the current directory. The import then runs with
-    them, and ``''``, off ``sys.path``; the class's module must live under another
-    ``sys.path`` entry (an installed package) and not in the run folder, even if it was
-    imported before.
-    """
-    if isinstance(path, type):
-        return path
-    module_name, _, qualname = path.partition(":") if ":" in path else path.rpartition(".")
-    banned = [Path(p).resolve() for p in untrusted]
-    saved = list(sys.path)
-    if banned:
-        sys.path[:] = [p for p in sys.path if p and Path(p).resolve() not in banned]
-    try:
-        value: Any = importlib.import_module(module_name)
-        for part in qualname.split("."):
-            value = getattr(value, part)
-    except ImportError as exc:
-        raise ConfigError(f"{name} {path!r}: cannot import module {module_name!r}: {exc}"
-                          + (" (code is imported only from installed packages when the "
-                             "name comes from a run folder)" if banned else "")) from None
-    except AttributeError:
-        raise ConfigError(f"{name} {path!r}: module {module_name!r} has no {qualname!r}"
-                          ) from None
-    finally:
-        sys.path[:] = saved
-    if not isinstance(value, type):
-        raise ConfigError(f"{name} {path!r} is a {type(value).__name__}, not a class")
-    where = getattr(sys.modules.get(value.__module__), "__file__", None)
-    if banned and where is not None:
-        file = Path(where).resolve()
-        allowed = [Path(p).resolve() for p in saved if p and Path(p).resolve() not in banned]
-        if any(file.is_relative_to(b) for b in banned[:1]) or not any(
-                file.is_relative_to(a) for a in allowed):
-            raise ConfigError(f"{name} {path!r} comes from {where}, which is not an installed "
-                              f"package (code is not imported from {banned[0]} or the "
-                              "current directory); install the module to use it")
-    return value
-
-
-def parse_value(text: str, name: str) -> Any:
-    """A value typed on the command line, read as YAML (``2e6``, ``true``, ``null``, ``[16]``);
-    numbers YAML 1.1 reads as text (``1e-3``) come back as numbers."""
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError:
-        raise ConfigError(f"cannot read the value {text!r} of {name}") from None
-    if isinstance(value, str):
-        try:
-            number = float(value.replace("_", ""))
-        except ValueError:
-            return value
-        return int(number) if number.is_integer() and "." not in value else number
-    return value
-
-
-def parse_key_value(item: str, option: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` of a repeatable command-line option (``--agent``, ``--set``) as a
-    ``(key, value)`` pair, the value read by :func:`parse_value`."""
-    key, sep, value = item.partition("=")
-    if not sep or not key:
-        raise ConfigError(f"--{option.replace('_', '-')} expects KEY=VALUE, got {item!r}")
-    return key, parse_value(value, key)
 
 
 def variant_name(replay: str, cluster_priority: str | None) -> str:

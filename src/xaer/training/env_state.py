@@ -1,8 +1,8 @@
 """A vector env's state as plain data (arrays, numbers, NumPy generator states) for checkpoints.
 
-A checkpoint must not need code to be read back (see ``runs.load_checkpoint``), so a vector
-env is never pickled. Its state is taken apart instead and put back into a freshly built copy
-of the same env:
+A checkpoint must not need code to be read back (see
+:func:`xaer.training.checkpoints.load_checkpoint`), so a vector env is never pickled. Its
+state is taken apart instead and put back into a freshly built copy of the same env:
 
 * an object with ``state_dict()`` / ``load_state_dict()`` (xaer's ``GridDriveVectorEnv`` and
   ``GraphDriveVectorEnv``) says itself what its state is;
@@ -29,6 +29,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from xaer.training import compat
 
 # NumPy's bit generators a stored Generator state may name (built without any import).
 BIT_GENERATORS = {name: getattr(np.random, name)
@@ -69,18 +71,6 @@ def _is_plain(value: Any) -> bool:
 def _is_exhausted_generator(value: Any) -> bool:
     return (isinstance(value, types.GeneratorType)
             and inspect.getgeneratorstate(value) == inspect.GEN_CLOSED)
-
-
-# xaer's env classes by the names checkpoints of earlier versions give them (before the
-# environments became the packages xaer.envs.griddrive and xaer.envs.graphdrive).
-MOVED = {
-    "xaer.envs.griddrive.GridDriveEnv": "xaer.envs.griddrive.env.GridDriveEnv",
-    "xaer.envs.griddrive_vector.GridDriveVectorEnv":
-        "xaer.envs.griddrive.vector.GridDriveVectorEnv",
-    "xaer.envs.graphdrive.GraphDriveEnv": "xaer.envs.graphdrive.env.GraphDriveEnv",
-    "xaer.envs.graphdrive_vector.GraphDriveVectorEnv":
-        "xaer.envs.graphdrive.vector.GraphDriveVectorEnv",
-}
 
 
 def _type_name(value: Any) -> str:
@@ -141,7 +131,7 @@ def _put(target: Any, node: dict[str, Any], path: str) -> Any:
         for key, child in node["entries"].items():
             target[key] = _put(target[key], child, f"{path}[{key!r}]")
         return target
-    if _type_name(target) != MOVED.get(node["type"], node["type"]):
+    if _type_name(target) != compat.MOVED_CLASSES.get(node["type"], node["type"]):
         raise EnvStateError(f"{path}: the state is of a {node['type']}, the env has a "
                             f"{_type_name(target)}")
     if "state_dict" in node:

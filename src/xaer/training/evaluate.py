@@ -17,12 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from xaer.training import runs
+from xaer.training import checkpoints, runs
 from xaer.training.builders import check_memory
 from xaer.training.config import TrainConfig, resolved_field
 from xaer.training.vector_envs import explanation_labels, make_envs
-
-EVALUATION_FILE = "evaluation.csv"  # what older versions wrote into the run folder
 
 
 def default_out(run_dir: str | Path) -> Path:
@@ -59,7 +57,7 @@ def load_agent(run_dir: str | Path) -> TrainedAgent:
     run_dir = Path(run_dir)
     runs.check_no_links(run_dir)
     config = runs.read_config(run_dir)
-    checkpoint = runs.load_checkpoint(run_dir, config)
+    checkpoint = checkpoints.load_checkpoint(run_dir, config)
     envs = make_envs(config.env_id, 1, config.env_kwargs, config.explainer)
     try:
         check_memory(config, envs.single_observation_space, envs.single_action_space,

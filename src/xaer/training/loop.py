@@ -1,4 +1,4 @@
-"""The training loop, its state, and its checkpoints.
+"""The training loop and its state.
 
 CleanRL-style and linear (:func:`run_loop`): a vector env steps ``num_envs`` copies of the
 task with one batched forward pass of the agent per step; every transition goes into the
@@ -7,9 +7,9 @@ replay buffer in one call (explanations as bit masks, the buffer's fast path); a
 ``batch_size`` per ``train_every`` env steps (the paper's replay ratio: one batch of 256 per
 64 env steps) and the sampled transitions' priorities are updated from their TD errors.
 
-Everything the loop carries from one step to the next is one :class:`LoopState`; a
-checkpoint is that state, the agent's, the buffer's, the vector env's, the RNGs' and the
-log files' lengths, all as tensors, arrays and plain values (:class:`Checkpoints`).
+Everything the loop carries from one step to the next is one :class:`LoopState`; the loop
+hands it to the run's checkpoint writer (:class:`xaer.training.checkpoints.Checkpoints`),
+which stores it with the agent's, the buffer's, the vector env's and the RNGs' state.
 """
 
 from __future__ import annotations
@@ -21,15 +21,12 @@ import signal
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 
-from xaer.training import runs
 from xaer.training.config import TrainConfig, resolved_field
-from xaer.training.env_state import EnvStateError, env_state, load_env_state
 from xaer.training.projection import WallClock
 from xaer.training.run_logs import Learned, RunLogs, Snapshot
 
@@ -150,6 +147,13 @@ class LoopState:
         return Snapshot(self.steps_done, self.updates_done, self.recent,
                         self.since_log_returns, self.since_log_lengths, self.learned)
 
+    def logged(self, log_interval: int) -> None:
+        """A snapshot was written: the next one reports the episodes from now, at the next
+        multiple of ``log_interval``."""
+        self.since_log_returns.clear()
+        self.since_log_lengths.clear()
+        self.next_log = next_multiple(self.next_log, log_interval, self.steps_done)
+
     def check(self, config: TrainConfig, envs: gym.vector.VectorEnv) -> None:
         """Raise ``ValueError`` naming the field of a loaded state that does not fit this run
         (its envs' shapes, counters that cannot be, non-finite numbers)."""
@@ -236,14 +240,17 @@ class LoopState:
 
 def run_loop(config: TrainConfig, envs: gym.vector.VectorEnv, agent: AgentProtocol,
              buffer: ReplayBufferProtocol,
-             state: LoopState, logs: RunLogs, checkpoints: Checkpoints,
+             state: LoopState, logs: RunLogs, checkpoint: Callable[[LoopState], None],
              stop_at: int | None = None, callback: Callback | None = None,
              clock: WallClock | None = None) -> None:
     """Train until ``total_steps`` (or ``stop_at``, a callback's True or ``record.stop()``,
     Ctrl-C or SIGTERM), then save a checkpoint. ``state`` is a new run's
-    (:meth:`LoopState.start`) or a checkpoint's; ``clock`` (when given) is told every step
+    (:meth:`LoopState.start`) or a checkpoint's; ``checkpoint(state)`` writes the run's
+    checkpoint of it (:meth:`xaer.training.checkpoints.Checkpoints.save`) every
+    ``checkpoint_interval`` steps and at the end; ``clock`` (when given) is told every step
     and prints the projected wall time."""
     n = resolved_field(config.num_envs, "num_envs")
+    saved_at: int | None = None  # the step of the last checkpoint written here
     with_masks = buffer.needs_explanations
     labelled = state.ep_labels.shape[1] > 0
     stored_done_of = (lambda terminated, done: done) if config.timeouts == "terminal" else (
@@ -291,16 +298,14 @@ def run_loop(config: TrainConfig, envs: gym.vector.VectorEnv, agent: AgentProtoc
 
             if state.steps_done >= state.next_log:
                 logs.write_snapshot(state.snapshot(), buffer)
-                state.since_log_returns.clear()
-                state.since_log_lengths.clear()
-                state.next_log = next_multiple(state.next_log, config.log_interval,
-                                               state.steps_done)
+                state.logged(config.log_interval)
             if state.steps_done >= state.next_checkpoint:
                 # moved on first, so the checkpoint's state does not ask for one again at
                 # the first step after a resume
                 state.next_checkpoint = next_multiple(
                     state.next_checkpoint, config.checkpoint_interval, state.steps_done)
-                checkpoints.save(state, agent, buffer, envs, logs)
+                checkpoint(state)
+                saved_at = state.steps_done
             logs.advance(n)
             if clock is not None:
                 clock.tick(state.steps_done)
@@ -311,8 +316,8 @@ def run_loop(config: TrainConfig, envs: gym.vector.VectorEnv, agent: AgentProtoc
                     None if state.learned is None else state.learned.metrics, state.recent)
                 if callback(record) or record.stopped:
                     break
-        if checkpoints.saved_at != state.steps_done:  # not just written at this step
-            checkpoints.save(state, agent, buffer, envs, logs)
+        if saved_at != state.steps_done:  # not just written at this step
+            checkpoint(state)
 
 
 def updates_due(config: TrainConfig, steps_done: int) -> int:
@@ -329,90 +334,6 @@ def next_multiple(due: int, interval: int, steps_done: int) -> int:
     while due <= steps_done:
         due += interval
     return due
-
-
-# -- checkpoints -----------------------------------------------------------------------------
-
-
-class Checkpoints:
-    """Writes a run's checkpoints and status.json (:func:`restore_checkpoint` reads one).
-
-    A vector env whose state is not plain data (see ``xaer.training.env_state``) is
-    checkpointed without it, with one warning: a resumed run resets it.
-    """
-
-    def __init__(self, run_dir: Path, record: runs.RunRecord) -> None:
-        self.run_dir, self.record = run_dir, record
-        self._total_steps = int(record.config["total_steps"])
-        self._warned = False
-        self.saved_at: int | None = None  # the step of the last checkpoint this one wrote
-
-    def save(self, state: LoopState, agent: AgentProtocol, buffer: ReplayBufferProtocol,
-             envs: gym.vector.VectorEnv, logs: RunLogs) -> None:
-        """Write the latest checkpoint, then status.json."""
-        runs.save_checkpoint(self.run_dir, {
-            "config": self.record.config, "loop": state.state_dict(), "rng": rng_state(),
-            "agent": agent.state_dict(), "buffer": buffer.state_dict(),
-            "envs": self._env_state(envs), "logs": logs.flush(),
-            "log_prefixes": {name: getattr(logs, name).prefix() for name in runs.LOG_FILES},
-        })
-        runs.write_status(self.run_dir, state.steps_done, self._total_steps,
-                          complete=state.steps_done >= self._total_steps,
-                          provenance=self.record.provenance)
-        self.saved_at = state.steps_done
-
-    def _env_state(self, envs: gym.vector.VectorEnv) -> dict[str, Any] | None:
-        try:
-            return env_state(envs)
-        except EnvStateError as exc:
-            if not self._warned:
-                _log.warning("the vector env of %s cannot be checkpointed as arrays (%s): its "
-                             "checkpoints hold no env state, so a resumed run resets the envs "
-                             "and starts new episodes", self.run_dir, exc)
-                self._warned = True
-            return None
-
-
-def restore_checkpoint(checkpoint: dict[str, Any], run_dir: Path, config: TrainConfig,
-                       agent: AgentProtocol, buffer: ReplayBufferProtocol,
-                       envs: gym.vector.VectorEnv) -> tuple[LoopState, dict[str, int]]:
-    """Load a checkpoint into a freshly built agent, buffer and vector env; the loop's state
-    and the log files' lengths. Envs checkpointed without their state are reset."""
-    try:
-        agent.load_state_dict(checkpoint["agent"])
-        buffer.load_state_dict(checkpoint["buffer"])
-        state = LoopState.from_state_dict(checkpoint["loop"])
-        state.check(config, envs)
-        offsets = dict(checkpoint["logs"])
-        if checkpoint["envs"] is None:
-            _log.warning("the checkpoint of %s holds no env state (its vector env is not "
-                         "arrays): the envs are reset and start new episodes", run_dir)
-            obs, _ = envs.reset(seed=config.seed + state.steps_done)
-            state.start_new_episodes(obs)
-        else:
-            load_env_state(envs, checkpoint["envs"])
-        set_rng_state(checkpoint["rng"])
-    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-        raise runs.CheckpointError(f"checkpoint of {run_dir} does not fit this run: "
-                                   f"{type(exc).__name__}: {exc}") from None
-    return state, offsets
-
-
-def rng_state() -> dict[str, Any]:
-    """The global RNGs of Python, NumPy and torch (libraries may draw from them)."""
-    import torch
-
-    return {"python": random.getstate(), "numpy": np.random.get_state(),  # noqa: NPY002
-            "torch": torch.get_rng_state()}
-
-
-def set_rng_state(state: dict[str, Any]) -> None:
-    """Put the global RNGs back as :func:`rng_state` found them."""
-    import torch
-
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])  # noqa: NPY002
-    torch.set_rng_state(state["torch"])
 
 
 def seed_everything(seed: int) -> None:

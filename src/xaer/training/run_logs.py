@@ -1,6 +1,6 @@
-"""Where a run's figures go: episodes.csv, clusters.csv, metrics.csv, TensorBoard, Weights &
-Biases (``track: true``, with the wandb extra) and the progress bar (the file formats
-themselves live in ``runs``)."""
+"""Where a run's figures go: the run folder's CSV logs (written by
+:class:`xaer.training.runs.RunLogFiles`, which alone knows their files and columns),
+TensorBoard, Weights & Biases (``track: true``, with the wandb extra) and the progress bar."""
 
 from __future__ import annotations
 
@@ -52,18 +52,12 @@ class RunLogs:
     progress bar, opened together.
 
     ``offsets`` (from :meth:`flush`, stored in a checkpoint) reopens the CSV files of a
-    resumed run cut back to where that checkpoint left them.
+    resumed run cut back to where that checkpoint left them (:class:`runs.RunLogFiles`).
     """
 
     def __init__(self, run_dir: Path, config: TrainConfig, labels: Sequence[str],
                  steps_done: int, offsets: dict[str, int] | None = None) -> None:
-        cut = offsets or {}
-        self.episodes = runs.CsvLog(run_dir / runs.EPISODES, (*runs.EPISODE_COLUMNS, *labels),
-                                    truncate_to=cut.get("episodes"))
-        self.clusters = runs.CsvLog(run_dir / runs.CLUSTERS, runs.CLUSTER_COLUMNS,
-                                    truncate_to=cut.get("clusters"))
-        self.metrics = runs.CsvLog(run_dir / runs.METRICS, runs.METRIC_COLUMNS,
-                                   truncate_to=cut.get("metrics"))
+        self.files = runs.RunLogFiles(run_dir, labels, offsets)
         self.total_steps = config.total_steps
         self.tensorboard = _tensorboard(run_dir, config,
                                         purge_step=steps_done if offsets else None)
@@ -74,19 +68,17 @@ class RunLogs:
     def write_episodes(self, step: int, returns: np.ndarray, lengths: np.ndarray,
                        label_counts: np.ndarray) -> None:
         """Rows of episodes.csv for the episodes that ended at env step ``step``."""
-        self.episodes.write_text(runs.format_episode_rows(step, returns, lengths, label_counts))
+        self.files.write_episodes(step, returns, lengths, label_counts)
 
     def write_snapshot(self, snapshot: Snapshot, buffer: ReplayBufferProtocol) -> None:
         """One row of metrics.csv, the clusters' rows of clusters.csv, the TensorBoard and
         Weights & Biases scalars and the progress bar's figures, at ``snapshot.step``."""
         step = snapshot.step
         stats = cluster_stats(buffer)
-        self.clusters.write_text(runs.format_cluster_rows(step, stats))
         now = time.perf_counter()
         rate = (step - self._steps_at_clock) / max(now - self._clock, 1e-9)
         self._clock, self._steps_at_clock = now, step
-        self.metrics.write_text(runs.format_metrics_row(
-            metrics_row(snapshot, buffer, stats, rate)))
+        self.files.write_snapshot(step, stats, metrics_row(snapshot, buffer, stats, rate))
         if self.tensorboard is not None or self.wandb is not None:
             values = scalars(snapshot, stats, rate)
             if self.tensorboard is not None:
@@ -104,13 +96,15 @@ class RunLogs:
 
     def flush(self) -> dict[str, int]:
         """Flush the CSV files to disk; their byte lengths, for a checkpoint."""
-        return {"episodes": self.episodes.flush(), "clusters": self.clusters.flush(),
-                "metrics": self.metrics.flush()}
+        return self.files.flush()
+
+    def prefixes(self) -> dict[str, dict[str, Any]]:
+        """The CSV files' rows so far and their digests, for a checkpoint."""
+        return self.files.prefixes()
 
     def close(self) -> None:
         """Close every sink."""
-        for log in (self.episodes, self.clusters, self.metrics):
-            log.close()
+        self.files.close()
         if self.tensorboard is not None:
             self.tensorboard.close()
         if self.wandb is not None:
@@ -221,7 +215,7 @@ def _tensorboard(run_dir: Path, config: TrainConfig, purge_step: int | None) -> 
                      "(metrics.csv has the same figures); pip install tensorboard to get "
                      "them, or set tensorboard: false to silence this", run_dir)
         return None
-    return SummaryWriter(str(run_dir / runs.TENSORBOARD), purge_step=purge_step)
+    return SummaryWriter(str(runs.tensorboard_dir(run_dir)), purge_step=purge_step)
 
 
 def _progress(config: TrainConfig, steps_done: int) -> Any:

@@ -1,4 +1,6 @@
-"""The run folder: its layout, its writers and readers, and checkpoints.
+"""The run folder, the one module that knows its files: their names and columns, their
+writers and typed readers, the lock, and the summary folder that ``xaer summarize`` makes
+of a run (the checkpoint format itself is :mod:`xaer.training.checkpoints`).
 
 A run folder holds (see docs/training.md, "Run folder")::
 
@@ -9,6 +11,11 @@ A run folder holds (see docs/training.md, "Run folder")::
     status.json         {"steps_done": int, "total_steps": int, "complete": bool}
     checkpoints/latest.pt
     tb/                 TensorBoard scalars (when tensorboard is installed)
+
+A summary folder keeps ``config.yaml`` and ``status.json`` and, in place of the logs,
+``regions.csv``, ``quantiles.csv``, ``curve.csv``, ``iterations.csv``, ``labels.csv`` and a
+``clusters.csv`` of cluster shares (their contents: :mod:`xaer.analysis.summary`). Other
+modules reach these files only through this one's functions (tested).
 
 The CSV files are appended to as training runs and flushed at every checkpoint; a checkpoint
 records their byte lengths, row counts and digests so that a resumed run first cuts away rows
@@ -23,14 +30,11 @@ import csv
 import dataclasses
 import fcntl
 import hashlib
-import importlib
 import io
 import json
 import logging
 import os
-import pickle
 import shutil
-import zipfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from xaer import folder_io
-from xaer.training.config import RESUME_SETTINGS, ConfigError, TrainConfig
+from xaer.training.config import ConfigError, TrainConfig
 from xaer.training.provenance import differs, provenance
 
 _log = logging.getLogger("xaer.train")
@@ -61,17 +65,34 @@ METRIC_COLUMNS = ("step", "gradient_steps", "loss", "q_mean", "td_error_mean", "
                   "importance_weight_mean", "buffer_fill", "clusters", "episode_return",
                   "episode_length", "steps_per_second")
 _METRIC_INTS = ("step", "gradient_steps", "clusters")
-CHECKPOINT_FORMAT = "xaer-checkpoint"
-# 3: version 2 behind a header line carrying the SHA-256 of the rest of the file; 2: only
-# tensors, arrays and plain values (read with torch's weights_only), env state as arrays (still
-# read, without a checksum to verify); 1 pickled the vector env (refused).
-CHECKPOINT_VERSION = 3
-READABLE_VERSIONS = (2, 3)
-HEADER = b"XAER-CHECKPOINT 3 sha256="
-# Reading a checkpoint holds the file, its archive and the tensors and arrays built from it:
-# a checkpoint is refused unread when this many times its size exceeds the memory left.
-LOAD_EXPANSION = 3
+EVALUATION = "evaluation.csv"  # what older versions of ``xaer evaluate`` wrote into the folder
 
+# A summary folder (``xaer summarize``, :mod:`xaer.analysis.summary`) keeps the run's config
+# and status files, and these tables in place of its logs.
+REGIONS = "regions.csv"
+QUANTILES = "quantiles.csv"
+CURVE = "curve.csv"
+ITERATIONS = "iterations.csv"
+LABELS = "labels.csv"
+SHARES = CLUSTERS  # a summary's cluster shares (another schema, the run folder's name)
+# Their columns (labels.csv: LABEL_COLUMNS, then one per label).
+REGION_COLUMNS = ("region", "start_step", "end_step", "episodes", "median", "q25", "q75", "mean")
+QUANTILE_POINTS = 101  # order statistics kept per region, so that summaries can be pooled
+QUANTILE_COLUMNS = ("region", *(f"q{k}" for k in range(QUANTILE_POINTS)))
+CURVE_COLUMNS = ("end_step", "median", "q25", "q75", "mean", "count")
+ITERATION_COLUMNS = ("end_step", "episodes", "reward_mean")
+LABEL_COLUMNS = ("end_step", "steps")
+SHARE_COLUMNS = ("step", "cluster", "buffer_share", "sample_share")
+# The tables :func:`read_table` and :func:`write_summary` know, by what they hold.
+TABLES = {"episodes": EPISODES, "clusters": CLUSTERS, "metrics": METRICS, "regions": REGIONS,
+          "quantiles": QUANTILES, "curve": CURVE, "iterations": ITERATIONS, "labels": LABELS,
+          "shares": SHARES}
+SUMMARY_TABLES = ("regions", "quantiles", "curve", "iterations", "labels", "shares")
+# Bounds a reader accepts, so that what it prints and allocates stays bounded: steps (the
+# analysis allocates per training iteration of 1024 steps) and episode returns (no task pays
+# more; a larger mean would print as hundreds of digits).
+MAX_STEPS = 10**10
+MAX_RETURN = 1e15
 
 
 @dataclass(frozen=True)
@@ -154,7 +175,7 @@ def open_for_writing(path: str | Path, append: bool = False) -> Any:
 
 # Every file and folder a run folder may hold (none of them may be a link).
 RUN_FILES = (LOCK, CONFIG, CONFIG + ".tmp", EPISODES, CLUSTERS, METRICS, STATUS,
-             STATUS + ".tmp", "evaluation.csv")
+             STATUS + ".tmp", EVALUATION)
 
 
 def check_no_links(run_dir: str | Path) -> None:
@@ -164,12 +185,8 @@ def check_no_links(run_dir: str | Path) -> None:
 
 
 class CheckpointError(RuntimeError):
-    """A checkpoint that is missing, unreadable, corrupt or belongs to another run."""
-
-
-class DamagedCheckpointError(CheckpointError):
-    """A checkpoint that fails its checksum, or cannot be read at all: damage, not intent,
-    so resume may fall back to the checkpoint before it."""
+    """What a resume needs of a run folder is missing, unreadable, corrupt or of another run:
+    its checkpoint (:mod:`xaer.training.checkpoints`), its status, or its logs' rows."""
 
 
 # -- config and status -----------------------------------------------------------------------
@@ -183,12 +200,13 @@ def write_config(run_dir: str | Path, config: TrainConfig) -> None:
 def _write_config_record(run_dir: str | Path, record: Mapping[str, Any]) -> None:
     import yaml
 
-    _atomic_write_bytes(Path(run_dir) / CONFIG, yaml.safe_dump(dict(record), sort_keys=False
+    atomic_write(Path(run_dir) / CONFIG, yaml.safe_dump(dict(record), sort_keys=False
                                                                ).encode())
 
 
 def read_config(run_dir: str | Path) -> TrainConfig:
-    """The :class:`TrainConfig` stored in a run folder, read as its record (:func:`recorded`)."""
+    """The :class:`TrainConfig` stored in a run folder, read as its record
+    (:func:`xaer.training.compat.recorded`)."""
     path = Path(run_dir) / CONFIG
     if not folder_io.lexists(path):
         raise ConfigError(f"{run_dir} is not a run folder: {CONFIG} is missing")
@@ -196,26 +214,7 @@ def read_config(run_dir: str | Path) -> TrainConfig:
         text = folder_io.read_text(path, folder_io.CONFIG_LIMIT, "a run's config.yaml holds")
     except folder_io.FolderError as exc:
         raise ConfigError(str(exc)) from None
-    return recorded(TrainConfig.from_yaml_text(text, path))
-
-
-def recorded(config: TrainConfig) -> TrainConfig:
-    """``config`` as it means when a run folder records it (``config.yaml``, a checkpoint's
-    copy). A record is resolved (:meth:`TrainConfig.resolved`), so it holds every
-    hyperparameter of its agent: one it lacks was added after the run was written. Where the
-    agent's ``earlier_defaults`` (``xaer.agents.EARLIER_DEFAULTS``) name it, its default is not
-    what the run did and the record takes the value that is (TD3's ``target_update``:
-    ``"delayed"``), so the run resumes exactly as before, and ``train(read_config(run_dir))``
-    repeats it; other options' defaults do that themselves. A config that is no record (a
-    YAML file given to ``xaer train --config``, the command line, a grid's cells) is not read
-    so: a new run takes today's defaults."""
-    from xaer.agents import EARLIER_DEFAULTS
-
-    earlier = EARLIER_DEFAULTS.get(config.algo or "", {})
-    missing = {name: value for name, value in earlier.items() if name not in config.agent}
-    if not missing:
-        return config
-    return dataclasses.replace(config, agent={**config.agent, **missing})
+    return TrainConfig.from_yaml_text(text, path, record=True)
 
 
 def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complete: bool,
@@ -226,7 +225,7 @@ def write_status(run_dir: str | Path, steps_done: int, total_steps: int, complet
                             "complete": bool(complete)}
     if provenance is not None:
         data["provenance"] = provenance
-    _atomic_write_bytes(Path(run_dir) / STATUS, json.dumps(data).encode())
+    atomic_write(Path(run_dir) / STATUS, json.dumps(data).encode())
 
 
 def record_start(run_dir: str | Path, config: TrainConfig, steps_done: int,
@@ -241,7 +240,7 @@ def record_start(run_dir: str | Path, config: TrainConfig, steps_done: int,
     record = config.to_dict()
     if new or settings:
         _write_config_record(run_dir, record)
-    history = read_status(run_dir).get("provenance") or []
+    history = read_status(run_dir).provenance
     now: dict[str, Any] = {"from_step": int(steps_done),
                            **provenance(config.agent.get("precision", "fp32"), config.device)}
     if settings:
@@ -253,24 +252,99 @@ def record_start(run_dir: str | Path, config: TrainConfig, steps_done: int,
     return RunRecord(record, history)
 
 
-def read_status(run_dir: str | Path, total_steps: int | None = None) -> dict[str, Any]:
-    """``status.json`` of a run folder, read by schema (:func:`xaer.folder_io.check_status`:
-    types checked, ``complete`` exactly when ``steps_done`` reached ``total_steps``, which
-    must be the config's where given); a folder without one has done nothing yet."""
+@dataclass(frozen=True)
+class RunStatus:
+    """``status.json``: how far the run is, and its provenance entries (one per start of
+    training, :mod:`xaer.training.provenance`). ``written`` is False for a folder without one,
+    which has done nothing yet (a summary made of such a run has none either)."""
+
+    steps_done: int
+    total_steps: int | None
+    complete: bool
+    provenance: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    written: bool = True
+
+
+def read_status(run_dir: str | Path, total_steps: int | None = None) -> RunStatus:
+    """``status.json`` of a run or summary folder, read by schema (types checked, ``complete``
+    exactly when ``steps_done`` reached ``total_steps``, which must be the config's where
+    given; a :class:`CheckpointError` naming the file and field otherwise)."""
     path = Path(run_dir) / STATUS
     if not folder_io.lexists(path):
-        return {"steps_done": 0, "total_steps": None, "complete": False}
+        return RunStatus(0, None, False, written=False)
     try:
         status = folder_io.load_json(folder_io.read_text(
             path, folder_io.STATUS_LIMIT, "a run's status.json holds"), path)
-        return folder_io.check_status(status, path, total_steps)
+        _check_status(status, path, total_steps)
     except folder_io.FolderError as exc:
         raise CheckpointError(str(exc)) from None
+    return RunStatus(status["steps_done"], status.get("total_steps"), status["complete"],
+                     list(status.get("provenance") or []))
+
+
+def _check_status(status: Any, path: Path, total_steps: int | None) -> None:
+    """``status.json``'s fields checked by schema: ``steps_done`` a non-negative integer,
+    ``total_steps`` a positive integer (or null before a run starts), ``complete`` a boolean
+    that is true exactly when ``steps_done`` reached ``total_steps``, ``provenance`` a list of
+    objects; with ``total_steps`` given (the run's config), the status's must equal it. Any
+    breach is a :class:`~xaer.folder_io.FolderError` naming the file and field."""
+    def bad(want: str, got: Any) -> folder_io.FolderError:
+        return folder_io.FolderError(f"{path} is malformed: it needs {want}, got "
+                                     f"{repr(got)[:80]}")
+
+    if not isinstance(status, dict):
+        raise bad("a non-negative integer steps_done, a positive integer total_steps and a "
+                  "boolean complete (a JSON object)", status)
+    steps, total, complete = (status.get(k) for k in ("steps_done", "total_steps", "complete"))
+    if not _is_count(steps):
+        raise bad("a non-negative integer steps_done", steps)
+    if total is not None and (not _is_count(total) or total < 1):
+        raise bad("a positive integer total_steps", total)
+    if not isinstance(complete, bool):
+        raise bad("a boolean complete (true or false)", complete)
+    if total_steps is not None and total is not None and total != total_steps:
+        raise folder_io.FolderError(f"{path}: total_steps is {total:,} but the run's "
+                                    f"{CONFIG} says {total_steps:,}")
+    if total is None and complete:
+        raise folder_io.FolderError(f"{path}: complete is true without a total_steps")
+    if total is not None and complete != (steps >= total):
+        raise folder_io.FolderError(f"{path}: complete is {str(complete).lower()} but "
+                                    f"steps_done is {steps:,} of total_steps {total:,}")
+    history = status.get("provenance", [])
+    if history is not None and (not isinstance(history, list) or not all(
+            isinstance(entry, dict) for entry in history)):
+        raise bad("a list of objects as provenance", history)
+
+
+def _is_count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
 
 def is_complete(run_dir: str | Path) -> bool:
     """Whether the run in ``run_dir`` has finished its step budget."""
-    return bool(read_status(run_dir)["complete"])
+    return read_status(run_dir).complete
+
+
+def holds_run(folder: str | Path) -> bool:
+    """Whether ``folder`` holds a run already (its ``config.yaml``, written when it starts)."""
+    return (Path(folder) / CONFIG).exists()
+
+
+def status_path(run_dir: str | Path) -> Path:
+    """Where a run's status lives (for messages that tell what to remove or mend)."""
+    return Path(run_dir) / STATUS
+
+
+def tensorboard_dir(run_dir: str | Path) -> Path:
+    """The folder of a run's TensorBoard scalars."""
+    return Path(run_dir) / TENSORBOARD
+
+
+def remove_tensorboard(run_dir: str | Path) -> None:
+    """Remove a run's TensorBoard scalars (a run trained again from step 0 would show its
+    curves twice)."""
+    if tensorboard_dir(run_dir).is_dir():
+        shutil.rmtree(tensorboard_dir(run_dir))
 
 
 # -- episodes.csv, clusters.csv and metrics.csv ---------------------------------------------
@@ -345,6 +419,48 @@ class CsvLog:
 
 
 LOG_FILES = {"episodes": EPISODES, "clusters": CLUSTERS, "metrics": METRICS}
+
+
+class RunLogFiles:
+    """A run's three CSV logs, opened together: ``episodes.csv`` (one row per finished
+    episode, a column per explanation label), ``clusters.csv`` and ``metrics.csv`` (one
+    snapshot per ``log_interval``). ``offsets`` (from :meth:`flush`, as a checkpoint holds
+    them) reopens a resumed run's files cut back to where that checkpoint left them."""
+
+    def __init__(self, run_dir: str | Path, labels: Sequence[str],
+                 offsets: Mapping[str, int] | None = None) -> None:
+        cut = offsets or {}
+        run_dir = Path(run_dir)
+        self.episodes = CsvLog(run_dir / EPISODES, (*EPISODE_COLUMNS, *labels),
+                               truncate_to=cut.get("episodes"))
+        self.clusters = CsvLog(run_dir / CLUSTERS, CLUSTER_COLUMNS,
+                               truncate_to=cut.get("clusters"))
+        self.metrics = CsvLog(run_dir / METRICS, METRIC_COLUMNS, truncate_to=cut.get("metrics"))
+
+    def write_episodes(self, step: int, returns: np.ndarray, lengths: np.ndarray,
+                       label_counts: np.ndarray) -> None:
+        """Rows for the episodes that ended at env step ``step`` (:func:`format_episode_rows`)."""
+        self.episodes.write_text(format_episode_rows(step, returns, lengths, label_counts))
+
+    def write_snapshot(self, step: int, stats: Mapping[str, Mapping[str, Any]],
+                       metrics: Mapping[str, float | int | None]) -> None:
+        """The clusters' rows and the metrics row of one snapshot at env step ``step``."""
+        self.clusters.write_text(format_cluster_rows(step, stats))
+        self.metrics.write_text(format_metrics_row(metrics))
+
+    def flush(self) -> dict[str, int]:
+        """Flush the files to disk; their byte lengths, for a checkpoint."""
+        return {name: getattr(self, name).flush() for name in LOG_FILES}
+
+    def prefixes(self) -> dict[str, dict[str, Any]]:
+        """Each file's rows so far and their SHA-256 (:meth:`CsvLog.prefix`), for a checkpoint."""
+        return {name: getattr(self, name).prefix() for name in LOG_FILES}
+
+    def close(self) -> None:
+        """Close the three files (each one, even when another fails; the first error raised)."""
+        with contextlib.ExitStack() as stack:
+            for name in reversed(tuple(LOG_FILES)):
+                stack.callback(getattr(self, name).close)
 
 
 def check_log_prefixes(run_dir: str | Path, lengths: Any, prefixes: Any) -> None:
@@ -443,21 +559,116 @@ def format_metrics_row(values: Mapping[str, float | int | None]) -> str:
     return ",".join(cells) + "\n"
 
 
-def read_episodes(run_dir: str | Path) -> dict[str, np.ndarray]:
-    """``episodes.csv`` as columns: ``step``, ``return``, ``length`` and each label's counts."""
-    return _read_csv(Path(run_dir) / EPISODES, floats=("return",))
+@dataclass(frozen=True)
+class EpisodeLog:
+    """``episodes.csv``: per finished episode the env step it ended at, its return and length,
+    and (read with ``labels``) how many of its steps carried each explanation label."""
+
+    path: Path
+    steps: np.ndarray  # (E,) int64, non-decreasing
+    returns: np.ndarray  # (E,) float64
+    lengths: np.ndarray  # (E,) int64
+    labels: tuple[str, ...]
+    label_counts: np.ndarray | None  # (E, L) int64; None when read without labels
+
+    def label(self, name: str) -> np.ndarray:
+        """How many steps of each episode carried the label ``name`` (E,)."""
+        if self.label_counts is None or name not in self.labels:
+            raise KeyError(f"{self.path} holds no counts of label {name!r}"
+                           + ("" if self.label_counts is not None else " (read without labels)"))
+        return self.label_counts[:, self.labels.index(name)]
 
 
-def read_clusters(run_dir: str | Path) -> dict[str, np.ndarray]:
-    """``clusters.csv`` as columns (``cluster`` as strings)."""
-    return _read_csv(Path(run_dir) / CLUSTERS, floats=("priority_mass", "p_cluster"),
-                     strings=("cluster",))
+def read_episodes(run_dir: str | Path, labels: bool = True) -> EpisodeLog:
+    """A run's ``episodes.csv``, checked: a header starting ``step,return,length``, finite
+    numbers, steps whole, non-negative and non-decreasing, lengths whole and non-negative,
+    returns within ``MAX_RETURN``; a ``ValueError`` naming the file and row otherwise.
+    Without ``labels`` only the first three columns are read (a large log reads faster)."""
+    path = Path(run_dir) / EPISODES
+    header, rows = folder_io.read_csv_rows(path, columns=None if labels else 3)
+    if header[:3] != list(EPISODE_COLUMNS):
+        raise ValueError(f"{path}: header must start with step,return,length")
+    width = len(header) if labels else 3
+    try:
+        table = np.array(rows, dtype=np.float64).reshape(-1, width)
+    except ValueError as exc:
+        raise ValueError(f"{path}: not numbers ({exc})") from None
+    bad = np.flatnonzero(~np.isfinite(table[:, :3]).all(axis=1))
+    if len(bad):
+        raise ValueError(f"{path}, row {int(bad[0]) + 2}: step, return and length must be "
+                         f"finite numbers, got {rows[int(bad[0])][:3]}")
+    steps, returns, lengths = table[:, 0], table[:, 1], table[:, 2]
+    problems = [
+        ((steps < 0) | (steps > MAX_STEPS) | (steps != np.rint(steps)),
+         "step must be a non-negative whole number"),
+        (np.concatenate([[False], np.diff(steps) < 0]), "step must not decrease"),
+        ((lengths < 0) | (lengths > MAX_STEPS) | (lengths != np.rint(lengths)),
+         "length must be a whole number of steps within the run"),
+        (np.abs(returns) > MAX_RETURN, f"return must lie within ±{MAX_RETURN:.0e}"),
+    ]
+    for wrong, message in problems:
+        if wrong.any():
+            row = int(np.flatnonzero(wrong)[0])
+            raise ValueError(f"{path}, row {row + 2}: {message}, got {rows[row][:3]}")
+    return EpisodeLog(path, steps.astype(np.int64), returns.copy(), lengths.astype(np.int64),
+                      tuple(header[3:]) if labels else (),
+                      table[:, 3:].astype(np.int64) if labels else None)
 
 
-def read_metrics(run_dir: str | Path) -> dict[str, np.ndarray]:
-    """``metrics.csv`` as columns (``step``, ``gradient_steps``, ``clusters`` as integers, the
-    others as floats with NaN for empty fields)."""
-    header, rows = folder_io.read_csv_rows(Path(run_dir) / METRICS)
+@dataclass(frozen=True)
+class ClusterLog:
+    """``clusters.csv``: per logged step, each cluster's size, priority mass, probability of
+    being drawn, and the batches drawn from it so far (one row per cluster and step)."""
+
+    path: Path
+    steps: np.ndarray  # (R,) int64
+    clusters: np.ndarray  # (R,) str
+    sizes: np.ndarray  # (R,) int64
+    priority_mass: np.ndarray  # (R,) float64
+    p_cluster: np.ndarray  # (R,) float64
+    samples: np.ndarray  # (R,) int64
+
+
+def read_clusters(run_dir: str | Path) -> ClusterLog | None:
+    """A run's ``clusters.csv`` (None when the folder has none); a header without the
+    columns this version writes is a ``ValueError`` naming the file."""
+    path = Path(run_dir) / CLUSTERS
+    if not path.is_file():
+        return None
+    header, rows = folder_io.read_csv_rows(path)
+    needed = ("step", "cluster", "size", "samples")  # the columns every version wrote
+    if any(c not in header for c in needed):
+        raise ValueError(f"{path}: header must hold {list(needed)}")
+    text = np.array(rows, dtype=str).reshape(-1, len(header))
+
+    def column(name: str, dtype: type) -> np.ndarray:
+        if name not in header:
+            return np.full(len(text), np.nan)
+        return text[:, header.index(name)].astype(dtype)
+
+    return ClusterLog(path, column("step", np.int64), text[:, header.index("cluster")],
+                      column("size", np.float64).astype(np.int64),
+                      column("priority_mass", np.float64), column("p_cluster", np.float64),
+                      column("samples", np.float64).astype(np.int64))
+
+
+@dataclass(frozen=True)
+class MetricLog:
+    """``metrics.csv`` by column (``METRIC_COLUMNS``): ``step``, ``gradient_steps`` and
+    ``clusters`` as integers, the others as floats, NaN where a row has no value (the
+    learner's before the first gradient step, the episodes' where none ended since)."""
+
+    path: Path
+    columns: dict[str, np.ndarray]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+
+def read_metrics(run_dir: str | Path) -> MetricLog:
+    """A run's ``metrics.csv``."""
+    path = Path(run_dir) / METRICS
+    header, rows = folder_io.read_csv_rows(path)
     columns: dict[str, np.ndarray] = {}
     for i, name in enumerate(header):
         values = [row[i] for row in rows]
@@ -465,252 +676,124 @@ def read_metrics(run_dir: str | Path) -> dict[str, np.ndarray]:
             columns[name] = np.array(values, dtype=np.int64)
         else:
             columns[name] = np.array([v if v else "nan" for v in values], dtype=np.float64)
-    return columns
+    return MetricLog(path, columns)
 
 
-def _read_csv(path: Path, floats: Sequence[str] = (), strings: Sequence[str] = ()
-              ) -> dict[str, np.ndarray]:
+def last_episode_step(run_dir: str | Path) -> int:
+    """The step of the last row of a run's ``episodes.csv`` (0 when it has none or cannot be
+    read): how far a running run is, read from the end of the file without reading it all."""
+    path = Path(run_dir) / EPISODES
+    try:
+        with open(folder_io.open_no_follow(path, os.O_RDONLY | os.O_NONBLOCK), "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 4096))
+            lines = f.read().splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines):
+        head = line.split(b",", 1)[0]
+        if head.isdigit():
+            return int(head)
+    return 0
+
+
+# -- finding run and summary folders, and a summary's files ----------------------------------
+
+
+def is_run_dir(path: str | Path) -> bool:
+    """Whether ``path`` holds a run (a config and an episodes file)."""
+    return (Path(path) / CONFIG).is_file() and (Path(path) / EPISODES).is_file()
+
+
+def is_summary_dir(path: str | Path) -> bool:
+    """Whether ``path`` holds a run summary (a config, a regions file and a curve file)."""
+    return all((Path(path) / name).is_file() for name in (CONFIG, REGIONS, CURVE))
+
+
+def find_runs(root: str | Path) -> list[Path]:
+    """Every run folder at or below ``root``, sorted."""
+    return _find(root, is_run_dir)
+
+
+def find_results(root: str | Path) -> list[Path]:
+    """Every run folder and summary folder at or below ``root``, sorted."""
+    return _find(root, lambda p: is_run_dir(p) or is_summary_dir(p))
+
+
+def _find(root: str | Path, kind: Any) -> list[Path]:
+    root = Path(root)
+    if not root.exists():
+        raise FileNotFoundError(f"no such folder: {root}")
+    if kind(root):
+        return [root]
+    return sorted(p.parent for p in root.rglob(CONFIG) if kind(p.parent))
+
+
+def layouts() -> dict[str, str]:
+    """What a run folder and a summary folder must hold, in words (for error messages)."""
+    return {"run": f"{CONFIG} and {EPISODES}",
+            "summary": f"{CONFIG}, {REGIONS} and {CURVE}"}
+
+
+def read_config_mapping(folder: str | Path) -> tuple[Path, dict[str, Any]]:
+    """A run or summary folder's ``config.yaml`` as it is written (a mapping of fields, read
+    with bounds and no aliases; an earlier version's spelling kept), and its path."""
+    path = Path(folder) / CONFIG
+    config = folder_io.load_yaml(folder_io.read_text(
+        path, folder_io.CONFIG_LIMIT, "a run's config.yaml holds"), path) or {}
+    if not isinstance(config, dict):
+        raise ValueError(f"{path}: expected a mapping of fields, got {type(config).__name__}")
+    return path, config
+
+
+def table_path(folder: str | Path, table: str) -> Path:
+    """Where a run or summary folder keeps ``table`` (a key of :data:`TABLES`)."""
+    return Path(folder) / TABLES[table]
+
+
+def has_table(folder: str | Path, table: str) -> bool:
+    """Whether the folder holds ``table`` (a key of :data:`TABLES`)."""
+    return table_path(folder, table).is_file()
+
+
+def read_table(folder: str | Path, table: str) -> tuple[Path, list[str], list[list[str]]]:
+    """``table`` of a run or summary folder as text: its path, header and non-empty rows
+    (:func:`xaer.folder_io.read_csv_rows`)."""
+    path = table_path(folder, table)
     header, rows = folder_io.read_csv_rows(path)
-    columns: dict[str, np.ndarray] = {}
-    for i, name in enumerate(header):
-        values = [row[i] for row in rows]
-        if name in strings:
-            columns[name] = np.array(values, dtype=str)
-        elif name in floats:
-            columns[name] = np.array(values, dtype=np.float64)
-        else:
-            columns[name] = np.array(values, dtype=np.int64)
-    return columns
+    return path, header, rows
 
 
-# -- checkpoints -----------------------------------------------------------------------------
+def write_summary(run_dir: str | Path, target: str | Path,
+                  tables: Mapping[str, str | None]) -> None:
+    """Make ``target`` the summary folder of the run in ``run_dir``: its config and status
+    copied, and each of ``tables`` (keys of :data:`SUMMARY_TABLES`, CSV text) written; a
+    table given as None is removed where an earlier summary left one."""
+    unknown = sorted(set(tables) - set(SUMMARY_TABLES))
+    if unknown:
+        raise ValueError(f"not tables of a summary: {unknown}")
+    run_dir, target = Path(run_dir), Path(target)
+    target.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(run_dir / CONFIG, target / CONFIG)
+    if (run_dir / STATUS).is_file():
+        shutil.copyfile(run_dir / STATUS, target / STATUS)
+    for table, text in tables.items():
+        path = table_path(target, table)
+        if text is not None:
+            path.write_text(text)
+        elif path.is_file():
+            path.unlink()
 
 
-def checkpoint_path(run_dir: str | Path) -> Path:
-    """Where the latest checkpoint of a run lives."""
-    return Path(run_dir) / CHECKPOINTS / LATEST
-
-
-@contextlib.contextmanager
-def _checkpoint_dir(run_dir: str | Path, create: bool = False) -> Iterator[int]:
-    """A descriptor of the run's ``checkpoints/`` folder, opened without following a link
-    (checkpoint files are opened, renamed and removed relative to it)."""
-    fd = folder_io.open_dir(Path(run_dir) / CHECKPOINTS, create=create)
-    try:
-        yield fd
-    finally:
-        os.close(fd)
-
-
-def has_checkpoint(run_dir: str | Path) -> bool:
-    """Whether ``run_dir`` holds a checkpoint to resume from (the latest, or the one
-    before it); a ``checkpoints/`` that is a link is a :class:`LinkError`."""
-    if not folder_io.lexists(Path(run_dir) / CHECKPOINTS):
-        return False
-    with _checkpoint_dir(run_dir) as folder:
-        return folder_io.is_file(LATEST, folder) or folder_io.is_file(PREVIOUS, folder)
-
-
-def save_checkpoint(run_dir: str | Path, state: Mapping[str, Any]) -> Path:
-    """Write ``state`` as the run's latest checkpoint, atomically (old one kept until done).
-
-    ``state`` may hold only what :func:`load_checkpoint` reads back without running code:
-    tensors, NumPy arrays and scalars, and containers of plain Python values; anything else
-    is a :class:`CheckpointError` here, before a file is written.
-    """
-    import torch
-
-    path = checkpoint_path(run_dir)
-    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **state}
-    buffer = io.BytesIO()
-    torch.save(payload, buffer)
-    data = buffer.getvalue()
-    try:
-        _safe_load(io.BytesIO(data))
-    except Exception as exc:  # the unpickler names the type it refused
-        raise CheckpointError(
-            f"cannot checkpoint {run_dir}: the state holds something other than tensors, "
-            f"arrays and plain values ({exc}); agents, buffers and envs must return those "
-            "from state_dict()") from None
-    header = HEADER + hashlib.sha256(data).hexdigest().encode() + b"\n"
-    tmp = LATEST + ".tmp"
-    with _checkpoint_dir(run_dir, create=True) as folder:
-        _write_durably(path.with_name(tmp), [header, data], folder)
-        if folder_io.is_file(LATEST, folder):
-            os.replace(LATEST, PREVIOUS, src_dir_fd=folder, dst_dir_fd=folder)
-        os.replace(tmp, LATEST, src_dir_fd=folder, dst_dir_fd=folder)
-    return path
-
-
-def config_differences(saved: Any, config: TrainConfig) -> list[str]:
-    """``field: checkpoint's → config's`` for each field where a checkpoint's config differs
-    from ``config`` (a dict field's keys one by one), both read as a config and a record (so
-    a value spelled by an earlier version, as replay ``none`` for ``per``, is the same value,
-    and an option added since takes its earlier value, :func:`recorded`); the settings a
-    resume may change (``RESUME_SETTINGS``) aside. Empty when they are the same run."""
-    try:
-        before = recorded(TrainConfig.from_dict(saved)).to_dict()
-    except (ConfigError, TypeError) as exc:
-        return [f"its config cannot be read ({str(exc)[:200]})"]
-    after = config.to_dict()
-    out = []
-    for key in after:
-        old, new = before.get(key), after[key]
-        if key in RESUME_SETTINGS or old == new:
-            continue
-        if isinstance(old, dict) and isinstance(new, dict):
-            out += [f"{key}.{k}: {old.get(k)!r:.60} → {new.get(k)!r:.60}"
-                    for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
-        else:
-            out.append(f"{key}: {old!r:.60} → {new!r:.60}")
-    return out
-
-
-def load_checkpoint(run_dir: str | Path, config: TrainConfig | None = None) -> dict[str, Any]:
-    """Read the run's latest checkpoint; raise :class:`CheckpointError` if it is unusable.
-
-    The file's SHA-256 is checked against the one its header records (a checkpoint changed
-    or damaged after it was written is refused), then it is read with torch's
-    ``weights_only`` unpickler, NumPy's array and scalar reconstructors allowed besides:
-    tensors, arrays and plain values only, so that opening someone else's run folder cannot
-    run code. With ``config``, the checkpoint must have been written by a run of that same
-    config. If the latest checkpoint fails, the one before it (``previous.pt``) is used when
-    it passes, with a warning.
-    """
-    path = checkpoint_path(run_dir)
-    previous = path.with_name(PREVIOUS)
-    if not has_checkpoint(run_dir):
-        raise CheckpointError(f"no checkpoint at {path}; nothing to resume")
-    with _checkpoint_dir(run_dir) as folder:
-        try:
-            return _load_checkpoint_file(folder, path, run_dir, config)
-        except DamagedCheckpointError as exc:
-            if not folder_io.is_file(PREVIOUS, folder):
-                raise
-            try:
-                payload = _load_checkpoint_file(folder, previous, run_dir, config)
-            except CheckpointError:
-                raise exc from None
-            _log.warning("%s; resuming from the checkpoint before it, %s", exc, previous)
-            return payload
-
-
-def _load_checkpoint_file(folder: int, path: Path, run_dir: str | Path,
-                          config: TrainConfig | None) -> dict[str, Any]:
-    """One checkpoint file of the ``checkpoints/`` folder open at ``folder``, its checksum
-    verified (version 3), read as tensors and arrays."""
-    if folder_io.lexists(path.name, folder) and not folder_io.is_file(path.name, folder):
-        if os.path.islink(path):
-            raise folder_io.link_error(path)
-        raise CheckpointError(f"{path} is not a regular file")
-    if not folder_io.is_file(path.name, folder):
-        raise DamagedCheckpointError(f"no checkpoint at {path}")
-    try:
-        raw = folder_io.read_bytes(path.name, folder_io.available_memory() // LOAD_EXPANSION,
-                                   f"1/{LOAD_EXPANSION} of the memory this machine has left "
-                                   "(reading a checkpoint takes about that many times its "
-                                   "size)", dir_fd=folder)
-    except folder_io.FolderError as exc:
-        raise CheckpointError(f"checkpoint {exc}") from None
-    if not raw:
-        raise DamagedCheckpointError(f"checkpoint {path} is empty (0 bytes)")
-    checked = raw.startswith(HEADER)
-    if checked:
-        line, _, data = raw.partition(b"\n")
-        expected = line[len(HEADER):].decode(errors="replace")
-        if hashlib.sha256(data).hexdigest() != expected:
-            raise DamagedCheckpointError(f"checkpoint {path} fails its SHA-256 check: the "
-                                         "file was changed or damaged after it was written")
-    else:
-        data = raw
-    del raw
-    _check_archive(data, path)
-    try:
-        payload = _safe_load(io.BytesIO(data))
-    except pickle.UnpicklingError as exc:
-        if "Unsupported global" in str(exc):  # a real pickle naming code to run
-            raise CheckpointError(
-                f"{path} holds objects beyond tensors, arrays and plain values; it is not "
-                "loaded, since reading it could run code (a checkpoint of an older xaer, or "
-                f"not an xaer checkpoint): {exc}") from None
-        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: "
-                                     f"{exc or type(exc).__name__}") from None
-    except Exception as exc:  # a truncated or overwritten file raises many kinds of errors
-        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: "
-                                     f"{exc or type(exc).__name__}") from None
-    del data
-    try:
-        folder_io.check_tree(payload, path)
-    except folder_io.FolderError as exc:
-        raise CheckpointError(f"checkpoint {exc}") from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path} is not an xaer checkpoint")
-    version = payload.get("version")
-    if version not in READABLE_VERSIONS or (version == CHECKPOINT_VERSION) != checked:
-        raise CheckpointError(
-            f"{path} has checkpoint version {version!r}"
-            f"{'' if checked else ' without a checksum header'}; this xaer reads versions "
-            f"{', '.join(map(str, READABLE_VERSIONS))} (3 with its SHA-256 header)"
-        )
-    differences = [] if config is None else config_differences(payload.get("config"), config)
-    if differences:
-        raise CheckpointError(
-            f"checkpoint {path} was written by a run with another config than "
-            f"{Path(run_dir) / CONFIG} ({'; '.join(differences)}); refusing to mix them")
-    return payload
-
-
-def _check_archive(data: bytes, path: Path) -> None:
-    """Refuse, before torch reads it, a checkpoint archive whose entries could inflate past
-    the file: ``torch.save`` stores every entry uncompressed, so a compressed entry (a
-    storage record deflated from gigabytes) or entries larger in all than the file are not
-    its work."""
-    try:
-        with zipfile.ZipFile(io.BytesIO(data)) as archive:
-            entries = archive.infolist()
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise DamagedCheckpointError(f"checkpoint {path} is corrupt or unreadable: not a "
-                                     f"torch archive ({exc})") from None
-    for entry in entries:
-        if entry.compress_type != zipfile.ZIP_STORED or entry.compress_size != entry.file_size:
-            raise CheckpointError(f"checkpoint {path} holds a compressed entry "
-                                  f"{entry.filename!r:.80} (inflating to {entry.file_size:,} "
-                                  "bytes), which torch.save never writes; refused unread")
-    if sum(entry.file_size for entry in entries) > len(data):
-        raise CheckpointError(f"checkpoint {path} declares entries larger than the file; "
-                              "refused unread")
-
-
-def _safe_load(source: Any) -> Any:
-    """``torch.load`` of tensors, NumPy arrays and scalars, and plain Python values only."""
-    import torch
-
-    with torch.serialization.safe_globals(_numpy_globals()):
-        return torch.load(source, map_location="cpu", weights_only=True)
-
-
-def _numpy_globals() -> list[Any]:
-    """What pickles of NumPy arrays, dtypes and scalars name: their reconstructors, which
-    build arrays of plain numbers from bytes (an object array's items need other globals,
-    which stay refused), and ``bytes``, which pickle calls for an empty array's data."""
-    # numpy._core.multiarray from NumPy 2 on; numpy.core.multiarray in NumPy 1.26, where
-    # numpy._core (once another library imports it) is only a shim
-    multiarray = importlib.import_module(
-        "numpy._core.multiarray" if np.lib.NumpyVersion(np.__version__) >= "2.0.0"
-        else "numpy.core.multiarray")
-    dtypes = [type(np.dtype(code)) for code in "?bBhHiIlLqQefdgFDGSU"]
-    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype, *dtypes, bytes]
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file and a rename (a reader never sees
     half a file); a failed write (a full disk) removes the temporary file and names it."""
     tmp = path.with_name(path.name + ".tmp")
-    _write_durably(tmp, [data])
+    write_durably(tmp, [data])
     os.replace(tmp, path)
 
 
-def _write_durably(path: Path, chunks: Sequence[bytes], folder: int | None = None) -> None:
+def write_durably(path: Path, chunks: Sequence[bytes], folder: int | None = None) -> None:
     """Write ``chunks`` to the new file ``path`` (opened by its name in the directory open
     at ``folder`` where given), flushed and synced; on failure remove it and raise the
     ``OSError`` naming ``path``."""
@@ -735,6 +818,17 @@ def write_error(exc: OSError, path: Path) -> OSError:
                    "checkpoint is intact; free space, then resume)")
 
 
+@contextlib.contextmanager
+def checkpoint_folder(run_dir: str | Path, create: bool = False) -> Iterator[int]:
+    """A descriptor of the run's ``checkpoints/`` folder, opened without following a link
+    (:mod:`xaer.training.checkpoints` opens, renames and removes its files relative to it)."""
+    fd = folder_io.open_dir(Path(run_dir) / CHECKPOINTS, create=create)
+    try:
+        yield fd
+    finally:
+        os.close(fd)
+
+
 def remove_temporaries(run_dir: str | Path) -> None:
     """Remove the temporary files a write that failed or was killed left in a run folder
     (``status.json.tmp``, ``config.yaml.tmp``, ``checkpoints/latest.pt.tmp``), so that they
@@ -744,6 +838,6 @@ def remove_temporaries(run_dir: str | Path) -> None:
         if folder_io.is_file(run_dir / name):
             os.unlink(run_dir / name)
     if folder_io.lexists(run_dir / CHECKPOINTS):
-        with _checkpoint_dir(run_dir) as folder:
+        with checkpoint_folder(run_dir) as folder:
             if folder_io.is_file(LATEST + ".tmp", folder):
                 os.unlink(LATEST + ".tmp", dir_fd=folder)

@@ -5,11 +5,12 @@ This module starts and resumes runs; the work is split by job:
 * ``vector_envs``: the vector env of a task (:func:`make_envs`, :func:`explanation_labels`);
 * ``builders``: the algorithm, the agent and the replay buffer (a user's own buffer class
   too, ``replay_buffer_class``);
-* ``loop``: the training loop, its one :class:`~xaer.training.loop.LoopState`, and
-  checkpoints;
+* ``loop``: the training loop and its one :class:`~xaer.training.loop.LoopState`;
+* ``checkpoints``: the checkpoint format, writing one of a run and restoring a run from it;
 * ``env_state``: a vector env's state as arrays, so that checkpoints hold no code;
-* ``run_logs``: episodes.csv, clusters.csv, metrics.csv, TensorBoard, the progress bar;
-* ``runs``: the run folder's files and the checkpoint file format;
+* ``run_logs``: where a run's figures go (its CSV logs, TensorBoard, the progress bar);
+* ``runs``: the run folder, the one module that knows its files: their names and columns,
+  their writers and typed readers, and the lock;
 * ``provenance``: the code, libraries and CPU that made a run (in status.json);
 * ``xaer.commands.train``: the ``xaer train`` command line (it imports this module, not the
   reverse).
@@ -29,7 +30,6 @@ import contextlib
 import dataclasses
 import logging
 import shlex
-import shutil
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -37,21 +37,21 @@ from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 
-from xaer.training import runs
+from xaer.training import checkpoints, runs
 from xaer.training.builders import TrainError, build_learner, pick_algo
 from xaer.training.config import (
     BOOKKEEPING_FIELDS,
+    PRESET_FIELDS,
     RESUME_SETTINGS,
     ConfigError,
     TrainConfig,
+    resolve,
     resolved_field,
 )
 from xaer.training.loop import (
     Callback,
-    Checkpoints,
     LoopState,
     flush_denormals,
-    restore_checkpoint,
     run_loop,
     seed_everything,
 )
@@ -92,19 +92,16 @@ def train(config: TrainConfig, run_dir: str | Path | None = None,
     latest metrics); ``record.stop()`` or returning True stops the run the same way
     (early stopping, custom logging, timing).
     """
-    reason = config.learning_budget_error()
-    if reason is not None and not allow_no_learning:
-        raise ConfigError(reason)
-    if run_dir is not None and (Path(run_dir) / runs.CONFIG).exists():
+    if run_dir is not None and runs.holds_run(run_dir):
         raise TrainError(_holds_a_run(Path(run_dir)))
     with flush_denormals():  # from before torch's worker threads start: they inherit it
-        envs, resolved, agent, buffer = _build_new(config)
+        envs, resolved, agent, buffer = _build_new(config, learns=not allow_no_learning)
         run_dir = default_run_dir(resolved) if run_dir is None else Path(run_dir)
         with contextlib.ExitStack() as held:
             try:
                 run_dir.mkdir(parents=True, exist_ok=True)
                 held.enter_context(runs.run_lock(run_dir, "train or resume"))
-                if (run_dir / runs.CONFIG).exists():  # another process started it meanwhile
+                if runs.holds_run(run_dir):  # another process started it meanwhile
                     raise TrainError(_holds_a_run(run_dir))
                 runs.check_no_links(run_dir)
             except BaseException:
@@ -129,28 +126,27 @@ def _holds_a_run(run_dir: Path) -> str:
         if runs.is_complete(run_dir):
             return (f"{run_dir} already holds a run, complete; {elsewhere} or remove the "
                     "folder to train it again")
-    if not runs.has_checkpoint(run_dir):
+    if not checkpoints.has_checkpoint(run_dir):
         return (f"{run_dir} already holds a run that stopped before its first checkpoint; "
                 f"{command} trains it again from step 0 (the same run), or {elsewhere}")
     return f"{run_dir} already holds a run; continue it with {command}, or {elsewhere}"
 
 
-def _build_new(config: TrainConfig) -> tuple[gym.vector.VectorEnv, TrainConfig,
-                                              AgentProtocol, ReplayBufferProtocol]:
+def _build_new(config: TrainConfig, learns: bool
+               ) -> tuple[gym.vector.VectorEnv, TrainConfig, AgentProtocol,
+                          ReplayBufferProtocol]:
     """The vector env, the resolved config, the agent and the buffer of a run started from
-    step 0 (the envs closed again if anything after them fails)."""
-    envs = _make_envs(config, config.run_value("num_envs"))
+    step 0 (the envs closed again if anything after them fails). The envs come first: they
+    tell the algorithm and whether the task has explanations, which :func:`resolve` takes;
+    their count is the config's, or the preset's, as ``resolve`` records it. ``learns``: a
+    budget that ends before the first gradient step is refused."""
+    num_envs = config.num_envs
+    envs = _make_envs(config, PRESET_FIELDS[config.preset]["num_envs"] if num_envs is None
+                      else num_envs)
     try:
         labels = explanation_labels(envs)
-        if config.replay_options.scheme is None and config.variant is None and not labels:
-            _log.warning("%s emits no explanations (no explainer given): replay defaults "
-                         "to 'how' instead of 'how+why'", config.env_id)
-            config = dataclasses.replace(config, replay_options=dataclasses.replace(
-                config.replay_options, scheme="how"))
         algo = pick_algo(config.algo, envs.single_action_space, config.env_id)
-        from xaer.agents import DEFAULTS
-
-        resolved = config.resolved(algo, DEFAULTS[algo])
+        resolved = resolve(config, algo, labels=bool(labels), learns=learns)
         agent, buffer = build_learner(resolved, envs, labels)
     except BaseException:
         envs.close()
@@ -198,25 +194,24 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
                    callback: Callback | None) -> Path:
     runs.check_no_links(run_dir)
     status = runs.read_status(run_dir, config.total_steps)
-    if not runs.has_checkpoint(run_dir) and not status["complete"]:
+    if not checkpoints.has_checkpoint(run_dir) and not status.complete:
         _log.warning("%s stopped before its first checkpoint: training it again from step 0 "
                      "(the same run)", run_dir)
-        if (run_dir / runs.TENSORBOARD).is_dir():  # its curves would show twice
-            shutil.rmtree(run_dir / runs.TENSORBOARD)
+        runs.remove_tensorboard(run_dir)  # its curves would show twice
         with flush_denormals():
-            envs, resolved, agent, buffer = _build_new(config)
+            envs, resolved, agent, buffer = _build_new(config, learns=False)
             _run(resolved, run_dir, envs, agent, buffer, None, stop_at, callback)
         return run_dir
-    checkpoint = runs.load_checkpoint(run_dir, config)
+    checkpoint = checkpoints.load_checkpoint(run_dir, config)
     saved = checkpoint["config"]
     settings = {name: [saved.get(name), getattr(config, name)] for name in RESUME_SETTINGS
                 if saved.get(name) != getattr(config, name)}
-    if status["complete"]:
+    if status.complete:
         done = checkpoint.get("loop", {}).get("steps_done") if isinstance(
             checkpoint.get("loop"), dict) else None
         if not isinstance(done, int) or done < config.total_steps:
             raise runs.CheckpointError(
-                f"{run_dir / runs.STATUS} says the run is complete, but its checkpoint is at "
+                f"{runs.status_path(run_dir)} says the run is complete, but its checkpoint is at "
                 f"step {done!r:.20} of {config.total_steps:,}; the status was changed or "
                 "damaged (remove status.json to resume from the checkpoint)")
         return run_dir
@@ -225,7 +220,8 @@ def _resume_locked(run_dir: Path, config: TrainConfig, stop_at: int | None,
         envs = _make_envs(config, resolved_field(config.num_envs, "num_envs"))
         try:
             agent, buffer = build_learner(config, envs, explanation_labels(envs), run_dir)
-            resumed = restore_checkpoint(checkpoint, run_dir, config, agent, buffer, envs)
+            resumed = checkpoints.restore_checkpoint(checkpoint, run_dir, config, agent, buffer,
+                                                     envs)
         except BaseException:
             envs.close()
             raise
@@ -255,7 +251,8 @@ def _run(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
          callback: Callback | None, settings: dict[str, list[Any]] | None = None) -> None:
     """Record the start in the run folder, open its logs and run the loop, closing
     everything however it ends. ``resumed``: a checkpoint's loop state and log-file lengths
-    (:func:`restore_checkpoint`); None starts a new run from seeded, freshly reset envs.
+    (:func:`checkpoints.restore_checkpoint`); None starts a new run from seeded, freshly
+    reset envs.
     ``settings``: the run settings a resume changed (recorded, :func:`runs.record_start`)."""
     with contextlib.ExitStack() as cleanup:
         cleanup.callback(envs.close)
@@ -276,28 +273,27 @@ def _run(config: TrainConfig, run_dir: Path, envs: gym.vector.VectorEnv,
         else:
             state = resumed[0]
         clock = WallClock(config, steps_done, end) if config.progress else None
-        run_loop(config, envs, agent, buffer, state, logs,
-                 Checkpoints(run_dir, record), stop_at, callback, clock)
+        writer = checkpoints.Checkpoints(run_dir, record, agent, buffer, envs, logs)
+        run_loop(config, envs, agent, buffer, state, logs, writer.save, stop_at, callback, clock)
 
 
 def run_name(config: TrainConfig) -> str:
-    """A stable folder name for a run: ``<task>__<algo>__<variant>__seed<seed>``."""
-    resolved = config.with_variant()
-    task = resolved.env_id.split("/")[-1]
-    return f"{task}__{resolved.algo or 'auto'}__{resolved.variant}__seed{resolved.seed}"
+    """A stable folder name for a run: ``<task>__<algo>__<variant>__seed<seed>``, ``auto``
+    for an algorithm the env is still to choose, the variant as :func:`resolve` names it."""
+    if config.variant is None:  # not resolved yet (a resolved config names its variant)
+        config = resolve(config, warn=False)
+    task = config.env_id.split("/")[-1]
+    return f"{task}__{config.algo or 'auto'}__{config.variant}__seed{config.seed}"
 
 
 def stored_differences(config: TrainConfig, run_dir: Path) -> list[str]:
     """``field old → new`` for each setting of ``config`` (resolved as a run would be) that
     differs from the run stored in ``run_dir`` (bookkeeping fields aside); empty when the
     folder holds no run or the same one."""
-    if not (run_dir / runs.CONFIG).exists():
+    if not runs.holds_run(run_dir):
         return []
-    from xaer.agents import DEFAULTS
-
     stored = runs.read_config(run_dir).to_dict()
-    algo = config.algo or stored["algo"]
-    planned = config.resolved(algo, DEFAULTS[algo], warn=False).to_dict()
+    planned = resolve(config, config.algo or stored["algo"], warn=False).to_dict()
     return [f"{k} {stored.get(k)!r} → {planned.get(k)!r}"
             for k in sorted(set(stored) | set(planned))
             if k not in BOOKKEEPING_FIELDS and stored.get(k) != planned.get(k)]
@@ -321,10 +317,10 @@ def run_one(config: TrainConfig, run_dir: Path, callback: Callback | None = None
         train(config, run_dir, callback=callback)
         status = runs.read_status(run_dir)
         return f"replaced ({'; '.join(differences)}), " + (
-            "complete" if status["complete"] else f"stopped at step {status['steps_done']}")
+            "complete" if status.complete else f"stopped at step {status.steps_done}")
     if runs.is_complete(run_dir):
         return "skipped (complete)"
-    if runs.has_checkpoint(run_dir):
+    if checkpoints.has_checkpoint(run_dir):
         resume(run_dir, callback=callback)
         how = "resumed"
     else:
@@ -333,6 +329,6 @@ def run_one(config: TrainConfig, run_dir: Path, callback: Callback | None = None
         train(config, run_dir, callback=callback)
         how = "trained"
     status = runs.read_status(run_dir)
-    if status["complete"]:
+    if status.complete:
         return f"{how}, complete"
-    return f"{how}, stopped at step {status['steps_done']}"
+    return f"{how}, stopped at step {status.steps_done}"
