@@ -173,7 +173,7 @@ def load_run(path: str | Path) -> RunCurve:
     """Load a run folder's config, status and episode curve."""
     path = Path(path)
     if not runs.is_run_dir(path):
-        raise FileNotFoundError(f"{path} is not a run folder (needs {runs.layouts()['run']})")
+        raise FileNotFoundError(f"{path} is not a run folder (needs {runs.RUN_LAYOUT})")
     ident = _identity(path)
     status = ident.pop("status")
     episodes = runs.read_episodes(path, labels=False)
@@ -215,7 +215,7 @@ def load_summary(path: str | Path) -> RunSummary:
     path = Path(path)
     if not runs.is_summary_dir(path):
         raise FileNotFoundError(f"{path} is not a summary folder (needs "
-                                f"{runs.layouts()['summary']})")
+                                f"{runs.SUMMARY_LAYOUT})")
     ident = _identity(path)
     status = ident.pop("status")
     total = ident["total_steps"]
@@ -291,9 +291,8 @@ def load_result(path: str | Path) -> Result:
         return load_run(path)
     if runs.is_summary_dir(path):
         return load_summary(path)
-    layouts = runs.layouts()
-    raise ValueError(f"{path} is neither a run folder ({layouts['run']}) nor a summary folder "
-                     f"({layouts['summary']})")
+    raise ValueError(f"{path} is neither a run folder ({runs.RUN_LAYOUT}) nor a summary "
+                     f"folder ({runs.SUMMARY_LAYOUT})")
 
 
 def load_results(roots: Iterable[str | Path]) -> list[Result]:

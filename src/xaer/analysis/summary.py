@@ -128,7 +128,7 @@ def summarize(run_dir: str | Path, out_dir: str | Path) -> Path:
     run_dir = Path(run_dir)
     if not runs.is_run_dir(run_dir):
         kind = "a summary folder already" if runs.is_summary_dir(run_dir) else "not a run folder"
-        raise ValueError(f"{run_dir} is {kind} (a run folder holds {runs.layouts()['run']})")
+        raise ValueError(f"{run_dir} is {kind} (a run folder holds {runs.RUN_LAYOUT})")
     name = run_dir.resolve().name
     target = Path(out_dir) / name
     if not name or target.resolve().parent != Path(out_dir).resolve() or target.is_symlink():

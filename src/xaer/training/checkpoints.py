@@ -291,16 +291,16 @@ class Checkpoints:
         save_checkpoint(self.run_dir, {
             "config": self.record.config, "loop": state.state_dict(), "rng": rng_state(),
             "agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(),
-            "envs": self._env_state(self.envs), "logs": self.logs.flush(),
+            "envs": self._env_state(), "logs": self.logs.flush(),
             "log_prefixes": self.logs.prefixes(),
         })
         runs.write_status(self.run_dir, state.steps_done, self._total_steps,
                           complete=state.steps_done >= self._total_steps,
                           provenance=self.record.provenance)
 
-    def _env_state(self, envs: gym.vector.VectorEnv) -> dict[str, Any] | None:
+    def _env_state(self) -> dict[str, Any] | None:
         try:
-            return env_state(envs)
+            return env_state(self.envs)
         except EnvStateError as exc:
             if not self._warned:
                 _log.warning("the vector env of %s cannot be checkpointed as arrays (%s): its "

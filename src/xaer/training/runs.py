@@ -93,6 +93,9 @@ SUMMARY_TABLES = ("regions", "quantiles", "curve", "iterations", "labels", "shar
 # more; a larger mean would print as hundreds of digits).
 MAX_STEPS = 10**10
 MAX_RETURN = 1e15
+# What a run folder and a summary folder must hold, in words (for error messages).
+RUN_LAYOUT = f"{CONFIG} and {EPISODES}"
+SUMMARY_LAYOUT = f"{CONFIG}, {REGIONS} and {CURVE}"
 
 
 @dataclass(frozen=True)
@@ -729,10 +732,6 @@ def _find(root: str | Path, kind: Any) -> list[Path]:
     return sorted(p.parent for p in root.rglob(CONFIG) if kind(p.parent))
 
 
-def layouts() -> dict[str, str]:
-    """What a run folder and a summary folder must hold, in words (for error messages)."""
-    return {"run": f"{CONFIG} and {EPISODES}",
-            "summary": f"{CONFIG}, {REGIONS} and {CURVE}"}
 
 
 def read_config_mapping(folder: str | Path) -> tuple[Path, dict[str, Any]]:
